@@ -1,0 +1,56 @@
+# throw_cell set-up, written once: every target that runs code depends on `setup`.
+# Idempotent: stamps in .venv/.stamps make a second run take well under a second.
+
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMPS := $(VENV)/.stamps
+BUILD := build/throw_interfaces
+INTERFACE_SOURCES := $(shell find throw_interfaces -type f)
+PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/throw_cell $(wildcard config/*.yaml)
+
+.PHONY: setup demo test lint bench clean
+
+setup: $(STAMPS)/package
+
+$(STAMPS)/deps: requirements.txt
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r requirements.txt
+	mkdir -p $(STAMPS) && touch $@
+
+# The interface package builds with CMake against the venv, which is its ament prefix.
+$(STAMPS)/interfaces: $(STAMPS)/deps $(INTERFACE_SOURCES)
+	rm -rf $(BUILD) && mkdir -p $(BUILD)
+	cd $(BUILD) && PATH=$(CURDIR)/$(BIN):$$PATH \
+	  AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) \
+	  cmake $(CURDIR)/throw_interfaces -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
+	    -DPython3_EXECUTABLE=$(CURDIR)/$(BIN)/python -DBUILD_TESTING=OFF > cmake.log \
+	  && $(MAKE) --no-print-directory -j2 > build.log && $(MAKE) --no-print-directory install > install.log \
+	  || { tail -40 cmake.log build.log install.log 2>/dev/null; exit 1; }
+	touch $@
+
+$(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python tools/link_data_files.py $(VENV)
+	touch $@
+
+# The main job (for now): plan the paper's robust throws and print the sweep.
+demo: setup
+	$(BIN)/throw-cell plan --objective initial_angle
+	@echo
+	$(BIN)/throw-cell plan --objective coulomb
+	@echo
+	$(BIN)/throw-cell sweep --step 0.01
+
+test: setup lint
+	$(BIN)/python -m pytest
+
+lint: setup
+	$(BIN)/ruff check .
+
+bench: setup
+	$(BIN)/python bench/run.py
+
+clean:
+	rm -rf $(VENV) build

@@ -1,0 +1,34 @@
+# throw_cell parameters: the paper's arm (Table I), task (eqs 55, 56) and search
+# range (Sec. V-B). Read by the `throw-cell` CLI and by every node of the suite.
+# Doubles need a decimal point (ROS 2 parameter types are strict).
+/**:
+  ros__parameters:
+    arm:
+      link_lengths: [1.0, 1.0, 0.2]        # [m]
+      link_masses: [0.5, 0.5, 0.4]         # [kg]
+      viscous_friction: [1.0, 1.0, 1.0]    # [Nms/rad]
+      gravity: 9.81                        # [m/s^2]
+      mass_model: uniform_rod              # uniform_rod | point_mass
+      elbow_up: true                       # IK branch theta2 > 0
+      joint_names: [joint1, joint2, joint3]
+    task:
+      landing_x: 5.0                       # x_l [m]
+      landing_velocity: [2.0, -12.0]       # [vx, vy] at landing [m/s]
+      landing_time: 2.5                    # t_l [s]
+      start_position: [0.0, 0.5]           # x_e(0) [m]
+      start_orientation: 0.0               # phi_e(0), from the vertical [rad]
+    planner:
+      sample_time: 0.001                   # Delta T [s]
+      release_x_range: [0.104, 0.47]       # [m]
+      sweep_step: 0.002                    # [m]
+      refine_tolerance: 1.0e-06            # [m]
+      objective: initial_angle             # initial_angle | coulomb | combined
+      torque_limits: [0.0, 0.0, 0.0]       # [Nm], 0 = no limit
+    uncertainty:
+      initial_angle_std: 0.005             # sigma [rad]
+      coulomb_friction: 1.0                # mu_c [Nm]
+    simulation:
+      substeps: 1                          # RK4 steps per torque sample
+    montecarlo:
+      trials: 2000
+      seed: 0

@@ -1,0 +1,33 @@
+# A throw planned by throw_cell: open-loop torques for the planar 3-DOF arm and the
+# sensitivity of the landing point to model uncertainty (paper eqs 49, 54, 57, 58).
+
+std_msgs/Header header
+
+string objective                  # initial_angle | coulomb | combined | fixed
+float64 landing_x                 # target landing x_l [m]
+float64[2] landing_velocity       # [vx, vy] of the ball at landing [m/s]
+float64 landing_time              # t_l [s]
+
+# One point per sample (time step planner.sample_time, adjusted so release is a
+# sample): joint positions, velocities, accelerations and the feed-forward torques
+# in effort [Nm], release at the last point.
+trajectory_msgs/JointTrajectory trajectory
+
+ReleaseState release
+float64[3] start_joint_angles               # theta(0) [rad]
+float64[3] initial_angle_sensitivity        # d x_l / d theta(0) [m/rad] (eq 49)
+float64 initial_angle_index                 # I_init = ||d x_l / d theta(0)|| (eq 57)
+float64 coulomb_sensitivity                 # d x_l / d mu_c [m/Nm] (eq 54), signed
+float64 coulomb_index                       # I_Co = |d x_l / d mu_c| (eq 58)
+float64 predicted_landing_std               # sqrt(sigma^2 I_init^2 + mu_c^2 I_Co^2) [m]
+float64 initial_angle_std                   # sigma used for the prediction [rad]
+float64 coulomb_friction                    # mu_c used for the prediction [Nm]
+float64[3] peak_torque                      # max |tau| per joint [Nm]
+
+# The sweep over candidate release points (Fig. 6 and 7); empty for a fixed release.
+float64[] sweep_release_x
+bool[] sweep_feasible
+float64[] sweep_initial_angle_index
+float64[] sweep_coulomb_sensitivity
+
+builtin_interfaces/Duration planning_time

@@ -1,0 +1,128 @@
+"""The ball's flight: the task, the release state on its parabola, and the landing.
+
+Paper Sec. II (eqs 4-10, 13) and Sec. IV-A.2 (eqs 37-46). Functions are vectorized
+over release candidates (trailing batch axes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from throw_planner.arm import inverse3, matmul3
+
+
+@dataclass(frozen=True)
+class ThrowTask:
+    """Where and how the ball must land, and where the end-effector starts (eqs 55, 56)."""
+
+    landing_x: float = 5.0
+    landing_velocity: tuple[float, float] = (2.0, -12.0)
+    landing_time: float = 2.5
+    start_position: tuple[float, float] = (0.0, 0.5)
+    start_orientation: float = 0.0
+
+    def __post_init__(self) -> None:
+        values = [self.landing_x, *self.landing_velocity, self.landing_time,
+                  *self.start_position, self.start_orientation]
+        if len(self.landing_velocity) != 2 or len(self.start_position) != 2:
+            raise ValueError("task.landing_velocity and task.start_position must be [x, y] pairs")
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"task parameters must be finite, got {values}")
+        if self.landing_velocity[0] <= 0:
+            raise ValueError(
+                f"task.landing_velocity: v_x must be positive, got {self.landing_velocity[0]}")
+        if self.landing_velocity[1] >= 0:
+            raise ValueError(
+                f"task.landing_velocity: v_y must be negative (descending), "
+                f"got {self.landing_velocity[1]}")
+        if self.landing_time <= 0:
+            raise ValueError(f"task.landing_time must be positive, got {self.landing_time}")
+
+
+@dataclass(frozen=True)
+class ReleaseState:
+    """Ball state at release for each candidate release x (eqs 9, 10, 13)."""
+
+    position: np.ndarray  # (2, *batch): x_r, y_r
+    velocity: np.ndarray  # (2, *batch)
+    time: np.ndarray  # t_r
+    orientation: np.ndarray  # phi_r, from the vertical
+
+    def take(self, k: int) -> ReleaseState:
+        """Candidate k alone, keeping a batch axis of length 1."""
+        pick = slice(k, k + 1)
+        return ReleaseState(self.position[:, pick], self.velocity[:, pick], self.time[pick],
+                            self.orientation[pick])
+
+
+def parabola_coefficients(x: np.ndarray, x_dot: np.ndarray, y: np.ndarray, y_dot: np.ndarray,
+                          gravity: float) -> np.ndarray:
+    """[a, b, c] of y = a x^2 + b x + c through a point with a velocity (eqs 8, 37-39)."""
+    return matmul3(inverse3(_flight_matrix(x, x_dot)), _flight_vector(y, y_dot, gravity))
+
+
+def release_state(task: ThrowTask, release_x: np.ndarray, gravity: float) -> ReleaseState:
+    """Release on the parabola through the landing point for given x_r (eqs 9, 10, 13)."""
+    release_x = np.asarray(release_x, dtype=float)
+    vx, vy = task.landing_velocity
+    a, b, c = parabola_coefficients(
+        np.full_like(release_x, task.landing_x), np.full_like(release_x, vx),
+        np.zeros_like(release_x), np.full_like(release_x, vy), gravity)
+    x_dot = np.full_like(release_x, vx)  # eq. 9
+    time = task.landing_time - (task.landing_x - release_x) / x_dot  # eq. 9
+    y = a * release_x**2 + b * release_x + c  # eq. 10
+    y_dot = (2.0 * a * release_x + b) * x_dot  # eq. 10
+    # eq. 13, phi_r = -atan(x_dot / y_dot), written with atan2 so that link 3 points
+    # along the release velocity on the descending branch too.
+    orientation = np.arctan2(-x_dot, y_dot)
+    return ReleaseState(np.stack([release_x, y]), np.stack([x_dot, y_dot]), time, orientation)
+
+
+def landing_x(position: np.ndarray, velocity: np.ndarray, gravity: float) -> np.ndarray:
+    """Landing x_l for a release state (eq. 40); NaN where the ball never reaches y=0."""
+    a, b, c = parabola_coefficients(position[0], velocity[0], position[1], velocity[1], gravity)
+    with np.errstate(invalid="ignore"):
+        return (-b - np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+
+
+def landing_gradient(position: np.ndarray, velocity: np.ndarray,
+                     gravity: float) -> tuple[np.ndarray, np.ndarray]:
+    """d x_l / d x_r and d x_l / d x_r_dot, each (2, *batch) (eqs 41-46)."""
+    x, y = position
+    x_dot, y_dot = velocity
+    x_inv = inverse3(_flight_matrix(x, x_dot))
+    coeffs = matmul3(x_inv, _flight_vector(y, y_dot, gravity))
+    a, b, c = coeffs
+    disc = np.sqrt(b * b - 4.0 * a * c)  # eq. 43
+    dxl_da = np.stack([(b * b - 2.0 * a * c + b * disc) / (2.0 * a * a * disc),
+                       -(b + disc) / (2.0 * a * disc), 1.0 / disc])  # eq. 42
+    zero, one = np.zeros_like(x), np.ones_like(x)
+    dX_dx = np.stack([np.stack([2 * x, one, zero]), np.stack([2 * x_dot, zero, zero]),
+                      np.stack([zero, zero, zero])])
+    dX_dxdot = np.stack([np.stack([zero, zero, zero]), np.stack([2 * x, one, zero]),
+                         np.stack([4 * x_dot, zero, zero])])
+    # eqs 44-46: dX^-1/ds = -X^-1 dX/ds X^-1, so dX^-1/ds Y = -X^-1 dX/ds a.
+    da_dx = -matmul3(x_inv, matmul3(dX_dx, coeffs))
+    da_dy = x_inv[:, 0]
+    da_dxdot = -matmul3(x_inv, matmul3(dX_dxdot, coeffs))
+    da_dydot = x_inv[:, 1]
+
+    def project(da: np.ndarray) -> np.ndarray:
+        return np.sum(dxl_da * da, axis=0)  # eq. 41
+
+    return (np.stack([project(da_dx), project(da_dy)]),
+            np.stack([project(da_dxdot), project(da_dydot)]))
+
+
+def _flight_matrix(x: np.ndarray, x_dot: np.ndarray) -> np.ndarray:
+    """X(x, x_dot) of eq. 38, shape (3, 3, *batch)."""
+    zero, one = np.zeros_like(x), np.ones_like(x)
+    return np.stack([np.stack([x * x, x, one]), np.stack([2 * x * x_dot, x_dot, zero]),
+                     np.stack([2 * x_dot**2, zero, zero])])
+
+
+def _flight_vector(y: np.ndarray, y_dot: np.ndarray, gravity: float) -> np.ndarray:
+    """Y(y, y_dot) of eq. 39, shape (3, *batch)."""
+    return np.stack([y, y_dot, np.full_like(y, -gravity)])

@@ -1,0 +1,214 @@
+"""`throw-cell`: plan, sweep and Monte-Carlo from the command line, without ROS."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from throw_planner.params import CellConfig, default_params_file, load_config
+from throw_planner.planner import OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
+
+PROG = "throw-cell"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="Robust throw planning for a planar 3-DOF arm "
+        "(sensitivity of the landing point to initial joint angles and Coulomb friction).")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, help_text: str) -> argparse.ArgumentParser:
+        sub = commands.add_parser(name, help=help_text, description=help_text)
+        sub.add_argument("--params-file", type=Path, default=None,
+                         help=f"ROS 2 parameter file (default: {default_params_file()})")
+        sub.add_argument("--json", action="store_true", help="print JSON instead of text")
+        return sub
+
+    plan = command("plan", "plan the robust throw, or evaluate one release point")
+    plan.add_argument("--objective", choices=OBJECTIVES, help="default: planner.objective")
+    plan.add_argument("--release-x", type=float, help="evaluate this release x [m]")
+
+    sweep = command("sweep", "sensitivity indices over the release-x range (Fig. 6, 7)")
+    sweep.add_argument("--step", type=float, help="candidate spacing [m] "
+                       "(default: planner.sweep_step)")
+
+    montecarlo = command("montecarlo", "throw a plan many times with perturbations (Sec. VI)")
+    which = montecarlo.add_mutually_exclusive_group(required=True)
+    which.add_argument("--release-x", type=float, help="throw from this release x [m]")
+    which.add_argument("--objective", choices=OBJECTIVES, help="throw this objective's plan")
+    montecarlo.add_argument("--trials", type=int, help="default: montecarlo.trials")
+    montecarlo.add_argument("--initial-angle-std", type=float,
+                            help="sigma of theta(0) [rad] (default: uncertainty.initial_angle_std)")
+    montecarlo.add_argument("--coulomb-friction", type=float, nargs="+", metavar="MU",
+                            help="mu_c [Nm], or MIN MAX for a uniform range "
+                            "(default: uncertainty.coulomb_friction)")
+    montecarlo.add_argument("--seed", type=int, help="default: montecarlo.seed")
+    montecarlo.add_argument("--csv", type=Path, help="write one row per trial to this file")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        config = load_config(args.params_file)
+        result = COMMANDS[args.command](config, args)
+    except ValueError as error:
+        print(f"{PROG}: {error}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(TEXT[args.command](result))
+    return 0
+
+
+def run_plan(config: CellConfig, args: argparse.Namespace) -> dict:
+    plan = _plan(config, args.objective, args.release_x)
+    return plan.summary()
+
+
+def run_sweep(config: CellConfig, args: argparse.Namespace) -> dict:
+    sweep = sweep_releases(config.arm, config.task, config.planner, step=args.step)
+    return {"candidates": [
+        {"release_x": float(x), "feasible": bool(ok),
+         "initial_angle_index": _number(index), "coulomb_sensitivity": _number(coulomb),
+         **({} if ok else {"reason": reason})}
+        for x, ok, index, coulomb, reason in zip(
+            sweep.motion.release_x, sweep.feasible, sweep.initial_angle_index,
+            sweep.coulomb_sensitivity, sweep.motion.reason, strict=False)]}
+
+
+def run_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
+    from throw_sim.montecarlo import draw_perturbations, predicted_landing_spread, run_monte_carlo
+    from throw_sim.plant import TorqueProgram, simulate_throws
+
+    trials = config.trials if args.trials is None else args.trials
+    sigma = (config.uncertainty.initial_angle_std if args.initial_angle_std is None
+             else args.initial_angle_std)
+    friction = args.coulomb_friction or [config.uncertainty.coulomb_friction]
+    if len(friction) > 2:
+        raise ValueError("--coulomb-friction takes one value or MIN MAX")
+    friction = friction[0] if len(friction) == 1 else tuple(friction)
+    seed = config.seed if args.seed is None else args.seed
+    perturbations = draw_perturbations(trials, sigma, friction, seed)
+    plan = _plan(config, args.objective, args.release_x)
+    program = TorqueProgram.from_motion(plan.evaluation.motion)
+    started = time.perf_counter()
+    result = run_monte_carlo(config.arm, program, perturbations, config.substeps)
+    elapsed = time.perf_counter() - started
+    nominal = simulate_throws(config.arm, program, np.zeros((1, 3)), 0.0, config.substeps)
+    shift, spread = predicted_landing_spread(
+        float(plan.evaluation.initial_angle_index[0]),
+        float(plan.evaluation.coulomb_sensitivity[0]), sigma, friction)
+    if args.csv:
+        write_trials_csv(args.csv, result)
+    return {
+        "release_x": plan.release_x,
+        "objective": plan.objective,
+        "trials": trials,
+        "failed_trials": int(np.sum(result.outcome.failed)),
+        "initial_angle_std": sigma,
+        "coulomb_friction": list(friction) if isinstance(friction, tuple) else friction,
+        "seed": seed,
+        "nominal_landing": _number(nominal.landing_x[0]),
+        "landing_mean": result.landing_mean,
+        "landing_std": result.landing_std,
+        "predicted_landing_mean": config.task.landing_x + shift,
+        "predicted_landing_std": spread,
+        "initial_angle_index": float(plan.evaluation.initial_angle_index[0]),
+        "coulomb_sensitivity": float(plan.evaluation.coulomb_sensitivity[0]),
+        "simulation_time": elapsed,
+    }
+
+
+def write_trials_csv(path: Path, result) -> None:
+    """One row per trial: the perturbation applied and where the ball landed."""
+    p, o = result.perturbations, result.outcome
+    with open(path, "w", newline="") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(["trial", "theta1_offset", "theta2_offset", "theta3_offset",
+                         "coulomb_friction", "release_x", "release_y", "release_vx",
+                         "release_vy", "flight_time", "landing_x", "failed"])
+        for k in range(p.trials):
+            writer.writerow([k, *p.initial_offset[k].tolist(), float(p.coulomb_friction[k]),
+                             *o.release_position[k].tolist(), *o.release_velocity[k].tolist(),
+                             float(o.flight_time[k]), float(o.landing_x[k]),
+                             int(o.failed[k])])
+
+
+def _plan(config: CellConfig, objective: str | None, release_x: float | None) -> ThrowPlan:
+    return plan_throw(config.arm, config.task, config.planner, config.uncertainty,
+                      objective=objective, release_x=release_x)
+
+
+def _number(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def format_plan(p: dict) -> str:
+    s = p["initial_angle_sensitivity"]
+    lines = [
+        f"objective            {p['objective']}",
+        f"release point        x_r = {p['release_x']:.4f} m, y_r = {p['release_y']:.4f} m, "
+        f"t_r = {p['release_time']:.4f} s",
+        f"release velocity     [{p['release_velocity'][0]:.3f}, {p['release_velocity'][1]:.3f}]"
+        f" m/s, phi_r = {p['release_orientation']:.4f} rad",
+        f"d x_l / d theta(0)   [{s[0]:.3f}, {s[1]:.3f}, {s[2]:.3f}] m/rad",
+        f"I_init (eq. 57)      {p['initial_angle_index']:.3f}",
+        f"d x_l / d mu_c       {p['coulomb_sensitivity']:.5f} m/Nm (I_Co = "
+        f"{p['coulomb_index']:.5f})",
+        f"predicted std        {p['predicted_landing_std']:.4f} m (sigma = "
+        f"{p['initial_angle_std']} rad, mu_c = {p['coulomb_friction']} Nm)",
+        f"start joint angles   {np.round(p['start_joint_angles'], 4).tolist()} rad",
+        f"peak torque          {np.round(p['peak_torque'], 2).tolist()} Nm",
+        f"samples              {p['sample_count']} at {p['time_step'] * 1e3:.4f} ms "
+        f"(planned in {p['planning_time'] * 1e3:.0f} ms)",
+    ]
+    return "\n".join(lines)
+
+
+def format_sweep(result: dict) -> str:
+    rows = result["candidates"]
+    feasible = [r for r in rows if r["feasible"]]
+    lines = [f"{'x_r [m]':>8}  {'I_init':>9}  {'dx_l/dmu_c':>11}"]
+    for r in rows:
+        if r["feasible"]:
+            lines.append(f"{r['release_x']:8.3f}  {r['initial_angle_index']:9.3f}  "
+                         f"{r['coulomb_sensitivity']:11.5f}")
+        else:
+            lines.append(f"{r['release_x']:8.3f}  infeasible: {r['reason']}")
+    if feasible:
+        best = min(feasible, key=lambda r: r["initial_angle_index"])
+        flat = min(feasible, key=lambda r: abs(r["coulomb_sensitivity"]))
+        lines.append(f"min I_init {best['initial_angle_index']:.3f} at x_r = "
+                     f"{best['release_x']:.3f}; min |dx_l/dmu_c| "
+                     f"{abs(flat['coulomb_sensitivity']):.5f} at x_r = {flat['release_x']:.3f}")
+    return "\n".join(lines)
+
+
+def format_montecarlo(r: dict) -> str:
+    return "\n".join([
+        f"release x            {r['release_x']:.4f} m ({r['objective']})",
+        f"trials               {r['trials']} (failed {r['failed_trials']}), sigma = "
+        f"{r['initial_angle_std']} rad, mu_c = {r['coulomb_friction']} Nm, seed {r['seed']}",
+        f"landing              mean {r['landing_mean']:.4f} m, std {r['landing_std']:.4f} m",
+        f"predicted            mean {r['predicted_landing_mean']:.4f} m, std "
+        f"{r['predicted_landing_std']:.4f} m (linearized)",
+        f"nominal landing      {r['nominal_landing']:.4f} m (no perturbation)",
+        f"simulated in         {r['simulation_time'] * 1e3:.0f} ms",
+    ])
+
+
+COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo}
+TEXT = {"plan": format_plan, "sweep": format_sweep, "montecarlo": format_montecarlo}
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Throwing motion: quintic end-effector paths to the release state (eqs 11-16).
+
+Candidates are evaluated together. Each candidate k has its own grid of N_k samples
+(time step adjusted so that t_r is the last sample); the grids are *right-aligned*
+in arrays of Nmax slots so that every candidate releases at slot Nmax - 1. Slots
+before a candidate's first sample repeat its resting start state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from throw_planner.arm import ArmModel, matmul3, solve3
+from throw_planner.ballistics import ReleaseState, ThrowTask, release_state
+
+MIN_INTERVALS = 2
+
+
+@dataclass(frozen=True)
+class ThrowMotion:
+    """Nominal joint trajectories and feed-forward torques, arrays (3, K, Nmax)."""
+
+    release_x: np.ndarray  # (K,)
+    release: ReleaseState  # (K,)
+    sample_count: np.ndarray  # N_k, (K,) int
+    time_step: np.ndarray  # Delta T adjusted so that t_r is a sample, (K,)
+    time: np.ndarray  # (K, Nmax); slots before the first sample hold 0
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    theta_ddot: np.ndarray
+    torque: np.ndarray
+    feasible: np.ndarray  # (K,) bool
+    reason: tuple[str, ...]  # why a candidate is infeasible ('' when feasible)
+
+    @property
+    def slot_count(self) -> int:
+        return self.time.shape[1]
+
+    @property
+    def first_slot(self) -> np.ndarray:
+        """Index of each candidate's first sample (K,)."""
+        return self.slot_count - self.sample_count
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(K, Nmax) mask of slots that hold a sample."""
+        return np.arange(self.slot_count)[None, :] >= self.first_slot[:, None]
+
+    @property
+    def peak_torque(self) -> np.ndarray:
+        """max |tau| per joint over the motion, (K, 3)."""
+        return np.max(np.abs(self.torque), axis=2).T
+
+    def take(self, k: int) -> ThrowMotion:
+        """Candidate k alone on its own grid (K = 1, Nmax = N_k)."""
+        pick, slots = slice(k, k + 1), slice(int(self.first_slot[k]), None)
+        joints = {name: getattr(self, name)[:, pick, slots]
+                  for name in ("theta", "theta_dot", "theta_ddot", "torque")}
+        return ThrowMotion(self.release_x[pick], self.release.take(k), self.sample_count[pick],
+                           self.time_step[pick], self.time[pick, slots], **joints,
+                           feasible=self.feasible[pick], reason=(self.reason[k],))
+
+    def candidate(self, k: int) -> dict[str, np.ndarray]:
+        """One candidate's samples: time (N,), theta/theta_dot/theta_ddot/torque (N, 3)."""
+        s = slice(int(self.first_slot[k]), None)
+        out = {"time": self.time[k, s]}
+        for name in ("theta", "theta_dot", "theta_ddot", "torque"):
+            out[name] = getattr(self, name)[:, k, s].T
+        return out
+
+
+def quintic_rest_to_state(start: np.ndarray, end: np.ndarray, end_velocity: np.ndarray,
+                          duration: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """5th-order polynomial (eq. 11) at normalized time s = t / t_r in [0, 1].
+
+    Boundary conditions (eq. 12, as the paper's results imply): at rest at s = 0 (zero
+    velocity and acceleration); at s = 1 the end position, the end velocity and zero
+    acceleration. Returns position, velocity and acceleration in real time.
+    """
+    delta = end - start
+    scaled_velocity = end_velocity * duration
+    s2, s3 = s * s, s * s * s
+    position = start + delta * s3 * (10 - 15 * s + 6 * s2) + scaled_velocity * s3 * (
+        -4 + 7 * s - 3 * s2)
+    velocity = (delta * s2 * (30 - 60 * s + 30 * s2)
+                + scaled_velocity * s2 * (-12 + 28 * s - 15 * s2)) / duration
+    acceleration = (delta * s * (60 - 180 * s + 120 * s2)
+                    + scaled_velocity * s * (-24 + 84 * s - 60 * s2)) / duration**2
+    return position, velocity, acceleration
+
+
+def start_joint_angles(arm: ArmModel, task: ThrowTask) -> np.ndarray:
+    """theta(0) for the task's start pose (3,); raises if the pose is out of reach."""
+    theta = arm.inverse_kinematics(np.array([*task.start_position, task.start_orientation]))
+    if not np.all(np.isfinite(theta)):
+        raise ValueError(f"task.start_position {list(task.start_position)} with orientation "
+                         f"{task.start_orientation} is out of the arm's reach")
+    return theta
+
+
+def throw_motion(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_time: float,
+                 torque_limits: np.ndarray | None = None) -> ThrowMotion:
+    """Plan the motion to each candidate release x (eqs 11-16) by IK and inverse dynamics."""
+    release_x = np.atleast_1d(np.asarray(release_x, dtype=float))
+    start_theta = start_joint_angles(arm, task)
+    release = release_state(task, release_x, arm.gravity)
+    reasons = np.full(release_x.shape, "", dtype=object)
+    reasons[release.position[1] < 0] = "release below the ground"
+    reasons[release.time <= 0] = "release time not positive"
+    duration = np.where(release.time > 0, release.time, 1.0)
+    intervals = np.maximum(np.rint(duration / sample_time).astype(int), MIN_INTERVALS)
+    sample_count = intervals + 1
+    slots = int(np.max(sample_count[reasons == ""], initial=MIN_INTERVALS + 1))
+    sample_count = np.minimum(sample_count, slots)
+    intervals = sample_count - 1
+    time_step = duration / intervals
+    step_index = np.arange(slots)[None, :] - (slots - sample_count)[:, None]
+    s = np.clip(step_index / intervals[:, None], 0.0, 1.0)
+
+    start_pose = np.array([*task.start_position, task.start_orientation])[:, None, None]
+    end_pose = np.concatenate([release.position, release.orientation[None]])[:, :, None]
+    end_velocity = np.concatenate([release.velocity, np.zeros((1, *release_x.shape))])
+    pose, pose_dot, pose_ddot = quintic_rest_to_state(
+        start_pose, end_pose, end_velocity[:, :, None], duration[None, :, None], s[None])
+
+    theta = np.unwrap(arm.inverse_kinematics(pose), axis=-1)
+    theta += np.rint((start_theta[:, None] - theta[:, :, 0]) / (2 * np.pi))[..., None] * 2 * np.pi
+    out_of_reach = ~np.all(np.isfinite(theta), axis=(0, 2)) | np.any(
+        np.abs(np.sin(theta[1])) < 1e-6, axis=1)
+    reasons[(reasons == "") & out_of_reach] = "motion out of reach"
+    theta = np.where(np.isfinite(theta), theta, start_theta[:, None, None])
+
+    jacobian = arm.pose_jacobian(theta)
+    theta_dot = solve3(jacobian, pose_dot)
+    curvature = np.concatenate([matmul3(arm.tip_velocity_jacobian(theta, theta_dot), theta_dot),
+                                np.zeros((1, *theta.shape[1:]))])
+    theta_ddot = solve3(jacobian, pose_ddot - curvature)
+    torque = arm.inverse_dynamics(theta, theta_dot, theta_ddot)
+
+    if torque_limits is not None:
+        limits = np.asarray(torque_limits, dtype=float)
+        peak = np.max(np.abs(torque), axis=2).T
+        over = np.any((limits > 0) & (peak > limits), axis=1)
+        reasons[(reasons == "") & over] = "torque limit exceeded"
+    time = np.maximum(step_index, 0) * time_step[:, None]
+    return ThrowMotion(release_x, release, sample_count, time_step, time, theta, theta_dot,
+                       theta_ddot, torque, reasons == "", tuple(reasons))

@@ -1,0 +1,208 @@
+"""The suite's parameters: one schema for the YAML file, the CLI and every node.
+
+`config/throw_cell.yaml` is a ROS 2 parameter file (`/**:` -> `ros__parameters:`,
+nested keys joined with dots). The CLI reads it here without ROS; the nodes declare
+the same names with descriptors built from `PARAMETERS`. Types are as strict as
+ROS's: a double must be written with a decimal point.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from throw_planner.arm import MASS_MODELS, ArmModel
+from throw_planner.ballistics import ThrowTask
+from throw_planner.planner import OBJECTIVES, PlannerConfig, Uncertainty
+
+PACKAGE = "throw_cell"
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """A parameter: name, default (which fixes its type), meaning, and bounds."""
+
+    name: str
+    default: Any
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple[str, ...] = ()
+
+    @property
+    def type_name(self) -> str:
+        return _type_name(self.default)
+
+
+PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("arm.link_lengths", [1.0, 1.0, 0.2], "link lengths l1..l3 [m] (Table I)"),
+    ParameterSpec("arm.link_masses", [0.5, 0.5, 0.4], "link masses m1..m3 [kg] (Table I)"),
+    ParameterSpec("arm.viscous_friction", [1.0, 1.0, 1.0],
+                  "viscous friction per joint [Nms/rad] (Table I), compensated in the plan"),
+    ParameterSpec("arm.gravity", 9.81, "gravity for arm and ball [m/s^2]", 0.0, 100.0),
+    ParameterSpec("arm.mass_model", "uniform_rod",
+                  "uniform_rod: centre of mass mid-link, inertia m l^2/12; point_mass: "
+                  "mass at the link's end", choices=MASS_MODELS),
+    ParameterSpec("arm.elbow_up", True, "inverse-kinematics branch theta2 > 0"),
+    ParameterSpec("arm.joint_names", ["joint1", "joint2", "joint3"],
+                  "names in JointState and JointTrajectory"),
+    ParameterSpec("task.landing_x", 5.0, "target landing point x_l [m] (eq. 55)", -100.0, 100.0),
+    ParameterSpec("task.landing_velocity", [2.0, -12.0],
+                  "ball velocity at landing [vx > 0, vy < 0] [m/s] (eq. 55)"),
+    ParameterSpec("task.landing_time", 2.5, "landing time t_l [s]", 0.0, 100.0),
+    ParameterSpec("task.start_position", [0.0, 0.5],
+                  "end-effector start position x_e(0) [m] (eq. 56)"),
+    ParameterSpec("task.start_orientation", 0.0,
+                  "end-effector start angle from the vertical [rad]", -3.15, 3.15),
+    ParameterSpec("planner.sample_time", 0.001,
+                  "Delta T of the discretization [s]; adjusted so that t_r is a sample",
+                  1e-5, 0.1),
+    ParameterSpec("planner.release_x_range", [0.104, 0.47],
+                  "search range of the release x_r [m] (Sec. V-B)"),
+    ParameterSpec("planner.sweep_step", 0.002, "candidate spacing of the sweep [m]", 1e-5, 1.0),
+    ParameterSpec("planner.refine_tolerance", 1.0e-6,
+                  "refinement stops when candidates are this close [m]", 1e-9, 0.1),
+    ParameterSpec("planner.objective", "initial_angle",
+                  "initial_angle: min I_init; coulomb: min |dx_l/dmu_c|; combined: min "
+                  "predicted landing variance", choices=OBJECTIVES),
+    ParameterSpec("planner.torque_limits", [0.0, 0.0, 0.0],
+                  "per-joint |tau| limits [Nm]; 0 = no limit (the paper has none)"),
+    ParameterSpec("uncertainty.initial_angle_std", 0.005,
+                  "sigma of the initial joint angles [rad] (eq. 59)", 0.0, 1.0),
+    ParameterSpec("uncertainty.coulomb_friction", 1.0,
+                  "Coulomb friction coefficient mu_c [Nm] (eq. 50; the paper varies 0..1)",
+                  0.0, 100.0),
+    ParameterSpec("simulation.substeps", 1, "RK4 steps per torque sample", 1, 1000),
+    ParameterSpec("montecarlo.trials", 2000, "Monte-Carlo trials per campaign", 1, 10_000_000),
+    ParameterSpec("montecarlo.seed", 0, "seed of the Monte-Carlo perturbations", 0, 2**31 - 1),
+)
+SPECS = {spec.name: spec for spec in PARAMETERS}
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """Everything the core needs, built from validated parameter values."""
+
+    arm: ArmModel
+    task: ThrowTask
+    planner: PlannerConfig
+    uncertainty: Uncertainty
+    substeps: int
+    trials: int
+    seed: int
+
+
+def default_params_file() -> Path:
+    """The package's config/throw_cell.yaml, installed in share/throw_cell/config."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        try:
+            return Path(get_package_share_directory(PACKAGE)) / "config" / "throw_cell.yaml"
+        except (PackageNotFoundError, LookupError, ValueError, OSError):
+            pass
+    except ImportError:
+        pass
+    return Path(sys.prefix) / "share" / PACKAGE / "config" / "throw_cell.yaml"
+
+
+def read_params_file(path: Path | str) -> dict[str, Any]:
+    """Flat {dotted name: value} of the `/**` section of a ROS 2 parameter file."""
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"params file {path} does not exist") from None
+    except yaml.YAMLError as error:
+        raise ValueError(f"params file {path} is not valid YAML: {error}") from None
+    section = (document or {}).get("/**", {}) if isinstance(document, dict) else None
+    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters", {}), dict):
+        raise ValueError(f"params file {path} needs a '/**: ros__parameters:' mapping")
+    return flatten(section.get("ros__parameters") or {})
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def check_value(name: str, value: Any) -> Any:
+    """Check one value against its spec (type, bounds, choices); return it unchanged."""
+    spec = SPECS.get(name)
+    if spec is None:
+        raise ValueError(f"unknown parameter '{name}'")
+    if _type_name(value) != spec.type_name:
+        raise ValueError(f"parameter '{name}' must be {spec.type_name}, got "
+                         f"{_type_name(value)} {value!r}")
+    if isinstance(spec.default, list) and len(value) != len(spec.default):
+        raise ValueError(f"parameter '{name}' must have {len(spec.default)} entries, "
+                         f"got {len(value)}")
+    numbers = value if isinstance(value, list) else [value]
+    for number in numbers:
+        if isinstance(number, float) and number != number:
+            raise ValueError(f"parameter '{name}' must not be NaN")
+        if spec.minimum is not None and not isinstance(number, str) and not (
+                spec.minimum <= number <= spec.maximum):
+            raise ValueError(f"parameter '{name}' = {number} is outside "
+                             f"[{spec.minimum}, {spec.maximum}]")
+    if spec.choices and value not in spec.choices:
+        raise ValueError(f"parameter '{name}' must be one of {', '.join(spec.choices)}; "
+                         f"got {value!r}")
+    return value
+
+
+def resolve(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Defaults updated with checked overrides."""
+    values = {spec.name: spec.default for spec in PARAMETERS}
+    for name, value in overrides.items():
+        values[name] = check_value(name, value)
+    return values
+
+
+def build_config(values: Mapping[str, Any]) -> CellConfig:
+    """The core's dataclasses from a full set of parameter values."""
+    v = values
+    arm = ArmModel(tuple(v["arm.link_lengths"]), tuple(v["arm.link_masses"]),
+                   tuple(v["arm.viscous_friction"]), v["arm.gravity"], v["arm.mass_model"],
+                   v["arm.elbow_up"], tuple(v["arm.joint_names"]))
+    task = ThrowTask(v["task.landing_x"], tuple(v["task.landing_velocity"]),
+                     v["task.landing_time"], tuple(v["task.start_position"]),
+                     v["task.start_orientation"])
+    planner = PlannerConfig(v["planner.sample_time"], tuple(v["planner.release_x_range"]),
+                            v["planner.sweep_step"], v["planner.refine_tolerance"],
+                            v["planner.objective"], tuple(v["planner.torque_limits"]))
+    uncertainty = Uncertainty(v["uncertainty.initial_angle_std"],
+                              v["uncertainty.coulomb_friction"])
+    return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],
+                      v["montecarlo.trials"], v["montecarlo.seed"])
+
+
+def load_config(path: Path | str | None = None) -> CellConfig:
+    """Read, check and build the configuration of a params file (default: the package's)."""
+    return build_config(resolve(read_params_file(path or default_params_file())))
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "bool"
+    if isinstance(value, int):
+        return "integer"
+    if isinstance(value, float):
+        return "double"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, list) and value:
+        kinds = {_type_name(item) for item in value}
+        if len(kinds) == 1 and kinds <= {"bool", "integer", "double", "string"}:
+            return f"{kinds.pop()}_array"
+    return type(value).__name__

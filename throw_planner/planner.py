@@ -1,0 +1,198 @@
+"""The robust throw: the release point that minimizes a landing-sensitivity objective.
+
+Paper Sec. V: sweep candidate release x over a range, then refine around the best
+candidate by repeated finer sweeps. Infeasible candidates (out of reach, released
+below the ground, over a torque limit) are skipped, not errors.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from throw_planner.arm import ArmModel
+from throw_planner.ballistics import ThrowTask
+from throw_planner.sensitivity import ReleaseEvaluation, evaluate
+
+OBJECTIVES = ("initial_angle", "coulomb", "combined")
+REFINE_POINTS = 17
+
+
+class PlanningError(ValueError):
+    """No plan can be made for the request; the message says why."""
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """How the planner searches (parameters planner.*)."""
+
+    sample_time: float = 1e-3
+    release_x_range: tuple[float, float] = (0.104, 0.47)
+    sweep_step: float = 0.002
+    refine_tolerance: float = 1e-6
+    objective: str = "initial_angle"
+    torque_limits: tuple[float, float, float] = (0.0, 0.0, 0.0)  # 0: no limit
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.sample_time) or self.sample_time <= 0:
+            raise ValueError(f"planner.sample_time must be positive, got {self.sample_time}")
+        check_release_range(self.release_x_range)
+        if not np.isfinite(self.sweep_step) or self.sweep_step <= 0:
+            raise ValueError(f"planner.sweep_step must be positive, got {self.sweep_step}")
+        if not np.isfinite(self.refine_tolerance) or self.refine_tolerance <= 0:
+            raise ValueError(
+                f"planner.refine_tolerance must be positive, got {self.refine_tolerance}")
+        check_objective(self.objective)
+        if len(self.torque_limits) != 3 or any(
+                not np.isfinite(v) or v < 0 for v in self.torque_limits):
+            raise ValueError("planner.torque_limits must be 3 non-negative values (0: no limit), "
+                             f"got {list(self.torque_limits)}")
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """Model uncertainty the plan should be robust to (parameters uncertainty.*)."""
+
+    initial_angle_std: float = 0.005  # sigma of theta(0) [rad], eq. 59
+    coulomb_friction: float = 1.0  # magnitude of the unknown mu_c [Nm], eq. 50
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.initial_angle_std) or self.initial_angle_std < 0:
+            raise ValueError("uncertainty.initial_angle_std must be non-negative, "
+                             f"got {self.initial_angle_std}")
+        if not np.isfinite(self.coulomb_friction) or self.coulomb_friction < 0:
+            raise ValueError("uncertainty.coulomb_friction must be non-negative, "
+                             f"got {self.coulomb_friction}")
+
+    def landing_variance(self, evaluation: ReleaseEvaluation) -> np.ndarray:
+        """Predicted variance sigma^2 I_init^2 + mu_c^2 (d x_l/d mu_c)^2."""
+        return (self.initial_angle_std * evaluation.initial_angle_index) ** 2 + (
+            self.coulomb_friction * evaluation.coulomb_sensitivity) ** 2
+
+
+def check_objective(objective: str) -> str:
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
+    return objective
+
+
+def check_release_range(release_x_range) -> tuple[float, float]:
+    if len(release_x_range) != 2 or not np.all(np.isfinite(release_x_range)):
+        raise ValueError(f"release_x_range must be [min, max], got {list(release_x_range)}")
+    low, high = release_x_range
+    if not low < high:
+        raise ValueError(f"release_x_range must have min < max, got [{low}, {high}]")
+    return float(low), float(high)
+
+
+def objective_value(evaluation: ReleaseEvaluation, objective: str,
+                    uncertainty: Uncertainty) -> np.ndarray:
+    """The quantity to minimize; +inf where a candidate is infeasible."""
+    if objective == "initial_angle":
+        value = evaluation.initial_angle_index  # eq. 57
+    elif objective == "coulomb":
+        value = evaluation.coulomb_index  # eq. 58
+    else:
+        value = uncertainty.landing_variance(evaluation)
+    return np.where(evaluation.feasible, value, np.inf)
+
+
+@dataclass(frozen=True)
+class ThrowPlan:
+    """A planned throw: one evaluated release point and, when optimized, the sweep."""
+
+    objective: str  # an objective, or "fixed" for an evaluated release x
+    evaluation: ReleaseEvaluation  # the chosen candidate (K = 1)
+    sweep: ReleaseEvaluation | None
+    uncertainty: Uncertainty
+    planning_time: float  # [s]
+
+    @property
+    def release_x(self) -> float:
+        return float(self.evaluation.motion.release_x[0])
+
+    @property
+    def predicted_landing_std(self) -> float:
+        return float(np.sqrt(self.uncertainty.landing_variance(self.evaluation)[0]))
+
+    def summary(self) -> dict:
+        """The plan's numbers, in plain Python types (the CLI's JSON keys)."""
+        e, m = self.evaluation, self.evaluation.motion
+        return {
+            "objective": self.objective,
+            "release_x": self.release_x,
+            "release_y": float(m.release.position[1, 0]),
+            "release_time": float(m.release.time[0]),
+            "release_velocity": m.release.velocity[:, 0].tolist(),
+            "release_orientation": float(m.release.orientation[0]),
+            "initial_angle_sensitivity": e.initial_angle_sensitivity[0].tolist(),
+            "initial_angle_index": float(e.initial_angle_index[0]),
+            "coulomb_sensitivity": float(e.coulomb_sensitivity[0]),
+            "coulomb_index": float(e.coulomb_index[0]),
+            "start_joint_angles": m.theta[:, 0, 0].tolist(),
+            "peak_torque": m.peak_torque[0].tolist(),
+            "predicted_landing_std": self.predicted_landing_std,
+            "initial_angle_std": self.uncertainty.initial_angle_std,
+            "coulomb_friction": self.uncertainty.coulomb_friction,
+            "sample_count": int(m.sample_count[0]),
+            "time_step": float(m.time_step[0]),
+            "planning_time": self.planning_time,
+        }
+
+
+def sweep_releases(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
+                   release_x_range: tuple[float, float] | None = None,
+                   step: float | None = None) -> ReleaseEvaluation:
+    """Evaluate candidates from min to max of the range at a step (Fig. 6, 7)."""
+    low, high = check_release_range(release_x_range or config.release_x_range)
+    step = config.sweep_step if step is None else step
+    if not np.isfinite(step) or step <= 0:
+        raise ValueError(f"sweep step must be positive, got {step}")
+    count = int(np.floor((high - low) / step + 1e-9)) + 1
+    candidates = low + step * np.arange(count)
+    return evaluate(arm, task, candidates, config.sample_time, config.torque_limits)
+
+
+def infeasibility_summary(evaluation: ReleaseEvaluation) -> str:
+    counts = Counter(r for r in evaluation.motion.reason if r)
+    return ", ".join(f"{n} {reason}" for reason, n in counts.most_common())
+
+
+def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertainty: Uncertainty,
+               objective: str | None = None, release_x: float | None = None,
+               release_x_range: tuple[float, float] | None = None) -> ThrowPlan:
+    """Optimize the release point for an objective, or evaluate a fixed release x."""
+    started = time.perf_counter()
+    objective = check_objective(objective or config.objective)
+    if release_x is not None:
+        if not np.isfinite(release_x):
+            raise ValueError(f"release_x must be finite, got {release_x}")
+        chosen = evaluate(arm, task, [release_x], config.sample_time, config.torque_limits)
+        if not chosen.feasible[0]:
+            raise PlanningError(f"release x = {release_x} is infeasible: {chosen.motion.reason[0]}")
+        return ThrowPlan("fixed", chosen, None, uncertainty, time.perf_counter() - started)
+
+    low, high = check_release_range(release_x_range or config.release_x_range)
+    sweep = sweep_releases(arm, task, config, (low, high))
+    values = objective_value(sweep, objective, uncertainty)
+    if not np.any(np.isfinite(values)):
+        raise PlanningError(f"no feasible release in [{low}, {high}]: "
+                            f"{infeasibility_summary(sweep)}")
+    best = int(np.argmin(values))
+    candidates = sweep.motion.release_x
+    spacing = candidates[1] - candidates[0] if len(candidates) > 1 else config.sweep_step
+    chosen = sweep.take(best)
+    center = float(candidates[best])
+    while spacing > config.refine_tolerance:
+        bracket = np.linspace(max(low, center - spacing), min(high, center + spacing),
+                              REFINE_POINTS)
+        refined = evaluate(arm, task, bracket, config.sample_time, config.torque_limits)
+        refined_values = objective_value(refined, objective, uncertainty)
+        spacing = bracket[1] - bracket[0]
+        index = int(np.argmin(refined_values))
+        if refined_values[index] <= objective_value(chosen, objective, uncertainty)[0]:
+            chosen, center = refined.take(index), float(bracket[index])
+    return ThrowPlan(objective, chosen, sweep, uncertainty, time.perf_counter() - started)

@@ -1,0 +1,88 @@
+"""Seeded Monte-Carlo throws of one plan (paper Sec. VI)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from throw_planner.arm import ArmModel
+from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
+
+
+@dataclass(frozen=True)
+class Perturbations:
+    """What each trial changes: theta(0) offsets (K, 3) and mu_c (K,)."""
+
+    initial_offset: np.ndarray
+    coulomb_friction: np.ndarray
+
+    @property
+    def trials(self) -> int:
+        return len(self.coulomb_friction)
+
+
+def draw_perturbations(trials: int, initial_angle_std: float,
+                       coulomb_friction: float | tuple[float, float], seed: int) -> Perturbations:
+    """theta(0) = theta_0 + N(0, sigma^2) per joint (eq. 59); mu_c fixed or uniform in [a, b].
+
+    Trial k gets the same draw whatever engine runs it, so a campaign spread over
+    simulator processes equals the in-process batch trial by trial.
+    """
+    if trials <= 0:
+        raise ValueError(f"trials must be positive, got {trials}")
+    if not np.isfinite(initial_angle_std) or initial_angle_std < 0:
+        raise ValueError(f"initial_angle_std must be non-negative, got {initial_angle_std}")
+    low, high = np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (2,))
+    if not (np.isfinite(low) and np.isfinite(high)) or low < 0 or high < low:
+        raise ValueError("coulomb_friction must be a non-negative value or range [min, max], "
+                         f"got {coulomb_friction}")
+    rng = np.random.default_rng(seed)
+    offsets = rng.normal(0.0, initial_angle_std, size=(trials, 3))
+    friction = rng.uniform(low, high, size=trials) if high > low else np.full(trials, low)
+    return Perturbations(offsets, friction)
+
+
+@dataclass(frozen=True)
+class MonteCarloResult:
+    perturbations: Perturbations
+    outcome: ThrowOutcome
+
+    @property
+    def landings(self) -> np.ndarray:
+        return self.outcome.landing_x
+
+    @property
+    def succeeded(self) -> np.ndarray:
+        return self.landings[~self.outcome.failed]
+
+    @property
+    def landing_mean(self) -> float:
+        return float(np.mean(self.succeeded)) if self.succeeded.size else float("nan")
+
+    @property
+    def landing_std(self) -> float:
+        """Sample standard deviation of the landings (ddof = 1)."""
+        return float(np.std(self.succeeded, ddof=1)) if self.succeeded.size > 1 else float("nan")
+
+
+def predicted_landing_spread(initial_angle_index: float, coulomb_sensitivity: float,
+                             initial_angle_std: float,
+                             coulomb_friction: float | tuple[float, float]) -> tuple[float, float]:
+    """Linearized mean shift and std of the landing for the perturbation distribution.
+
+    Shift mu_mean d x_l/d mu_c; variance sigma^2 I_init^2 + var(mu_c) (d x_l/d mu_c)^2.
+    """
+    low, high = np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (2,))
+    shift = 0.5 * (low + high) * coulomb_sensitivity
+    variance = (initial_angle_std * initial_angle_index) ** 2 + (
+        (high - low) ** 2 / 12.0) * coulomb_sensitivity**2
+    return float(shift), float(np.sqrt(variance))
+
+
+def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Perturbations,
+                    substeps: int = 1) -> MonteCarloResult:
+    """Throw every perturbed trial through the nonlinear plant in one batch."""
+    outcome = simulate_throws(arm, program, perturbations.initial_offset,
+                              perturbations.coulomb_friction, substeps)
+    return MonteCarloResult(perturbations, outcome)
