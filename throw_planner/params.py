@@ -119,10 +119,10 @@ def read_params_file(path: Path | str) -> dict[str, Any]:
         raise ValueError(f"params file {path} does not exist") from None
     except yaml.YAMLError as error:
         raise ValueError(f"params file {path} is not valid YAML: {error}") from None
-    section = (document or {}).get("/**", {}) if isinstance(document, dict) else None
-    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters", {}), dict):
+    section = document.get("/**") if isinstance(document, dict) else None
+    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
         raise ValueError(f"params file {path} needs a '/**: ros__parameters:' mapping")
-    return flatten(section.get("ros__parameters") or {})
+    return flatten(section["ros__parameters"])
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -1,0 +1,84 @@
+"""Benchmarks of the core (not tests): the paper's sweep and a 2000-trial Monte-Carlo.
+
+Each is timed side by side with a straightforward per-point implementation (one
+candidate or one trial at a time, the eq. 31-33 products formed literally), and the
+ratio printed. Run with `make bench`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from throw_planner.motion import throw_motion
+from throw_planner.params import load_config
+from throw_planner.planner import plan_throw, sweep_releases
+from throw_planner.sensitivity import chain, discretize, friction_pattern, release_gradient
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
+from throw_sim.plant import TorqueProgram, simulate_throws
+
+
+def best_of(repeats: int, function) -> float:
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - started)
+    return min(times)
+
+
+def per_point_sweep(config, candidates: np.ndarray) -> np.ndarray:
+    """One candidate at a time, with the products of eqs 31-33 formed literally."""
+    indices = []
+    for x in candidates:
+        motion = throw_motion(config.arm, config.task, np.array([x]), config.planner.sample_time)
+        if not motion.feasible[0]:
+            indices.append(np.nan)
+            continue
+        script_a, script_b, _ = chain(discretize(config.arm, motion))
+        _, gradient = release_gradient(config.arm, motion)
+        indices.append(np.linalg.norm(gradient[0] @ script_a[:, :3]))
+        gradient[0] @ script_b @ friction_pattern(motion)[0].ravel()
+    return np.array(indices)
+
+
+def main() -> None:
+    config = load_config()
+    print("throw_cell benchmarks (best of several runs; 2-core machine)\n")
+
+    sweep = sweep_releases(config.arm, config.task, config.planner)
+    candidates = sweep.motion.release_x
+    fast = best_of(10, lambda: sweep_releases(config.arm, config.task, config.planner))
+    slow = best_of(2, lambda: per_point_sweep(config, candidates))
+    check = per_point_sweep(config, candidates)
+    agree = np.nanmax(np.abs(check - sweep.initial_angle_index) / check)
+    print(f"(a) sweep, {len(candidates)} candidates at dT = {config.planner.sample_time * 1e3} ms")
+    print(f"    batched adjoint   {fast * 1e3:8.1f} ms   (goal <= 30 ms)")
+    print(f"    per-point literal {slow * 1e3:8.1f} ms   ratio {slow / fast:6.1f}x"
+          f"   (max rel. difference of I_init {agree:.1e})")
+    plan_time = best_of(5, lambda: plan_throw(config.arm, config.task, config.planner,
+                                              config.uncertainty))
+    print(f"    full plan (sweep + refine) {plan_time * 1e3:.1f} ms\n")
+
+    plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty)
+    program = TorqueProgram.from_motion(plan.evaluation.motion)
+    trials = 2000
+    perturbations = draw_perturbations(trials, 0.005, 0.0, seed=0)
+    batch = best_of(5, lambda: run_monte_carlo(config.arm, program, perturbations))
+    subset = 40
+
+    def per_trial() -> None:
+        for k in range(subset):
+            simulate_throws(config.arm, program, perturbations.initial_offset[k:k + 1],
+                            perturbations.coulomb_friction[k])
+
+    loop = best_of(2, per_trial) * trials / subset
+    print(f"(b) Monte-Carlo, {trials} trials, {len(program.torque)} samples, RK4")
+    print(f"    batched           {batch * 1e3:8.1f} ms   (goal <= 30 ms)")
+    print(f"    per-trial loop    {loop * 1e3:8.1f} ms   ratio {loop / batch:6.1f}x"
+          f"   (extrapolated from {subset} trials)")
+
+
+if __name__ == "__main__":
+    main()

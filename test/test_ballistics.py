@@ -1,0 +1,69 @@
+"""Release state and landing (eqs 7-10, 13, 37-46) against the paper and closed forms."""
+
+import numpy as np
+import pytest
+
+from throw_planner.ballistics import ThrowTask, landing_gradient, landing_x, release_state
+from throw_sim.plant import ballistic_landing
+
+G = 9.81
+
+
+@pytest.mark.parametrize(("release_x", "release_y", "release_time"), [
+    (0.264, 0.912, 0.132), (0.180, 0.431, 0.090),  # Table II
+    (0.284, 1.023, 0.142), (0.330, 1.277, 0.165),  # Table III
+])
+def test_release_state_matches_paper_tables(task, release_x, release_y, release_time):
+    state = release_state(task, np.array([release_x]), G)
+    assert state.position[1, 0] == pytest.approx(release_y, abs=5e-4)
+    assert state.time[0] == pytest.approx(release_time, abs=5e-4)
+    assert state.velocity[0, 0] == 2.0  # eq. 9
+
+
+def test_release_lies_on_the_flight_to_the_landing_point(task):
+    state = release_state(task, np.linspace(0.11, 0.47, 10), G)
+    flight_time, landing = ballistic_landing(state.position, state.velocity, G)
+    np.testing.assert_allclose(landing, task.landing_x, atol=1e-12)
+    np.testing.assert_allclose(state.time + flight_time, task.landing_time, atol=1e-12)
+    # and arrives with the landing velocity
+    np.testing.assert_allclose(state.velocity[1] - G * flight_time, task.landing_velocity[1],
+                               atol=1e-12)
+    np.testing.assert_allclose(landing_x(state.position, state.velocity, G), 5.0, atol=1e-12)
+
+
+def test_orientation_points_link3_along_the_release_velocity(task):
+    state = release_state(task, np.array([0.2, 0.4]), G)
+    direction = np.stack([-np.sin(state.orientation), np.cos(state.orientation)])
+    unit = state.velocity / np.linalg.norm(state.velocity, axis=0)
+    np.testing.assert_allclose(direction, unit, atol=1e-12)
+    # eq. 13 as printed, for the ascending release of the paper
+    np.testing.assert_allclose(state.orientation,
+                               -np.arctan(state.velocity[0] / state.velocity[1]), atol=1e-12)
+
+
+def closed_form_landing(state: np.ndarray) -> float:
+    x, y, vx, vy = state
+    return x + vx * (vy + np.sqrt(vy * vy + 2 * G * y)) / G
+
+
+def test_landing_gradient_matches_differentiated_closed_form():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        state = np.array([rng.uniform(-1, 1), rng.uniform(0.1, 2), rng.uniform(0.5, 4),
+                          rng.uniform(-3, 12)])
+        d_position, d_velocity = landing_gradient(state[:2, None], state[2:, None], G)
+        analytic = np.concatenate([d_position[:, 0], d_velocity[:, 0]])
+        # complex step: exact to rounding, no step-size trade-off
+        numeric = [closed_form_landing(state + 1e-30j * e).imag / 1e-30 for e in np.eye(4)]
+        np.testing.assert_allclose(analytic, numeric, rtol=1e-9)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"landing_velocity": (0.0, -12.0)}, "v_x must be positive"),
+    ({"landing_velocity": (2.0, 1.0)}, "v_y must be negative"),
+    ({"landing_time": -1.0}, "task.landing_time must be positive"),
+    ({"landing_x": float("nan")}, "must be finite"),
+])
+def test_bad_task_is_named(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ThrowTask(**kwargs)

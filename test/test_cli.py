@@ -1,0 +1,97 @@
+"""The throw-cell console script, run as a user runs it."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+THROW_CELL = Path(sys.executable).parent / "throw-cell"
+
+
+def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run([str(THROW_CELL), *args], capture_output=True, text=True,
+                            timeout=120)
+    if check:
+        assert result.returncode == 0, result.stderr
+    return result
+
+
+def test_plan_json_has_every_key():
+    plan = json.loads(run("plan", "--json").stdout)
+    assert set(plan) >= {"release_x", "release_y", "release_time", "release_velocity",
+                         "release_orientation", "initial_angle_sensitivity",
+                         "initial_angle_index", "coulomb_sensitivity", "coulomb_index",
+                         "start_joint_angles", "peak_torque", "objective",
+                         "predicted_landing_std", "sample_count"}
+    assert plan["objective"] == "initial_angle"
+    assert 0.25 <= plan["release_x"] <= 0.29
+    assert plan["initial_angle_index"] == pytest.approx(36.1, rel=0.02)
+    assert len(plan["initial_angle_sensitivity"]) == 3
+
+
+def test_plan_fixed_release_text():
+    out = run("plan", "--release-x", "0.18").stdout
+    assert "x_r = 0.1800 m" in out and "I_init (eq. 57)      137." in out
+
+
+def test_sweep_json():
+    candidates = json.loads(run("sweep", "--step", "0.05", "--json").stdout)["candidates"]
+    assert [round(c["release_x"], 3) for c in candidates] == [0.104, 0.154, 0.204, 0.254,
+                                                             0.304, 0.354, 0.404, 0.454]
+    assert candidates[0]["feasible"] is False and candidates[0]["initial_angle_index"] is None
+    assert all(c["feasible"] for c in candidates[1:])
+
+
+def test_montecarlo_json_and_csv(tmp_path):
+    trials_csv = tmp_path / "trials.csv"
+    result = json.loads(run("montecarlo", "--release-x", "0.264", "--trials", "300",
+                            "--initial-angle-std", "0.005", "--coulomb-friction", "0",
+                            "--seed", "3", "--csv", str(trials_csv), "--json").stdout)
+    assert result["trials"] == 300 and result["release_x"] == 0.264
+    assert result["landing_std"] == pytest.approx(result["predicted_landing_std"], rel=0.15)
+    with open(trials_csv) as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 300
+    landings = [float(r["landing_x"]) for r in rows]
+    assert sum(landings) / 300 == pytest.approx(result["landing_mean"], abs=1e-12)
+
+
+def test_params_file_option(tmp_path):
+    params = tmp_path / "p.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    planner:\n      objective: coulomb\n")
+    plan = json.loads(run("plan", "--params-file", str(params), "--json").stdout)
+    assert plan["objective"] == "coulomb"
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (("montecarlo", "--release-x", "0.264", "--trials", "0"), "trials must be positive"),
+    (("montecarlo", "--release-x", "0.264", "--initial-angle-std", "-1"),
+     "initial_angle_std must be non-negative"),
+    (("plan", "--release-x", "0.9"), "release x = 0.9 is infeasible"),
+    (("plan", "--objective", "fast"), "invalid choice: 'fast'"),
+    (("plan", "--params-file", "/nonexistent.yaml"), "does not exist"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, fragment):
+    result = run(*args, check=False)
+    assert result.returncode == 2
+    assert fragment in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(("yaml_body", "fragment"), [
+    ("arm:\n      link_lengths: [1.0, 0.0, 0.2]", "arm.link_lengths must be positive"),
+    ("arm:\n      link_masses: [0.5, -1.0, 0.4]", "arm.link_masses must be positive"),
+    ("task:\n      landing_velocity: [-2.0, -12.0]", "v_x must be positive"),
+    ("task:\n      landing_velocity: [2.0, 12.0]", "v_y must be negative"),
+    ("planner:\n      release_x_range: [0.3, 0.3]", "min < max"),
+])
+def test_bad_params_file_is_one_line_and_exit_2(tmp_path, yaml_body, fragment):
+    params = tmp_path / "p.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    " + yaml_body + "\n")
+    result = run("plan", "--params-file", str(params), check=False)
+    assert result.returncode == 2
+    assert fragment in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1

@@ -1,0 +1,90 @@
+"""The parameter file and schema: shipped defaults, strict types, named errors."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from throw_planner.params import (
+    PARAMETERS,
+    SPECS,
+    build_config,
+    default_params_file,
+    load_config,
+    read_params_file,
+    resolve,
+)
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
+
+
+def test_shipped_file_holds_exactly_the_schema_defaults():
+    values = read_params_file(CONFIG)
+    assert set(values) == set(SPECS)
+    for spec in PARAMETERS:
+        assert values[spec.name] == spec.default, spec.name
+        assert type(values[spec.name]) is type(spec.default), spec.name
+
+
+def test_installed_default_is_the_shipped_file():
+    assert default_params_file().resolve() == CONFIG
+
+
+def test_defaults_build_the_paper_configuration():
+    config = load_config(CONFIG)
+    assert config.arm.link_lengths == (1.0, 1.0, 0.2)
+    assert config.task.landing_velocity == (2.0, -12.0)
+    assert config.planner.release_x_range == (0.104, 0.47)
+    assert config.trials == 2000
+
+
+def write(tmp_path, parameters) -> Path:
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": parameters}}))
+    return path
+
+
+@pytest.mark.parametrize(("parameters", "message"), [
+    ({"arm": {"gravity": 9}}, "parameter 'arm.gravity' must be double, got integer 9"),
+    ({"arm": {"link_masses": [0.5, -0.5, 0.4]}}, "arm.link_masses must be positive"),
+    ({"arm": {"link_lengths": [1.0, 1.0]}}, "'arm.link_lengths' must have 3 entries"),
+    ({"arm": {"lenghts": [1.0, 1.0, 1.0]}}, "unknown parameter 'arm.lenghts'"),
+    ({"planner": {"objective": "fast"}}, "'planner.objective' must be one of"),
+    ({"planner": {"release_x_range": [0.4, 0.2]}}, "min < max"),
+    ({"task": {"landing_velocity": [0.0, -12.0]}}, "v_x must be positive"),
+    ({"task": {"landing_velocity": [2.0, 3.0]}}, "v_y must be negative"),
+    ({"uncertainty": {"initial_angle_std": -0.1}}, "'uncertainty.initial_angle_std' = -0.1"),
+    ({"montecarlo": {"trials": 0}}, "'montecarlo.trials' = 0 is outside"),
+])
+def test_bad_values_name_the_parameter(tmp_path, parameters, message):
+    with pytest.raises(ValueError, match=message):
+        load_config(write(tmp_path, parameters))
+
+
+def test_partial_file_keeps_other_defaults(tmp_path):
+    config = load_config(write(tmp_path, {"task": {"landing_x": 4.0}}))
+    assert config.task.landing_x == 4.0
+    assert config.task.landing_time == 2.5
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("[1, 2", "not valid YAML"),
+    ("planner_node:\n  ros__parameters: {}\n", "needs a '/\\*\\*: ros__parameters:' mapping"),
+])
+def test_malformed_files(tmp_path, text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message):
+        read_params_file(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        read_params_file(tmp_path / "none.yaml")
+
+
+def test_build_config_from_resolved_values():
+    values = resolve({"arm.mass_model": "point_mass", "planner.objective": "coulomb"})
+    config = build_config(values)
+    assert config.arm.mass_model == "point_mass"
+    assert config.planner.objective == "coulomb"
