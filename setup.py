@@ -30,6 +30,10 @@ if __name__ == "__main__":
         entry_points={
             "console_scripts": [
                 "throw-cell = throw_planner.cli:main",
+                "planner_node = throw_planner.planner_node:main",
+                "simulator_node = throw_sim.simulator_node:main",
+                "monte_carlo_node = throw_sim.monte_carlo_node:main",
+                "recorder_node = throw_sim.recorder_node:main",
             ],
         },
     )

@@ -3,23 +3,31 @@ project(throw_interfaces)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(action_msgs REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/Landing.msg"
+  "msg/MonteCarloStatistics.msg"
   "msg/ReleaseState.msg"
   "msg/ThrowPlan.msg"
   "srv/PlanThrow.srv"
-  DEPENDENCIES builtin_interfaces geometry_msgs std_msgs trajectory_msgs
+  "srv/StartRecording.srv"
+  "srv/StopRecording.srv"
+  "action/ExecuteThrow.action"
+  "action/RunMonteCarlo.action"
+  DEPENDENCIES action_msgs builtin_interfaces geometry_msgs std_msgs trajectory_msgs
 )
 
 # The PyPI wheels of ROS 2 export *__rosidl_generator_py targets whose include
 # directories name the Python and NumPy headers of the machine that built the
 # wheels. Point them at this interpreter's headers so the generate step works.
 find_package(Python3 REQUIRED COMPONENTS Interpreter Development NumPy)
-foreach(dep builtin_interfaces geometry_msgs std_msgs trajectory_msgs service_msgs)
+foreach(dep action_msgs builtin_interfaces geometry_msgs std_msgs trajectory_msgs
+    service_msgs unique_identifier_msgs)
   set(target "${dep}::${dep}__rosidl_generator_py")
   if(TARGET ${target})
     set_target_properties(${target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 import time
@@ -14,6 +13,13 @@ import numpy as np
 
 from throw_planner.params import CellConfig, default_params_file, load_config
 from throw_planner.planner import OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
+from throw_sim.montecarlo import (
+    campaign_summary,
+    draw_perturbations,
+    run_monte_carlo,
+    write_trials_csv,
+)
+from throw_sim.plant import TorqueProgram, simulate_throws
 
 PROG = "throw-cell"
 
@@ -82,13 +88,10 @@ def run_sweep(config: CellConfig, args: argparse.Namespace) -> dict:
          **({} if ok else {"reason": reason})}
         for x, ok, index, coulomb, reason in zip(
             sweep.motion.release_x, sweep.feasible, sweep.initial_angle_index,
-            sweep.coulomb_sensitivity, sweep.motion.reason, strict=False)]}
+            sweep.coulomb_sensitivity, sweep.motion.reason, strict=True)]}
 
 
 def run_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
-    from throw_sim.montecarlo import draw_perturbations, predicted_landing_spread, run_monte_carlo
-    from throw_sim.plant import TorqueProgram, simulate_throws
-
     trials = config.trials if args.trials is None else args.trials
     sigma = (config.uncertainty.initial_angle_std if args.initial_angle_std is None
              else args.initial_angle_std)
@@ -104,43 +107,10 @@ def run_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
     result = run_monte_carlo(config.arm, program, perturbations, config.substeps)
     elapsed = time.perf_counter() - started
     nominal = simulate_throws(config.arm, program, np.zeros((1, 3)), 0.0, config.substeps)
-    shift, spread = predicted_landing_spread(
-        float(plan.evaluation.initial_angle_index[0]),
-        float(plan.evaluation.coulomb_sensitivity[0]), sigma, friction)
     if args.csv:
         write_trials_csv(args.csv, result)
-    return {
-        "release_x": plan.release_x,
-        "objective": plan.objective,
-        "trials": trials,
-        "failed_trials": int(np.sum(result.outcome.failed)),
-        "initial_angle_std": sigma,
-        "coulomb_friction": list(friction) if isinstance(friction, tuple) else friction,
-        "seed": seed,
-        "nominal_landing": _number(nominal.landing_x[0]),
-        "landing_mean": result.landing_mean,
-        "landing_std": result.landing_std,
-        "predicted_landing_mean": config.task.landing_x + shift,
-        "predicted_landing_std": spread,
-        "initial_angle_index": float(plan.evaluation.initial_angle_index[0]),
-        "coulomb_sensitivity": float(plan.evaluation.coulomb_sensitivity[0]),
-        "simulation_time": elapsed,
-    }
-
-
-def write_trials_csv(path: Path, result) -> None:
-    """One row per trial: the perturbation applied and where the ball landed."""
-    p, o = result.perturbations, result.outcome
-    with open(path, "w", newline="") as stream:
-        writer = csv.writer(stream)
-        writer.writerow(["trial", "theta1_offset", "theta2_offset", "theta3_offset",
-                         "coulomb_friction", "release_x", "release_y", "release_vx",
-                         "release_vy", "flight_time", "landing_x", "failed"])
-        for k in range(p.trials):
-            writer.writerow([k, *p.initial_offset[k].tolist(), float(p.coulomb_friction[k]),
-                             *o.release_position[k].tolist(), *o.release_velocity[k].tolist(),
-                             float(o.flight_time[k]), float(o.landing_x[k]),
-                             int(o.failed[k])])
+    return {**campaign_summary(plan, result, config.task.landing_x),
+            "nominal_landing": _number(nominal.landing_x[0]), "simulation_time": elapsed}
 
 
 def _plan(config: CellConfig, objective: str | None, release_x: float | None) -> ThrowPlan:

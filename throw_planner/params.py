@@ -136,9 +136,9 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def check_value(name: str, value: Any) -> Any:
+def check_value(name: str, value: Any, specs: Mapping[str, ParameterSpec] = SPECS) -> Any:
     """Check one value against its spec (type, bounds, choices); return it unchanged."""
-    spec = SPECS.get(name)
+    spec = specs.get(name)
     if spec is None:
         raise ValueError(f"unknown parameter '{name}'")
     if _type_name(value) != spec.type_name:

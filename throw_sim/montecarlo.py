@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -12,10 +14,13 @@ from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
 
 @dataclass(frozen=True)
 class Perturbations:
-    """What each trial changes: theta(0) offsets (K, 3) and mu_c (K,)."""
+    """What each trial changes: theta(0) offsets (K, 3) and mu_c (K,), and their law."""
 
     initial_offset: np.ndarray
     coulomb_friction: np.ndarray
+    initial_angle_std: float = 0.0
+    coulomb_range: tuple[float, float] = (0.0, 0.0)
+    seed: int | None = None
 
     @property
     def trials(self) -> int:
@@ -40,7 +45,8 @@ def draw_perturbations(trials: int, initial_angle_std: float,
     rng = np.random.default_rng(seed)
     offsets = rng.normal(0.0, initial_angle_std, size=(trials, 3))
     friction = rng.uniform(low, high, size=trials) if high > low else np.full(trials, low)
-    return Perturbations(offsets, friction)
+    return Perturbations(offsets, friction, float(initial_angle_std),
+                         (float(low), float(high)), seed)
 
 
 @dataclass(frozen=True)
@@ -80,9 +86,52 @@ def predicted_landing_spread(initial_angle_index: float, coulomb_sensitivity: fl
     return float(shift), float(np.sqrt(variance))
 
 
+def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) -> dict:
+    """The numbers of a campaign of a ThrowPlan, in plain Python types (summary.json)."""
+    p = result.perturbations
+    index = float(plan.evaluation.initial_angle_index[0])
+    coulomb = float(plan.evaluation.coulomb_sensitivity[0])
+    shift, spread = predicted_landing_spread(index, coulomb, p.initial_angle_std,
+                                             p.coulomb_range)
+    low, high = p.coulomb_range
+    return {
+        "release_x": plan.release_x,
+        "objective": plan.objective,
+        "trials": p.trials,
+        "failed_trials": int(np.sum(result.outcome.failed)),
+        "initial_angle_std": p.initial_angle_std,
+        "coulomb_friction": low if low == high else [low, high],
+        "seed": p.seed,
+        "landing_mean": result.landing_mean,
+        "landing_std": result.landing_std,
+        "predicted_landing_mean": target_landing_x + shift,
+        "predicted_landing_std": spread,
+        "initial_angle_index": index,
+        "coulomb_sensitivity": coulomb,
+    }
+
+
 def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Perturbations,
                     substeps: int = 1) -> MonteCarloResult:
     """Throw every perturbed trial through the nonlinear plant in one batch."""
     outcome = simulate_throws(arm, program, perturbations.initial_offset,
                               perturbations.coulomb_friction, substeps)
     return MonteCarloResult(perturbations, outcome)
+
+
+def write_trials_csv(path: Path, result: MonteCarloResult,
+                     trial_ids: np.ndarray | None = None) -> None:
+    """One row per trial: the perturbation applied and where the ball landed."""
+    ids = np.arange(result.perturbations.trials) if trial_ids is None else trial_ids
+    p, o = result.perturbations, result.outcome
+    with open(path, "w", newline="") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(["trial", "theta1_offset", "theta2_offset", "theta3_offset",
+                         "coulomb_friction", "release_x", "release_y", "release_vx",
+                         "release_vy", "flight_time", "landing_x", "failed"])
+        for k in range(p.trials):
+            writer.writerow([int(ids[k]), *p.initial_offset[k].tolist(),
+                             float(p.coulomb_friction[k]),
+                             *o.release_position[k].tolist(), *o.release_velocity[k].tolist(),
+                             float(o.flight_time[k]), float(o.landing_x[k]),
+                             int(o.failed[k])])

@@ -1,0 +1,12 @@
+# One simulated throw: where the ball landed and what was perturbed.
+
+std_msgs/Header header                # stamp: simulated time of landing; frame_id: base frame
+uint64 trial_id
+bool success                          # false: the trial failed (diverged, released underground)
+string message                        # why it failed
+float64 landing_x                     # x where the ball reaches y = 0 [m]
+float64 flight_time                   # from release to landing [s]
+geometry_msgs/Point release_position  # [m]
+geometry_msgs/Vector3 release_velocity  # [m/s]
+float64[3] initial_offset             # theta(0) - nominal theta(0) [rad] (eq. 59)
+float64 coulomb_friction              # mu_c applied [Nm] (eq. 50)

@@ -1,0 +1,17 @@
+# Statistics of a Monte-Carlo campaign (paper Sec. VI), partial while it runs.
+
+std_msgs/Header header
+string campaign_id
+string mode                           # simulator | batch
+float64 release_x                     # [m]
+uint32 trials_requested
+uint32 trials_done
+uint32 trials_failed
+float64 landing_mean                  # [m]
+float64 landing_std                   # sample std (ddof 1) [m]
+float64 predicted_landing_mean        # linearized: x_l + mean(mu_c) d x_l/d mu_c [m]
+float64 predicted_landing_std         # linearized: sqrt(sigma^2 I_init^2 + var(mu_c) I_Co^2) [m]
+float64[] histogram_edges             # [m], one more than counts
+uint32[] histogram_counts
+bool complete
+string message                        # why a campaign ended early

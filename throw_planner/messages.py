@@ -1,0 +1,146 @@
+"""Translation between the core's dataclasses and the suite's ROS messages."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Point, Vector3
+from std_msgs.msg import ColorRGBA, Header
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
+from throw_planner.ballistics import ThrowTask
+from throw_planner.motion import ThrowMotion
+from throw_planner.planner import ThrowPlan
+from throw_sim.plant import TorqueProgram, ballistic_landing, flight_path
+
+STEP_TOLERANCE = 1e-6  # [s]: time_from_start carries nanoseconds
+
+
+def duration(seconds: float) -> Duration:
+    nanoseconds = round(seconds * 1e9)
+    return Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def stamp(seconds: float) -> Time:
+    nanoseconds = round(seconds * 1e9)
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def seconds(value: Duration | Time) -> float:
+    return value.sec + value.nanosec * 1e-9
+
+
+def joint_trajectory(motion: ThrowMotion, joint_names: list[str]) -> JointTrajectory:
+    """One point per sample of a single-candidate motion; torques in effort."""
+    samples = motion.candidate(0)
+    trajectory = JointTrajectory(joint_names=list(joint_names))
+    for k, t in enumerate(samples["time"]):
+        trajectory.points.append(JointTrajectoryPoint(
+            positions=samples["theta"][k].tolist(), velocities=samples["theta_dot"][k].tolist(),
+            accelerations=samples["theta_ddot"][k].tolist(),
+            effort=samples["torque"][k].tolist(), time_from_start=duration(float(t))))
+    return trajectory
+
+
+def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> TorqueProgram:
+    """The simulator's input from a trajectory message; ValueError says what is wrong."""
+    points = trajectory.points
+    if len(trajectory.joint_names) not in (0, 3):
+        raise ValueError(f"trajectory has {len(trajectory.joint_names)} joint names, "
+                         "the arm has 3 joints")
+    if len(points) < 3:
+        raise ValueError(f"trajectory needs at least 3 points, got {len(points)}")
+    for k, point in enumerate(points):
+        if len(point.effort) != 3:
+            raise ValueError(f"trajectory point {k} has {len(point.effort)} efforts, "
+                             "expected 3 torques")
+    if len(points[0].positions) != 3:
+        raise ValueError("trajectory point 0 needs the 3 start joint positions")
+    torque = np.array([point.effort for point in points], dtype=float)
+    start = np.array(points[0].positions, dtype=float)
+    if not np.all(np.isfinite(torque)):
+        bad = int(np.argwhere(~np.isfinite(torque))[0, 0])
+        raise ValueError(f"trajectory point {bad} has a non-finite torque")
+    if not np.all(np.isfinite(start)):
+        raise ValueError("trajectory start positions must be finite")
+    times = np.array([seconds(point.time_from_start) for point in points])
+    steps = np.diff(times)
+    if times[0] != 0.0 or np.any(steps <= 0):
+        raise ValueError("trajectory times must start at 0 and increase")
+    time_step = (times[-1] - times[0]) / (len(times) - 1)
+    if np.max(np.abs(steps - time_step)) > STEP_TOLERANCE:
+        raise ValueError("trajectory points must be at equal time steps")
+    if not math.isfinite(release_time) or release_time < 0:
+        raise ValueError(f"release_time must be 0 (last point) or positive, got {release_time}")
+    if release_time and abs(release_time - times[-1]) > STEP_TOLERANCE:
+        raise ValueError(f"release_time {release_time} s is not the last point's time "
+                         f"{times[-1]} s")
+    return TorqueProgram(torque, float(time_step), start)
+
+
+def _release(plan: ThrowPlan) -> tuple[np.ndarray, np.ndarray]:
+    release = plan.evaluation.motion.release
+    return release.position[:, 0], release.velocity[:, 0]
+
+
+def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
+                 header: Header) -> ThrowPlanMsg:
+    """The ThrowPlan message of a planned throw."""
+    summary = plan.summary()
+    position, velocity = _release(plan)
+    msg = ThrowPlanMsg(header=header, objective=plan.objective, landing_x=task.landing_x,
+                       landing_velocity=list(task.landing_velocity),
+                       landing_time=task.landing_time)
+    msg.trajectory = joint_trajectory(plan.evaluation.motion, joint_names)
+    msg.trajectory.header = header
+    msg.release.position = Point(x=float(position[0]), y=float(position[1]))
+    msg.release.velocity = Vector3(x=float(velocity[0]), y=float(velocity[1]))
+    msg.release.time = summary["release_time"]
+    msg.release.orientation = summary["release_orientation"]
+    msg.start_joint_angles = summary["start_joint_angles"]
+    msg.initial_angle_sensitivity = summary["initial_angle_sensitivity"]
+    msg.initial_angle_index = summary["initial_angle_index"]
+    msg.coulomb_sensitivity = summary["coulomb_sensitivity"]
+    msg.coulomb_index = summary["coulomb_index"]
+    msg.predicted_landing_std = summary["predicted_landing_std"]
+    msg.initial_angle_std = summary["initial_angle_std"]
+    msg.coulomb_friction = summary["coulomb_friction"]
+    msg.peak_torque = summary["peak_torque"]
+    if plan.sweep is not None:
+        sweep = plan.sweep
+        msg.sweep_release_x = sweep.motion.release_x.tolist()
+        msg.sweep_feasible = sweep.feasible.tolist()
+        msg.sweep_initial_angle_index = sweep.initial_angle_index.tolist()
+        msg.sweep_coulomb_sensitivity = sweep.coulomb_sensitivity.tolist()
+    msg.planning_time = duration(plan.planning_time)
+    return msg
+
+
+def plan_markers(plan: ThrowPlan, task: ThrowTask, gravity: float,
+                 header: Header) -> MarkerArray:
+    """RViz markers: the parabola from release to landing, the release point, the target."""
+    position, velocity = _release(plan)
+    flight_time, _ = ballistic_landing(position, velocity, gravity)
+    path = flight_path(position, velocity, gravity, np.linspace(0.0, float(flight_time), 100))
+    parabola = Marker(header=header, ns="throw_plan", id=0, type=Marker.LINE_STRIP,
+                      action=Marker.ADD, color=ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0))
+    parabola.scale.x = 0.02
+    parabola.pose.orientation.w = 1.0
+    parabola.points = [Point(x=float(x), y=float(y)) for x, y in path]
+    release = Marker(header=header, ns="throw_plan", id=1, type=Marker.SPHERE,
+                     action=Marker.ADD, color=ColorRGBA(r=0.1, g=0.3, b=0.9, a=1.0))
+    release.pose.position = Point(x=float(position[0]), y=float(position[1]))
+    release.pose.orientation.w = 1.0
+    release.scale.x = release.scale.y = release.scale.z = 0.08
+    target = Marker(header=header, ns="throw_plan", id=2, type=Marker.CYLINDER,
+                    action=Marker.ADD, color=ColorRGBA(r=0.1, g=0.8, b=0.2, a=0.8))
+    target.pose.position = Point(x=float(task.landing_x))
+    target.pose.orientation.x = math.sqrt(0.5)  # cylinder axis along y: a post at x_l
+    target.pose.orientation.w = math.sqrt(0.5)
+    target.scale.x = target.scale.y = 0.3
+    target.scale.z = 0.02
+    return MarkerArray(markers=[parabola, release, target])

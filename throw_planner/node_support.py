@@ -1,0 +1,153 @@
+"""What every throw_cell node shares: parameters with descriptors, validation, main().
+
+The parameter schema (`throw_planner.params`) is declared here with ROS descriptors
+(type, description, ranges, choices). A node that cannot start with its parameters
+logs one line naming the parameter and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from throw_planner.params import PARAMETERS, CellConfig, ParameterSpec, build_config, check_value
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Last value kept for late subscribers (plans, statistics, markers)."""
+
+_TYPES = {
+    "bool": ParameterType.PARAMETER_BOOL,
+    "integer": ParameterType.PARAMETER_INTEGER,
+    "double": ParameterType.PARAMETER_DOUBLE,
+    "string": ParameterType.PARAMETER_STRING,
+    "bool_array": ParameterType.PARAMETER_BOOL_ARRAY,
+    "integer_array": ParameterType.PARAMETER_INTEGER_ARRAY,
+    "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
+    "string_array": ParameterType.PARAMETER_STRING_ARRAY,
+}
+
+
+class StartupError(RuntimeError):
+    """The node cannot start; the message names the parameter and the reason."""
+
+
+def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    description = spec.description
+    if spec.choices:
+        description += f" (one of: {', '.join(spec.choices)})"
+    result = ParameterDescriptor(name=spec.name, type=_TYPES[spec.type_name],
+                                 description=description)
+    if spec.choices:
+        result.additional_constraints = f"one of: {', '.join(spec.choices)}"
+    if spec.minimum is not None and spec.type_name == "double":
+        result.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+    elif spec.minimum is not None and spec.type_name == "integer":
+        result.integer_range = [IntegerRange(
+            from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+    return result
+
+
+def plain(value: Any) -> Any:
+    """A parameter value as plain Python (arrays as lists)."""
+    if isinstance(value, str | bool | int | float) or value is None:
+        return value
+    return list(value)
+
+
+def declare(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, Any]:
+    """Declare parameters with descriptors; the values they took, checked."""
+    values = {}
+    for spec in specs:
+        try:
+            value = plain(node.declare_parameter(spec.name, spec.default,
+                                                 descriptor(spec)).value)
+        except Exception as error:  # rclpy raises several exception types here
+            raise StartupError(f"parameter '{spec.name}': {error}") from None
+        try:
+            values[spec.name] = check_value(spec.name, value, specs_by_name(specs))
+        except ValueError as error:
+            raise StartupError(str(error)) from None
+    return values
+
+
+def specs_by_name(specs: Iterable[ParameterSpec]) -> dict[str, ParameterSpec]:
+    return {spec.name: spec for spec in specs}
+
+
+class CellParameters:
+    """The suite's shared parameters on a node, validated whenever they change.
+
+    A change that would make an invalid model, task or planner is rejected with the
+    reason; an accepted change takes effect for the next request.
+    """
+
+    def __init__(self, node: Node, extra: Iterable[ParameterSpec] = ()) -> None:
+        self._specs = specs_by_name([*PARAMETERS, *extra])
+        self._values = declare(node, self._specs.values())
+        try:
+            self._config = build_config(self._values)
+        except ValueError as error:
+            raise StartupError(str(error)) from None
+        node.add_on_set_parameters_callback(self._validate)
+
+    @property
+    def config(self) -> CellConfig:
+        return self._config
+
+    def __getitem__(self, name: str) -> Any:
+        return self._values[name]
+
+    def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
+        values = dict(self._values)
+        try:
+            for parameter in parameters:
+                if parameter.name not in self._specs:
+                    continue
+                values[parameter.name] = check_value(parameter.name, plain(parameter.value),
+                                                     self._specs)
+            config = build_config(values)
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self._values, self._config = values, config
+        return SetParametersResult(successful=True)
+
+
+def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = None,
+        threads: int = 2) -> int:
+    """init, build the node, spin until Ctrl-C or SIGTERM, shut down cleanly.
+
+    Returns the process exit status: 2 when the node cannot start.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_factory()
+        executor = MultiThreadedExecutor(num_threads=threads)
+        executor.add_node(node)
+        executor.spin()
+    except StartupError as error:
+        print(f"[{name}] cannot start: {error}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

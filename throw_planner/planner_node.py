@@ -1,0 +1,102 @@
+"""planner_node: the `plan_throw` service over the sensitivity core."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import qos_profile_services_default
+from rclpy.service_introspection import ServiceIntrospectionState
+from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
+
+from throw_interfaces.msg import ThrowPlan
+from throw_interfaces.srv import PlanThrow
+from throw_planner.messages import plan_markers, plan_message
+from throw_planner.node_support import LATCHED, CellParameters, run
+from throw_planner.params import ParameterSpec
+from throw_planner.planner import PlanningError, plan_throw
+
+INTROSPECTION = {"off": ServiceIntrospectionState.OFF,
+                 "metadata": ServiceIntrospectionState.METADATA,
+                 "contents": ServiceIntrospectionState.CONTENTS}
+NODE_PARAMETERS = (
+    ParameterSpec("frame_id", "base_link", "frame of the plan's markers and headers"),
+    ParameterSpec("service_introspection", "contents",
+                  "plan_throw/_service_event: off, metadata or contents (for recording)",
+                  choices=tuple(INTROSPECTION)),
+)
+
+
+class PlannerNode(Node):
+    """Plans robust throws on request and latches the last plan and its markers."""
+
+    def __init__(self) -> None:
+        super().__init__("planner_node")
+        self.parameters = CellParameters(self, NODE_PARAMETERS)
+        self.plan_publisher = self.create_publisher(ThrowPlan, "throw_plan", LATCHED)
+        self.marker_publisher = self.create_publisher(MarkerArray, "throw_markers", LATCHED)
+        # Reentrant: a slow plan does not hold up a quick one on a multi-threaded executor.
+        self.service = self.create_service(PlanThrow, "plan_throw", self.plan_callback,
+                                           callback_group=ReentrantCallbackGroup())
+        self.service.configure_introspection(
+            self.get_clock(), qos_profile_services_default,
+            INTROSPECTION[self.parameters["service_introspection"]])
+        self.get_logger().info("ready: service plan_throw, topics throw_plan, throw_markers")
+
+    def plan_callback(self, request: PlanThrow.Request,
+                      response: PlanThrow.Response) -> PlanThrow.Response:
+        config = self.parameters.config
+        try:
+            task, options = self.task_of(request, config.task)
+            plan = plan_throw(config.arm, task, config.planner, config.uncertainty, **options)
+        except ValueError as error:  # PlanningError included
+            kind = "no plan" if isinstance(error, PlanningError) else "bad request"
+            response.success, response.message = False, f"{kind}: {error}"
+            self.get_logger().warning(f"plan_throw refused: {response.message}")
+            return response
+        header = Header(stamp=self.get_clock().now().to_msg(),
+                        frame_id=self.parameters["frame_id"])
+        response.plan = plan_message(plan, task, list(config.arm.joint_names), header)
+        response.success = True
+        response.message = (f"release x = {plan.release_x:.4f} m, I_init = "
+                            f"{response.plan.initial_angle_index:.2f}, dx_l/dmu_c = "
+                            f"{response.plan.coulomb_sensitivity:.4f}")
+        self.plan_publisher.publish(response.plan)
+        self.marker_publisher.publish(plan_markers(plan, task, config.arm.gravity, header))
+        self.get_logger().info(f"planned ({plan.objective}): {response.message} in "
+                               f"{plan.planning_time * 1e3:.0f} ms")
+        return response
+
+    @staticmethod
+    def task_of(request: PlanThrow.Request, default) -> tuple:
+        """The task and planner options of a request; empty fields keep the defaults."""
+        numbers = [request.landing_x, *request.landing_velocity, *request.landing_time,
+                   *request.release_x, *request.release_x_range]
+        if not all(math.isfinite(v) for v in numbers):
+            raise ValueError("request fields must be finite (got NaN or inf)")
+        changes = {"landing_x": request.landing_x}
+        if len(request.landing_velocity) == 2:
+            changes["landing_velocity"] = tuple(request.landing_velocity)
+        elif len(request.landing_velocity) != 0:
+            raise ValueError("landing_velocity must be empty or [vx, vy]")
+        if request.landing_time:
+            changes["landing_time"] = request.landing_time[0]
+        options = {"objective": request.objective or None,
+                   "release_x": request.release_x[0] if request.release_x else None}
+        if len(request.release_x_range) == 2:
+            options["release_x_range"] = tuple(request.release_x_range)
+        elif len(request.release_x_range) != 0:
+            raise ValueError("release_x_range must be empty or [min, max]")
+        return dataclasses.replace(default, **changes), options
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(PlannerNode, "planner_node", args, threads=4)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

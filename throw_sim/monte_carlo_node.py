@@ -1,0 +1,375 @@
+"""monte_carlo_node: the `run_monte_carlo` action.
+
+Mode `batch` throws every trial in-process with the batch plant; mode `simulator`
+sends every trial to simulator nodes over their `execute_throw` actions, one goal at
+a time per simulator, so a campaign spreads over processes and hosts. Trial k gets
+the same perturbation in both modes. Each campaign writes trials.csv and
+summary.json to its own folder, and is recorded when the goal asks for it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from std_msgs.msg import Header
+
+from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+from throw_interfaces.msg import Landing, MonteCarloStatistics
+from throw_interfaces.srv import StartRecording, StopRecording
+from throw_planner.messages import joint_trajectory
+from throw_planner.node_support import LATCHED, CellParameters, run
+from throw_planner.params import ParameterSpec
+from throw_planner.planner import plan_throw
+from throw_sim.montecarlo import (
+    MonteCarloResult,
+    campaign_summary,
+    draw_perturbations,
+    write_trials_csv,
+)
+from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
+from throw_sim.simulator_node import LANDING_QOS
+
+MODES = ("simulator", "batch")
+NODE_PARAMETERS = (
+    ParameterSpec("simulators", ["simulator_node"],
+                  "simulator node names; mode simulator spreads trials over all of them"),
+    ParameterSpec("output_dir", "results/montecarlo",
+                  "campaign folders (trials.csv, summary.json, bag) go here"),
+    ParameterSpec("recorder", "recorder_node", "recorder node started for goals with record"),
+    ParameterSpec("max_trials", 1_000_000, "goals asking for more trials are refused",
+                  1, 100_000_000),
+    ParameterSpec("batch_chunk", 500, "batch-mode trials per step (feedback, cancel)",
+                  1, 1_000_000),
+    ParameterSpec("histogram_bins", 40, "bins of the landing histogram", 1, 10_000),
+    ParameterSpec("server_timeout", 5.0,
+                  "how long to wait for a simulator or the recorder to answer [s]", 0.1, 600.0),
+    ParameterSpec("trial_timeout", 30.0, "a trial not done in this time fails [s]",
+                  0.1, 3600.0),
+)
+
+
+class CampaignError(ValueError):
+    """A goal that cannot run; the message says why."""
+
+
+class MonteCarloNode(Node):
+    """Runs Monte-Carlo campaigns of a plan, in-process or through simulators."""
+
+    def __init__(self) -> None:
+        super().__init__("monte_carlo_node")
+        self.parameters = CellParameters(self, NODE_PARAMETERS)
+        self.group = ReentrantCallbackGroup()
+        self.statistics_publisher = self.create_publisher(
+            MonteCarloStatistics, "monte_carlo_statistics", LATCHED)
+        self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
+        self.simulator_clients: dict[str, ActionClient] = {}
+        self.start_client = self.create_client(
+            StartRecording, f"/{self.parameters['recorder']}/start", callback_group=self.group)
+        self.stop_client = self.create_client(
+            StopRecording, f"/{self.parameters['recorder']}/stop", callback_group=self.group)
+        self.campaigns = 0
+        self.action_server = ActionServer(
+            self, RunMonteCarlo, "run_monte_carlo", self.execute,
+            goal_callback=lambda _: GoalResponse.ACCEPT,
+            cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=self.group)
+        self.get_logger().info("ready: action run_monte_carlo, topic monte_carlo_statistics")
+
+    # -------------------------------------------------------------- campaign
+    def execute(self, goal_handle) -> RunMonteCarlo.Result:
+        goal = goal_handle.request
+        self.campaigns += 1
+        campaign_id = datetime.now(UTC).strftime("mc_%Y%m%dT%H%M%S") + (
+            f"_{self.campaigns:03d}")
+        result = RunMonteCarlo.Result()
+        statistics = MonteCarloStatistics(campaign_id=campaign_id, mode=goal.mode,
+                                          trials_requested=goal.trials)
+        try:
+            mode, friction = self.check_goal(goal)
+            config = self.parameters.config
+            plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
+                              objective=goal.objective or None,
+                              release_x=goal.release_x[0] if goal.release_x else None)
+            perturbations = draw_perturbations(goal.trials, goal.initial_angle_std, friction,
+                                               goal.seed)
+        except ValueError as error:
+            statistics.message = f"refused: {error}"
+            self.get_logger().warning(f"{campaign_id}: {statistics.message}")
+            goal_handle.abort()
+            result.statistics = statistics
+            return result
+
+        folder = Path(self.parameters["output_dir"]) / campaign_id
+        folder.mkdir(parents=True, exist_ok=True)
+        result.output_dir = str(folder.resolve())
+        self.get_logger().info(f"{campaign_id}: {goal.trials} trials, mode {mode}, release x "
+                               f"{plan.release_x:.4f} m ({plan.objective})")
+        try:
+            if goal.record:
+                result.bag_path = self.start_recording(folder / "bag")
+            program = TorqueProgram.from_motion(plan.evaluation.motion)
+            run_trials = self.run_batch if mode == "batch" else self.run_simulators
+            outcome, done, reason = run_trials(goal_handle, plan, program, perturbations)
+        except CampaignError as error:
+            outcome, done, reason = None, np.zeros(goal.trials, bool), str(error)
+        except BaseException:
+            self.stop_recording_of(result)
+            raise
+
+        monte_carlo = MonteCarloResult(perturbations, outcome) if outcome else None
+        self.fill_statistics(statistics, plan, monte_carlo, done, reason)
+        result.statistics = statistics
+        result.landings = (outcome.landing_x.tolist() if outcome
+                           else [math.nan] * goal.trials)
+        if monte_carlo is not None:
+            self.write_outputs(folder, plan, monte_carlo, done, statistics)
+        self.statistics_publisher.publish(statistics)
+        self.stop_recording_of(result)  # after the statistics, so that the bag has them
+        self.get_logger().info(
+            f"{campaign_id}: {statistics.trials_done} trials, mean "
+            f"{statistics.landing_mean:.4f} m, std {statistics.landing_std:.4f} m "
+            f"(predicted {statistics.predicted_landing_std:.4f} m)"
+            + (f"; {reason}" if reason else ""))
+        if goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif statistics.complete:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return result
+
+    def check_goal(self, goal) -> tuple[str, float | tuple[float, float]]:
+        mode = goal.mode or "batch"
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {goal.mode!r}")
+        if goal.trials <= 0:
+            raise ValueError("trials must be positive")
+        if goal.trials > self.parameters["max_trials"]:
+            raise ValueError(f"trials {goal.trials} exceeds max_trials "
+                             f"{self.parameters['max_trials']}")
+        numbers = [goal.initial_angle_std, *goal.coulomb_friction, *goal.release_x]
+        if not all(math.isfinite(v) for v in numbers):
+            raise ValueError("goal fields must be finite (got NaN or inf)")
+        friction = list(goal.coulomb_friction) or [0.0]
+        return mode, friction[0] if len(friction) == 1 else tuple(friction)
+
+    # ----------------------------------------------------------------- modes
+    def run_batch(self, goal_handle, plan, program, perturbations):
+        """In-process batch plant, a chunk at a time."""
+        arm, substeps = self.parameters.config.arm, self.parameters.config.substeps
+        chunk = self.parameters["batch_chunk"]
+        trials = perturbations.trials
+        outcome = empty_outcome(trials)
+        done = np.zeros(trials, bool)
+        for start in range(0, trials, chunk):
+            if goal_handle.is_cancel_requested:
+                return outcome, done, "canceled"
+            part = slice(start, min(start + chunk, trials))
+            piece = simulate_throws(arm, program, perturbations.initial_offset[part],
+                                    perturbations.coulomb_friction[part], substeps)
+            store(outcome, part, piece)
+            done[part] = True
+            for k in range(part.start, part.stop):
+                self.landing_publisher.publish(self.landing_message(k, outcome, perturbations))
+            self.feedback(goal_handle, outcome, done)
+        return outcome, done, ""
+
+    def run_simulators(self, goal_handle, plan, program, perturbations):
+        """Every trial through a simulator's execute_throw, one goal per simulator at once."""
+        clients = [self.simulator_client(name) for name in self.parameters["simulators"]]
+        deadline = time.monotonic() + self.parameters["server_timeout"]
+        ready = [c for c in clients if c.wait_for_server(max(0.0, deadline - time.monotonic()))]
+        if not ready:
+            raise CampaignError("no simulator answered: " + ", ".join(
+                self.parameters["simulators"]))
+        trajectory = joint_trajectory(plan.evaluation.motion,
+                                      list(self.parameters.config.arm.joint_names))
+        trials = perturbations.trials
+        outcome = empty_outcome(trials)
+        done = np.zeros(trials, bool)
+        pending = list(range(trials))
+        lock, finished = threading.Lock(), threading.Event()
+        in_flight: dict[int, float] = {}
+        reason = [""]
+
+        def dispatch(client: ActionClient) -> None:
+            with lock:
+                if not pending or goal_handle.is_cancel_requested or reason[0]:
+                    if not in_flight:
+                        finished.set()
+                    return
+                k = pending.pop(0)
+                in_flight[k] = time.monotonic()
+            goal = ExecuteThrow.Goal(trajectory=trajectory, trial_id=k,
+                                     initial_offset=perturbations.initial_offset[k].tolist(),
+                                     coulomb_friction=float(perturbations.coulomb_friction[k]))
+            client.send_goal_async(goal).add_done_callback(
+                lambda future, k=k: accepted(client, k, future))
+
+        def accepted(client: ActionClient, k: int, future) -> None:
+            handle = future.result()
+            if not handle.accepted:
+                complete(client, k, None)
+                return
+            handle.get_result_async().add_done_callback(
+                lambda result, k=k: complete(client, k, result.result().result.landing))
+
+        def complete(client: ActionClient, k: int, landing: Landing | None) -> None:
+            with lock:
+                if in_flight.pop(k, None) is None:
+                    return  # already given up on (trial_timeout)
+                if landing is None:
+                    outcome.failed[k] = True
+                else:
+                    store_landing(outcome, k, landing)
+                done[k] = True
+            self.feedback(goal_handle, outcome, done)
+            dispatch(client)
+
+        for client in ready:
+            dispatch(client)
+        while not finished.wait(0.05):
+            with lock:
+                late = [k for k, t in in_flight.items()
+                        if time.monotonic() - t > self.parameters["trial_timeout"]]
+                for k in late:
+                    del in_flight[k]
+                    outcome.failed[k] = done[k] = True
+                if late:
+                    reason[0] = f"trials {late} got no result within trial_timeout"
+                if reason[0] and not in_flight:
+                    break
+        if goal_handle.is_cancel_requested:
+            reason[0] = "canceled"
+        return outcome, done, reason[0]
+
+    def simulator_client(self, name: str) -> ActionClient:
+        if name not in self.simulator_clients:
+            action = f"/{name.strip('/')}/execute_throw"
+            self.simulator_clients[name] = ActionClient(self, ExecuteThrow, action,
+                                                        callback_group=self.group)
+        return self.simulator_clients[name]
+
+    # ------------------------------------------------------------- recording
+    def start_recording(self, bag: Path) -> str:
+        if not self.start_client.wait_for_service(self.parameters["server_timeout"]):
+            raise CampaignError(f"record requested but {self.parameters['recorder']} "
+                                "does not answer")
+        response = self.call(self.start_client, StartRecording.Request(bag_path=str(bag)))
+        if not response.success:
+            raise CampaignError(f"recorder refused: {response.message}")
+        return response.bag_path
+
+    def stop_recording_of(self, result: RunMonteCarlo.Result) -> None:
+        if not result.bag_path:
+            return
+        try:
+            response = self.call(self.stop_client, StopRecording.Request())
+        except CampaignError as error:
+            self.get_logger().error(f"recording {result.bag_path} not closed: {error}")
+            return
+        if not response.success:
+            self.get_logger().warning(f"recorder stop: {response.message}")
+
+    def call(self, client, request):
+        event = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _: event.set())
+        if not event.wait(self.parameters["server_timeout"]):
+            raise CampaignError(f"{client.srv_name} did not answer within server_timeout")
+        return future.result()
+
+    # ---------------------------------------------------------------- output
+    def feedback(self, goal_handle, outcome: ThrowOutcome, done: np.ndarray) -> None:
+        landed = outcome.landing_x[done & ~outcome.failed]
+        count = int(done.sum())
+        if count % max(1, len(done) // 100) and count != len(done):
+            return
+        goal_handle.publish_feedback(RunMonteCarlo.Feedback(
+            trials_done=count, landing_mean=float(np.mean(landed)) if landed.size else math.nan,
+            landing_std=float(np.std(landed, ddof=1)) if landed.size > 1 else math.nan))
+
+    def fill_statistics(self, statistics, plan, result, done, reason) -> None:
+        statistics.header = Header(stamp=self.get_clock().now().to_msg())
+        statistics.release_x = plan.release_x
+        statistics.trials_done = int(done.sum())
+        statistics.complete = bool(done.all()) and not reason
+        statistics.message = reason
+        if result is None:
+            return
+        finished = subset(result, done)
+        summary = campaign_summary(plan, finished, self.parameters.config.task.landing_x)
+        statistics.trials_failed = summary["failed_trials"]
+        statistics.landing_mean = summary["landing_mean"]
+        statistics.landing_std = summary["landing_std"]
+        statistics.predicted_landing_mean = summary["predicted_landing_mean"]
+        statistics.predicted_landing_std = summary["predicted_landing_std"]
+        if finished.succeeded.size:
+            counts, edges = np.histogram(finished.succeeded, self.parameters["histogram_bins"])
+            statistics.histogram_counts = counts.tolist()
+            statistics.histogram_edges = edges.tolist()
+
+    def write_outputs(self, folder: Path, plan, result, done, statistics) -> None:
+        finished = subset(result, done)
+        write_trials_csv(folder / "trials.csv", finished, np.flatnonzero(done))
+        summary = campaign_summary(plan, finished, self.parameters.config.task.landing_x)
+        summary.update(campaign_id=statistics.campaign_id, mode=statistics.mode,
+                       trials_requested=statistics.trials_requested,
+                       trials_done=statistics.trials_done, complete=statistics.complete,
+                       message=statistics.message)
+        (folder / "summary.json").write_text(json.dumps(summary, indent=2))
+
+    def landing_message(self, k: int, outcome: ThrowOutcome, perturbations) -> Landing:
+        failed = bool(outcome.failed[k])
+        return Landing(
+            header=Header(stamp=self.get_clock().now().to_msg()), trial_id=k,
+            success=not failed, message="the trial failed" if failed else "",
+            landing_x=float(outcome.landing_x[k]), flight_time=float(outcome.flight_time[k]),
+            initial_offset=perturbations.initial_offset[k].tolist(),
+            coulomb_friction=float(perturbations.coulomb_friction[k]))
+
+
+def empty_outcome(trials: int) -> ThrowOutcome:
+    nan = np.full(trials, np.nan)
+    return ThrowOutcome(np.full((trials, 2), np.nan), np.full((trials, 2), np.nan), nan.copy(),
+                        nan.copy(), np.zeros(trials, bool))
+
+
+def store(outcome: ThrowOutcome, part: slice, piece: ThrowOutcome) -> None:
+    for name in ("release_position", "release_velocity", "landing_x", "flight_time", "failed"):
+        getattr(outcome, name)[part] = getattr(piece, name)
+
+
+def store_landing(outcome: ThrowOutcome, k: int, landing: Landing) -> None:
+    outcome.release_position[k] = (landing.release_position.x, landing.release_position.y)
+    outcome.release_velocity[k] = (landing.release_velocity.x, landing.release_velocity.y)
+    outcome.landing_x[k] = landing.landing_x if landing.success else math.nan
+    outcome.flight_time[k] = landing.flight_time
+    outcome.failed[k] = not landing.success
+
+
+def subset(result: MonteCarloResult, mask: np.ndarray) -> MonteCarloResult:
+    """The trials that are done (all of them for a complete campaign)."""
+    p, o = result.perturbations, result.outcome
+    perturbations = type(p)(p.initial_offset[mask], p.coulomb_friction[mask],
+                            p.initial_angle_std, p.coulomb_range, p.seed)
+    outcome = ThrowOutcome(o.release_position[mask], o.release_velocity[mask],
+                           o.landing_x[mask], o.flight_time[mask], o.failed[mask])
+    return MonteCarloResult(perturbations, outcome)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(MonteCarloNode, "monte_carlo_node", args, threads=4)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

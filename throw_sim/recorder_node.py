@@ -1,0 +1,230 @@
+"""recorder_node: records the suite's topics into rosbag2 bags (MCAP) with rosbags.
+
+Subscriptions are raw: the CDR bytes DDS delivers are written unchanged, with the
+type's RIHS01 hash and the publishers' QoS in metadata.yaml, as `ros2 bag record`
+does. Topics that appear later are picked up while recording. The bag is closed on
+stop, on SIGINT/SIGTERM and when the node is destroyed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import threading
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from throw_interfaces.srv import StartRecording, StopRecording
+from throw_planner.node_support import declare, run
+from throw_planner.params import ParameterSpec
+from throw_sim.bag import cell_typestore, connection_definition
+
+DEFAULT_TOPICS = ["/joint_states", "/ball", "/landing", "/throw_plan",
+                  "/monte_carlo_statistics", "/plan_throw/_service_event"]
+NODE_PARAMETERS = (
+    ParameterSpec("topics", DEFAULT_TOPICS, "topics recorded when a start request names none"),
+    ParameterSpec("output_dir", "results/bags", "where bags without an explicit path go"),
+    ParameterSpec("autostart", False, "start recording when the node starts"),
+    ParameterSpec("discovery_period", 0.2, "how often to look for topics not yet seen [s]",
+                  0.01, 60.0),
+    ParameterSpec("match_timeout", 2.0,
+                  "at start, wait this long for subscriptions to match publishers [s]",
+                  0.0, 60.0),
+)
+
+
+class Recording:
+    """One open bag: its writer, connections and counts (ROS-free apart from QoS)."""
+
+    def __init__(self, path: Path, topics: list[str]) -> None:
+        self.path, self.topics = path, topics
+        self.typestore = cell_typestore()
+        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.connections: dict = {}
+        self.counts: dict[str, int] = {}
+        self.lock = threading.Lock()
+
+    def add(self, topic: str, msgtype: str, offered: list[Qos]) -> None:
+        with self.lock:
+            self.connections[topic] = self.writer.add_connection(
+                topic, msgtype, typestore=self.typestore, offered_qos_profiles=offered,
+                **connection_definition(self.typestore, msgtype))
+            self.counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        with self.lock:
+            if self.writer is None:
+                return
+            self.writer.write(self.connections[topic], timestamp_ns, data)
+            self.counts[topic] += 1
+
+    def close(self) -> int:
+        with self.lock:
+            if self.writer is not None:
+                self.writer.close()
+                self.writer = None
+            return sum(self.counts.values())
+
+
+class RecorderNode(Node):
+    """Start/stop services around a Recording, with topic discovery."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder_node")
+        self.parameters = declare(self, NODE_PARAMETERS)
+        self.recording: Recording | None = None
+        self.subscriptions_by_topic: dict = {}
+        group = MutuallyExclusiveCallbackGroup()
+        self.create_service(StartRecording, "~/start", self.start_callback, callback_group=group)
+        self.create_service(StopRecording, "~/stop", self.stop_callback, callback_group=group)
+        self.discovery = self.create_timer(self.parameters["discovery_period"], self.discover,
+                                           group)
+        if self.parameters["autostart"]:
+            self.start(Path(self.default_path()), self.parameters["topics"])
+        self.get_logger().info(f"ready: services {self.get_fully_qualified_name()}/start, "
+                               "/stop")
+
+    def default_path(self) -> str:
+        stamp = datetime.now(UTC).strftime("bag_%Y%m%dT%H%M%S_%f")
+        return str(Path(self.parameters["output_dir"]) / stamp)
+
+    # -------------------------------------------------------------- services
+    def start_callback(self, request, response):
+        path = Path(request.bag_path or self.default_path())
+        try:
+            self.start(path, list(request.topics) or self.parameters["topics"])
+        except Exception as error:  # a bad path, a type rosbags cannot store, ...
+            response.success, response.message = False, str(error)
+            self.get_logger().warning(f"start refused: {error}")
+            return response
+        response.success, response.bag_path = True, str(path.resolve())
+        response.message = f"recording {len(self.recording.topics)} topics"
+        return response
+
+    def stop_callback(self, request, response):
+        if self.recording is None:
+            response.success, response.message = False, "not recording"
+            return response
+        recording = self.stop()
+        response.success, response.bag_path = True, str(recording.path.resolve())
+        response.message_count = sum(recording.counts.values())
+        response.message = ", ".join(f"{topic}: {n}" for topic, n in recording.counts.items())
+        return response
+
+    # ------------------------------------------------------------- recording
+    def start(self, path: Path, topics: list[str]) -> None:
+        if self.recording is not None:
+            raise RuntimeError(f"already recording into {self.recording.path}")
+        if path.exists():
+            raise RuntimeError(f"bag path {path} already exists")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.recording = Recording(path, [t if t.startswith("/") else f"/{t}" for t in topics])
+        self.discover()
+        deadline = time.monotonic() + self.parameters["match_timeout"]
+        while time.monotonic() < deadline and any(
+                sub.get_publisher_count() < self.count_publishers(topic)
+                for topic, sub in self.subscriptions_by_topic.items()):
+            time.sleep(0.01)
+        self.get_logger().info(f"recording {', '.join(self.recording.topics)} into {path}")
+
+    def stop(self) -> Recording:
+        """Close the bag after writing what has arrived; the closed recording."""
+        for topic, subscription in self.subscriptions_by_topic.items():
+            self.drain(topic, subscription)
+            self.destroy_subscription(subscription)
+        self.subscriptions_by_topic.clear()
+        recording, self.recording = self.recording, None
+        count = recording.close()
+        self.get_logger().info(f"closed {recording.path}: {count} messages "
+                               f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})")
+        return recording
+
+    def discover(self) -> None:
+        """Subscribe to wanted topics that now have publishers."""
+        recording = self.recording
+        if recording is None:
+            return
+        types = dict(self.get_topic_names_and_types())
+        for topic in recording.topics:
+            if topic in self.subscriptions_by_topic or topic not in types:
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            msgtype = types[topic][0]
+            qos = subscription_qos([info.qos_profile for info in publishers])
+            recording.add(topic, msgtype, [offered_qos(info.qos_profile) for info in publishers])
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                message_class(msgtype), topic,
+                lambda data, topic=topic: self.receive(topic, data), qos, raw=True)
+
+    def drain(self, topic: str, subscription) -> None:
+        """Write what DDS has delivered but the executor has not handed over yet."""
+        while (taken := subscription.handle.take_message(subscription.msg_type, True)):
+            self.receive(topic, taken[0])
+
+    def receive(self, topic: str, data: bytes) -> None:
+        recording = self.recording
+        if recording is not None:
+            recording.write(topic, self.get_clock().now().nanoseconds, data)
+
+    def destroy_node(self) -> None:
+        if self.recording is not None:
+            self.stop()
+        super().destroy_node()
+
+
+def message_class(msgtype: str):
+    """The generated class of 'pkg/msg/Type' or 'pkg/srv/Service_Event' (and _Request...)."""
+    package, kind, name = msgtype.split("/")
+    module = importlib.import_module(f"{package}.{kind}")
+    if kind == "srv":
+        service, part = name.rsplit("_", 1)
+        return getattr(getattr(module, service), part)
+    return getattr(module, name)
+
+
+def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
+    """Reliable and transient-local only where every publisher offers it."""
+    reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    return QoSProfile(
+        depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def offered_qos(profile: QoSProfile) -> Qos:
+    """A publisher's QoS in the form metadata.yaml stores it."""
+    return Qos(QosHistory(int(profile.history)), int(profile.depth),
+               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
+               _time(profile.deadline), _time(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)), _time(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
+
+
+def _time(value) -> QosTime:
+    return QosTime(value.nanoseconds // 1_000_000_000, value.nanoseconds % 1_000_000_000)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(RecorderNode, "recorder_node", args, threads=2)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

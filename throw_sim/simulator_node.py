@@ -1,0 +1,251 @@
+"""simulator_node: the `execute_throw` action over the nonlinear plant.
+
+Simulated time starts at 0 and advances with every throw (as fast as possible, or
+at `real_time_factor` times wall-clock pace) and with wall-clock time while idle,
+so every stamp the node publishes, and /clock when `publish_clock` is set,
+increases.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+
+import numpy as np
+from geometry_msgs.msg import Point, PointStamped, Vector3
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from throw_interfaces.action import ExecuteThrow
+from throw_interfaces.msg import Landing
+from throw_planner.messages import stamp, torque_program
+from throw_planner.motion import start_joint_angles
+from throw_planner.node_support import CellParameters, run
+from throw_planner.params import ParameterSpec
+from throw_sim.plant import flight_path, simulate_throws
+
+LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+NODE_PARAMETERS = (
+    ParameterSpec("frame_id", "base_link", "frame of joint states, ball and markers"),
+    ParameterSpec("joint_state_stride", 1,
+                  "publish joint_states every this many samples during a throw", 1, 1000),
+    ParameterSpec("idle_rate", 2.0, "joint_states rate while idle [Hz]", 0.1, 100.0),
+    ParameterSpec("ball_rate", 50.0, "ball positions per simulated second of flight [Hz]",
+                  1.0, 10000.0),
+    ParameterSpec("marker_stride", 10, "publish sim_markers every this many samples", 1, 1000),
+    ParameterSpec("publish_clock", False, "publish simulated time on /clock"),
+    ParameterSpec("real_time_factor", 0.0,
+                  "0: as fast as possible; 1: wall-clock pace (for RViz)", 0.0, 100.0),
+)
+
+
+class SimulatorNode(Node):
+    """Throws one trial per goal and publishes what a real cell would."""
+
+    def __init__(self) -> None:
+        super().__init__("simulator_node")
+        self.parameters = CellParameters(self, NODE_PARAMETERS)
+        self.sim_time = 0.0
+        self.busy = False
+        self.lock = threading.Lock()
+        self.joint_publisher = self.create_publisher(JointState, "joint_states", 100)
+        self.ball_publisher = self.create_publisher(PointStamped, "ball", 100)
+        self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
+        self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
+        self.clock_publisher = self.create_publisher(ClockMsg, "/clock", 10)
+        self.action_server = ActionServer(
+            self, ExecuteThrow, "~/execute_throw", self.execute,
+            goal_callback=lambda _: GoalResponse.ACCEPT,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+            callback_group=MutuallyExclusiveCallbackGroup())
+        self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self.idle_timer = self.create_timer(1.0 / self.parameters["idle_rate"], self.idle,
+                                            ReentrantCallbackGroup(), clock=self.wall_clock)
+        self.get_logger().info(f"ready: action {self.action_server_name()}, topics "
+                               "joint_states, ball, landing, sim_markers")
+
+    def action_server_name(self) -> str:
+        return f"{self.get_fully_qualified_name()}/execute_throw"
+
+    # ------------------------------------------------------------------- idle
+    def idle(self) -> None:
+        """Resting arm at the start pose; simulated time follows the wall clock."""
+        with self.lock:
+            if self.busy:
+                return
+            self.sim_time += 1.0 / self.parameters["idle_rate"]
+            config = self.parameters.config
+            try:
+                theta = start_joint_angles(config.arm, config.task)
+            except ValueError:
+                return
+            torque = config.arm.inverse_dynamics(theta[:, None], np.zeros((3, 1)),
+                                                 np.zeros((3, 1)))[:, 0]
+            self.publish_joints(self.sim_time, theta, np.zeros(3), torque)
+
+    # ------------------------------------------------------------------ throw
+    def execute(self, goal_handle) -> ExecuteThrow.Result:
+        goal = goal_handle.request
+        landing = Landing(trial_id=goal.trial_id)
+        landing.initial_offset = list(goal.initial_offset)
+        landing.coulomb_friction = goal.coulomb_friction
+        try:
+            program = torque_program(goal.trajectory, goal.release_time)
+            offset = np.asarray(goal.initial_offset, dtype=float)
+            if not np.all(np.isfinite(offset)):
+                raise ValueError("initial_offset must be finite")
+            if not math.isfinite(goal.coulomb_friction) or goal.coulomb_friction < 0:
+                raise ValueError(f"coulomb_friction must be finite and non-negative, got "
+                                 f"{goal.coulomb_friction}")
+        except ValueError as error:
+            landing.success, landing.message = False, f"bad goal: {error}"
+            self.get_logger().warning(f"trial {goal.trial_id}: {landing.message}")
+            goal_handle.abort()
+            return ExecuteThrow.Result(landing=landing)
+
+        config = self.parameters.config
+        outcome = simulate_throws(config.arm, program, offset[None], goal.coulomb_friction,
+                                  config.substeps, record=True)
+        with self.lock:
+            self.busy = True
+            start_time = self.sim_time
+        try:  # while busy, only this thread advances sim_time (as it publishes)
+            if self.play_throw(goal_handle, program, outcome, start_time):
+                goal_handle.canceled()
+                landing.success, landing.message = False, "canceled"
+                return ExecuteThrow.Result(landing=landing)
+            if not outcome.failed[0]:
+                self.play_flight(goal_handle, outcome, start_time + program.release_time)
+            end_time = self.sim_time
+        finally:
+            with self.lock:
+                self.busy = False
+        flight_time = 0.0 if outcome.failed[0] else float(outcome.flight_time[0])
+
+        landing.header = Header(stamp=stamp(end_time), frame_id=self.parameters["frame_id"])
+        landing.release_position = Point(x=float(outcome.release_position[0, 0]),
+                                         y=float(outcome.release_position[0, 1]))
+        landing.release_velocity = Vector3(x=float(outcome.release_velocity[0, 0]),
+                                           y=float(outcome.release_velocity[0, 1]))
+        landing.flight_time = flight_time
+        if outcome.failed[0]:
+            landing.success = False
+            landing.landing_x = float("nan")
+            landing.message = ("the simulation diverged" if not np.all(np.isfinite(
+                outcome.release_velocity)) else "the ball was released below the ground")
+            self.get_logger().warning(f"trial {goal.trial_id} failed: {landing.message}")
+        else:
+            landing.success, landing.landing_x = True, float(outcome.landing_x[0])
+        self.landing_publisher.publish(landing)
+        goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=end_time - start_time,
+                                                           phase="landed"))
+        if landing.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return ExecuteThrow.Result(landing=landing)
+
+    def play_throw(self, goal_handle, program, outcome, start_time: float) -> bool:
+        """Publish the arm's motion sample by sample; True if the goal was canceled."""
+        stride = self.parameters["joint_state_stride"]
+        marker_stride = self.parameters["marker_stride"]
+        samples = len(program.torque)
+        wall_start = time.monotonic()
+        for i in range(samples):
+            if goal_handle.is_cancel_requested:
+                return True
+            if i % stride and i != samples - 1:
+                continue
+            t = i * program.time_step
+            theta, theta_dot = outcome.joint_trajectory[i, 0, :, 0], outcome.joint_trajectory[
+                i, 1, :, 0]
+            self.pace(wall_start, t)
+            self.publish_joints(start_time + t, theta, theta_dot, program.torque[i])
+            if i % marker_stride == 0 or i == samples - 1:
+                self.publish_markers(start_time + t, theta, None)
+                goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=t,
+                                                                   phase="throwing"))
+        return False
+
+    def play_flight(self, goal_handle, outcome, release_time: float) -> None:
+        """Publish the ball's flight at ball_rate in simulated time."""
+        config = self.parameters.config
+        flight_time = float(outcome.flight_time[0])
+        count = max(2, int(flight_time * self.parameters["ball_rate"]) + 1)
+        times = np.linspace(0.0, flight_time, count)
+        path = flight_path(outcome.release_position[0], outcome.release_velocity[0],
+                           config.arm.gravity, times)
+        theta = outcome.joint_trajectory[-1, 0, :, 0]
+        wall_start = time.monotonic()
+        goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=0.0, phase="flight"))
+        for k, (t, (x, y)) in enumerate(zip(times, path, strict=True)):
+            self.pace(wall_start, t)
+            header = Header(stamp=stamp(release_time + t), frame_id=self.parameters["frame_id"])
+            self.ball_publisher.publish(PointStamped(header=header, point=Point(x=x, y=y)))
+            self.advance(release_time + t)
+            if k % self.parameters["marker_stride"] == 0 or k == count - 1:
+                self.publish_markers(release_time + t, theta, path[: k + 1])
+
+    def pace(self, wall_start: float, sim_elapsed: float) -> None:
+        factor = self.parameters["real_time_factor"]
+        if factor > 0:
+            delay = wall_start + sim_elapsed / factor - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+    # --------------------------------------------------------------- publish
+    def publish_joints(self, sim_time: float, theta, theta_dot, torque) -> None:
+        header = Header(stamp=stamp(sim_time), frame_id=self.parameters["frame_id"])
+        self.joint_publisher.publish(JointState(
+            header=header, name=list(self.parameters.config.arm.joint_names),
+            position=theta.tolist(), velocity=theta_dot.tolist(), effort=torque.tolist()))
+        self.advance(sim_time)
+
+    def advance(self, sim_time: float) -> None:
+        """Simulated time is now sim_time: keep it, and publish /clock if configured."""
+        self.sim_time = sim_time
+        if self.parameters["publish_clock"]:
+            self.clock_publisher.publish(ClockMsg(clock=stamp(sim_time)))
+
+    def publish_markers(self, sim_time: float, theta, trace) -> None:
+        header = Header(stamp=stamp(sim_time), frame_id=self.parameters["frame_id"])
+        arm = self.parameters.config.arm
+        alpha = np.cumsum(theta)
+        joints = np.vstack([[0.0, 0.0], np.cumsum(
+            arm.lengths[:, None] * np.stack([np.cos(alpha), np.sin(alpha)], axis=1), axis=0)])
+        links = Marker(header=header, ns="arm", id=0, type=Marker.LINE_STRIP,
+                       action=Marker.ADD, color=ColorRGBA(r=0.2, g=0.2, b=0.2, a=1.0))
+        links.scale.x = 0.04
+        links.pose.orientation.w = 1.0
+        links.points = [Point(x=float(x), y=float(y)) for x, y in joints]
+        markers = [links]
+        if trace is not None:
+            ball = Marker(header=header, ns="ball", id=1, type=Marker.SPHERE, action=Marker.ADD,
+                          color=ColorRGBA(r=0.9, g=0.5, b=0.0, a=1.0))
+            ball.pose.position = Point(x=float(trace[-1][0]), y=float(trace[-1][1]))
+            ball.pose.orientation.w = 1.0
+            ball.scale.x = ball.scale.y = ball.scale.z = 0.06
+            path = Marker(header=header, ns="trace", id=2, type=Marker.LINE_STRIP,
+                          action=Marker.ADD, color=ColorRGBA(r=0.9, g=0.5, b=0.0, a=0.6))
+            path.scale.x = 0.01
+            path.pose.orientation.w = 1.0
+            path.points = [Point(x=float(x), y=float(y)) for x, y in trace]
+            markers += [ball, path]
+        self.marker_publisher.publish(MarkerArray(markers=markers))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(SimulatorNode, "simulator_node", args, threads=3)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
