@@ -1,4 +1,8 @@
-"""`throw-cell`: plan, sweep and Monte-Carlo from the command line, without ROS."""
+"""`throw-cell`: the command line.
+
+plan, sweep and montecarlo use the core without ROS; up starts the ROS 2 suite and
+call talks to a running one (both import ROS only when used).
+"""
 
 from __future__ import annotations
 
@@ -57,22 +61,106 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default: uncertainty.coulomb_friction)")
     montecarlo.add_argument("--seed", type=int, help="default: montecarlo.seed")
     montecarlo.add_argument("--csv", type=Path, help="write one row per trial to this file")
+
+    up = command("up", "start the ROS 2 suite (planner, simulator, Monte-Carlo, recorder)")
+    up.add_argument("--simulators", type=int, default=1, help="simulator nodes to start")
+
+    call = commands.add_parser("call", help="call a running suite over ROS 2",
+                               description="call a running suite over ROS 2")
+    targets = call.add_subparsers(dest="target", required=True, metavar="TARGET")
+
+    def target(name: str, help_text: str) -> argparse.ArgumentParser:
+        sub = targets.add_parser(name, help=help_text, description=help_text)
+        sub.add_argument("--params-file", type=Path, default=None,
+                         help="for defaults (default: the installed file)")
+        sub.add_argument("--json", action="store_true", help="print JSON instead of text")
+        sub.add_argument("--timeout", type=float, default=10.0,
+                         help="seconds to wait for the suite to answer")
+        return sub
+
+    call_plan = target("plan", "call plan_throw")
+    call_plan.add_argument("--landing-x", type=float, help="default: task.landing_x")
+    call_plan.add_argument("--objective", choices=OBJECTIVES)
+    call_plan.add_argument("--release-x", type=float, help="evaluate this release x [m]")
+    call_mc = target("montecarlo", "run a run_monte_carlo goal with a progress bar")
+    which = call_mc.add_mutually_exclusive_group()
+    which.add_argument("--release-x", type=float, help="throw from this release x [m]")
+    which.add_argument("--objective", choices=OBJECTIVES)
+    call_mc.add_argument("--trials", type=int, help="default: montecarlo.trials")
+    call_mc.add_argument("--initial-angle-std", type=float,
+                         help="default: uncertainty.initial_angle_std")
+    call_mc.add_argument("--coulomb-friction", type=float, nargs="+", metavar="MU",
+                         default=[0.0], help="mu_c, or MIN MAX (default: 0)")
+    call_mc.add_argument("--seed", type=int, help="default: montecarlo.seed")
+    call_mc.add_argument("--mode", choices=("simulator", "batch"), default="simulator")
+    call_mc.add_argument("--record", action="store_true", help="record a rosbag2 bag")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    command = args.command if args.command != "call" else f"call {args.target}"
     try:
         config = load_config(args.params_file)
-        result = COMMANDS[args.command](config, args)
+        if command == "up":
+            return run_up(config, args)
+        result = COMMANDS[command](config, args)
     except ValueError as error:
         print(f"{PROG}: {error}", file=sys.stderr)
         return 2
+    except RuntimeError as error:  # the suite did not answer
+        print(f"{PROG}: {error}", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(TEXT[args.command](result))
+        print(TEXT[command](result))
     return 0
+
+
+def run_up(config: CellConfig, args: argparse.Namespace) -> int:
+    from throw_planner.bringup import suite_commands, supervise
+
+    if args.simulators < 1:
+        raise ValueError(f"--simulators must be at least 1, got {args.simulators}")
+    params_file = (args.params_file or default_params_file()).resolve()
+    return supervise(suite_commands(params_file, args.simulators))
+
+
+def run_call_plan(config: CellConfig, args: argparse.Namespace) -> dict:
+    from throw_interfaces.srv import PlanThrow
+    from throw_planner.client import SuiteClient, plan_response_summary
+
+    request = PlanThrow.Request(
+        landing_x=config.task.landing_x if args.landing_x is None else args.landing_x,
+        objective=args.objective or "",
+        release_x=[] if args.release_x is None else [args.release_x])
+    with SuiteClient(args.timeout) as client:
+        return plan_response_summary(client.plan(request))
+
+
+def run_call_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
+    from throw_interfaces.action import RunMonteCarlo
+    from throw_planner.client import ProgressBar, SuiteClient, monte_carlo_summary
+
+    trials = config.trials if args.trials is None else args.trials
+    if trials <= 0:
+        raise ValueError(f"--trials must be positive, got {trials}")
+    if len(args.coulomb_friction) > 2:
+        raise ValueError("--coulomb-friction takes one value or MIN MAX")
+    goal = RunMonteCarlo.Goal(
+        objective=args.objective or "",
+        release_x=[] if args.release_x is None else [args.release_x], trials=trials,
+        initial_angle_std=(config.uncertainty.initial_angle_std
+                           if args.initial_angle_std is None else args.initial_angle_std),
+        coulomb_friction=args.coulomb_friction,
+        seed=config.seed if args.seed is None else args.seed, mode=args.mode,
+        record=args.record)
+    progress = ProgressBar(trials)
+    with SuiteClient(args.timeout) as client:
+        result = client.monte_carlo(goal, progress.update)
+    progress.close()
+    return monte_carlo_summary(result)
 
 
 def run_plan(config: CellConfig, args: argparse.Namespace) -> dict:
@@ -176,8 +264,14 @@ def format_montecarlo(r: dict) -> str:
     ])
 
 
-COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo}
-TEXT = {"plan": format_plan, "sweep": format_sweep, "montecarlo": format_montecarlo}
+def format_fields(result: dict) -> str:
+    return "\n".join(f"{key:<24} {value}" for key, value in result.items())
+
+
+COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo,
+            "call plan": run_call_plan, "call montecarlo": run_call_montecarlo}
+TEXT = {"plan": format_plan, "sweep": format_sweep, "montecarlo": format_montecarlo,
+        "call plan": format_fields, "call montecarlo": format_fields}
 
 
 if __name__ == "__main__":

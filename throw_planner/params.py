@@ -33,6 +33,7 @@ class ParameterSpec:
     minimum: float | None = None
     maximum: float | None = None
     choices: tuple[str, ...] = ()
+    fixed_length: bool = True  # arrays: as many entries as the default
 
     @property
     def type_name(self) -> str:
@@ -144,7 +145,7 @@ def check_value(name: str, value: Any, specs: Mapping[str, ParameterSpec] = SPEC
     if _type_name(value) != spec.type_name:
         raise ValueError(f"parameter '{name}' must be {spec.type_name}, got "
                          f"{_type_name(value)} {value!r}")
-    if isinstance(spec.default, list) and len(value) != len(spec.default):
+    if isinstance(spec.default, list) and spec.fixed_length and len(value) != len(spec.default):
         raise ValueError(f"parameter '{name}' must have {len(spec.default)} entries, "
                          f"got {len(value)}")
     numbers = value if isinstance(value, list) else [value]

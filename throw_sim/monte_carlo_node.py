@@ -42,7 +42,8 @@ from throw_sim.simulator_node import LANDING_QOS
 MODES = ("simulator", "batch")
 NODE_PARAMETERS = (
     ParameterSpec("simulators", ["simulator_node"],
-                  "simulator node names; mode simulator spreads trials over all of them"),
+                  "simulator node names; mode simulator spreads trials over all of them",
+                  fixed_length=False),
     ParameterSpec("output_dir", "results/montecarlo",
                   "campaign folders (trials.csv, summary.json, bag) go here"),
     ParameterSpec("recorder", "recorder_node", "recorder node started for goals with record"),

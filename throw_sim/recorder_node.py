@@ -36,7 +36,8 @@ from throw_sim.bag import cell_typestore, connection_definition
 DEFAULT_TOPICS = ["/joint_states", "/ball", "/landing", "/throw_plan",
                   "/monte_carlo_statistics", "/plan_throw/_service_event"]
 NODE_PARAMETERS = (
-    ParameterSpec("topics", DEFAULT_TOPICS, "topics recorded when a start request names none"),
+    ParameterSpec("topics", DEFAULT_TOPICS, "topics recorded when a start request names none",
+                  fixed_length=False),
     ParameterSpec("output_dir", "results/bags", "where bags without an explicit path go"),
     ParameterSpec("autostart", False, "start recording when the node starts"),
     ParameterSpec("discovery_period", 0.2, "how often to look for topics not yet seen [s]",

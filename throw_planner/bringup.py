@@ -1,0 +1,110 @@
+"""`throw-cell up`: the suite's nodes as separate processes, with prefixed logs.
+
+What `ros2 launch` would do, for machines without launch: start every node with the
+same parameter file, prefix each output line with the node's name, stop all of them
+on Ctrl-C or SIGTERM, and exit non-zero as soon as one of them dies.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+STOP_TIMEOUT = 10.0  # [s] from SIGINT to SIGKILL
+PR_SET_PDEATHSIG = 1
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    command: list[str]
+    process: subprocess.Popen | None = None
+    reader: threading.Thread | None = field(default=None, repr=False)
+
+
+def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
+    """The four nodes (and extra simulators) with their ROS arguments."""
+    simulator_names = ["simulator_node"] + [f"simulator_node_{k}"
+                                            for k in range(2, simulators + 1)]
+
+    def node(module: str, name: str, *extra: str) -> NodeProcess:
+        return NodeProcess(name, [sys.executable, "-m", module, "--ros-args",
+                                  "--params-file", str(params_file), "-r", f"__node:={name}",
+                                  *extra])
+
+    nodes = [node("throw_planner.planner_node", "planner_node")]
+    nodes += [node("throw_sim.simulator_node", name) for name in simulator_names]
+    nodes.append(node("throw_sim.monte_carlo_node", "monte_carlo_node", "-p",
+                      f"simulators:={simulator_names!r}"))
+    nodes.append(node("throw_sim.recorder_node", "recorder_node"))
+    return nodes
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM if `throw-cell up` itself dies (no orphans)."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _forward(node: NodeProcess, out: TextIO) -> None:
+    width = 18
+    for line in node.process.stdout:
+        out.write(f"[{node.name}]".ljust(width) + line)
+        out.flush()
+
+
+def start(nodes: list[NodeProcess], out: TextIO = sys.stdout) -> None:
+    for node in nodes:
+        node.process = subprocess.Popen(node.command, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True,
+                                        start_new_session=True, preexec_fn=_die_with_parent)
+        node.reader = threading.Thread(target=_forward, args=(node, out), daemon=True)
+        node.reader.start()
+
+
+def stop(nodes: list[NodeProcess], timeout: float = STOP_TIMEOUT) -> None:
+    """SIGINT to every node still running, then SIGKILL what is left at the deadline."""
+    running = [n for n in nodes if n.process and n.process.poll() is None]
+    for node in running:
+        node.process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout
+    for node in running:
+        try:
+            node.process.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            node.process.kill()
+            node.process.wait()
+    for node in nodes:
+        if node.reader:
+            node.reader.join(timeout=1.0)
+
+
+def supervise(nodes: list[NodeProcess], out: TextIO = sys.stdout) -> int:
+    """Run until Ctrl-C / SIGTERM (status 0) or until a node dies (status 1)."""
+    stopping = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stopping.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    status = 0
+    try:
+        start(nodes, out)
+        while not stopping.wait(0.1):
+            dead = [n for n in nodes if n.process.poll() is not None]
+            if dead:
+                for node in dead:
+                    out.write(f"[throw-cell up] {node.name} exited with status "
+                              f"{node.process.returncode}; stopping the suite\n")
+                status = 1
+                break
+    finally:
+        out.write("[throw-cell up] stopping\n")
+        stop(nodes)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return status

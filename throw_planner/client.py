@@ -1,0 +1,132 @@
+"""`throw-cell call`: ROS clients of a running suite (service and actions)."""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import TextIO
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from throw_interfaces.action import RunMonteCarlo
+from throw_interfaces.srv import PlanThrow
+from throw_planner.messages import seconds
+
+
+class SuiteUnavailableError(RuntimeError):
+    """The service or action server did not appear in time."""
+
+
+class SuiteClient:
+    """One client node with a background executor; use as a context manager."""
+
+    def __init__(self, timeout: float = 10.0) -> None:
+        self.timeout = timeout
+        rclpy.init()
+        self.node = Node("throw_cell_client")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self.spinner.start()
+        self.endpoints: list = []
+
+    def __enter__(self) -> SuiteClient:
+        return self
+
+    def __exit__(self, *_) -> None:
+        self.executor.shutdown()
+        self.spinner.join()
+        for endpoint in self.endpoints:
+            endpoint.destroy()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+    def plan(self, request: PlanThrow.Request) -> PlanThrow.Response:
+        client = self.node.create_client(PlanThrow, "plan_throw")
+        self.endpoints.append(client)
+        if not client.wait_for_service(self.timeout):
+            raise SuiteUnavailableError("no plan_throw service (is `throw-cell up` running?)")
+        return self._wait(client.call_async(request))
+
+    def monte_carlo(self, goal: RunMonteCarlo.Goal,
+                    on_feedback: Callable[[RunMonteCarlo.Feedback], None] | None = None):
+        """Run a campaign; Ctrl-C cancels it and still returns the partial result."""
+        client = ActionClient(self.node, RunMonteCarlo, "run_monte_carlo")
+        self.endpoints.append(client)
+        if not client.wait_for_server(self.timeout):
+            raise SuiteUnavailableError("no run_monte_carlo action (is `throw-cell up` running?)")
+        feedback = (lambda message: on_feedback(message.feedback)) if on_feedback else None
+        handle = self._wait(client.send_goal_async(goal, feedback_callback=feedback))
+        if not handle.accepted:
+            raise SuiteUnavailableError("run_monte_carlo refused the goal")
+        result_future = handle.get_result_async()
+        try:
+            return self._wait(result_future, timeout=None).result
+        except KeyboardInterrupt:
+            handle.cancel_goal_async()
+            return self._wait(result_future).result
+
+    def _wait(self, future, timeout: float | None = -1.0):
+        event = threading.Event()
+        future.add_done_callback(lambda _: event.set())
+        limit = self.timeout if timeout == -1.0 else timeout
+        if limit is None:
+            while not event.wait(0.1):
+                pass
+        elif not event.wait(limit):
+            raise SuiteUnavailableError(f"no answer within {limit} s")
+        return future.result()
+
+
+class ProgressBar:
+    """A one-line progress bar on a terminal stream, from action feedback."""
+
+    def __init__(self, total: int, stream: TextIO = sys.stderr, width: int = 30) -> None:
+        self.total, self.stream, self.width = total, stream, width
+        self.started = time.monotonic()
+
+    def update(self, feedback: RunMonteCarlo.Feedback) -> None:
+        done = feedback.trials_done
+        filled = int(self.width * done / max(1, self.total))
+        rate = done / max(1e-9, time.monotonic() - self.started)
+        stats = ("" if math.isnan(feedback.landing_std) else
+                 f"  mean {feedback.landing_mean:.4f} m  std {feedback.landing_std:.4f} m")
+        self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {done}/{self.total}"
+                          f" trials  {rate:6.0f}/s{stats}")
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.write("\n")
+
+
+def plan_response_summary(response: PlanThrow.Response) -> dict:
+    plan = response.plan
+    return {
+        "success": response.success, "message": response.message,
+        "objective": plan.objective, "release_x": plan.release.position.x,
+        "release_y": plan.release.position.y, "release_time": plan.release.time,
+        "initial_angle_index": plan.initial_angle_index,
+        "coulomb_sensitivity": plan.coulomb_sensitivity,
+        "predicted_landing_std": plan.predicted_landing_std,
+        "points": len(plan.trajectory.points), "planning_time": seconds(plan.planning_time),
+    }
+
+
+def monte_carlo_summary(result) -> dict:
+    statistics = result.statistics
+    return {
+        "campaign_id": statistics.campaign_id, "mode": statistics.mode,
+        "complete": statistics.complete, "message": statistics.message,
+        "release_x": statistics.release_x, "trials_done": statistics.trials_done,
+        "trials_failed": statistics.trials_failed, "landing_mean": statistics.landing_mean,
+        "landing_std": statistics.landing_std,
+        "predicted_landing_mean": statistics.predicted_landing_mean,
+        "predicted_landing_std": statistics.predicted_landing_std,
+        "output_dir": result.output_dir, "bag_path": result.bag_path,
+    }
