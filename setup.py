@@ -12,6 +12,8 @@ DATA_FILES = [
     (f"share/{PACKAGE}", ["package.xml"]),
     (f"share/{PACKAGE}/config",
      [str(path.relative_to(HERE)) for path in sorted(HERE.glob("config/*.yaml"))]),
+    (f"share/{PACKAGE}/launch",
+     [str(path.relative_to(HERE)) for path in sorted(HERE.glob("launch/*.launch.py"))]),
 ]
 
 if __name__ == "__main__":

@@ -32,3 +32,36 @@
     montecarlo:
       trials: 2000
       seed: 0
+
+# Node-specific parameters (the values shown are the defaults).
+planner_node:
+  ros__parameters:
+    frame_id: base_link
+    service_introspection: contents     # off | metadata | contents
+simulator_node:
+  ros__parameters:
+    frame_id: base_link
+    joint_state_stride: 1               # joint_states every N samples of a throw
+    idle_rate: 2.0                      # [Hz] while idle
+    ball_rate: 50.0                     # [Hz] of simulated flight
+    marker_stride: 10
+    publish_clock: false
+    real_time_factor: 0.0               # 0: as fast as possible, 1: wall-clock pace
+monte_carlo_node:
+  ros__parameters:
+    simulators: [simulator_node]
+    output_dir: results/montecarlo
+    recorder: recorder_node
+    max_trials: 1000000
+    batch_chunk: 500
+    histogram_bins: 40
+    server_timeout: 5.0                 # [s]
+    trial_timeout: 30.0                 # [s]
+recorder_node:
+  ros__parameters:
+    topics: [/joint_states, /ball, /landing, /throw_plan, /monte_carlo_statistics,
+             /plan_throw/_service_event]
+    output_dir: results/bags
+    autostart: false
+    discovery_period: 0.2               # [s]
+    match_timeout: 2.0                  # [s]

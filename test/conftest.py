@@ -1,4 +1,10 @@
-"""Shared fixtures: the paper's arm, task and planner settings (the shipped defaults)."""
+"""Shared fixtures: the paper's arm, task and planner settings (the shipped defaults).
+
+ROS tests are isolated per run: a domain id of their own and localhost-only discovery,
+set here before anything initializes rclpy, and inherited by the nodes they start.
+"""
+
+import os
 
 import pytest
 
@@ -25,3 +31,7 @@ def planner_config() -> PlannerConfig:
 @pytest.fixture(scope="session")
 def uncertainty() -> Uncertainty:
     return Uncertainty()
+
+
+os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 200)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -88,3 +88,15 @@ def test_build_config_from_resolved_values():
     config = build_config(values)
     assert config.arm.mass_model == "point_mass"
     assert config.planner.objective == "coulomb"
+
+
+def test_node_sections_hold_the_nodes_defaults():
+    from throw_planner import planner_node
+    from throw_sim import monte_carlo_node, recorder_node, simulator_node
+
+    document = yaml.safe_load(CONFIG.read_text())
+    for module, name in ((planner_node, "planner_node"), (simulator_node, "simulator_node"),
+                         (monte_carlo_node, "monte_carlo_node"),
+                         (recorder_node, "recorder_node")):
+        section = document[name]["ros__parameters"]
+        assert section == {spec.name: spec.default for spec in module.NODE_PARAMETERS}, name

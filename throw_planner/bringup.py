@@ -30,7 +30,12 @@ class NodeProcess:
 
 
 def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
-    """The four nodes (and extra simulators) with their ROS arguments."""
+    """The four nodes (and extra simulators) with their ROS arguments.
+
+    Extra simulators are named simulator_node_2, ... and publish joint_states, ball and
+    sim_markers under their own name (/simulator_node_2/joint_states), so that every
+    arm's state stream has one simulated clock; all publish on the shared landing topic.
+    """
     simulator_names = ["simulator_node"] + [f"simulator_node_{k}"
                                             for k in range(2, simulators + 1)]
 
@@ -40,7 +45,12 @@ def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
                                   *extra])
 
     nodes = [node("throw_planner.planner_node", "planner_node")]
-    nodes += [node("throw_sim.simulator_node", name) for name in simulator_names]
+    nodes.append(node("throw_sim.simulator_node", simulator_names[0]))
+    # Each further arm streams its state on its own topics; landings stay shared.
+    nodes += [node("throw_sim.simulator_node", name,
+                   *[arg for topic in ("joint_states", "ball", "sim_markers")
+                     for arg in ("-r", f"{topic}:=/{name}/{topic}")])
+              for name in simulator_names[1:]]
     nodes.append(node("throw_sim.monte_carlo_node", "monte_carlo_node", "-p",
                       f"simulators:={simulator_names!r}"))
     nodes.append(node("throw_sim.recorder_node", "recorder_node"))

@@ -117,7 +117,7 @@ class SimulatorNode(Node):
                                   config.substeps, record=True)
         with self.lock:
             self.busy = True
-            start_time = self.sim_time
+            start_time = self.sim_time + program.time_step  # after the last stamp
         try:  # while busy, only this thread advances sim_time (as it publishes)
             if self.play_throw(goal_handle, program, outcome, start_time):
                 goal_handle.canceled()

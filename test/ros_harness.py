@@ -1,0 +1,85 @@
+"""Helpers for tests over DDS: a client node spinning in the background, deadlines."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+
+DEADLINE = 20.0  # [s] for anything a test waits on
+
+
+class Harness:
+    """An rclpy context with one node spun by a background executor."""
+
+    def __init__(self, name: str = "test_client") -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = Node(name, context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.thread.join()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def result(self, future, timeout: float = DEADLINE):
+        """The future's result, or a test failure at the deadline."""
+        event = threading.Event()
+        future.add_done_callback(lambda _: event.set())
+        assert event.wait(timeout), f"no answer within {timeout} s"
+        return future.result()
+
+    def call(self, client, request, timeout: float = DEADLINE):
+        assert client.wait_for_service(timeout), f"{client.srv_name} not available"
+        return self.result(client.call_async(request), timeout)
+
+    def run_action(self, client, goal, timeout: float = DEADLINE, feedback=None):
+        """(status, result) of an action goal."""
+        assert client.wait_for_server(timeout), "action server not available"
+        handle = self.result(client.send_goal_async(goal, feedback_callback=feedback), timeout)
+        assert handle.accepted
+        response = self.result(handle.get_result_async(), timeout)
+        return response.status, response.result
+
+
+def wait_until(condition: Callable[[], bool], timeout: float = DEADLINE,
+               what: str = "condition") -> None:
+    """Poll a condition (e.g. matched endpoints) until it holds or the deadline passes."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+def start_suite(params_file: Path, simulators: int = 1, log: Path | None = None):
+    """`throw-cell up` in a subprocess; stop it with stop_suite."""
+    out = open(log, "w") if log else subprocess.DEVNULL  # noqa: SIM115 (closed in stop_suite)
+    process = subprocess.Popen([str(Path(sys.executable).parent / "throw-cell"), "up",
+                                "--params-file", str(params_file), "--simulators",
+                                str(simulators)], stdout=out, stderr=subprocess.STDOUT,
+                               start_new_session=True)
+    process.log_stream = out
+    return process
+
+
+def stop_suite(process: subprocess.Popen, timeout: float = DEADLINE) -> int:
+    process.send_signal(2)  # SIGINT, as Ctrl-C
+    try:
+        return process.wait(timeout)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        if process.log_stream is not subprocess.DEVNULL:
+            process.log_stream.close()

@@ -1,0 +1,78 @@
+"""`throw-cell up`: every node starts, Ctrl-C stops them all, a dead node stops the suite."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from ros_harness import DEADLINE, Harness, start_suite, stop_suite, wait_until
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
+NODES = {"/planner_node", "/simulator_node", "/monte_carlo_node", "/recorder_node"}
+
+
+def processes_with(marker: str) -> list[int]:
+    """PIDs whose command line names the marker (our unique params file)."""
+    found = subprocess.run(["pgrep", "-f", marker], capture_output=True, text=True)
+    return [int(pid) for pid in found.stdout.split()]
+
+
+@pytest.fixture
+def unique_params(tmp_path) -> Path:
+    path = tmp_path / "up_params.yaml"
+    shutil.copy(CONFIG, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def harness():
+    h = Harness("bringup_test")
+    yield h
+    h.close()
+
+
+def node_names(harness) -> set[str]:
+    return {f"{ns.rstrip('/')}/{name}" for name, ns in
+            harness.node.get_node_names_and_namespaces()}
+
+
+def test_up_starts_every_node_and_ctrl_c_stops_them(harness, unique_params, tmp_path):
+    process = start_suite(unique_params, simulators=2, log=tmp_path / "up.log")
+    wait_until(lambda: NODES | {"/simulator_node_2"} <= node_names(harness), what="all nodes")
+    assert len(processes_with(str(unique_params))) == 6  # up and its five nodes
+    assert stop_suite(process) == 0
+    wait_until(lambda: not processes_with(str(unique_params)), what="no processes left")
+    log = (tmp_path / "up.log").read_text()
+    assert "[planner_node]" in log and "ready" in log
+
+
+def test_a_dying_node_stops_the_suite_with_an_error(harness, unique_params, tmp_path):
+    process = start_suite(unique_params, log=tmp_path / "up.log")
+    wait_until(lambda: node_names(harness) >= NODES, what="all nodes")
+    planner = [pid for pid in processes_with(str(unique_params))
+               if "planner_node" in Path(f"/proc/{pid}/cmdline").read_text()]
+    assert len(planner) == 1
+    subprocess.run(["kill", "-KILL", str(planner[0])], check=True)
+    assert process.wait(DEADLINE) == 1
+    wait_until(lambda: not processes_with(str(unique_params)), what="no processes left")
+    assert "planner_node exited with status -9" in (tmp_path / "up.log").read_text()
+
+
+def test_up_refuses_a_bad_params_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    arm:\n      link_masses: [0.5, -0.5, 0.4]\n")
+    result = subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "up",
+                             "--params-file", str(bad)], capture_output=True, text=True,
+                            timeout=DEADLINE)
+    assert result.returncode == 2
+    assert "arm.link_masses must be positive" in result.stderr
+    assert not processes_with(str(bad))
+
+
+def test_launch_file_is_valid_python_naming_every_node():
+    launch = Path(__file__).resolve().parents[1] / "launch" / "throw_cell.launch.py"
+    source = launch.read_text()
+    compile(source, str(launch), "exec")
+    for node in NODES:
+        assert f'executable="{node.strip("/")}"' in source

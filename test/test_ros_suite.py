@@ -1,0 +1,365 @@
+"""The ROS 2 suite over real DDS: `throw-cell up` with two simulators, and clients.
+
+Each test talks to the nodes as a user's software would: services, actions, topics,
+and the bags the recorder writes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.action import ActionClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_harness import DEADLINE, Harness, start_suite, stop_suite, wait_until
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+from throw_interfaces.msg import ThrowPlan
+from throw_interfaces.srv import PlanThrow
+from throw_planner.messages import torque_program
+from throw_planner.params import load_config
+from throw_planner.planner import plan_throw
+from throw_sim.plant import simulate_throws
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
+SIMULATORS = ["simulator_node", "simulator_node_2"]
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("suite")
+
+
+@pytest.fixture(scope="module")
+def params_file(workdir) -> Path:
+    document = yaml.safe_load(CONFIG.read_text())
+    document["monte_carlo_node"]["ros__parameters"]["output_dir"] = str(workdir / "mc")
+    document["recorder_node"]["ros__parameters"]["output_dir"] = str(workdir / "bags")
+    path = workdir / "params.yaml"
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+@pytest.fixture(scope="module")
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+
+
+@pytest.fixture(scope="module")
+def suite(params_file, workdir, harness):
+    """The whole suite, up until every server answers."""
+    process = start_suite(params_file, simulators=2, log=workdir / "up.log")
+    node = harness.node
+    wait_until(lambda: node.count_services("/plan_throw") > 0, what="plan_throw")
+    yield process
+    assert stop_suite(process) == 0, (workdir / "up.log").read_text()
+
+
+@pytest.fixture(scope="module")
+def plan_client(harness, suite):
+    return harness.node.create_client(PlanThrow, "plan_throw")
+
+
+@pytest.fixture(scope="module")
+def campaign_client(harness, suite):
+    return ActionClient(harness.node, RunMonteCarlo, "run_monte_carlo")
+
+
+@pytest.fixture(scope="module")
+def throw_client(harness, suite):
+    return ActionClient(harness.node, ExecuteThrow, "/simulator_node/execute_throw")
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_config(CONFIG)
+
+
+@pytest.fixture(scope="module")
+def paper_plan(harness, plan_client):
+    response = harness.call(plan_client, PlanThrow.Request(landing_x=5.0))
+    assert response.success, response.message
+    return response.plan
+
+
+def test_plan_efforts_equal_the_core_torques(paper_plan, config):
+    core = plan_throw(config.arm, config.task, config.planner, config.uncertainty)
+    torques = core.evaluation.motion.candidate(0)["torque"]
+    efforts = np.array([point.effort for point in paper_plan.trajectory.points])
+    assert efforts.shape == torques.shape
+    np.testing.assert_allclose(efforts, torques, rtol=0, atol=1e-12)
+    assert paper_plan.trajectory.joint_names == ["joint1", "joint2", "joint3"]
+    assert paper_plan.release.position.x == pytest.approx(core.release_x, abs=1e-12)
+    assert len(paper_plan.sweep_release_x) == 184
+    assert paper_plan.initial_angle_index == pytest.approx(36.1, rel=0.02)
+
+
+def test_a_client_in_another_process_gets_the_plan(suite, paper_plan):
+    out = subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "call", "plan",
+                          "--json"], capture_output=True, text=True, timeout=60, check=True)
+    answer = json.loads(out.stdout)
+    assert answer["success"] is True
+    assert answer["release_x"] == pytest.approx(paper_plan.release.position.x, abs=1e-12)
+    assert answer["points"] == len(paper_plan.trajectory.points)
+
+
+def test_last_plan_and_markers_are_latched(harness, paper_plan):
+    plans, markers = [], []
+    node = harness.node
+    subscriptions = [node.create_subscription(ThrowPlan, "throw_plan", plans.append, LATCHED),
+                     node.create_subscription(MarkerArray, "throw_markers", markers.append,
+                                              LATCHED)]
+    wait_until(lambda: plans and markers, what="latched plan and markers")
+    assert plans[-1].objective in ("initial_angle", "fixed")
+    assert len(markers[-1].markers) == 3
+    for subscription in subscriptions:
+        node.destroy_subscription(subscription)
+
+
+def test_plan_calls_are_introspected(harness, plan_client):
+    events = []
+    topic = "/plan_throw/_service_event"
+    subscription = harness.node.create_subscription(PlanThrow.Event, topic, events.append, 10)
+    wait_until(lambda: subscription.get_publisher_count() > 0, what="service event publisher")
+    harness.call(plan_client, PlanThrow.Request(landing_x=5.0, release_x=[0.3]))
+    wait_until(lambda: len(events) >= 2, what="request and response events")
+    assert any(e.request and e.request[0].release_x[0] == 0.3 for e in events)
+    assert any(e.response and e.response[0].success for e in events)
+    harness.node.destroy_subscription(subscription)
+
+
+def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, paper_plan,
+                                                         config):
+    offset, friction = [0.004, -0.003, 0.002], 0.6
+    states = []
+    subscription = harness.node.create_subscription(JointState, "joint_states", states.append,
+                                                    500)
+    wait_until(lambda: subscription.get_publisher_count() == 1, what="joint_states publisher")
+    goal = ExecuteThrow.Goal(trajectory=paper_plan.trajectory, initial_offset=offset,
+                             coulomb_friction=friction, trial_id=42)
+    _, result = harness.run_action(throw_client, goal)
+    landing = result.landing
+    assert landing.success and landing.trial_id == 42
+    batch = simulate_throws(config.arm, torque_program(paper_plan.trajectory),
+                            np.array([offset]), friction, config.substeps)
+    assert abs(landing.landing_x - batch.landing_x[0]) <= 1e-9
+    assert landing.flight_time == pytest.approx(batch.flight_time[0], abs=1e-9)
+    wait_until(lambda: len(states) >= len(paper_plan.trajectory.points), what="joint states")
+    harness.node.destroy_subscription(subscription)
+    # idle states (at rest) come before and after; the moving ones are this throw's
+    throw = [s for s in states if any(v != 0.0 for v in s.velocity)]
+    stamps = [s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in throw]
+    assert len(throw) == len(paper_plan.trajectory.points) - 1  # all but the resting start
+    assert throw[0].name == ["joint1", "joint2", "joint3"]
+    assert np.all(np.diff(stamps) > 0)
+    np.testing.assert_allclose(np.diff(stamps), paper_plan.trajectory.points[1]
+                               .time_from_start.nanosec * 1e-9, atol=2e-9)
+
+
+def campaign_goal(mode: str, record: bool = False, trials: int = 20) -> RunMonteCarlo.Goal:
+    return RunMonteCarlo.Goal(release_x=[0.264], trials=trials, initial_angle_std=0.005,
+                              coulomb_friction=[0.0, 1.0], seed=11, mode=mode, record=record)
+
+
+def set_parameter(harness, node_name: str, name: str, value: ParameterValue):
+    client = harness.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+    response = harness.call(client, SetParameters.Request(
+        parameters=[Parameter(name=name, value=value)]))
+    harness.node.destroy_client(client)
+    return response.results[0]
+
+
+def string_array(values: list[str]) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=values)
+
+
+def test_monte_carlo_through_two_simulators_equals_batch(harness, campaign_client):
+    _, batch = harness.run_action(campaign_client, campaign_goal("batch"))
+    assert batch.statistics.complete, batch.statistics.message
+    _, simulated = harness.run_action(campaign_client, campaign_goal("simulator"),
+                                           timeout=120)
+    assert simulated.statistics.complete, simulated.statistics.message
+    np.testing.assert_allclose(simulated.landings, batch.landings, rtol=0, atol=1e-9)
+    assert len(batch.landings) == 20 and not np.isnan(batch.landings).any()
+    summary = json.loads((Path(simulated.output_dir) / "summary.json").read_text())
+    assert summary["trials_done"] == 20
+    assert summary["landing_std"] == pytest.approx(simulated.statistics.landing_std)
+    rows = (Path(simulated.output_dir) / "trials.csv").read_text().splitlines()
+    assert len(rows) == 21
+
+
+@pytest.fixture(scope="module")
+def recorded_campaign(harness, campaign_client):
+    """A recorded 20-trial campaign through one simulator (one simulated clock)."""
+    assert set_parameter(harness, "monte_carlo_node", "simulators",
+                         string_array(["simulator_node"])).successful
+    try:
+        _, result = harness.run_action(campaign_client, campaign_goal("simulator", True),
+                                            timeout=120)
+    finally:
+        set_parameter(harness, "monte_carlo_node", "simulators", string_array(SIMULATORS))
+    assert result.statistics.complete, result.statistics.message
+    assert result.bag_path
+    return result
+
+
+def test_recorded_bag_reads_back_with_rosbags(recorded_campaign):
+    from rosbags.rosbag2 import Reader
+
+    from throw_sim.bag import cell_typestore
+
+    typestore = cell_typestore()
+    landings, stamps = [], []
+    metadata = yaml.safe_load((Path(recorded_campaign.bag_path) / "metadata.yaml").read_text())
+    assert metadata["rosbag2_bagfile_information"]["version"] == 9
+    assert metadata["rosbag2_bagfile_information"]["storage_identifier"] == "mcap"
+    with Reader(recorded_campaign.bag_path) as reader:
+        for connection, _, raw in reader.messages():
+            message = typestore.deserialize_cdr(raw, connection.msgtype)
+            if connection.topic == "/landing":
+                landings.append(message)
+            elif connection.topic == "/joint_states":
+                stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
+    assert len(landings) == 20
+    assert sorted(m.trial_id for m in landings) == list(range(20))
+    np.testing.assert_allclose(sorted(m.landing_x for m in landings),
+                               sorted(recorded_campaign.landings), atol=1e-12)
+    assert len(stamps) > 20 * 100
+    assert np.all(np.diff(stamps) > 0)
+
+
+def test_recorded_bag_reads_back_with_mcap(recorded_campaign):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    bag = Path(recorded_campaign.bag_path)
+    counts: dict[str, int] = {}
+    with open(next(bag.glob("*.mcap")), "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, _, message in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/landing":
+                assert math.isfinite(message.landing_x)
+    assert counts["/landing"] == 20
+    metadata = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    hashes = {t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
+              for t in metadata["topics_with_message_count"]}
+    assert hashes["/landing"].startswith("RIHS01_")
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize(("request_fields", "fragment"), [
+    ({"landing_x": math.nan}, "must be finite"),
+    ({"landing_x": 5.0, "landing_velocity": [0.0, -12.0]}, "v_x must be positive"),
+    ({"landing_x": 5.0, "landing_velocity": [2.0, 3.0]}, "v_y must be negative"),
+    ({"landing_x": 5.0, "objective": "fastest"}, "objective must be one of"),
+    ({"landing_x": 5.0, "landing_time": [0.5]}, "no feasible release in [0.104, 0.47]"),
+    ({"landing_x": 5.0, "release_x_range": [0.0, 0.1]}, "no feasible release in [0.0, 0.1]"),
+    ({"landing_x": 5.0, "release_x_range": [0.3, 0.2]}, "min < max"),
+    ({"landing_x": 5.0, "release_x": [0.9]}, "release x = 0.9 is infeasible"),
+])
+def test_bad_plan_requests_get_a_reason(harness, plan_client, request_fields, fragment):
+    response = harness.call(plan_client, PlanThrow.Request(**request_fields))
+    assert not response.success and fragment in response.message
+    assert harness.call(plan_client, PlanThrow.Request(landing_x=5.0, release_x=[0.2])).success
+
+
+def broken(trajectory, how: str):
+    points = [type(p)(positions=list(p.positions), effort=list(p.effort),
+                      time_from_start=p.time_from_start) for p in trajectory.points]
+    bad = type(trajectory)(joint_names=list(trajectory.joint_names), points=points)
+    if how == "joints":
+        bad.joint_names = ["a", "b"]
+    elif how == "lengths":
+        bad.points[3].effort = [1.0, 2.0]
+    elif how == "times":
+        bad.points[5].time_from_start = bad.points[4].time_from_start
+    elif how == "nan":
+        bad.points[7].effort = [math.nan, 0.0, 0.0]
+    elif how == "diverge":
+        for point in bad.points:
+            point.effort = [1e12, -1e12, 1e12]
+    return bad
+
+
+@pytest.mark.parametrize(("how", "message"), [
+    ("joints", "bad goal: trajectory has 2 joint names, the arm has 3 joints"),
+    ("lengths", "bad goal: trajectory point 3 has 2 efforts, expected 3 torques"),
+    ("times", "bad goal: trajectory times must start at 0 and increase"),
+    ("nan", "bad goal: trajectory point 7 has a non-finite torque"),
+    ("diverge", "the simulation diverged"),
+])
+def test_bad_throws_get_a_reason(harness, throw_client, paper_plan, how, message):
+    goal = ExecuteThrow.Goal(trajectory=broken(paper_plan.trajectory, how), trial_id=5)
+    _, result = harness.run_action(throw_client, goal)
+    assert not result.landing.success
+    assert result.landing.message == message
+    good = ExecuteThrow.Goal(trajectory=paper_plan.trajectory, trial_id=6)
+    assert harness.run_action(throw_client, good)[1].landing.success
+
+
+def test_negative_friction_throw_is_refused(harness, throw_client, paper_plan):
+    goal = ExecuteThrow.Goal(trajectory=paper_plan.trajectory, coulomb_friction=-1.0)
+    _, result = harness.run_action(throw_client, goal)
+    assert "coulomb_friction must be finite and non-negative" in result.landing.message
+
+
+@pytest.mark.parametrize(("changes", "fragment"), [
+    ({"trials": 0}, "trials must be positive"),
+    ({"trials": 10**9}, "exceeds max_trials"),
+    ({"initial_angle_std": -0.1}, "initial_angle_std must be non-negative"),
+    ({"initial_angle_std": math.inf}, "must be finite"),
+    ({"coulomb_friction": [-1.0]}, "coulomb_friction must be"),
+    ({"coulomb_friction": [1.0, 0.5]}, "coulomb_friction must be"),
+    ({"mode": "cloud"}, "mode must be one of"),
+    ({"objective": "fastest"}, "objective must be one of"),
+])
+def test_bad_campaigns_get_a_reason(harness, campaign_client, changes, fragment):
+    goal = campaign_goal("batch", trials=5)
+    for name, value in changes.items():
+        setattr(goal, name, value)
+    _, result = harness.run_action(campaign_client, goal)
+    assert not result.statistics.complete and fragment in result.statistics.message
+    _, again = harness.run_action(campaign_client, campaign_goal("batch", trials=5))
+    assert again.statistics.complete
+
+
+def test_invalid_parameter_changes_are_rejected(harness, plan_client, suite):
+    value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                           double_array_value=[0.5, -0.5, 0.4])
+    result = set_parameter(harness, "planner_node", "arm.link_masses", value)
+    assert not result.successful and "arm.link_masses must be positive" in result.reason
+    assert harness.call(plan_client, PlanThrow.Request(landing_x=5.0, release_x=[0.2])).success
+
+
+def test_valid_parameter_changes_apply_to_the_next_plan(harness, plan_client, suite):
+    value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="coulomb")
+    try:
+        assert set_parameter(harness, "planner_node", "planner.objective", value).successful
+        plan = harness.call(plan_client, PlanThrow.Request(landing_x=5.0)).plan
+        assert plan.objective == "coulomb" and plan.coulomb_index < 3.32e-3
+    finally:
+        value.string_value = "initial_angle"
+        set_parameter(harness, "planner_node", "planner.objective", value)
+
+
+def test_node_with_bad_parameters_refuses_to_start():
+    result = subprocess.run([sys.executable, "-m", "throw_planner.planner_node", "--ros-args",
+                             "-p", "arm.gravity:=-1.0"], capture_output=True, text=True,
+                            timeout=DEADLINE)
+    assert result.returncode == 2
+    assert "arm.gravity" in result.stderr and "Traceback" not in result.stderr
