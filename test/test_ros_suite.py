@@ -17,7 +17,6 @@ import pytest
 import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.action import ActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import DEADLINE, Harness, start_suite, stop_suite, wait_until
 from sensor_msgs.msg import JointState
@@ -27,6 +26,7 @@ from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
 from throw_planner.messages import torque_program
+from throw_planner.node_support import LockedActionClient
 from throw_planner.params import load_config
 from throw_planner.planner import plan_throw
 from throw_sim.plant import simulate_throws
@@ -76,12 +76,12 @@ def plan_client(harness, suite):
 
 @pytest.fixture(scope="module")
 def campaign_client(harness, suite):
-    return ActionClient(harness.node, RunMonteCarlo, "run_monte_carlo")
+    return LockedActionClient(harness.node, RunMonteCarlo, "run_monte_carlo")
 
 
 @pytest.fixture(scope="module")
 def throw_client(harness, suite):
-    return ActionClient(harness.node, ExecuteThrow, "/simulator_node/execute_throw")
+    return LockedActionClient(harness.node, ExecuteThrow, "/simulator_node/execute_throw")
 
 
 @pytest.fixture(scope="module")

@@ -10,13 +10,13 @@ from collections.abc import Callable
 from typing import TextIO
 
 import rclpy
-from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from throw_interfaces.action import RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
 from throw_planner.messages import seconds
+from throw_planner.node_support import LockedActionClient
 
 
 class SuiteUnavailableError(RuntimeError):
@@ -57,7 +57,7 @@ class SuiteClient:
     def monte_carlo(self, goal: RunMonteCarlo.Goal,
                     on_feedback: Callable[[RunMonteCarlo.Feedback], None] | None = None):
         """Run a campaign; Ctrl-C cancels it and still returns the partial result."""
-        client = ActionClient(self.node, RunMonteCarlo, "run_monte_carlo")
+        client = LockedActionClient(self.node, RunMonteCarlo, "run_monte_carlo")
         self.endpoints.append(client)
         if not client.wait_for_server(self.timeout):
             raise SuiteUnavailableError("no run_monte_carlo action (is `throw-cell up` running?)")

@@ -8,6 +8,7 @@ logs one line naming the parameter and exits with status 2.
 from __future__ import annotations
 
 import sys
+import threading
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -19,6 +20,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -40,6 +42,36 @@ _TYPES = {
     "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
     "string_array": ParameterType.PARAMETER_STRING_ARRAY,
 }
+
+
+class LockedActionClient(ActionClient):
+    """An ActionClient that may be called from threads other than the executor's.
+
+    rclpy's ActionClient registers a request's future only after sending the request;
+    a response that an executor thread takes and executes in between is dropped
+    ("Ignoring unexpected ... response") and the future never completes. Here sending
+    and executing share a lock, as rclpy's service Client does for its requests.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._request_lock = threading.RLock()
+
+    def send_goal_async(self, *args, **kwargs):
+        with self._request_lock:
+            return super().send_goal_async(*args, **kwargs)
+
+    def _cancel_goal_async(self, goal_handle):
+        with self._request_lock:
+            return super()._cancel_goal_async(goal_handle)
+
+    def _get_result_async(self, goal_handle):
+        with self._request_lock:
+            return super()._get_result_async(goal_handle)
+
+    async def execute(self, taken_data):
+        with self._request_lock:
+            await super().execute(taken_data)
 
 
 class StartupError(RuntimeError):

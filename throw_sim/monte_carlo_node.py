@@ -18,7 +18,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import Header
@@ -27,7 +27,7 @@ from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
 from throw_planner.messages import joint_trajectory
-from throw_planner.node_support import LATCHED, CellParameters, run
+from throw_planner.node_support import LATCHED, CellParameters, LockedActionClient, run
 from throw_planner.params import ParameterSpec
 from throw_planner.planner import plan_throw
 from throw_sim.montecarlo import (
@@ -73,7 +73,7 @@ class MonteCarloNode(Node):
         self.statistics_publisher = self.create_publisher(
             MonteCarloStatistics, "monte_carlo_statistics", LATCHED)
         self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
-        self.simulator_clients: dict[str, ActionClient] = {}
+        self.simulator_clients: dict[str, LockedActionClient] = {}
         self.start_client = self.create_client(
             StartRecording, f"/{self.parameters['recorder']}/start", callback_group=self.group)
         self.stop_client = self.create_client(
@@ -202,7 +202,7 @@ class MonteCarloNode(Node):
         in_flight: dict[int, float] = {}
         reason = [""]
 
-        def dispatch(client: ActionClient) -> None:
+        def dispatch(client: LockedActionClient) -> None:
             with lock:
                 if not pending or goal_handle.is_cancel_requested or reason[0]:
                     if not in_flight:
@@ -216,7 +216,7 @@ class MonteCarloNode(Node):
             client.send_goal_async(goal).add_done_callback(
                 lambda future, k=k: accepted(client, k, future))
 
-        def accepted(client: ActionClient, k: int, future) -> None:
+        def accepted(client: LockedActionClient, k: int, future) -> None:
             handle = future.result()
             if not handle.accepted:
                 complete(client, k, None)
@@ -224,7 +224,7 @@ class MonteCarloNode(Node):
             handle.get_result_async().add_done_callback(
                 lambda result, k=k: complete(client, k, result.result().result.landing))
 
-        def complete(client: ActionClient, k: int, landing: Landing | None) -> None:
+        def complete(client: LockedActionClient, k: int, landing: Landing | None) -> None:
             with lock:
                 if in_flight.pop(k, None) is None:
                     return  # already given up on (trial_timeout)
@@ -253,10 +253,10 @@ class MonteCarloNode(Node):
             reason[0] = "canceled"
         return outcome, done, reason[0]
 
-    def simulator_client(self, name: str) -> ActionClient:
+    def simulator_client(self, name: str) -> LockedActionClient:
         if name not in self.simulator_clients:
             action = f"/{name.strip('/')}/execute_throw"
-            self.simulator_clients[name] = ActionClient(self, ExecuteThrow, action,
+            self.simulator_clients[name] = LockedActionClient(self, ExecuteThrow, action,
                                                         callback_group=self.group)
         return self.simulator_clients[name]
 
