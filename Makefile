@@ -8,7 +8,7 @@ STAMPS := $(VENV)/.stamps
 BUILD := build/throw_interfaces
 INTERFACE_SOURCES := $(shell find throw_interfaces -type f)
 PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/throw_cell $(wildcard config/*.yaml) \
-  $(wildcard launch/*.py)
+  $(wildcard launch/*.py) throw_sim/kernel.py
 
 .PHONY: setup demo test lint bench clean
 
@@ -34,6 +34,7 @@ $(STAMPS)/interfaces: $(STAMPS)/deps $(INTERFACE_SOURCES)
 $(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	$(BIN)/python tools/link_data_files.py $(VENV)
+	$(BIN)/python -m throw_sim.kernel
 	touch $@
 
 # The main job (for now): plan the paper's robust throws and print the sweep.

@@ -1,8 +1,8 @@
 """Benchmarks of the core (not tests): the paper's sweep and a 2000-trial Monte-Carlo.
 
-Each is timed side by side with a straightforward per-point implementation (one
-candidate or one trial at a time, the eq. 31-33 products formed literally), and the
-ratio printed. Run with `make bench`.
+Each is timed side by side with a straightforward implementation (the sweep one
+candidate at a time with the eq. 31-33 products formed literally; the Monte-Carlo as
+a vectorized numpy RK4), and the ratio printed. Run with `make bench`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from throw_planner.params import load_config
 from throw_planner.planner import plan_throw, sweep_releases
 from throw_planner.sensitivity import chain, discretize, friction_pattern, release_gradient
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
-from throw_sim.plant import TorqueProgram, simulate_throws
+from throw_sim.plant import TorqueProgram, integrate_numpy
 
 
 def best_of(repeats: int, function) -> float:
@@ -66,18 +66,12 @@ def main() -> None:
     trials = 2000
     perturbations = draw_perturbations(trials, 0.005, 0.0, seed=0)
     batch = best_of(5, lambda: run_monte_carlo(config.arm, program, perturbations))
-    subset = 40
-
-    def per_trial() -> None:
-        for k in range(subset):
-            simulate_throws(config.arm, program, perturbations.initial_offset[k:k + 1],
-                            perturbations.coulomb_friction[k])
-
-    loop = best_of(2, per_trial) * trials / subset
+    reference = best_of(2, lambda: integrate_numpy(config.arm, program,
+                                                   perturbations.initial_offset,
+                                                   perturbations.coulomb_friction))
     print(f"(b) Monte-Carlo, {trials} trials, {len(program.torque)} samples, RK4")
-    print(f"    batched           {batch * 1e3:8.1f} ms   (goal <= 30 ms)")
-    print(f"    per-trial loop    {loop * 1e3:8.1f} ms   ratio {loop / batch:6.1f}x"
-          f"   (extrapolated from {subset} trials)")
+    print(f"    compiled kernel   {batch * 1e3:8.1f} ms   (goal <= 30 ms)")
+    print(f"    numpy batch RK4   {reference * 1e3:8.1f} ms   ratio {reference / batch:6.1f}x")
 
 
 if __name__ == "__main__":

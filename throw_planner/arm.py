@@ -78,8 +78,8 @@ class ArmModel:
     elbow_up: bool = True  # elbow branch theta2 > 0
     joint_names: tuple[str, str, str] = ("joint1", "joint2", "joint3")
     lengths: np.ndarray = field(init=False, repr=False, compare=False)
-    _coupling: np.ndarray = field(init=False, repr=False, compare=False)
-    _gravity_moment: np.ndarray = field(init=False, repr=False, compare=False)
+    coupling: np.ndarray = field(init=False, repr=False, compare=False)
+    gravity_moment: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("link_lengths", "link_masses", "viscous_friction", "joint_names"):
@@ -109,8 +109,8 @@ class ArmModel:
         # Inertia in absolute angles: M_jk = P_jk cos(alpha_j - alpha_k) + delta_jk I_j.
         coupling = np.einsum("k,kj,kl->jl", masses, lever, lever) + np.diag(inertia)
         object.__setattr__(self, "lengths", lengths)
-        object.__setattr__(self, "_coupling", coupling)
-        object.__setattr__(self, "_gravity_moment", masses @ lever)  # w_j = sum_k m_k r_kj
+        object.__setattr__(self, "coupling", coupling)
+        object.__setattr__(self, "gravity_moment", masses @ lever)  # w_j = sum_k m_k r_kj
 
     # ----------------------------------------------------------------- kinematics
     def tip_position(self, theta: np.ndarray) -> np.ndarray:
@@ -186,13 +186,13 @@ class ArmModel:
         """Analytic d tau/d theta and d tau/d theta_dot of inverse_dynamics, (3, 3, *batch)."""
         config = _Configuration(theta)
         alpha_dot, alpha_ddot = cumulative(theta_dot), cumulative(theta_ddot)
-        coupling = self._matrix(self._coupling, theta)
+        coupling = self._matrix(self.coupling, theta)
         # E_j = sum_k P_jk [cos(a_j-a_k) a''_k + sin(a_j-a_k) a'_k^2] + g w_j cos(a_j);
         # d/d a_k of the sums, and -sum over k of the same terms on the diagonal.
         cross = coupling * (config.sin_diff * alpha_ddot[None]
                             - config.cos_diff * alpha_dot[None] ** 2)
         diagonal = -np.sum(cross, axis=1) - self.gravity * self._column(
-            self._gravity_moment, theta) * config.sin
+            self.gravity_moment, theta) * config.sin
         d_alpha = cross + _diag(diagonal)
         d_alpha_dot = 2.0 * coupling * config.sin_diff * alpha_dot[None]
         friction = _diag(self._friction(theta) * np.ones_like(theta))
@@ -204,21 +204,21 @@ class ArmModel:
         kinetic = 0.5 * np.einsum("i...,ij...,j...->...", theta_dot,
                                   self._mass_matrix(config), theta_dot)
         potential = self.gravity * np.sum(
-            self._column(self._gravity_moment, theta) * config.sin, axis=0)
+            self._column(self.gravity_moment, theta) * config.sin, axis=0)
         return kinetic + potential
 
     # -------------------------------------------------------------------- helpers
     def _mass_matrix(self, config: _Configuration) -> np.ndarray:
         # Absolute angles: M_jk = P_jk cos(alpha_j - alpha_k); joint space S^T M S.
-        return self._to_joint_space(self._matrix(self._coupling, config.cos) * config.cos_diff)
+        return self._to_joint_space(self._matrix(self.coupling, config.cos) * config.cos_diff)
 
     def _absolute_force(self, config: _Configuration, theta_dot: np.ndarray,
                         theta_ddot: np.ndarray | None) -> np.ndarray:
         """Generalized force in absolute angles E(alpha, alpha', alpha'')."""
         alpha_dot = cumulative(theta_dot)
-        coupling = self._matrix(self._coupling, config.cos)
+        coupling = self._matrix(self.coupling, config.cos)
         force = np.sum(coupling * config.sin_diff * alpha_dot[None] ** 2, axis=1)
-        force += self.gravity * self._column(self._gravity_moment, config.cos) * config.cos
+        force += self.gravity * self._column(self.gravity_moment, config.cos) * config.cos
         if theta_ddot is not None:
             force += np.sum(coupling * config.cos_diff * cumulative(theta_ddot)[None], axis=1)
         return force

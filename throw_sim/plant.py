@@ -1,6 +1,7 @@
 """The nonlinear plant: the arm under open-loop torques, then the ball in flight.
 
-A batch of trials is integrated at once with classical RK4 (paper Sec. VI):
+A batch of trials is integrated at once with classical RK4 (paper Sec. VI; compiled in
+`throw_sim.kernel`):
 feed-forward torques linearly interpolated between their samples, viscous friction
 from the arm model, Coulomb friction -mu_c sign(theta_dot) on the simulated state
 (eq. 50), perturbed initial joint angles (eq. 59), release at t_r and a ballistic
@@ -15,6 +16,7 @@ import numpy as np
 
 from throw_planner.arm import ArmModel
 from throw_planner.motion import ThrowMotion
+from throw_sim.kernel import integrate
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,7 @@ class TorqueProgram:
             raise ValueError(f"time_step must be positive, got {self.time_step}")
         if np.shape(self.start_theta) != (3,) or not np.all(np.isfinite(self.start_theta)):
             raise ValueError("start_theta must be 3 finite joint angles")
-        object.__setattr__(self, "torque", torque)
+        object.__setattr__(self, "torque", np.ascontiguousarray(torque))
         object.__setattr__(self, "start_theta", np.asarray(self.start_theta, dtype=float))
 
     @classmethod
@@ -61,12 +63,6 @@ class ThrowOutcome:
     joint_trajectory: np.ndarray | None = None  # (N, 2, 3, K): theta, theta_dot per sample
 
 
-def arm_acceleration(arm: ArmModel, theta: np.ndarray, theta_dot: np.ndarray,
-                     torque: np.ndarray, coulomb: np.ndarray) -> np.ndarray:
-    """theta_ddot of the plant with Coulomb friction -mu_c sign(theta_dot) (eqs 18, 50)."""
-    return arm.forward_dynamics(theta, theta_dot, torque - coulomb * np.sign(theta_dot))
-
-
 def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
                     coulomb_friction: np.ndarray | float = 0.0, substeps: int = 1,
                     record: bool = False) -> ThrowOutcome:
@@ -75,41 +71,51 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
         raise ValueError(f"substeps must be at least 1, got {substeps}")
     offset = np.atleast_2d(np.asarray(initial_offset, dtype=float))
     trials = offset.shape[0]
-    coulomb = np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (trials,))
+    coulomb = np.array(np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (trials,)))
     if np.any(coulomb < 0) or not np.all(np.isfinite(coulomb)):
         raise ValueError("coulomb_friction must be finite and non-negative")
-    theta = program.start_theta[:, None] + offset.T
-    theta_dot = np.zeros_like(theta)
-    h = program.time_step / substeps
-    torque = program.torque.T[:, :, None]  # (3, N, 1)
-    history = [] if record else None
+    theta0 = program.start_theta[None, :] + offset
+    history = np.empty((len(program.torque) if record else 0, 2, 3, trials))
+    final_theta, final_omega = integrate(
+        theta0, program.torque, program.time_step, substeps, coulomb,
+        arm.coupling, arm.gravity_moment, np.asarray(arm.viscous_friction, dtype=float),
+        arm.gravity, history)
+    theta, theta_dot = final_theta.T, final_omega.T
     with np.errstate(all="ignore"):
-        for i in range(len(program.torque) - 1):
-            if record:
-                history.append((theta.copy(), theta_dot.copy()))
-            start, slope = torque[:, i], (torque[:, i + 1] - torque[:, i]) / substeps
-            for j in range(substeps):
-                tau0, tau_half, tau1 = (start + slope * (j + f) for f in (0.0, 0.5, 1.0))
-                k1v = arm_acceleration(arm, theta, theta_dot, tau0, coulomb)
-                k1x = theta_dot
-                k2x = theta_dot + 0.5 * h * k1v
-                k2v = arm_acceleration(arm, theta + 0.5 * h * k1x, k2x, tau_half, coulomb)
-                k3x = theta_dot + 0.5 * h * k2v
-                k3v = arm_acceleration(arm, theta + 0.5 * h * k2x, k3x, tau_half, coulomb)
-                k4x = theta_dot + h * k3v
-                k4v = arm_acceleration(arm, theta + h * k3x, k4x, tau1, coulomb)
-                theta = theta + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
-                theta_dot = theta_dot + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        if record:
-            history.append((theta.copy(), theta_dot.copy()))
         position = arm.tip_position(theta)
         velocity = np.einsum("ij...,j...->i...", arm.tip_jacobian(theta), theta_dot)
         flight_time, landing = ballistic_landing(position, velocity, arm.gravity)
     failed = ~np.isfinite(landing) | (position[1] < 0) | ~np.all(np.isfinite(theta_dot), axis=0)
     landing = np.where(failed, np.nan, landing)
-    trajectory = np.array([np.stack(state) for state in history]) if record else None
     return ThrowOutcome(position.T, velocity.T, landing, np.where(failed, np.nan, flight_time),
-                        failed, trajectory)
+                        failed, history if record else None)
+
+
+def integrate_numpy(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
+                    coulomb_friction: np.ndarray, substeps: int = 1) -> tuple[np.ndarray, ...]:
+    """The kernel's RK4 in plain vectorized numpy, as a reference: (theta, theta_dot) (3, K)."""
+    theta = program.start_theta[:, None] + np.atleast_2d(initial_offset).T
+    omega = np.zeros_like(theta)
+    coulomb = np.asarray(coulomb_friction, dtype=float)
+    h = program.time_step / substeps
+
+    def f(th, om, tau):
+        return arm.forward_dynamics(th, om, tau[:, None] - coulomb * np.sign(om))
+
+    for i in range(len(program.torque) - 1):
+        slope = (program.torque[i + 1] - program.torque[i]) / substeps
+        for sub in range(substeps):
+            tau0 = program.torque[i] + slope * sub
+            k1v = f(theta, omega, tau0)
+            k2x = omega + 0.5 * h * k1v
+            k2v = f(theta + 0.5 * h * omega, k2x, tau0 + 0.5 * slope)
+            k3x = omega + 0.5 * h * k2v
+            k3v = f(theta + 0.5 * h * k2x, k3x, tau0 + 0.5 * slope)
+            k4x = omega + h * k3v
+            k4v = f(theta + h * k3x, k4x, tau0 + slope)
+            theta = theta + h / 6 * (omega + 2 * k2x + 2 * k3x + k4x)
+            omega = omega + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    return theta, omega
 
 
 def ballistic_landing(position: np.ndarray, velocity: np.ndarray,

@@ -1,0 +1,47 @@
+"""The compiled plant kernel against the numpy arm model it must equal."""
+
+import numpy as np
+
+from throw_planner.arm import ArmModel
+from throw_planner.sensitivity import evaluate
+from throw_sim.kernel import acceleration
+from throw_sim.plant import TorqueProgram, integrate_numpy, simulate_throws
+
+
+def numpy_acceleration(arm, theta, theta_dot, torque, coulomb):
+    return arm.forward_dynamics(theta, theta_dot, torque - coulomb * np.sign(theta_dot))
+
+
+def test_acceleration_equals_forward_dynamics():
+    arm = ArmModel(link_lengths=(0.9, 0.7, 0.3), link_masses=(1.2, 0.8, 0.3),
+                   viscous_friction=(0.4, 0.2, 0.1))
+    rng = np.random.default_rng(9)
+    out = np.empty(3)
+    for _ in range(50):
+        theta, omega, torque = rng.normal(size=(3, 3)) * [[2.0], [5.0], [20.0]]
+        mu = rng.uniform(0, 2)
+        acceleration(theta, omega, torque, mu, arm.coupling, arm.gravity_moment,
+                     np.asarray(arm.viscous_friction), arm.gravity, out)
+        expected = numpy_acceleration(arm, theta[:, None], omega[:, None], torque[:, None], mu)
+        np.testing.assert_allclose(out, expected[:, 0], rtol=1e-11, atol=1e-11)
+
+
+def test_integration_equals_a_numpy_rk4(arm, task):
+    program = TorqueProgram.from_motion(evaluate(arm, task, np.array([0.3]), 1e-3).motion)
+    offsets = np.array([[0.0, 0.0, 0.0], [0.01, -0.02, 0.005]])
+    coulomb = np.array([0.0, 0.7])
+    outcome = simulate_throws(arm, program, offsets, coulomb, substeps=2, record=True)
+    theta, omega = integrate_numpy(arm, program, offsets, coulomb, 2)
+    np.testing.assert_allclose(outcome.joint_trajectory[-1, 0], theta, atol=1e-11)
+    np.testing.assert_allclose(outcome.joint_trajectory[-1, 1], omega, atol=1e-9)
+    np.testing.assert_allclose(outcome.joint_trajectory[0, 0].T,
+                               program.start_theta + offsets, atol=0)
+
+
+def test_batch_size_does_not_change_a_trial(arm, task):
+    program = TorqueProgram.from_motion(evaluate(arm, task, np.array([0.264]), 1e-3).motion)
+    offsets = np.random.default_rng(2).normal(0, 0.01, (64, 3))
+    batch = simulate_throws(arm, program, offsets, 0.3).landing_x
+    alone = [simulate_throws(arm, program, offsets[k:k + 1], 0.3).landing_x[0]
+             for k in (0, 17, 63)]
+    np.testing.assert_allclose(batch[[0, 17, 63]], alone, rtol=0, atol=1e-12)
