@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMPS := $(VENV)/.stamps
 BUILD := build/throw_interfaces
 INTERFACE_SOURCES := $(shell find throw_interfaces -type f)
-PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/throw_cell $(wildcard config/*.yaml) \
+PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/throw_cell $(wildcard config/*.yaml config/*.xml) \
   $(wildcard launch/*.py) throw_sim/kernel.py
 
 .PHONY: setup demo test lint bench clean

@@ -11,7 +11,7 @@ DATA_FILES = [
     ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
     (f"share/{PACKAGE}", ["package.xml"]),
     (f"share/{PACKAGE}/config",
-     [str(path.relative_to(HERE)) for path in sorted(HERE.glob("config/*.yaml"))]),
+     [str(path.relative_to(HERE)) for path in sorted(HERE.glob("config/*.*ml"))]),
     (f"share/{PACKAGE}/launch",
      [str(path.relative_to(HERE)) for path in sorted(HERE.glob("launch/*.launch.py"))]),
 ]

@@ -65,3 +65,5 @@ recorder_node:
     autostart: false
     discovery_period: 0.2               # [s]
     match_timeout: 2.0                  # [s]
+    settle_time: 0.2                    # [s] of quiet before a stop closes the bag
+    max_settle_time: 3.0                # [s]

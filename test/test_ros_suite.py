@@ -234,12 +234,12 @@ def test_recorded_bag_reads_back_with_rosbags(recorded_campaign):
                 landings.append(message)
             elif connection.topic == "/joint_states":
                 stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
-    assert len(landings) == 20
     assert sorted(m.trial_id for m in landings) == list(range(20))
     np.testing.assert_allclose(sorted(m.landing_x for m in landings),
                                sorted(recorded_campaign.landings), atol=1e-12)
     assert len(stamps) > 20 * 100
-    assert np.all(np.diff(stamps) > 0)
+    steps = np.diff(stamps)
+    assert np.all(steps > 0), [(k, stamps[k - 1:k + 3]) for k in np.flatnonzero(steps <= 0)]
 
 
 def test_recorded_bag_reads_back_with_mcap(recorded_campaign):

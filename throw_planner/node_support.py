@@ -7,6 +7,7 @@ logs one line naming the parameter and exits with status 2.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from collections.abc import Callable, Iterable
@@ -26,7 +27,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from throw_planner.params import PARAMETERS, CellConfig, ParameterSpec, build_config, check_value
+from throw_planner.params import (
+    PARAMETERS,
+    CellConfig,
+    ParameterSpec,
+    build_config,
+    check_value,
+    default_params_file,
+)
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -166,6 +174,9 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
 
     Returns the process exit status: 2 when the node cannot start.
     """
+    # The suite's Fast DDS profile (config/fastdds.xml), unless the user chose one.
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
+                          str(default_params_file().parent / "fastdds.xml"))
     rclpy.init(args=args)
     node = None
     try:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -45,6 +45,11 @@ NODE_PARAMETERS = (
     ParameterSpec("match_timeout", 2.0,
                   "at start, wait this long for subscriptions to match publishers [s]",
                   0.0, 60.0),
+    ParameterSpec("settle_time", 0.2,
+                  "a stop closes the bag once no message came for this long [s] (samples "
+                  "that DDS repairs arrive late)", 0.0, 60.0),
+    ParameterSpec("max_settle_time", 3.0, "a stop waits at most this long for quiet [s]",
+                  0.0, 600.0),
 )
 
 
@@ -58,6 +63,7 @@ class Recording:
         self.writer.open()
         self.connections: dict = {}
         self.counts: dict[str, int] = {}
+        self.last_write = time.monotonic()
         self.lock = threading.Lock()
 
     def add(self, topic: str, msgtype: str, offered: list[Qos]) -> None:
@@ -73,6 +79,7 @@ class Recording:
                 return
             self.writer.write(self.connections[topic], timestamp_ns, data)
             self.counts[topic] += 1
+            self.last_write = time.monotonic()
 
     def close(self) -> int:
         with self.lock:
@@ -89,8 +96,9 @@ class RecorderNode(Node):
         super().__init__("recorder_node")
         self.parameters = declare(self, NODE_PARAMETERS)
         self.recording: Recording | None = None
-        self.subscriptions_by_topic: dict = {}
-        group = MutuallyExclusiveCallbackGroup()
+        self.streams: dict[str, tuple] = {}  # topic: (subscription, type, offered QoS)
+        # One group: writes, the drain at stop, services and discovery never overlap.
+        self.group = group = MutuallyExclusiveCallbackGroup()
         self.create_service(StartRecording, "~/start", self.start_callback, callback_group=group)
         self.create_service(StopRecording, "~/stop", self.stop_callback, callback_group=group)
         self.discovery = self.create_timer(self.parameters["discovery_period"], self.discover,
@@ -135,44 +143,60 @@ class RecorderNode(Node):
             raise RuntimeError(f"bag path {path} already exists")
         path.parent.mkdir(parents=True, exist_ok=True)
         self.recording = Recording(path, [t if t.startswith("/") else f"/{t}" for t in topics])
-        self.discover()
+        fresh = self.discover()
         deadline = time.monotonic() + self.parameters["match_timeout"]
         while time.monotonic() < deadline and any(
-                sub.get_publisher_count() < self.count_publishers(topic)
-                for topic, sub in self.subscriptions_by_topic.items()):
+                self.streams[topic][0].get_publisher_count() < self.count_publishers(topic)
+                for topic in fresh):
             time.sleep(0.01)
         self.get_logger().info(f"recording {', '.join(self.recording.topics)} into {path}")
 
     def stop(self) -> Recording:
-        """Close the bag after writing what has arrived; the closed recording."""
-        for topic, subscription in self.subscriptions_by_topic.items():
-            self.drain(topic, subscription)
-            self.destroy_subscription(subscription)
-        self.subscriptions_by_topic.clear()
-        recording, self.recording = self.recording, None
+        """Close the bag once the topics are quiet, with what has arrived; the recording."""
+        recording = self.recording
+        deadline = time.monotonic() + self.parameters["max_settle_time"]
+        while time.monotonic() < deadline:
+            for topic in recording.connections:
+                self.drain(topic, self.streams[topic][0])
+            if time.monotonic() - recording.last_write >= self.parameters["settle_time"]:
+                break
+            time.sleep(0.01)
+        self.recording = None
         count = recording.close()
         self.get_logger().info(f"closed {recording.path}: {count} messages "
                                f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})")
         return recording
 
-    def discover(self) -> None:
-        """Subscribe to wanted topics that now have publishers."""
+    def discover(self) -> list[str]:
+        """Subscribe to wanted topics that now have publishers; the new subscriptions.
+
+        Subscriptions stay for the node's life, so that a recording starts with readers
+        that are already matched; only messages that arrive while recording are written.
+        """
         recording = self.recording
-        if recording is None:
-            return
+        wanted = list(dict.fromkeys(self.parameters["topics"] + (
+            recording.topics if recording else [])))
         types = dict(self.get_topic_names_and_types())
-        for topic in recording.topics:
-            if topic in self.subscriptions_by_topic or topic not in types:
-                continue
-            publishers = self.get_publishers_info_by_topic(topic)
-            if not publishers:
-                continue
-            msgtype = types[topic][0]
-            qos = subscription_qos([info.qos_profile for info in publishers])
-            recording.add(topic, msgtype, [offered_qos(info.qos_profile) for info in publishers])
-            self.subscriptions_by_topic[topic] = self.create_subscription(
-                message_class(msgtype), topic,
-                lambda data, topic=topic: self.receive(topic, data), qos, raw=True)
+        fresh = []
+        for topic in wanted:
+            if topic not in self.streams and topic in types:
+                publishers = self.get_publishers_info_by_topic(topic)
+                if not publishers:
+                    continue
+                msgtype = types[topic][0]
+                subscription = self.create_subscription(
+                    message_class(msgtype), topic,
+                    lambda data, topic=topic: self.receive(topic, data),
+                    subscription_qos([info.qos_profile for info in publishers]), raw=True,
+                    callback_group=self.group)
+                offered = [offered_qos(info.qos_profile) for info in publishers]
+                self.streams[topic] = (subscription, msgtype, offered)
+                fresh.append(topic)
+            if recording and topic in recording.topics and topic in self.streams and (
+                    topic not in recording.connections):
+                _, msgtype, offered = self.streams[topic]
+                recording.add(topic, msgtype, offered)
+        return fresh
 
     def drain(self, topic: str, subscription) -> None:
         """Write what DDS has delivered but the executor has not handed over yet."""
@@ -181,7 +205,7 @@ class RecorderNode(Node):
 
     def receive(self, topic: str, data: bytes) -> None:
         recording = self.recording
-        if recording is not None:
+        if recording is not None and topic in recording.connections:
             recording.write(topic, self.get_clock().now().nanoseconds, data)
 
     def destroy_node(self) -> None:
@@ -201,11 +225,11 @@ def message_class(msgtype: str):
 
 
 def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
-    """Reliable and transient-local only where every publisher offers it."""
+    """Keep everything DDS delivers; reliable and transient-local where every publisher is."""
     reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
     latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
-        depth=1000,
+        history=HistoryPolicy.KEEP_LAST, depth=10000,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 

@@ -34,6 +34,7 @@ from throw_planner.params import ParameterSpec
 from throw_sim.plant import flight_path, simulate_throws
 
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+STREAM_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = (
     ParameterSpec("frame_id", "base_link", "frame of joint states, ball and markers"),
     ParameterSpec("joint_state_stride", 1,
@@ -57,8 +58,9 @@ class SimulatorNode(Node):
         self.sim_time = 0.0
         self.busy = False
         self.lock = threading.Lock()
-        self.joint_publisher = self.create_publisher(JointState, "joint_states", 100)
-        self.ball_publisher = self.create_publisher(PointStamped, "ball", 100)
+        # Deep enough for a whole throw and flight, so that no reader misses a sample.
+        self.joint_publisher = self.create_publisher(JointState, "joint_states", STREAM_QOS)
+        self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
         self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
         self.clock_publisher = self.create_publisher(ClockMsg, "/clock", 10)
