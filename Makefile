@@ -53,6 +53,8 @@ lint: setup
 
 bench: setup
 	$(BIN)/python bench/run.py
+	@echo
+	$(BIN)/python bench/ros_suite.py
 
 clean:
 	rm -rf $(VENV) build

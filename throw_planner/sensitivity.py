@@ -104,14 +104,30 @@ def _transitions(motion: ThrowMotion, f1: np.ndarray, f2: np.ndarray) -> _Transi
     return _Transitions(motion.time_step * 0.5, schur, coupled, damped)
 
 
+def _state_matrices(motion: ThrowMotion, step: _Transitions) -> np.ndarray:
+    """A_i (eq. 26) of every transition, (K, Nmax-1, 6, 6); the identity before a start."""
+    h = step.h[:, None, None, None]
+    coupled, damped = (np.moveaxis(m, (0, 1), (-2, -1)) for m in (step.coupled, step.damped))
+    state = np.empty((*coupled.shape[:2], 6, 6))
+    state[..., :3, :3] = h * h * coupled + np.eye(3)
+    state[..., :3, 3:] = h * (damped + np.eye(3))
+    state[..., 3:, :3] = h * coupled
+    state[..., 3:, 3:] = damped
+    state[_padded(motion)] = np.eye(6)
+    return state
+
+
+def _padded(motion: ThrowMotion) -> np.ndarray:
+    """(K, Nmax-1) transitions before a candidate's first sample."""
+    return np.arange(motion.slot_count - 1)[None, :] < motion.first_slot[:, None]
+
+
 def discretize(arm: ArmModel, motion: ThrowMotion) -> DiscreteModel:
     """Trapezoidal discretization of the linearized dynamics (eqs 24-29), explicitly."""
     f1, f2, mass_inverse = linearize(arm, motion)
     step = _transitions(motion, f1, f2)
     h = step.h[:, None]
-    eye = np.eye(3).reshape(3, 3, 1, 1)
-    state = _blocks(eye + h * h * step.coupled, h * (eye + step.damped),
-                    h * step.coupled, step.damped)  # eq. 26
+    state = _state_matrices(motion, step)  # eq. 26
     schur_inputs = [matmul3(step.schur, mass_inverse[..., :-1]),
                     matmul3(step.schur, mass_inverse[..., 1:])]
     input_now, input_next = (_blocks(h * h * si, None, h * si, None) for si in schur_inputs)
@@ -123,9 +139,8 @@ def discretize(arm: ArmModel, motion: ThrowMotion) -> DiscreteModel:
     offset_v = matmul3(step.schur, offset_sum)
     offset = np.moveaxis(np.concatenate([h * offset_v, offset_v]), 0, -1)
     # Transitions before a candidate's first sample do nothing.
-    padded = np.arange(motion.slot_count - 1)[None, :] < motion.first_slot[:, None]
-    return DiscreteModel(np.where(padded[..., None, None], np.eye(6), state),
-                         np.where(padded[..., None, None], 0.0, input_now),
+    padded = _padded(motion)
+    return DiscreteModel(state, np.where(padded[..., None, None], 0.0, input_now),
                          np.where(padded[..., None, None], 0.0, input_next),
                          np.where(padded[..., None], 0.0, offset))
 
@@ -174,10 +189,9 @@ def evaluate(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_time:
              torque_limits: np.ndarray | None = None) -> ReleaseEvaluation:
     """Landing sensitivities for each candidate release x (eqs 47-54), NaN if infeasible.
 
-    The adjoint lambda_i = d x_l/d q_N A_{N-1} ... A_i runs backward over the blocks
-    of _Transitions: with u = h lambda_p + lambda_v, lambda A_i = [lambda_p + h u U,
-    h lambda_p + u W]; and lambda_{i+1} (B1_i delta_i + B2_i delta_{i+1}) =
-    h u S (M_i^-1 delta_i + M_{i+1}^-1 delta_{i+1}).
+    The adjoint lambda_i = d x_l/d q_N A_{N-1} ... A_i runs backward over the A_i of
+    eq. 26; with s = S (M_i^-1 delta_i + M_{i+1}^-1 delta_{i+1}) (see _Transitions),
+    B1_i delta_i + B2_i delta_{i+1} = h [h s; s].
     """
     motion = throw_motion(arm, task, release_x, sample_time, torque_limits)
     f1, f2, mass_inverse = linearize(arm, motion)
@@ -186,22 +200,18 @@ def evaluate(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_time:
     delta = -np.sign(motion.theta_dot)  # eqs 51-52
     friction = matmul3(mass_inverse, delta)
     friction_response = matmul3(step.schur, friction[:, :, :-1] + friction[:, :, 1:])
-    # Transitions before a candidate's first sample are the identity.
-    active = np.arange(motion.slot_count - 1)[None, :] >= motion.first_slot[:, None]
-    blocks = np.moveaxis(np.concatenate([step.coupled, step.damped], axis=1), (0, 1), (-2, -1))
-    h = step.h[:, None]
-    lam_p, lam_v = gradient[:, :3], gradient[:, 3:]
-    weights = np.zeros((len(h), motion.slot_count - 1, 3))
+    # lambda_{i+1} (B1_i delta_i + B2_i delta_{i+1}) = h [h s; s] with s the response
+    response = np.moveaxis(friction_response, 0, -1) * ~_padded(motion)[..., None]
+    friction_input = step.h[:, None, None] * np.concatenate(
+        [step.h[:, None, None] * response, response], axis=-1)
+    state = _state_matrices(motion, step)
+    adjoint = gradient[:, None, :]
+    adjoints = np.empty((len(gradient), motion.slot_count - 1, 6))
     for i in range(motion.slot_count - 2, -1, -1):
-        u = h * lam_p + lam_v
-        weights[:, i] = u
-        response = (u[:, None, :] @ blocks[:, i])[:, 0]  # [u U, u W]
-        on = active[:, i : i + 1]
-        lam_p, lam_v = (np.where(on, lam_p + h * response[:, :3], lam_p),
-                        np.where(on, h * lam_p + response[:, 3:], lam_v))
-    initial = lam_p  # d x_l / d q_N script-A [I; 0], eqs 48, 49
-    coulomb = step.h * np.einsum("kia,aki->k", weights * active[..., None],
-                                 friction_response)  # eqs 53, 54
+        adjoints[:, i] = adjoint[:, 0]  # lambda_{i+1}
+        adjoint = adjoint @ state[:, i]
+    initial = adjoint[:, 0, :3]  # d x_l / d q_N script-A [I; 0], eqs 48, 49
+    coulomb = np.einsum("kia,kia->k", adjoints, friction_input)  # eqs 53, 54
     infeasible = ~motion.feasible
     for values in (predicted_landing, gradient, initial, coulomb):
         values[infeasible] = np.nan

@@ -219,6 +219,8 @@ class SimulatorNode(Node):
             self.clock_publisher.publish(ClockMsg(clock=stamp(sim_time)))
 
     def publish_markers(self, sim_time: float, theta, trace) -> None:
+        if self.marker_publisher.get_subscription_count() == 0:
+            return  # building markers costs more than the throw; only for a viewer
         header = Header(stamp=stamp(sim_time), frame_id=self.parameters["frame_id"])
         arm = self.parameters.config.arm
         alpha = np.cumsum(theta)
