@@ -37,13 +37,9 @@ $(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
 	$(BIN)/python -m throw_sim.kernel
 	touch $@
 
-# The main job (for now): plan the paper's robust throws and print the sweep.
+# The main job: the paper's experiment through the cell, into results/<time>/.
 demo: setup
-	$(BIN)/throw-cell plan --objective initial_angle
-	@echo
-	$(BIN)/throw-cell plan --objective coulomb
-	@echo
-	$(BIN)/throw-cell sweep --step 0.01
+	$(BIN)/throw-cell demo $(DEMO_ARGS)
 
 test: setup lint
 	$(BIN)/python -m pytest

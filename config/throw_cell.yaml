@@ -46,6 +46,7 @@ simulator_node:
     ball_rate: 50.0                     # [Hz] of simulated flight
     marker_stride: 10
     publish_clock: false
+    result_timeout: 10                  # [s] a finished throw's result is kept
     real_time_factor: 0.0               # 0: as fast as possible, 1: wall-clock pace
 monte_carlo_node:
   ros__parameters:
@@ -56,6 +57,7 @@ monte_carlo_node:
     batch_chunk: 500
     histogram_bins: 40
     server_timeout: 5.0                 # [s]
+    goals_per_simulator: 2              # trials sent ahead to each simulator
     trial_timeout: 30.0                 # [s]
 recorder_node:
   ros__parameters:

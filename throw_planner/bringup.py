@@ -98,13 +98,16 @@ def stop(nodes: list[NodeProcess], timeout: float = STOP_TIMEOUT) -> None:
 
 def supervise(nodes: list[NodeProcess], out: TextIO = sys.stdout) -> int:
     """Run until Ctrl-C / SIGTERM (status 0) or until a node dies (status 1)."""
-    stopping = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stopping.set())
+    # A flag, not an Event: setting an Event from a signal handler can deadlock with
+    # the main thread waiting on it.
+    stopping = []
+    previous = {sig: signal.signal(sig, lambda *_: stopping.append(True))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     status = 0
     try:
         start(nodes, out)
-        while not stopping.wait(0.1):
+        while not stopping:
+            time.sleep(0.1)
             dead = [n for n in nodes if n.process.poll() is not None]
             if dead:
                 for node in dead:

@@ -62,6 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
     montecarlo.add_argument("--seed", type=int, help="default: montecarlo.seed")
     montecarlo.add_argument("--csv", type=Path, help="write one row per trial to this file")
 
+    demo = command("demo", "the paper's experiment through the cell, with a report folder")
+    demo.add_argument("--out", type=Path, help="report folder (default: results/<time>/)")
+    demo.add_argument("--trials", type=int, help="trials per campaign (default: "
+                      "montecarlo.trials; 200 with --quick)")
+    demo.add_argument("--quick", action="store_true", help="a short run")
+    demo.add_argument("--simulators", type=int, default=2, help="simulator nodes to start")
+    demo.add_argument("--domain-id", type=int, help="ROS domain of the demo's suite "
+                      "(default: a private one)")
+
     up = command("up", "start the ROS 2 suite (planner, simulator, Monte-Carlo, recorder)")
     up.add_argument("--simulators", type=int, default=1, help="simulator nodes to start")
 
@@ -104,6 +113,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = load_config(args.params_file)
         if command == "up":
             return run_up(config, args)
+        if command == "demo":
+            return run_demo_command(config, args)
         result = COMMANDS[command](config, args)
     except ValueError as error:
         print(f"{PROG}: {error}", file=sys.stderr)
@@ -111,6 +122,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RuntimeError as error:  # the suite did not answer
         print(f"{PROG}: {error}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -125,6 +139,22 @@ def run_up(config: CellConfig, args: argparse.Namespace) -> int:
         raise ValueError(f"--simulators must be at least 1, got {args.simulators}")
     params_file = (args.params_file or default_params_file()).resolve()
     return supervise(suite_commands(params_file, args.simulators))
+
+
+def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
+    import os
+
+    from throw_planner.demo import run_demo
+
+    trials = args.trials or (200 if args.quick else config.trials)
+    if trials <= 0 or args.simulators < 1:
+        raise ValueError("--trials and --simulators must be positive")
+    os.environ["ROS_DOMAIN_ID"] = str(args.domain_id if args.domain_id is not None
+                                      else 100 + os.getpid() % 100)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    params_file = (args.params_file or default_params_file()).resolve()
+    run_demo(args.out, trials, params_file, args.simulators)
+    return 0
 
 
 def run_call_plan(config: CellConfig, args: argparse.Namespace) -> dict:

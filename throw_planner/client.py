@@ -12,8 +12,9 @@ from typing import TextIO
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
-from throw_interfaces.action import RunMonteCarlo
+from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
 from throw_planner.messages import seconds
 from throw_planner.node_support import LockedActionClient
@@ -28,13 +29,16 @@ class SuiteClient:
 
     def __init__(self, timeout: float = 10.0) -> None:
         self.timeout = timeout
-        rclpy.init()
+        # Ctrl-C stays a KeyboardInterrupt of the caller (which cancels a running goal);
+        # rclpy's own handler would shut the context down under it.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node("throw_cell_client")
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
         self.spinner.start()
         self.endpoints: list = []
+        self.throw_clients: dict[str, LockedActionClient] = {}
 
     def __enter__(self) -> SuiteClient:
         return self
@@ -53,6 +57,19 @@ class SuiteClient:
         if not client.wait_for_service(self.timeout):
             raise SuiteUnavailableError("no plan_throw service (is `throw-cell up` running?)")
         return self._wait(client.call_async(request))
+
+    def throw(self, goal: ExecuteThrow.Goal,
+              simulator: str = "simulator_node") -> ExecuteThrow.Result:
+        """One throw through a simulator's execute_throw action."""
+        client = self.throw_clients.get(simulator)
+        if client is None:
+            client = LockedActionClient(self.node, ExecuteThrow, f"/{simulator}/execute_throw")
+            self.endpoints.append(client)
+            self.throw_clients[simulator] = client
+        if not client.wait_for_server(self.timeout):
+            raise SuiteUnavailableError(f"no {simulator}/execute_throw action")
+        handle = self._wait(client.send_goal_async(goal))
+        return self._wait(handle.get_result_async()).result
 
     def monte_carlo(self, goal: RunMonteCarlo.Goal,
                     on_feedback: Callable[[RunMonteCarlo.Feedback], None] | None = None):
@@ -85,24 +102,34 @@ class SuiteClient:
 
 
 class ProgressBar:
-    """A one-line progress bar on a terminal stream, from action feedback."""
+    """Progress from action feedback: a redrawn line on a terminal, else a line per 10%."""
 
     def __init__(self, total: int, stream: TextIO = sys.stderr, width: int = 30) -> None:
         self.total, self.stream, self.width = total, stream, width
         self.started = time.monotonic()
+        self.terminal = stream.isatty()
+        self.shown = -1.0
 
     def update(self, feedback: RunMonteCarlo.Feedback) -> None:
         done = feedback.trials_done
+        now = time.monotonic()
+        step = (now - self.shown > 0.1) if self.terminal else (
+            done * 10 // max(1, self.total) > self.shown)
+        if not step and done != self.total:
+            return
+        self.shown = now if self.terminal else done * 10 // max(1, self.total)
         filled = int(self.width * done / max(1, self.total))
-        rate = done / max(1e-9, time.monotonic() - self.started)
+        rate = done / max(1e-9, now - self.started)
         stats = ("" if math.isnan(feedback.landing_std) else
                  f"  mean {feedback.landing_mean:.4f} m  std {feedback.landing_std:.4f} m")
-        self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {done}/{self.total}"
-                          f" trials  {rate:6.0f}/s{stats}")
+        line = (f"[{'#' * filled}{'.' * (self.width - filled)}] {done}/{self.total} trials"
+                f"  {rate:6.0f}/s{stats}")
+        self.stream.write(f"\r{line}" if self.terminal else f"      {line}\n")
         self.stream.flush()
 
     def close(self) -> None:
-        self.stream.write("\n")
+        if self.terminal:
+            self.stream.write("\n")
 
 
 def plan_response_summary(response: PlanThrow.Response) -> dict:

@@ -54,6 +54,7 @@ NODE_PARAMETERS = (
     ParameterSpec("histogram_bins", 40, "bins of the landing histogram", 1, 10_000),
     ParameterSpec("server_timeout", 5.0,
                   "how long to wait for a simulator or the recorder to answer [s]", 0.1, 600.0),
+    ParameterSpec("goals_per_simulator", 2, "trials sent ahead to each simulator", 1, 100),
     ParameterSpec("trial_timeout", 30.0, "a trial not done in this time fails [s]",
                   0.1, 3600.0),
 )
@@ -236,8 +237,9 @@ class MonteCarloNode(Node):
             self.feedback(goal_handle, outcome, done)
             dispatch(client)
 
-        for client in ready:
-            dispatch(client)
+        for client in ready:  # a second goal queued hides each round trip
+            for _ in range(self.parameters["goals_per_simulator"]):
+                dispatch(client)
         while not finished.wait(0.05):
             with lock:
                 late = [k for k, t in in_flight.items()

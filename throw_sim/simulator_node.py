@@ -44,6 +44,8 @@ NODE_PARAMETERS = (
                   1.0, 10000.0),
     ParameterSpec("marker_stride", 10, "publish sim_markers every this many samples", 1, 1000),
     ParameterSpec("publish_clock", False, "publish simulated time on /clock"),
+    ParameterSpec("result_timeout", 10,
+                  "how long a finished throw's result is kept for clients [s]", 1, 3600),
     ParameterSpec("real_time_factor", 0.0,
                   "0: as fast as possible; 1: wall-clock pace (for RViz)", 0.0, 100.0),
 )
@@ -57,7 +59,8 @@ class SimulatorNode(Node):
         self.parameters = CellParameters(self, NODE_PARAMETERS)
         self.sim_time = 0.0
         self.busy = False
-        self.lock = threading.Lock()
+        self.lock = threading.Lock()  # sim_time and busy, shared with the idle timer
+        self.throw_lock = threading.Lock()
         # Deep enough for a whole throw and flight, so that no reader misses a sample.
         self.joint_publisher = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
@@ -68,7 +71,10 @@ class SimulatorNode(Node):
             self, ExecuteThrow, "~/execute_throw", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
             cancel_callback=lambda _: CancelResponse.ACCEPT,
-            callback_group=MutuallyExclusiveCallbackGroup())
+            callback_group=MutuallyExclusiveCallbackGroup(),
+            # Finished goals stay in every status message until this expires; a campaign
+            # of thousands of throws makes that O(N) per message with the default 900 s.
+            result_timeout=int(self.parameters["result_timeout"]))
         self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.idle_timer = self.create_timer(1.0 / self.parameters["idle_rate"], self.idle,
                                             ReentrantCallbackGroup(), clock=self.wall_clock)
@@ -96,6 +102,12 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------ throw
     def execute(self, goal_handle) -> ExecuteThrow.Result:
+        # rclpy runs each accepted goal as an executor task, outside callback groups:
+        # goals queue here so that throws never overlap in simulated time.
+        with self.throw_lock:
+            return self.throw(goal_handle)
+
+    def throw(self, goal_handle) -> ExecuteThrow.Result:
         goal = goal_handle.request
         landing = Landing(trial_id=goal.trial_id)
         landing.initial_offset = list(goal.initial_offset)
@@ -172,10 +184,11 @@ class SimulatorNode(Node):
                 i, 1, :, 0]
             self.pace(wall_start, t)
             self.publish_joints(start_time + t, theta, theta_dot, program.torque[i])
-            if i % marker_stride == 0 or i == samples - 1:
-                self.publish_markers(start_time + t, theta, None)
+            if i == 0:
                 goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=t,
                                                                    phase="throwing"))
+            if i % marker_stride == 0 or i == samples - 1:
+                self.publish_markers(start_time + t, theta, None)
         return False
 
     def play_flight(self, goal_handle, outcome, release_time: float) -> None:

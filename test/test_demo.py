@@ -1,0 +1,71 @@
+"""`throw-cell demo --quick`, run for real: every figure, the numbers, the bags."""
+
+import json
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
+           "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",
+           "fig9_flight_loci.png", "fig10_coulomb_loci.png", "torques_optimal.png",
+           "combined_objective.png"]
+TRIALS = 40
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("demo") / "run"
+    result = subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "demo",
+                             "--quick", "--trials", str(TRIALS), "--out", str(out)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "[7/7] writing the report" in result.stderr
+    return out
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    header = path.read_bytes()[:24]
+    assert header[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", header[16:24])
+
+
+@pytest.mark.parametrize("name", FIGURES)
+def test_every_figure_is_a_sensible_png_referenced_by_the_report(report, name):
+    width, height = png_size(report / name)
+    assert width >= 500 and height >= 300
+    assert f"({name})" in (report / "report.md").read_text()
+
+
+def test_summary_holds_the_papers_numbers(report):
+    summary = json.loads((report / "summary.json").read_text())
+    table2, table3 = summary["table2"], summary["table3"]
+    assert table2["optimal"]["index"] == pytest.approx(36.1, rel=0.02)
+    assert table2["non_optimal"]["index"] == pytest.approx(139.2, rel=0.02)
+    assert table2["optimal"]["release_y"] == pytest.approx(0.912, abs=5e-4)
+    assert table3["non_optimal"]["index"] == pytest.approx(0.635, rel=0.2)
+    assert 0.25 <= summary["optima"]["initial_angle"] <= 0.29
+    assert 0.27 <= summary["optima"]["coulomb"] <= 0.30
+    assert summary["fig10"]["non_optimal_shift"] == pytest.approx(-0.548, rel=0.05)
+    assert summary["trials"] == TRIALS
+
+
+def test_campaign_bags_read_back(report):
+    from rosbags.rosbag2 import Reader
+
+    summary = json.loads((report / "summary.json").read_text())
+    for name in ("optimal", "non_optimal"):
+        bag = summary["campaigns"][name]["bag_path"]
+        with Reader(bag) as reader:
+            counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts["/landing"] == TRIALS
+        assert counts["/joint_states"] >= TRIALS * 90
+
+
+def test_a_second_run_never_overwrites_the_first(report):
+    from throw_planner.demo import run_folder
+
+    again = run_folder(report)
+    assert again != report and again.name == f"{report.name}-2"

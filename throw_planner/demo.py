@@ -1,0 +1,187 @@
+"""`throw-cell demo`: the paper's Sections V-VI end to end through the cell.
+
+Brings the suite up on a ROS domain of its own, drives it as any ROS client would
+(plan_throw, execute_throw, run_monte_carlo), records the campaigns, shuts the suite
+down (also on Ctrl-C), and writes a report folder that never overwrites an earlier one.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+import yaml
+
+from throw_planner.bringup import start, stop, suite_commands
+
+FIXED_RELEASES = ("0.264", "0.180", "0.284", "0.330", "0.20", "0.40")
+FRICTION_POINTS = (("optimal (x_r = 0.284)", 0.284), ("non-optimal (x_r = 0.330)", 0.330))
+SIGMA = 0.005
+
+
+def run_folder(out: Path | None) -> Path:
+    """A new folder: results/<timestamp>/ by default; never an existing one."""
+    base = out or Path("results") / datetime.now().strftime("%Y%m%d-%H%M%S")
+    folder, k = base, 1
+    while folder.exists() and any(folder.iterdir()):
+        k += 1
+        folder = base.with_name(f"{base.name}-{k}")
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def suite_params(params_file: Path, folder: Path) -> Path:
+    """The user's parameter file, with the campaign and bag folders inside the run."""
+    document = yaml.safe_load(params_file.read_text())
+    for node, output in (("monte_carlo_node", "campaigns"), ("recorder_node", "bags")):
+        section = document.setdefault(node, {}).setdefault("ros__parameters", {})
+        section["output_dir"] = str(folder / output)
+    path = folder / "params.yaml"
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    return path
+
+
+def plan_data(plan) -> dict:
+    points = plan.trajectory.points
+    return {
+        "objective": plan.objective,
+        "release": {"position": [plan.release.position.x, plan.release.position.y],
+                    "velocity": [plan.release.velocity.x, plan.release.velocity.y],
+                    "time": plan.release.time},
+        "initial_angle_index": plan.initial_angle_index,
+        "coulomb_sensitivity": plan.coulomb_sensitivity, "coulomb_index": plan.coulomb_index,
+        "predicted_landing_std": plan.predicted_landing_std,
+        "time": [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points],
+        "positions": [list(p.positions) for p in points],
+        "effort": [list(p.effort) for p in points],
+        "sweep": {"release_x": list(plan.sweep_release_x),
+                  "initial_angle_index": list(plan.sweep_initial_angle_index),
+                  "coulomb_sensitivity": list(plan.sweep_coulomb_sensitivity)},
+    }
+
+
+def campaign_data(result) -> dict:
+    s = result.statistics
+    trials = []
+    with open(Path(result.output_dir) / "trials.csv") as stream:
+        for line in csv.DictReader(stream):
+            trials.append({"trial": int(line["trial"]),
+                           "release_position": [float(line["release_x"]),
+                                                float(line["release_y"])],
+                           "release_velocity": [float(line["release_vx"]),
+                                                float(line["release_vy"])]})
+    return {"release_x": s.release_x, "trials_done": s.trials_done,
+            "landing_mean": s.landing_mean, "landing_std": s.landing_std,
+            "predicted_landing_mean": s.predicted_landing_mean,
+            "predicted_landing_std": s.predicted_landing_std,
+            "landings": list(result.landings), "trials": trials,
+            "bag_path": result.bag_path, "output_dir": result.output_dir}
+
+
+class Steps:
+    """Numbered progress lines, with the elapsed time of each step."""
+
+    def __init__(self, total: int, stream: TextIO) -> None:
+        self.total, self.stream, self.done = total, stream, 0
+        self.started = time.monotonic()
+
+    def begin(self, text: str) -> None:
+        self.done += 1
+        self.started = time.monotonic()
+        self.stream.write(f"[{self.done}/{self.total}] {text}\n")
+        self.stream.flush()
+
+    def end(self, text: str = "") -> None:
+        self.stream.write(f"      done in {time.monotonic() - self.started:.1f} s {text}\n")
+        self.stream.flush()
+
+
+def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int = 2,
+             stream: TextIO = sys.stderr) -> Path:
+    """Run the experiment through a fresh suite; the folder of the report."""
+    from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+    from throw_interfaces.srv import PlanThrow
+    from throw_planner.client import ProgressBar, SuiteClient
+    from throw_planner.params import load_config
+    from throw_planner.report import write_report
+
+    config = load_config(params_file)
+    folder = run_folder(out)
+    nodes = suite_commands(suite_params(params_file, folder), simulators)
+    steps = Steps(7, stream)
+    stream.write(f"throw-cell demo: {folder} (ROS domain {os.environ['ROS_DOMAIN_ID']})\n")
+    steps.begin(f"bringing the suite up ({len(nodes)} nodes, log in suite.log)")
+    with open(folder / "suite.log", "w") as log:
+        start(nodes, log)
+        try:
+            with SuiteClient(timeout=60) as client:
+                steps.end()
+                target = config.task.landing_x
+
+                def plan(**fields) -> dict:
+                    response = client.plan(PlanThrow.Request(landing_x=target, **fields))
+                    if not response.success:
+                        raise RuntimeError(f"plan_throw failed: {response.message}")
+                    return plan_data(response.plan)
+
+                steps.begin("planning: the three objectives and six fixed release points")
+                plans = {name: plan(objective=name)
+                         for name in ("initial_angle", "coulomb", "combined")}
+                plans.update({f"fixed_{x}": plan(release_x=[float(x)])
+                              for x in FIXED_RELEASES})
+                steps.end()
+
+                def campaign(label: str, record: bool, **fields) -> dict:
+                    steps.begin(f"Monte-Carlo {label}: {trials} trials through the simulators")
+                    progress = ProgressBar(trials, stream)
+                    goal = RunMonteCarlo.Goal(trials=trials, seed=config.seed,
+                                              mode="simulator", record=record, **fields)
+                    result = client.monte_carlo(goal, progress.update)
+                    progress.close()
+                    if not result.statistics.complete:
+                        raise RuntimeError(f"campaign {label} incomplete: "
+                                           f"{result.statistics.message}")
+                    steps.end(f"(std {result.statistics.landing_std:.4f} m)")
+                    return campaign_data(result)
+
+                campaigns = {
+                    "optimal": campaign("optimal x_r = 0.264", True, release_x=[0.264],
+                                        initial_angle_std=SIGMA),
+                    "non_optimal": campaign("non-optimal x_r = 0.180", True,
+                                            release_x=[0.180], initial_angle_std=SIGMA),
+                    "combined": campaign("combined objective, mu_c uniform in [0, 1]", False,
+                                         objective="combined", initial_angle_std=SIGMA,
+                                         coulomb_friction=[0.0, 1.0]),
+                }
+                steps.begin("Coulomb friction 0 ... 1 at x_r = 0.284 and 0.330 (22 throws)")
+                friction = {}
+                for name, x in FRICTION_POINTS:
+                    trajectory = client.plan(PlanThrow.Request(landing_x=target,
+                                                               release_x=[x])).plan.trajectory
+                    throws = []
+                    for mu in np.linspace(0.0, 1.0, 11):
+                        landing = client.throw(ExecuteThrow.Goal(
+                            trajectory=trajectory, coulomb_friction=float(mu))).landing
+                        throws.append({"coulomb_friction": float(mu),
+                                       "landing_x": landing.landing_x,
+                                       "release": {"position": [landing.release_position.x,
+                                                                landing.release_position.y],
+                                                   "velocity": [landing.release_velocity.x,
+                                                                landing.release_velocity.y]}})
+                    friction[name] = throws
+                steps.end()
+        finally:
+            stop(nodes)
+    steps.begin("writing the report: figures, summary.json, report.md")
+    write_report(folder, {"gravity": config.arm.gravity, "target": target,
+                          "link_lengths": list(config.arm.link_lengths), "plans": plans,
+                          "campaigns": campaigns, "friction": friction, "trials": trials})
+    steps.end()
+    stream.write(f"report: {folder / 'report.md'}\n")
+    return folder

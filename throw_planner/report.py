@@ -1,0 +1,334 @@
+"""The demo's report: figures (matplotlib) and report.md from plain data, no ROS.
+
+Every input is a dict of plain numbers and lists, as the demo collected them from the
+suite; every figure is a PNG in the run folder, referenced from report.md.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from throw_sim.plant import ballistic_landing, flight_path
+
+PAPER = {
+    "table2": {"optimal": {"release_x": 0.264, "release_y": 0.912, "release_time": 0.132,
+                           "index": 36.1},
+               "non_optimal": {"release_x": 0.180, "release_y": 0.431, "release_time": 0.090,
+                               "index": 139.2}},
+    "table3": {"optimal": {"release_x": 0.284, "release_y": 1.023, "release_time": 0.142,
+                           "index": 3.32e-3},
+               "non_optimal": {"release_x": 0.330, "release_y": 1.277, "release_time": 0.165,
+                               "index": 0.635}},
+    "fig8": {"optimal_variance": 0.030, "non_optimal_variance": 0.474, "std_ratio": 0.252,
+             "index_ratio": 0.259},
+    "fig10": {"optimal_shift": 0.040, "non_optimal_shift": -0.548},
+}
+STYLE = {"figure.dpi": 110, "font.size": 10, "axes.grid": True, "grid.alpha": 0.3}
+
+
+def arm_points(lengths: list[float], theta: np.ndarray) -> np.ndarray:
+    """Base, elbow, wrist and tip positions (4, 2) of joint angles theta (3,)."""
+    alpha = np.cumsum(theta)
+    steps = np.asarray(lengths)[:, None] * np.stack([np.cos(alpha), np.sin(alpha)], axis=1)
+    return np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
+
+
+def flight(release: dict, gravity: float, count: int = 60) -> np.ndarray:
+    position = np.array(release["position"])
+    velocity = np.array(release["velocity"])
+    flight_time, _ = ballistic_landing(position, velocity, gravity)
+    return flight_path(position, velocity, gravity, np.linspace(0, float(flight_time), count))
+
+
+def figure_sensitivity(sweep: dict, marks: dict, path: Path, key: str, ylabel: str,
+                       title: str, log: bool) -> None:
+    x = np.array(sweep["release_x"])
+    y = np.array(sweep[key])
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        ax.plot(x, np.abs(y) if log else y, color="tab:blue", label=ylabel)
+        for name, (value, color) in marks.items():
+            ax.axvline(value, color=color, linestyle="--", label=f"{name}: x_r = {value:.3f} m")
+        if log:
+            ax.set_yscale("log")
+        ax.set_xlabel("release x_r [m]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend(loc="best", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+
+
+def figure_arm_motion(motions: dict, lengths: list[float], gravity: float, path: Path) -> None:
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, len(motions), figsize=(5.2 * len(motions), 4.6),
+                                 sharey=True)
+        for ax, (name, motion) in zip(np.atleast_1d(axes), motions.items(), strict=True):
+            positions = np.array(motion["positions"])
+            frames = np.linspace(0, len(positions) - 1, 8).astype(int)
+            for k, frame in enumerate(frames):
+                points = arm_points(lengths, positions[frame])
+                last = k == len(frames) - 1
+                ax.plot(points[:, 0], points[:, 1], "-o", ms=3, lw=2 if last else 1,
+                        color="tab:red" if last else ("black" if k == 0 else "0.6"))
+            tips = np.array([arm_points(lengths, p)[-1] for p in positions])
+            ax.plot(tips[:, 0], tips[:, 1], color="tab:blue", label="end-effector")
+            path_xy = flight(motion["release"], gravity)
+            ax.plot(path_xy[:, 0], path_xy[:, 1], "--", color="tab:red", label="ball")
+            ax.set_xlim(-1.2, 1.6)
+            ax.set_ylim(-1.0, 2.6)
+            ax.set_aspect("equal")
+            ax.set_xlabel("x [m]")
+            ax.set_title(f"{name} (t_r = {motion['release']['time']:.3f} s)")
+        np.atleast_1d(axes)[0].set_ylabel("y [m]")
+        np.atleast_1d(axes)[0].legend(loc="upper left", fontsize=8)
+        fig.suptitle("Throwing motion: start (black), transitions (grey), release (red)")
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+
+
+def figure_torques(motion: dict, path: Path) -> None:
+    time = np.array(motion["time"])
+    effort = np.array(motion["effort"])
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(6.4, 3.8))
+        for j in range(3):
+            ax.plot(time * 1e3, effort[:, j], label=f"joint {j + 1}")
+        ax.set_xlabel("time [ms]")
+        ax.set_ylabel("feed-forward torque [Nm]")
+        ax.set_title(f"Torques of the optimal throw (x_r = {motion['release']['position'][0]:.3f}"
+                     " m)")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+
+
+def figure_histograms(campaigns: dict, target: float, path: Path) -> None:
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        landings = np.concatenate([np.array(c["landings"]) for c in campaigns.values()])
+        bins = np.linspace(np.nanmin(landings), np.nanmax(landings), 60)
+        for (name, campaign), color in zip(campaigns.items(), ("tab:red", "tab:blue"),
+                                           strict=False):
+            values = np.array(campaign["landings"])
+            ax.hist(values[np.isfinite(values)], bins=bins, alpha=0.6, color=color,
+                    label=f"{name}: mean {campaign['landing_mean']:.3f} m, variance "
+                          f"{campaign['landing_std'] ** 2:.3f} m²")
+        ax.axvline(target, color="black", lw=1, label=f"target x_l = {target} m")
+        ax.set_xlabel("landing x_l [m]")
+        ax.set_ylabel("trials")
+        ax.set_title("Landing points with perturbed initial joint angles")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+
+
+def figure_loci(campaigns: dict, gravity: float, path: Path, count: int = 100) -> None:
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, len(campaigns), figsize=(5.6 * len(campaigns), 4.0),
+                                 sharey=True)
+        for ax, (name, campaign) in zip(np.atleast_1d(axes), campaigns.items(), strict=True):
+            for row in campaign["trials"][:count]:
+                xy = flight({"position": row["release_position"],
+                             "velocity": row["release_velocity"]}, gravity)
+                ax.plot(xy[:, 0], xy[:, 1], lw=0.5, color="tab:red", alpha=0.5)
+            ax.set_title(f"{name}: first {min(count, len(campaign['trials']))} trials")
+            ax.set_xlabel("x [m]")
+        np.atleast_1d(axes)[0].set_ylabel("y [m]")
+        fig.suptitle("Flight loci with perturbed initial joint angles")
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+
+
+def figure_friction(friction: dict, gravity: float, path: Path) -> None:
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.0))
+        cmap = plt.get_cmap("viridis")
+        for name, throws in friction.items():
+            for throw in throws:
+                xy = flight(throw["release"], gravity)
+                axes[0].plot(xy[:, 0], xy[:, 1], lw=0.8,
+                             color=cmap(throw["coulomb_friction"]),
+                             linestyle="-" if name.startswith("optimal") else "--")
+            mu = [t["coulomb_friction"] for t in throws]
+            axes[1].plot(mu, [t["landing_x"] for t in throws], "o-", label=name)
+        axes[0].set_xlabel("x [m]")
+        axes[0].set_ylabel("y [m]")
+        axes[0].set_title("Loci for mu_c = 0 ... 1 (colour), optimal solid")
+        axes[1].set_xlabel("Coulomb friction mu_c [Nm]")
+        axes[1].set_ylabel("landing x_l [m]")
+        axes[1].set_title("Landing point against Coulomb friction")
+        axes[1].legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+
+
+def figure_combined(campaign: dict, path: Path) -> None:
+    values = np.array(campaign["landings"])
+    values = values[np.isfinite(values)]
+    mean, std = campaign["predicted_landing_mean"], campaign["predicted_landing_std"]
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        ax.hist(values, bins=50, density=True, alpha=0.6, color="tab:purple",
+                label=f"simulated: mean {campaign['landing_mean']:.3f} m, std "
+                      f"{campaign['landing_std']:.3f} m")
+        x = np.linspace(values.min(), values.max(), 200)
+        ax.plot(x, np.exp(-0.5 * ((x - mean) / std) ** 2) / (std * np.sqrt(2 * np.pi)),
+                color="black", label=f"linearized: mean {mean:.3f} m, std {std:.3f} m")
+        ax.set_xlabel("landing x_l [m]")
+        ax.set_ylabel("density [1/m]")
+        ax.set_title("Combined objective: both uncertainties at once")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+
+
+def row(name: str, paper: float, ours: float, digits: int = 3) -> str:
+    diff = ours - paper
+    relative = f" ({diff / paper:+.1%})" if paper else ""
+    return f"| {name} | {paper:.{digits}f} | {ours:.{digits}f} | {diff:+.{digits}f}{relative} |"
+
+
+def write_report(out: Path, data: dict) -> list[str]:
+    """All figures, summary.json and report.md; the figure file names."""
+    gravity, target = data["gravity"], data["target"]
+    plans = data["plans"]
+    sweep = plans["initial_angle"]["sweep"]
+    figures = {
+        "fig5_arm_motion.png": lambda p: figure_arm_motion(
+            {f"x_r = {k}": plans[f"fixed_{k}"] for k in ("0.20", "0.40")},
+            data["link_lengths"], gravity, p),
+        "fig6_initial_angle_index.png": lambda p: figure_sensitivity(
+            sweep, {"optimal": (0.264, "tab:red"), "non-optimal": (0.180, "tab:green")}, p,
+            "initial_angle_index", "I_init = |d x_l / d theta(0)| [m/rad]",
+            "Sensitivity to the initial joint angles (eq. 57)", log=False),
+        "fig7_coulomb_sensitivity.png": lambda p: figure_sensitivity(
+            sweep, {"optimal": (0.284, "tab:red"), "non-optimal": (0.330, "tab:green")}, p,
+            "coulomb_sensitivity", "I_Co = |d x_l / d mu_c| [m/Nm]",
+            "Sensitivity to Coulomb friction (eq. 58)", log=True),
+        "fig8_landing_histograms.png": lambda p: figure_histograms(
+            {"optimal": data["campaigns"]["optimal"],
+             "non-optimal": data["campaigns"]["non_optimal"]}, target, p),
+        "fig9_flight_loci.png": lambda p: figure_loci(
+            {"optimal": data["campaigns"]["optimal"],
+             "non-optimal": data["campaigns"]["non_optimal"]}, gravity, p),
+        "fig10_coulomb_loci.png": lambda p: figure_friction(data["friction"], gravity, p),
+        "torques_optimal.png": lambda p: figure_torques(plans["fixed_0.264"], p),
+        "combined_objective.png": lambda p: figure_combined(data["campaigns"]["combined"], p),
+    }
+    for name, draw in figures.items():
+        draw(out / name)
+    summary = summarize(data)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "report.md").write_text(markdown(summary, list(figures)))
+    return list(figures)
+
+
+def summarize(data: dict) -> dict:
+    plans, campaigns = data["plans"], data["campaigns"]
+
+    def motion(name: str, index_key: str) -> dict:
+        plan = plans[name]
+        return {"release_x": plan["release"]["position"][0],
+                "release_y": plan["release"]["position"][1],
+                "release_time": plan["release"]["time"], "index": plan[index_key]}
+
+    optimal, non_optimal = campaigns["optimal"], campaigns["non_optimal"]
+    shifts = {name: throws[-1]["landing_x"] - throws[0]["landing_x"]
+              for name, throws in data["friction"].items()}
+
+    def campaign_numbers(c: dict) -> dict:
+        return {key: c[key] for key in ("release_x", "trials_done", "landing_mean",
+                                        "landing_std", "predicted_landing_mean",
+                                        "predicted_landing_std", "bag_path", "output_dir")}
+
+    return {
+        "table2": {"optimal": motion("fixed_0.264", "initial_angle_index"),
+                   "non_optimal": motion("fixed_0.180", "initial_angle_index")},
+        "table3": {"optimal": motion("fixed_0.284", "coulomb_index"),
+                   "non_optimal": motion("fixed_0.330", "coulomb_index")},
+        "optima": {name: plans[name]["release"]["position"][0]
+                   for name in ("initial_angle", "coulomb", "combined")},
+        "fig8": {"optimal_variance": optimal["landing_std"] ** 2,
+                 "non_optimal_variance": non_optimal["landing_std"] ** 2,
+                 "std_ratio": optimal["landing_std"] / non_optimal["landing_std"],
+                 "index_ratio": (plans["fixed_0.264"]["initial_angle_index"]
+                                 / plans["fixed_0.180"]["initial_angle_index"])},
+        "fig10": {"optimal_shift": shifts["optimal (x_r = 0.284)"],
+                  "non_optimal_shift": shifts["non-optimal (x_r = 0.330)"]},
+        "campaigns": {name: campaign_numbers(c) for name, c in campaigns.items()},
+        "trials": data["trials"],
+    }
+
+
+def markdown(s: dict, figures: list[str]) -> str:
+    p = PAPER
+    t2, t3 = s["table2"], s["table3"]
+    lines = [
+        "# throw_cell: the paper's experiment through the cell", "",
+        "Planned with `plan_throw`, thrown by the simulator nodes over ROS 2 "
+        f"({s['trials']} trials per campaign), recorded as rosbag2 bags.", "",
+        "## Table II: perturbation of the initial joint angles", "",
+        "| quantity | paper | throw_cell | difference |", "| --- | --- | --- | --- |",
+    ]
+    for key, label in (("optimal", "optimal"), ("non_optimal", "non-optimal")):
+        lines += [row(f"{label} x_r [m]", p["table2"][key]["release_x"], t2[key]["release_x"]),
+                  row(f"{label} y_r [m]", p["table2"][key]["release_y"], t2[key]["release_y"]),
+                  row(f"{label} t_r [s]", p["table2"][key]["release_time"],
+                      t2[key]["release_time"]),
+                  row(f"{label} I_init", p["table2"][key]["index"], t2[key]["index"], 1)]
+    lines += [row("throw_cell's own optimum x_r [m]", p["table2"]["optimal"]["release_x"],
+                  s["optima"]["initial_angle"]),
+              "", "## Table III: Coulomb friction", "",
+              "| quantity | paper | throw_cell | difference |", "| --- | --- | --- | --- |"]
+    for key, label in (("optimal", "optimal"), ("non_optimal", "non-optimal")):
+        lines += [row(f"{label} x_r [m]", p["table3"][key]["release_x"], t3[key]["release_x"]),
+                  row(f"{label} y_r [m]", p["table3"][key]["release_y"], t3[key]["release_y"]),
+                  row(f"{label} t_r [s]", p["table3"][key]["release_time"],
+                      t3[key]["release_time"]),
+                  row(f"{label} I_Co [m/Nm]", p["table3"][key]["index"], t3[key]["index"], 4)]
+    f8, f10 = s["fig8"], s["fig10"]
+    lines += [
+        row("throw_cell's own optimum x_r [m]", p["table3"]["optimal"]["release_x"],
+            s["optima"]["coulomb"]),
+        "", "Our Coulomb sensitivity changes sign at x_r = "
+        f"{s['optima']['coulomb']:.4f} m rather than the paper's 0.284 m, so at 0.284 it is "
+        "small but not minimal (see Fig. 7).", "",
+        "Optimal release x found by the planner: " + ", ".join(
+            f"{name} {x:.4f} m" for name, x in s["optima"].items()) + ".", "",
+        "## Monte-Carlo (Fig. 8, eq. 60)", "",
+        "| quantity | paper | throw_cell | difference |", "| --- | --- | --- | --- |",
+        row("optimal variance [m²]", p["fig8"]["optimal_variance"], f8["optimal_variance"]),
+        row("non-optimal variance [m²]", p["fig8"]["non_optimal_variance"],
+            f8["non_optimal_variance"]),
+        row("I_init ratio", p["fig8"]["index_ratio"], f8["index_ratio"]),
+        row("std ratio", p["fig8"]["std_ratio"], f8["std_ratio"]), "",
+        "## Coulomb friction from 0 to 1 (Fig. 10)", "",
+        "| landing shift [m] | paper | throw_cell | difference |", "| --- | --- | --- | --- |",
+        row("optimal (0.284)", p["fig10"]["optimal_shift"], f10["optimal_shift"]),
+        row("non-optimal (0.330)", p["fig10"]["non_optimal_shift"], f10["non_optimal_shift"]),
+        "", "## Both uncertainties at once (combined objective)", "",
+    ]
+    combined = s["campaigns"]["combined"]
+    lines += [f"Release x {combined['release_x']:.4f} m; simulated mean "
+              f"{combined['landing_mean']:.4f} m, std {combined['landing_std']:.4f} m; "
+              f"linearized prediction mean {combined['predicted_landing_mean']:.4f} m, std "
+              f"{combined['predicted_landing_std']:.4f} m.", "", "## Figures", ""]
+    lines += [f"![{name}]({name})" for name in figures]
+    lines += ["", "## Files", "", "- `summary.json`: every number above",
+              "- `campaigns/<id>/trials.csv`, `summary.json`, `bag/` of each campaign", ""]
+    return "\n".join(lines)
