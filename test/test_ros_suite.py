@@ -158,10 +158,14 @@ def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, 
                             np.array([offset]), friction, config.substeps)
     assert abs(landing.landing_x - batch.landing_x[0]) <= 1e-9
     assert landing.flight_time == pytest.approx(batch.flight_time[0], abs=1e-9)
-    wait_until(lambda: len(states) >= len(paper_plan.trajectory.points), what="joint states")
+
+    def moving() -> list:  # idle states (at rest) come before and after; these are the throw's
+        return [s for s in list(states) if any(v != 0.0 for v in s.velocity)]
+
+    wait_until(lambda: len(moving()) >= len(paper_plan.trajectory.points) - 1,
+               what="the throw's joint states")
     harness.node.destroy_subscription(subscription)
-    # idle states (at rest) come before and after; the moving ones are this throw's
-    throw = [s for s in states if any(v != 0.0 for v in s.velocity)]
+    throw = moving()
     stamps = [s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in throw]
     assert len(throw) == len(paper_plan.trajectory.points) - 1  # all but the resting start
     assert throw[0].name == ["joint1", "joint2", "joint3"]
