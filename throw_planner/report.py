@@ -215,7 +215,7 @@ def write_report(out: Path, data: dict) -> list[str]:
         "fig6_initial_angle_index.png": lambda p: figure_sensitivity(
             sweep, {"optimal": (0.264, "tab:red"), "non-optimal": (0.180, "tab:green")}, p,
             "initial_angle_index", "I_init = |d x_l / d theta(0)| [m/rad]",
-            "Sensitivity to the initial joint angles (eq. 57)", log=False),
+            "Sensitivity to the initial joint angles (eq. 57)", log=True),
         "fig7_coulomb_sensitivity.png": lambda p: figure_sensitivity(
             sweep, {"optimal": (0.284, "tab:red"), "non-optimal": (0.330, "tab:green")}, p,
             "coulomb_sensitivity", "I_Co = |d x_l / d mu_c| [m/Nm]",

@@ -142,6 +142,8 @@ class RecorderNode(Node):
         if path.exists():
             raise RuntimeError(f"bag path {path} already exists")
         path.parent.mkdir(parents=True, exist_ok=True)
+        for topic, (subscription, _, _) in self.streams.items():
+            self.drain(topic, subscription)  # not recording: what came before start goes
         self.recording = Recording(path, [t if t.startswith("/") else f"/{t}" for t in topics])
         fresh = self.discover()
         deadline = time.monotonic() + self.parameters["match_timeout"]
