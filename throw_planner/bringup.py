@@ -29,6 +29,11 @@ class NodeProcess:
     reader: threading.Thread | None = field(default=None, repr=False)
 
 
+def simulator_names(simulators: int) -> list[str]:
+    """simulator_node, simulator_node_2, ... (each reads the params section of its name)."""
+    return ["simulator_node"] + [f"simulator_node_{k}" for k in range(2, simulators + 1)]
+
+
 def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
     """The four nodes (and extra simulators) with their ROS arguments.
 
@@ -36,8 +41,7 @@ def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
     sim_markers under their own name (/simulator_node_2/joint_states), so that every
     arm's state stream has one simulated clock; all publish on the shared landing topic.
     """
-    simulator_names = ["simulator_node"] + [f"simulator_node_{k}"
-                                            for k in range(2, simulators + 1)]
+    names = simulator_names(simulators)
 
     def node(module: str, name: str, *extra: str) -> NodeProcess:
         return NodeProcess(name, [sys.executable, "-m", module, "--ros-args",
@@ -45,14 +49,14 @@ def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
                                   *extra])
 
     nodes = [node("throw_planner.planner_node", "planner_node")]
-    nodes.append(node("throw_sim.simulator_node", simulator_names[0]))
+    nodes.append(node("throw_sim.simulator_node", names[0]))
     # Each further arm streams its state on its own topics; landings stay shared.
     nodes += [node("throw_sim.simulator_node", name,
                    *[arg for topic in ("joint_states", "ball", "sim_markers")
                      for arg in ("-r", f"{topic}:=/{name}/{topic}")])
-              for name in simulator_names[1:]]
+              for name in names[1:]]
     nodes.append(node("throw_sim.monte_carlo_node", "monte_carlo_node", "-p",
-                      f"simulators:={simulator_names!r}"))
+                      f"simulators:={names!r}"))
     nodes.append(node("throw_sim.recorder_node", "recorder_node"))
     return nodes
 

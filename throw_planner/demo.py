@@ -18,11 +18,12 @@ from typing import TextIO
 import numpy as np
 import yaml
 
-from throw_planner.bringup import start, stop, suite_commands
+from throw_planner.bringup import simulator_names, start, stop, suite_commands
 
 FIXED_RELEASES = ("0.264", "0.180", "0.284", "0.330", "0.20", "0.40")
 FRICTION_POINTS = (("optimal (x_r = 0.284)", 0.284), ("non-optimal (x_r = 0.330)", 0.330))
 SIGMA = 0.005
+DEMO_BALL_RATE = 20.0  # [Hz]
 
 
 def run_folder(out: Path | None) -> Path:
@@ -36,12 +37,19 @@ def run_folder(out: Path | None) -> Path:
     return folder
 
 
-def suite_params(params_file: Path, folder: Path) -> Path:
+def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
     """The user's parameter file, with the campaign and bag folders inside the run."""
     document = yaml.safe_load(params_file.read_text())
     for node, output in (("monte_carlo_node", "campaigns"), ("recorder_node", "bags")):
         section = document.setdefault(node, {}).setdefault("ros__parameters", {})
         section["output_dir"] = str(folder / output)
+    # The report draws flights from release states; 20 ball positions per simulated
+    # second keep the recorded flights smooth for a viewer at half the traffic. Extra
+    # simulators read a section under their own name.
+    simulator = dict(document.get("simulator_node", {}).get("ros__parameters", {}),
+                     ball_rate=DEMO_BALL_RATE)
+    for name in simulator_names(simulators):
+        document[name] = {"ros__parameters": dict(simulator)}
     path = folder / "params.yaml"
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path
@@ -113,7 +121,7 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
 
     config = load_config(params_file)
     folder = run_folder(out)
-    nodes = suite_commands(suite_params(params_file, folder), simulators)
+    nodes = suite_commands(suite_params(params_file, folder, simulators), simulators)
     steps = Steps(7, stream)
     stream.write(f"throw-cell demo: {folder} (ROS domain {os.environ['ROS_DOMAIN_ID']})\n")
     steps.begin(f"bringing the suite up ({len(nodes)} nodes, log in suite.log)")
