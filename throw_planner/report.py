@@ -33,6 +33,19 @@ PAPER = {
 STYLE = {"figure.dpi": 110, "font.size": 10, "axes.grid": True, "grid.alpha": 0.3}
 
 
+def save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def labels(ax, xlabel: str, ylabel: str, title: str) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+
+
 def arm_points(lengths: list[float], theta: np.ndarray) -> np.ndarray:
     """Base, elbow, wrist and tip positions (4, 2) of joint angles theta (3,)."""
     alpha = np.cumsum(theta)
@@ -62,9 +75,7 @@ def figure_sensitivity(sweep: dict, marks: dict, path: Path, key: str, ylabel: s
         ax.set_ylabel(ylabel)
         ax.set_title(title)
         ax.legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        fig.savefig(path)
-        plt.close(fig)
+        save(fig, path)
 
 
 def figure_arm_motion(motions: dict, lengths: list[float], gravity: float, path: Path) -> None:
@@ -91,9 +102,7 @@ def figure_arm_motion(motions: dict, lengths: list[float], gravity: float, path:
         np.atleast_1d(axes)[0].set_ylabel("y [m]")
         np.atleast_1d(axes)[0].legend(loc="upper left", fontsize=8)
         fig.suptitle("Throwing motion: start (black), transitions (grey), release (red)")
-        fig.tight_layout()
-        fig.savefig(path)
-        plt.close(fig)
+        save(fig, path)
 
 
 def figure_torques(motion: dict, path: Path) -> None:
@@ -103,14 +112,9 @@ def figure_torques(motion: dict, path: Path) -> None:
         fig, ax = plt.subplots(figsize=(6.4, 3.8))
         for j in range(3):
             ax.plot(time * 1e3, effort[:, j], label=f"joint {j + 1}")
-        ax.set_xlabel("time [ms]")
-        ax.set_ylabel("feed-forward torque [Nm]")
-        ax.set_title(f"Torques of the optimal throw (x_r = {motion['release']['position'][0]:.3f}"
-                     " m)")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(path)
-        plt.close(fig)
+        labels(ax, "time [ms]", "feed-forward torque [Nm]", "Torques of the optimal throw "
+               f"(x_r = {motion['release']['position'][0]:.3f} m)")
+        save(fig, path)
 
 
 def figure_histograms(campaigns: dict, target: float, path: Path) -> None:
@@ -125,13 +129,9 @@ def figure_histograms(campaigns: dict, target: float, path: Path) -> None:
                     label=f"{name}: mean {campaign['landing_mean']:.3f} m, variance "
                           f"{campaign['landing_std'] ** 2:.3f} m²")
         ax.axvline(target, color="black", lw=1, label=f"target x_l = {target} m")
-        ax.set_xlabel("landing x_l [m]")
-        ax.set_ylabel("trials")
-        ax.set_title("Landing points with perturbed initial joint angles")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(path)
-        plt.close(fig)
+        labels(ax, "landing x_l [m]", "trials",
+               "Landing points with perturbed initial joint angles")
+        save(fig, path)
 
 
 def figure_loci(campaigns: dict, gravity: float, path: Path, count: int = 100) -> None:
@@ -147,9 +147,7 @@ def figure_loci(campaigns: dict, gravity: float, path: Path, count: int = 100) -
             ax.set_xlabel("x [m]")
         np.atleast_1d(axes)[0].set_ylabel("y [m]")
         fig.suptitle("Flight loci with perturbed initial joint angles")
-        fig.tight_layout()
-        fig.savefig(path)
-        plt.close(fig)
+        save(fig, path)
 
 
 def figure_friction(friction: dict, gravity: float, path: Path) -> None:
@@ -171,9 +169,7 @@ def figure_friction(friction: dict, gravity: float, path: Path) -> None:
         axes[1].set_ylabel("landing x_l [m]")
         axes[1].set_title("Landing point against Coulomb friction")
         axes[1].legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(path)
-        plt.close(fig)
+        save(fig, path)
 
 
 def figure_combined(campaign: dict, path: Path) -> None:
@@ -188,13 +184,9 @@ def figure_combined(campaign: dict, path: Path) -> None:
         x = np.linspace(values.min(), values.max(), 200)
         ax.plot(x, np.exp(-0.5 * ((x - mean) / std) ** 2) / (std * np.sqrt(2 * np.pi)),
                 color="black", label=f"linearized: mean {mean:.3f} m, std {std:.3f} m")
-        ax.set_xlabel("landing x_l [m]")
-        ax.set_ylabel("density [1/m]")
-        ax.set_title("Combined objective: both uncertainties at once")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(path)
-        plt.close(fig)
+        labels(ax, "landing x_l [m]", "density [1/m]",
+               "Combined objective: both uncertainties at once")
+        save(fig, path)
 
 
 def row(name: str, paper: float, ours: float, digits: int = 3) -> str:
