@@ -1,6 +1,7 @@
 """`throw-cell demo --quick`, run for real: every figure, the numbers, the bags."""
 
 import json
+import os
 import struct
 import subprocess
 import sys
@@ -19,7 +20,8 @@ TRIALS = 40
 def report(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("demo") / "run"
     result = subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "demo",
-                             "--quick", "--trials", str(TRIALS), "--out", str(out)],
+                             "--quick", "--trials", str(TRIALS), "--out", str(out),
+                             "--domain-id", os.environ["ROS_DOMAIN_ID"]],  # this run's
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "[7/7] writing the report" in result.stderr

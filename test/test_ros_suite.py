@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -367,3 +368,42 @@ def test_node_with_bad_parameters_refuses_to_start():
                             timeout=DEADLINE)
     assert result.returncode == 2
     assert "arm.gravity" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_clock_and_real_time_factor(harness, throw_client, paper_plan):
+    """publish_clock puts simulated time on /clock; real_time_factor paces the throw."""
+    from rosgraph_msgs.msg import Clock
+
+    ticks = []
+    subscription = harness.node.create_subscription(Clock, "/clock", ticks.append, 1000)
+    double = ParameterType.PARAMETER_DOUBLE
+    try:
+        assert set_parameter(harness, "simulator_node", "publish_clock", ParameterValue(
+            type=ParameterType.PARAMETER_BOOL, bool_value=True)).successful
+        assert set_parameter(harness, "simulator_node", "real_time_factor", ParameterValue(
+            type=double, double_value=10.0)).successful
+        wait_until(lambda: subscription.get_publisher_count() > 0, what="/clock publisher")
+        started = time.monotonic()
+        _, result = harness.run_action(throw_client,
+                                       ExecuteThrow.Goal(trajectory=paper_plan.trajectory))
+        elapsed = time.monotonic() - started
+    finally:
+        set_parameter(harness, "simulator_node", "publish_clock", ParameterValue(
+            type=ParameterType.PARAMETER_BOOL, bool_value=False))
+        set_parameter(harness, "simulator_node", "real_time_factor", ParameterValue(
+            type=double, double_value=0.0))
+    simulated = paper_plan.release.time + result.landing.flight_time
+    assert elapsed >= simulated / 10.0  # paced at ten times wall-clock speed
+    landing = result.landing.header.stamp
+    landed = landing.sec + landing.nanosec * 1e-9
+
+    def stamps() -> list[float]:
+        return [t.clock.sec + t.clock.nanosec * 1e-9 for t in list(ticks)]
+
+    # the flight's last point is the landing: /clock reaches it
+    wait_until(lambda: any(abs(t - landed) < 1e-6 for t in stamps()), what="/clock at landing")
+    harness.node.destroy_subscription(subscription)
+    received = stamps()
+    assert len([t for t in received if t <= landed]) > len(paper_plan.trajectory.points)
+    steps = np.diff(received)
+    assert np.all(steps > 0), [received[k - 1:k + 3] for k in np.flatnonzero(steps <= 0)]

@@ -226,9 +226,14 @@ class SimulatorNode(Node):
         self.advance(sim_time)
 
     def advance(self, sim_time: float) -> None:
-        """Simulated time is now sim_time: keep it, and publish /clock if configured."""
+        """Simulated time is now sim_time: keep it, and publish /clock if configured.
+
+        The ball's first point shares the release instant with the last joint state;
+        /clock only ever moves forward.
+        """
+        moved = sim_time > self.sim_time
         self.sim_time = sim_time
-        if self.parameters["publish_clock"]:
+        if moved and self.parameters["publish_clock"]:
             self.clock_publisher.publish(ClockMsg(clock=stamp(sim_time)))
 
     def publish_markers(self, sim_time: float, theta, trace) -> None:
