@@ -127,13 +127,16 @@ class MonteCarloNode(Node):
             self.stop_recording_of(result)
             raise
 
-        monte_carlo = MonteCarloResult(perturbations, outcome) if outcome else None
-        self.fill_statistics(statistics, plan, monte_carlo, done, reason)
+        # The trials that are done (all of them for a complete campaign) and their numbers.
+        finished = subset(MonteCarloResult(perturbations, outcome), done) if outcome else None
+        summary = (campaign_summary(plan, finished, self.parameters.config.task.landing_x)
+                   if finished else None)
+        self.fill_statistics(statistics, plan, finished, summary, done, reason)
         result.statistics = statistics
         result.landings = (outcome.landing_x.tolist() if outcome
                            else [math.nan] * goal.trials)
-        if monte_carlo is not None:
-            self.write_outputs(folder, plan, monte_carlo, done, statistics)
+        if finished is not None:
+            self.write_outputs(folder, finished, summary, done, statistics)
         self.statistics_publisher.publish(statistics)
         self.stop_recording_of(result)  # after the statistics, so that the bag has them
         self.get_logger().info(
@@ -293,24 +296,22 @@ class MonteCarloNode(Node):
 
     # ---------------------------------------------------------------- output
     def feedback(self, goal_handle, outcome: ThrowOutcome, done: np.ndarray) -> None:
-        landed = outcome.landing_x[done & ~outcome.failed]
         count = int(done.sum())
         if count % max(1, len(done) // 100) and count != len(done):
             return
+        landed = outcome.landing_x[done & ~outcome.failed]
         goal_handle.publish_feedback(RunMonteCarlo.Feedback(
             trials_done=count, landing_mean=float(np.mean(landed)) if landed.size else math.nan,
             landing_std=float(np.std(landed, ddof=1)) if landed.size > 1 else math.nan))
 
-    def fill_statistics(self, statistics, plan, result, done, reason) -> None:
+    def fill_statistics(self, statistics, plan, finished, summary, done, reason) -> None:
         statistics.header = Header(stamp=self.get_clock().now().to_msg())
         statistics.release_x = plan.release_x
         statistics.trials_done = int(done.sum())
         statistics.complete = bool(done.all()) and not reason
         statistics.message = reason
-        if result is None:
+        if finished is None:
             return
-        finished = subset(result, done)
-        summary = campaign_summary(plan, finished, self.parameters.config.task.landing_x)
         statistics.trials_failed = summary["failed_trials"]
         statistics.landing_mean = summary["landing_mean"]
         statistics.landing_std = summary["landing_std"]
@@ -321,14 +322,12 @@ class MonteCarloNode(Node):
             statistics.histogram_counts = counts.tolist()
             statistics.histogram_edges = edges.tolist()
 
-    def write_outputs(self, folder: Path, plan, result, done, statistics) -> None:
-        finished = subset(result, done)
+    def write_outputs(self, folder: Path, finished, summary, done, statistics) -> None:
         write_trials_csv(folder / "trials.csv", finished, np.flatnonzero(done))
-        summary = campaign_summary(plan, finished, self.parameters.config.task.landing_x)
-        summary.update(campaign_id=statistics.campaign_id, mode=statistics.mode,
-                       trials_requested=statistics.trials_requested,
-                       trials_done=statistics.trials_done, complete=statistics.complete,
-                       message=statistics.message)
+        summary = {**summary, "campaign_id": statistics.campaign_id, "mode": statistics.mode,
+                   "trials_requested": statistics.trials_requested,
+                   "trials_done": statistics.trials_done, "complete": statistics.complete,
+                   "message": statistics.message}
         (folder / "summary.json").write_text(json.dumps(summary, indent=2))
 
     def landing_message(self, k: int, outcome: ThrowOutcome, perturbations) -> Landing:
@@ -361,7 +360,7 @@ def store_landing(outcome: ThrowOutcome, k: int, landing: Landing) -> None:
 
 
 def subset(result: MonteCarloResult, mask: np.ndarray) -> MonteCarloResult:
-    """The trials that are done (all of them for a complete campaign)."""
+    """The trials of a result that the mask selects."""
     p, o = result.perturbations, result.outcome
     perturbations = type(p)(p.initial_offset[mask], p.coulomb_friction[mask],
                             p.initial_angle_std, p.coulomb_range, p.seed)
