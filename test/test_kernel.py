@@ -5,11 +5,7 @@ import numpy as np
 from throw_planner.arm import ArmModel
 from throw_planner.sensitivity import evaluate
 from throw_sim.kernel import acceleration
-from throw_sim.plant import TorqueProgram, integrate_numpy, simulate_throws
-
-
-def numpy_acceleration(arm, theta, theta_dot, torque, coulomb):
-    return arm.forward_dynamics(theta, theta_dot, torque - coulomb * np.sign(theta_dot))
+from throw_sim.plant import TorqueProgram, arm_acceleration, integrate_numpy, simulate_throws
 
 
 def test_acceleration_equals_forward_dynamics():
@@ -22,7 +18,7 @@ def test_acceleration_equals_forward_dynamics():
         mu = rng.uniform(0, 2)
         acceleration(theta, omega, torque, mu, arm.coupling, arm.gravity_moment,
                      np.asarray(arm.viscous_friction), arm.gravity, out)
-        expected = numpy_acceleration(arm, theta[:, None], omega[:, None], torque[:, None], mu)
+        expected = arm_acceleration(arm, theta[:, None], omega[:, None], torque[:, None], mu)
         np.testing.assert_allclose(out, expected[:, 0], rtol=1e-11, atol=1e-11)
 
 

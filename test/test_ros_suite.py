@@ -26,7 +26,7 @@ from visualization_msgs.msg import MarkerArray
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner.messages import torque_program
+from throw_planner.messages import seconds, torque_program
 from throw_planner.node_support import LockedActionClient
 from throw_planner.params import load_config
 from throw_planner.planner import plan_throw
@@ -167,12 +167,13 @@ def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, 
                what="the throw's joint states")
     harness.node.destroy_subscription(subscription)
     throw = moving()
-    stamps = [s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in throw]
+    stamps = [seconds(s.header.stamp) for s in throw]
     assert len(throw) == len(paper_plan.trajectory.points) - 1  # all but the resting start
     assert throw[0].name == ["joint1", "joint2", "joint3"]
     assert np.all(np.diff(stamps) > 0)
-    np.testing.assert_allclose(np.diff(stamps), paper_plan.trajectory.points[1]
-                               .time_from_start.nanosec * 1e-9, atol=2e-9)
+    np.testing.assert_allclose(np.diff(stamps),
+                               seconds(paper_plan.trajectory.points[1].time_from_start),
+                               atol=2e-9)
 
 
 def campaign_goal(mode: str, record: bool = False, trials: int = 20) -> RunMonteCarlo.Goal:
@@ -238,7 +239,7 @@ def test_recorded_bag_reads_back_with_rosbags(recorded_campaign):
             if connection.topic == "/landing":
                 landings.append(message)
             elif connection.topic == "/joint_states":
-                stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
+                stamps.append(seconds(message.header.stamp))
     assert sorted(m.trial_id for m in landings) == list(range(20))
     np.testing.assert_allclose(sorted(m.landing_x for m in landings),
                                sorted(recorded_campaign.landings), atol=1e-12)
@@ -395,10 +396,10 @@ def test_clock_and_real_time_factor(harness, throw_client, paper_plan):
     simulated = paper_plan.release.time + result.landing.flight_time
     assert elapsed >= simulated / 10.0  # paced at ten times wall-clock speed
     landing = result.landing.header.stamp
-    landed = landing.sec + landing.nanosec * 1e-9
+    landed = seconds(landing)
 
     def stamps() -> list[float]:
-        return [t.clock.sec + t.clock.nanosec * 1e-9 for t in list(ticks)]
+        return [seconds(t.clock) for t in list(ticks)]
 
     # the flight's last point is the landing: /clock reaches it
     wait_until(lambda: any(abs(t - landed) < 1e-6 for t in stamps()), what="/clock at landing")

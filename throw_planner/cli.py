@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from throw_planner.bringup import suite_commands, supervise
 from throw_planner.params import CellConfig, default_params_file, load_config
 from throw_planner.planner import OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
 from throw_sim.montecarlo import (
@@ -133,8 +135,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def run_up(config: CellConfig, args: argparse.Namespace) -> int:
-    from throw_planner.bringup import suite_commands, supervise
-
     if args.simulators < 1:
         raise ValueError(f"--simulators must be at least 1, got {args.simulators}")
     params_file = (args.params_file or default_params_file()).resolve()
@@ -142,8 +142,6 @@ def run_up(config: CellConfig, args: argparse.Namespace) -> int:
 
 
 def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
-    import os
-
     from throw_planner.demo import run_demo
 
     trials = args.trials or (200 if args.quick else config.trials)

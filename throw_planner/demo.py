@@ -18,7 +18,13 @@ from typing import TextIO
 import numpy as np
 import yaml
 
+from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+from throw_interfaces.srv import PlanThrow
 from throw_planner.bringup import simulator_names, start, stop, suite_commands
+from throw_planner.client import ProgressBar, SuiteClient, monte_carlo_summary
+from throw_planner.messages import seconds
+from throw_planner.params import load_config
+from throw_planner.report import write_report
 
 FIXED_RELEASES = ("0.264", "0.180", "0.284", "0.330", "0.20", "0.40")
 FRICTION_POINTS = (("optimal (x_r = 0.284)", 0.284), ("non-optimal (x_r = 0.330)", 0.330))
@@ -65,7 +71,7 @@ def plan_data(plan) -> dict:
         "initial_angle_index": plan.initial_angle_index,
         "coulomb_sensitivity": plan.coulomb_sensitivity, "coulomb_index": plan.coulomb_index,
         "predicted_landing_std": plan.predicted_landing_std,
-        "time": [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points],
+        "time": [seconds(p.time_from_start) for p in points],
         "positions": [list(p.positions) for p in points],
         "effort": [list(p.effort) for p in points],
         "sweep": {"release_x": list(plan.sweep_release_x),
@@ -75,7 +81,7 @@ def plan_data(plan) -> dict:
 
 
 def campaign_data(result) -> dict:
-    s = result.statistics
+    """The campaign's statistics, landings and per-trial release states (trials.csv)."""
     trials = []
     with open(Path(result.output_dir) / "trials.csv") as stream:
         for line in csv.DictReader(stream):
@@ -84,12 +90,8 @@ def campaign_data(result) -> dict:
                                                 float(line["release_y"])],
                            "release_velocity": [float(line["release_vx"]),
                                                 float(line["release_vy"])]})
-    return {"release_x": s.release_x, "trials_done": s.trials_done,
-            "landing_mean": s.landing_mean, "landing_std": s.landing_std,
-            "predicted_landing_mean": s.predicted_landing_mean,
-            "predicted_landing_std": s.predicted_landing_std,
-            "landings": list(result.landings), "trials": trials,
-            "bag_path": result.bag_path, "output_dir": result.output_dir}
+    return {**monte_carlo_summary(result), "landings": list(result.landings),
+            "trials": trials}
 
 
 class Steps:
@@ -113,12 +115,6 @@ class Steps:
 def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int = 2,
              stream: TextIO = sys.stderr) -> Path:
     """Run the experiment through a fresh suite; the folder of the report."""
-    from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
-    from throw_interfaces.srv import PlanThrow
-    from throw_planner.client import ProgressBar, SuiteClient
-    from throw_planner.params import load_config
-    from throw_planner.report import write_report
-
     config = load_config(params_file)
     folder = run_folder(out)
     nodes = suite_commands(suite_params(params_file, folder, simulators), simulators)

@@ -21,13 +21,16 @@ STEP_TOLERANCE = 1e-6  # [s]: time_from_start carries nanoseconds
 
 
 def duration(seconds: float) -> Duration:
-    nanoseconds = round(seconds * 1e9)
-    return Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    return Duration(**_sec_nanosec(seconds))
 
 
 def stamp(seconds: float) -> Time:
-    nanoseconds = round(seconds * 1e9)
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    return Time(**_sec_nanosec(seconds))
+
+
+def _sec_nanosec(seconds: float) -> dict[str, int]:
+    sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
+    return {"sec": sec, "nanosec": nanosec}
 
 
 def seconds(value: Duration | Time) -> float:

@@ -91,6 +91,12 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
                         failed, history if record else None)
 
 
+def arm_acceleration(arm: ArmModel, theta: np.ndarray, theta_dot: np.ndarray,
+                     torque: np.ndarray, coulomb: np.ndarray | float) -> np.ndarray:
+    """theta_ddot with Coulomb friction -mu_c sign(theta_dot) (eqs 18, 50), in numpy."""
+    return arm.forward_dynamics(theta, theta_dot, torque - coulomb * np.sign(theta_dot))
+
+
 def integrate_numpy(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
                     coulomb_friction: np.ndarray, substeps: int = 1) -> tuple[np.ndarray, ...]:
     """The kernel's RK4 in plain vectorized numpy, as a reference: (theta, theta_dot) (3, K)."""
@@ -100,7 +106,7 @@ def integrate_numpy(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     h = program.time_step / substeps
 
     def f(th, om, tau):
-        return arm.forward_dynamics(th, om, tau[:, None] - coulomb * np.sign(om))
+        return arm_acceleration(arm, th, om, tau[:, None], coulomb)
 
     for i in range(len(program.torque) - 1):
         slope = (program.torque[i + 1] - program.torque[i]) / substeps
