@@ -267,6 +267,17 @@ def summarize(data: dict) -> dict:
     }
 
 
+def motion_rows(paper: dict, ours: dict, index_label: str, index_digits: int) -> list[str]:
+    """Rows of Table II or III: x_r, y_r, t_r and the index of both motions."""
+    lines = []
+    for key, label in (("optimal", "optimal"), ("non_optimal", "non-optimal")):
+        for field, name, digits in (("release_x", "x_r [m]", 3), ("release_y", "y_r [m]", 3),
+                                    ("release_time", "t_r [s]", 3),
+                                    ("index", index_label, index_digits)):
+            lines.append(row(f"{label} {name}", paper[key][field], ours[key][field], digits))
+    return lines
+
+
 def markdown(s: dict, figures: list[str]) -> str:
     p = PAPER
     t2, t3 = s["table2"], s["table3"]
@@ -277,22 +288,12 @@ def markdown(s: dict, figures: list[str]) -> str:
         "## Table II: perturbation of the initial joint angles", "",
         "| quantity | paper | throw_cell | difference |", "| --- | --- | --- | --- |",
     ]
-    for key, label in (("optimal", "optimal"), ("non_optimal", "non-optimal")):
-        lines += [row(f"{label} x_r [m]", p["table2"][key]["release_x"], t2[key]["release_x"]),
-                  row(f"{label} y_r [m]", p["table2"][key]["release_y"], t2[key]["release_y"]),
-                  row(f"{label} t_r [s]", p["table2"][key]["release_time"],
-                      t2[key]["release_time"]),
-                  row(f"{label} I_init", p["table2"][key]["index"], t2[key]["index"], 1)]
+    lines += motion_rows(p["table2"], t2, "I_init", 1)
     lines += [row("throw_cell's own optimum x_r [m]", p["table2"]["optimal"]["release_x"],
                   s["optima"]["initial_angle"]),
               "", "## Table III: Coulomb friction", "",
               "| quantity | paper | throw_cell | difference |", "| --- | --- | --- | --- |"]
-    for key, label in (("optimal", "optimal"), ("non_optimal", "non-optimal")):
-        lines += [row(f"{label} x_r [m]", p["table3"][key]["release_x"], t3[key]["release_x"]),
-                  row(f"{label} y_r [m]", p["table3"][key]["release_y"], t3[key]["release_y"]),
-                  row(f"{label} t_r [s]", p["table3"][key]["release_time"],
-                      t3[key]["release_time"]),
-                  row(f"{label} I_Co [m/Nm]", p["table3"][key]["index"], t3[key]["index"], 4)]
+    lines += motion_rows(p["table3"], t3, "I_Co [m/Nm]", 4)
     f8, f10 = s["fig8"], s["fig10"]
     lines += [
         row("throw_cell's own optimum x_r [m]", p["table3"]["optimal"]["release_x"],
