@@ -69,7 +69,11 @@ def test_partial_file_keeps_other_defaults(tmp_path):
 
 @pytest.mark.parametrize(("text", "message"), [
     ("[1, 2", "not valid YAML"),
+    ("[1, 2]", "must map node names to 'ros__parameters:' sections"),
     ("planner_node:\n  ros__parameters: {}\n", "needs a '/\\*\\*: ros__parameters:' mapping"),
+    ("/**:\n  arm:\n    gravity: 9.81\n", "section '/\\*\\*' needs a 'ros__parameters:'"),
+    ("/**:\n  ros__parameters:\n    arm:\n      gravity:\n",
+     "parameter 'arm.gravity' \\(section '/\\*\\*'\\) has no value"),
 ])
 def test_malformed_files(tmp_path, text, message):
     path = tmp_path / "bad.yaml"

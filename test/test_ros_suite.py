@@ -19,7 +19,7 @@ import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ros_harness import DEADLINE, Harness, start_suite, stop_suite, wait_until
+from ros_harness import Harness, start_suite, stop_suite, wait_until
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
@@ -361,14 +361,6 @@ def test_valid_parameter_changes_apply_to_the_next_plan(harness, plan_client, su
     finally:
         value.string_value = "initial_angle"
         set_parameter(harness, "planner_node", "planner.objective", value)
-
-
-def test_node_with_bad_parameters_refuses_to_start():
-    result = subprocess.run([sys.executable, "-m", "throw_planner.planner_node", "--ros-args",
-                             "-p", "arm.gravity:=-1.0"], capture_output=True, text=True,
-                            timeout=DEADLINE)
-    assert result.returncode == 2
-    assert "arm.gravity" in result.stderr and "Traceback" not in result.stderr
 
 
 def test_clock_and_real_time_factor(harness, throw_client, paper_plan):

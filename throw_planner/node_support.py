@@ -7,6 +7,8 @@ logs one line naming the parameter and exits with status 2.
 
 from __future__ import annotations
 
+import difflib
+import itertools
 import os
 import sys
 import threading
@@ -34,6 +36,7 @@ from throw_planner.params import (
     build_config,
     check_value,
     default_params_file,
+    read_params_sections,
 )
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -82,6 +85,10 @@ class LockedActionClient(ActionClient):
             await super().execute(taken_data)
 
 
+ROS_PARAMETER_PREFIXES = ("use_sim_time", "qos_overrides.", "start_type_description_service")
+"""Parameters rclpy itself declares on every node."""
+
+
 class StartupError(RuntimeError):
     """The node cannot start; the message names the parameter and the reason."""
 
@@ -111,19 +118,45 @@ def plain(value: Any) -> Any:
 
 
 def declare(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, Any]:
-    """Declare parameters with descriptors; the values they took, checked."""
+    """Declare parameters with descriptors; the values they took, checked.
+
+    A parameter given to the node (params file or -p) that neither the node nor the
+    suite's shared schema knows is refused: a misspelt name would silently keep the
+    default otherwise.
+    """
+    specs = list(specs)
+    known = {spec.name for spec in [*PARAMETERS, *specs]}
+    for name in sorted(node._parameter_overrides):  # rclpy has no public getter
+        if name not in known and not name.startswith(ROS_PARAMETER_PREFIXES):
+            close = difflib.get_close_matches(name, sorted(known), n=1)
+            raise StartupError(f"unknown parameter '{name}'" + (
+                f" (did you mean '{close[0]}'?)" if close else ""))
     values = {}
     for spec in specs:
         try:
             value = plain(node.declare_parameter(spec.name, spec.default,
                                                  descriptor(spec)).value)
         except Exception as error:  # rclpy raises several exception types here
-            raise StartupError(f"parameter '{spec.name}': {error}") from None
+            given = node._parameter_overrides.get(spec.name)
+            raise StartupError(value_problem(spec.name, given, specs) or
+                               f"parameter '{spec.name}': {error}") from None
         try:
             values[spec.name] = check_value(spec.name, value, specs_by_name(specs))
         except ValueError as error:
             raise StartupError(str(error)) from None
     return values
+
+
+def value_problem(name: str, given: Parameter | None,
+                  specs: Iterable[ParameterSpec]) -> str | None:
+    """What the schema says is wrong with a given value (e.g. an integer for a double)."""
+    if given is None:
+        return None
+    try:
+        check_value(name, plain(given.value), specs_by_name(specs))
+    except ValueError as error:
+        return str(error)
+    return None
 
 
 def specs_by_name(specs: Iterable[ParameterSpec]) -> dict[str, ParameterSpec]:
@@ -177,9 +210,13 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     # The suite's Fast DDS profile (config/fastdds.xml), unless the user chose one.
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                           str(default_params_file().parent / "fastdds.xml"))
-    rclpy.init(args=args)
     node = None
     try:
+        check_params_files(sys.argv if args is None else args)
+        try:
+            rclpy.init(args=args)
+        except RuntimeError as error:  # rcl's RCLError: arguments it cannot parse
+            raise StartupError(str(error).split(", at /")[0]) from None
         node = node_factory()
         executor = MultiThreadedExecutor(num_threads=threads)
         executor.add_node(node)
@@ -194,3 +231,13 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def check_params_files(args: list[str]) -> None:
+    """The --params-file files among ROS arguments, checked before rcl reads them."""
+    for flag, path in itertools.pairwise(args):
+        if flag == "--params-file":
+            try:
+                read_params_sections(path)
+            except ValueError as error:
+                raise StartupError(str(error)) from None

@@ -111,8 +111,12 @@ def default_params_file() -> Path:
     return Path(sys.prefix) / "share" / PACKAGE / "config" / "throw_cell.yaml"
 
 
-def read_params_file(path: Path | str) -> dict[str, Any]:
-    """Flat {dotted name: value} of the `/**` section of a ROS 2 parameter file."""
+def read_params_sections(path: Path | str) -> dict[str, dict[str, Any]]:
+    """{section: flat {dotted name: value}} of a ROS 2 parameter file, checked.
+
+    Every section must be a `ros__parameters:` mapping and every parameter must have
+    a value: what rcl would refuse, said with the file, the section and the name.
+    """
     path = Path(path)
     try:
         document = yaml.safe_load(path.read_text())
@@ -120,10 +124,30 @@ def read_params_file(path: Path | str) -> dict[str, Any]:
         raise ValueError(f"params file {path} does not exist") from None
     except yaml.YAMLError as error:
         raise ValueError(f"params file {path} is not valid YAML: {error}") from None
-    section = document.get("/**") if isinstance(document, dict) else None
-    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+    if not isinstance(document, dict):
+        raise ValueError(f"params file {path} must map node names to "
+                         "'ros__parameters:' sections")
+    sections = {}
+    for name, section in document.items():
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"),
+                                                           dict):
+            raise ValueError(f"params file {path}: section '{name}' needs a "
+                             "'ros__parameters:' mapping")
+        flat = flatten(section["ros__parameters"])
+        for key, value in flat.items():
+            if value is None or value == []:
+                raise ValueError(f"params file {path}: parameter '{key}' (section "
+                                 f"'{name}') has no value")
+        sections[str(name)] = flat
+    return sections
+
+
+def read_params_file(path: Path | str) -> dict[str, Any]:
+    """Flat {dotted name: value} of the `/**` section of a ROS 2 parameter file."""
+    sections = read_params_sections(path)
+    if "/**" not in sections:
         raise ValueError(f"params file {path} needs a '/**: ros__parameters:' mapping")
-    return flatten(section["ros__parameters"])
+    return sections["/**"]
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -143,8 +167,11 @@ def check_value(name: str, value: Any, specs: Mapping[str, ParameterSpec] = SPEC
     if spec is None:
         raise ValueError(f"unknown parameter '{name}'")
     if _type_name(value) != spec.type_name:
+        hint = (" (write doubles with a decimal point, e.g. 1.0)"
+                if spec.type_name.startswith("double") and "integer" in _type_name(value)
+                else "")
         raise ValueError(f"parameter '{name}' must be {spec.type_name}, got "
-                         f"{_type_name(value)} {value!r}")
+                         f"{_type_name(value)} {value!r}{hint}")
     if isinstance(spec.default, list) and spec.fixed_length and len(value) != len(spec.default):
         raise ValueError(f"parameter '{name}' must have {len(spec.default)} entries, "
                          f"got {len(value)}")
