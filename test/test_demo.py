@@ -63,7 +63,9 @@ def test_campaign_bags_read_back(report):
         with Reader(bag) as reader:
             counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts["/landing"] == TRIALS
-        assert counts["/joint_states"] >= TRIALS * 90
+        # both arms' state streams (the second one's under its own name)
+        assert counts["/simulator_node_2/joint_states"] > 0
+        assert counts["/joint_states"] + counts["/simulator_node_2/joint_states"] >= TRIALS * 90
 
 
 def test_a_second_run_never_overwrites_the_first(report):

@@ -55,8 +55,9 @@ def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
                    *[arg for topic in ("joint_states", "ball", "sim_markers")
                      for arg in ("-r", f"{topic}:=/{name}/{topic}")])
               for name in names[1:]]
+    # Node-qualified: a plain -p loses to the file's monte_carlo_node section.
     nodes.append(node("throw_sim.monte_carlo_node", "monte_carlo_node", "-p",
-                      f"simulators:={names!r}"))
+                      f"monte_carlo_node:simulators:={names!r}"))
     nodes.append(node("throw_sim.recorder_node", "recorder_node"))
     return nodes
 

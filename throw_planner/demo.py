@@ -25,6 +25,7 @@ from throw_planner.client import ProgressBar, SuiteClient, monte_carlo_summary
 from throw_planner.messages import seconds
 from throw_planner.params import load_config
 from throw_planner.report import write_report
+from throw_sim.recorder_node import DEFAULT_TOPICS
 
 FIXED_RELEASES = ("0.264", "0.180", "0.284", "0.330", "0.20", "0.40")
 FRICTION_POINTS = (("optimal (x_r = 0.284)", 0.284), ("non-optimal (x_r = 0.330)", 0.330))
@@ -56,6 +57,11 @@ def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
                      ball_rate=DEMO_BALL_RATE)
     for name in simulator_names(simulators):
         document[name] = {"ros__parameters": dict(simulator)}
+    # Every arm's state stream goes into the bags (extra arms stream under their name).
+    recorder = document["recorder_node"]["ros__parameters"]
+    recorder["topics"] = list(dict.fromkeys(recorder.get("topics", DEFAULT_TOPICS) + [
+        f"/{name}/{topic}" for name in simulator_names(simulators)[1:]
+        for topic in ("joint_states", "ball")]))
     path = folder / "params.yaml"
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path
