@@ -2,8 +2,21 @@
 <!-- Fast DDS profile of the throw_cell nodes (used unless FASTRTPS_DEFAULT_PROFILES_FILE
      is already set). A throw publishes a few hundred samples in milliseconds; a reliable
      writer repairs samples a reader missed only at its next heartbeat, 3 s by default.
-     20 ms lets a recorder that stops right after a campaign still have every sample. -->
+     20 ms lets a recorder that stops right after a campaign still have every sample.
+     A participant that dies without saying goodbye (SIGKILL) leaves the others' graph
+     when its lease runs out, 20 s by default; 2 s here, announced every 0.5 s, so that
+     a killed simulator is noticed soon and a restarted one is not confused with it. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="throw_cell_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseDuration><sec>2</sec><nanosec>0</nanosec></leaseDuration>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
   <data_writer profile_name="throw_cell_writer" is_default_profile="true">
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod>

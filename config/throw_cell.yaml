@@ -58,7 +58,7 @@ monte_carlo_node:
     histogram_bins: 40
     server_timeout: 5.0                 # [s]
     goals_per_simulator: 2              # trials sent ahead to each simulator
-    trial_timeout: 30.0                 # [s]
+    simulator_timeout: 3.0              # [s] of silence before a simulator's trials move
 recorder_node:
   ros__parameters:
     topics: [/joint_states, /ball, /landing, /throw_plan, /monte_carlo_statistics,
@@ -69,3 +69,4 @@ recorder_node:
     match_timeout: 2.0                  # [s]
     settle_time: 0.2                    # [s] of quiet before a stop closes the bag
     max_settle_time: 3.0                # [s]
+    flush_period: 0.5                   # [s] to disk; what a SIGKILL can lose

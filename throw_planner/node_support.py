@@ -27,7 +27,7 @@ from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from throw_planner.params import (
     PARAMETERS,
@@ -42,6 +42,13 @@ from throw_planner.params import (
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """Last value kept for late subscribers (plans, statistics, markers)."""
+SERVICE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+"""Services queue every request: the default keeps 10 and drops the rest of a flood."""
+ACTION_QOS = {"goal_service_qos_profile": SERVICE_QOS,
+              "result_service_qos_profile": SERVICE_QOS,
+              "cancel_service_qos_profile": SERVICE_QOS}
+"""ActionServer keyword arguments: its three services with SERVICE_QOS."""
 
 _TYPES = {
     "bool": ParameterType.PARAMETER_BOOL,

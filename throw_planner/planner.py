@@ -161,6 +161,9 @@ def infeasibility_summary(evaluation: ReleaseEvaluation) -> str:
     return ", ".join(f"{n} {reason}" for reason, n in counts.most_common())
 
 
+# Candidates out of reach or with overflowing motions become NaN and are infeasible;
+# numpy's warnings about them would only flood a node's log.
+@np.errstate(over="ignore", invalid="ignore", divide="ignore")
 def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertainty: Uncertainty,
                objective: str | None = None, release_x: float | None = None,
                release_x_range: tuple[float, float] | None = None) -> ThrowPlan:

@@ -16,7 +16,7 @@ from visualization_msgs.msg import MarkerArray
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
 from throw_planner.messages import plan_markers, plan_message
-from throw_planner.node_support import LATCHED, CellParameters, run
+from throw_planner.node_support import LATCHED, SERVICE_QOS, CellParameters, run
 from throw_planner.params import ParameterSpec
 from throw_planner.planner import PlanningError, plan_throw
 
@@ -41,6 +41,7 @@ class PlannerNode(Node):
         self.marker_publisher = self.create_publisher(MarkerArray, "throw_markers", LATCHED)
         # Reentrant: a slow plan does not hold up a quick one on a multi-threaded executor.
         self.service = self.create_service(PlanThrow, "plan_throw", self.plan_callback,
+                                           qos_profile=SERVICE_QOS,
                                            callback_group=ReentrantCallbackGroup())
         self.service.configure_introspection(
             self.get_clock(), qos_profile_services_default,

@@ -14,8 +14,13 @@ import math
 import sys
 import threading
 import time
+import traceback
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -27,8 +32,14 @@ from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
 from throw_planner.messages import joint_trajectory
-from throw_planner.node_support import LATCHED, CellParameters, LockedActionClient, run
-from throw_planner.params import ParameterSpec
+from throw_planner.node_support import (
+    ACTION_QOS,
+    LATCHED,
+    CellParameters,
+    LockedActionClient,
+    run,
+)
+from throw_planner.params import SPECS, ParameterSpec
 from throw_planner.planner import plan_throw
 from throw_sim.montecarlo import (
     MonteCarloResult,
@@ -55,13 +66,138 @@ NODE_PARAMETERS = (
     ParameterSpec("server_timeout", 5.0,
                   "how long to wait for a simulator or the recorder to answer [s]", 0.1, 600.0),
     ParameterSpec("goals_per_simulator", 2, "trials sent ahead to each simulator", 1, 100),
-    ParameterSpec("trial_timeout", 30.0, "a trial not done in this time fails [s]",
-                  0.1, 3600.0),
+    ParameterSpec("simulator_timeout", 3.0,
+                  "a simulator with trials that sends nothing for this long is lost; its "
+                  "trials go to the other simulators [s]", 0.1, 3600.0),
 )
 
 
 class CampaignError(ValueError):
     """A goal that cannot run; the message says why."""
+
+
+@dataclass(eq=False)
+class Simulator:
+    """One simulator's part in a campaign: its trials in flight and when it last spoke."""
+
+    name: str
+    client: LockedActionClient
+    in_flight: set[int] = field(default_factory=set)
+    last_heard: float = 0.0
+    lost: bool = False
+
+
+class TrialDispatch:
+    """Trials spread over simulators, `per_simulator` goals in flight on each.
+
+    A simulator that sends nothing (goal response, feedback, result) for
+    `silence_limit` seconds while it has trials, or that leaves the ROS graph, is
+    lost: its trials go back to the queue for the others. Results of a lost
+    simulator that arrive late are ignored; the campaign ends when every trial is
+    done, when it is canceled (after the trials in flight), or when no simulator is
+    left.
+    """
+
+    def __init__(self, simulators: list[Simulator], goal_of: Callable[[int], Any],
+                 outcome: ThrowOutcome, done: np.ndarray, per_simulator: int,
+                 silence_limit: float, logger, progress: Callable[[], None]) -> None:
+        self.simulators, self.goal_of = simulators, goal_of
+        self.outcome, self.done = outcome, done
+        self.per_simulator, self.silence_limit = per_simulator, silence_limit
+        self.logger, self.progress = logger, progress
+        self.pending = deque(range(len(done)))
+        self.owner: dict[int, Simulator] = {}
+        self.lock = threading.Lock()
+        self.stopping = False
+        self.notes: list[str] = []
+
+    def run(self, canceled: Callable[[], bool], poll: float = 0.05) -> str:
+        """Dispatch until the campaign ends; the reason it is incomplete, or ''."""
+        self.fill()
+        while True:
+            time.sleep(poll)
+            with self.lock:
+                self.stopping = self.stopping or canceled()
+                now = time.monotonic()
+                for simulator in self.alive():
+                    silent = now - simulator.last_heard
+                    if simulator.in_flight and silent > self.silence_limit:
+                        self.lose(simulator, f"nothing heard for {silent:.1f} s")
+                    elif simulator.in_flight and not simulator.client.server_is_ready():
+                        self.lose(simulator, "its action server left the ROS graph")
+                alive = self.alive()
+                if not alive:
+                    return (f"no simulator left; {int(self.done.sum())} of "
+                            f"{len(self.done)} trials done")
+                if not self.owner and (self.stopping or not self.pending):
+                    return ""
+            self.fill()  # survivors take the trials of the lost
+
+    def alive(self) -> list[Simulator]:
+        return [s for s in self.simulators if not s.lost]
+
+    def fill(self) -> None:
+        for simulator in self.alive():
+            while self.dispatch(simulator):
+                pass
+
+    def dispatch(self, simulator: Simulator) -> bool:
+        """Send the next trial to the simulator if it has room; whether one was sent."""
+        with self.lock:
+            if (self.stopping or not self.pending or simulator.lost
+                    or len(simulator.in_flight) >= self.per_simulator):
+                return False
+            k = self.pending.popleft()
+            if not simulator.in_flight:
+                simulator.last_heard = time.monotonic()  # its silence counts from now
+            simulator.in_flight.add(k)
+            self.owner[k] = simulator
+        future = simulator.client.send_goal_async(
+            self.goal_of(k), feedback_callback=lambda _: self.heard(simulator))
+        future.add_done_callback(lambda f: self.accepted(simulator, k, f))
+        return True
+
+    @staticmethod
+    def heard(simulator: Simulator) -> None:
+        simulator.last_heard = time.monotonic()
+
+    def accepted(self, simulator: Simulator, k: int, future) -> None:
+        self.heard(simulator)
+        handle = future.result()
+        if not handle.accepted:
+            self.complete(simulator, k, None)
+            return
+        handle.get_result_async().add_done_callback(
+            lambda result: self.complete(simulator, k, result.result().result.landing))
+
+    def complete(self, simulator: Simulator, k: int, landing: Landing | None) -> None:
+        with self.lock:
+            if self.owner.get(k) is not simulator:
+                return  # a lost simulator's late answer: the trial went elsewhere
+            del self.owner[k]
+            simulator.in_flight.discard(k)
+            self.heard(simulator)
+            if landing is None:
+                self.outcome.failed[k] = True
+            else:
+                store_landing(self.outcome, k, landing)
+            self.done[k] = True
+        self.progress()
+        self.dispatch(simulator)
+
+    def lose(self, simulator: Simulator, why: str) -> None:
+        """With the lock held: give up on a simulator and queue its trials again."""
+        trials = sorted(simulator.in_flight)
+        simulator.lost = True
+        simulator.in_flight.clear()
+        for k in trials:
+            del self.owner[k]
+        self.pending.extendleft(reversed(trials))
+        others = [s.name for s in self.alive()]
+        note = (f"{simulator.name} lost ({why}); its trials {trials} "
+                + (f"went to {', '.join(others)}" if others else "were not done"))
+        self.notes.append(note)
+        self.logger.warning(note)
 
 
 class MonteCarloNode(Node):
@@ -83,11 +219,26 @@ class MonteCarloNode(Node):
         self.action_server = ActionServer(
             self, RunMonteCarlo, "run_monte_carlo", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
-            cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=self.group)
+            cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=self.group,
+            **ACTION_QOS)
         self.get_logger().info("ready: action run_monte_carlo, topic monte_carlo_statistics")
 
     # -------------------------------------------------------------- campaign
     def execute(self, goal_handle) -> RunMonteCarlo.Result:
+        """The action's callback: a campaign, and a reason for the client whatever happens."""
+        try:
+            return self.run_campaign(goal_handle)
+        except Exception as error:  # a bug; the client must still learn what went wrong
+            self.get_logger().error(f"campaign failed:\n{traceback.format_exc()}")
+            goal = goal_handle.request
+            result = RunMonteCarlo.Result(statistics=MonteCarloStatistics(
+                mode=goal.mode, trials_requested=goal.trials,
+                message=f"internal error: {type(error).__name__}: {error}"))
+            if goal_handle.is_active:
+                goal_handle.abort()
+            return result
+
+    def run_campaign(self, goal_handle) -> RunMonteCarlo.Result:
         goal = goal_handle.request
         self.campaigns += 1
         campaign_id = datetime.now(UTC).strftime("mc_%Y%m%dT%H%M%S") + (
@@ -120,9 +271,10 @@ class MonteCarloNode(Node):
                 result.bag_path = self.start_recording(folder / "bag")
             program = TorqueProgram.from_motion(plan.evaluation.motion)
             run_trials = self.run_batch if mode == "batch" else self.run_simulators
-            outcome, done, reason = run_trials(goal_handle, plan, program, perturbations)
+            outcome, done, reason, notes = run_trials(goal_handle, plan, program,
+                                                      perturbations)
         except CampaignError as error:
-            outcome, done, reason = None, np.zeros(goal.trials, bool), str(error)
+            outcome, done, reason, notes = None, np.zeros(goal.trials, bool), str(error), []
         except BaseException:
             self.stop_recording_of(result)
             raise
@@ -131,7 +283,7 @@ class MonteCarloNode(Node):
         finished = subset(MonteCarloResult(perturbations, outcome), done) if outcome else None
         summary = (campaign_summary(plan, finished, self.parameters.config.task.landing_x)
                    if finished else None)
-        self.fill_statistics(statistics, plan, finished, summary, done, reason)
+        self.fill_statistics(statistics, plan, finished, summary, done, reason, notes)
         result.statistics = statistics
         result.landings = (outcome.landing_x.tolist() if outcome
                            else [math.nan] * goal.trials)
@@ -143,7 +295,7 @@ class MonteCarloNode(Node):
             f"{campaign_id}: {statistics.trials_done} trials, mean "
             f"{statistics.landing_mean:.4f} m, std {statistics.landing_std:.4f} m "
             f"(predicted {statistics.predicted_landing_std:.4f} m)"
-            + (f"; {reason}" if reason else ""))
+            + (f"; {statistics.message}" if statistics.message else ""))
         if goal_handle.is_cancel_requested:
             goal_handle.canceled()
         elif statistics.complete:
@@ -165,6 +317,13 @@ class MonteCarloNode(Node):
         if not all(math.isfinite(v) for v in numbers):
             raise ValueError("goal fields must be finite (got NaN or inf)")
         friction = list(goal.coulomb_friction) or [0.0]
+        # the ranges of the uncertainty parameters
+        for goal_field, values, name in (
+                ("initial_angle_std", [goal.initial_angle_std], "uncertainty.initial_angle_std"),
+                ("coulomb_friction", friction, "uncertainty.coulomb_friction")):
+            if max(values) > SPECS[name].maximum:
+                raise ValueError(f"{goal_field} must be at most {SPECS[name].maximum}, got "
+                                 f"{max(values)}")
         return mode, friction[0] if len(friction) == 1 else tuple(friction)
 
     # ----------------------------------------------------------------- modes
@@ -177,7 +336,7 @@ class MonteCarloNode(Node):
         done = np.zeros(trials, bool)
         for start in range(0, trials, chunk):
             if goal_handle.is_cancel_requested:
-                return outcome, done, "canceled"
+                return outcome, done, "canceled", []
             part = slice(start, min(start + chunk, trials))
             piece = simulate_throws(arm, program, perturbations.initial_offset[part],
                                     perturbations.coulomb_friction[part], substeps)
@@ -186,77 +345,37 @@ class MonteCarloNode(Node):
             for k in range(part.start, part.stop):
                 self.landing_publisher.publish(self.landing_message(k, outcome, perturbations))
             self.feedback(goal_handle, outcome, done)
-        return outcome, done, ""
+        return outcome, done, "", []
 
     def run_simulators(self, goal_handle, plan, program, perturbations):
-        """Every trial through a simulator's execute_throw, one goal per simulator at once."""
-        clients = [self.simulator_client(name) for name in self.parameters["simulators"]]
+        """Every trial through a simulator's execute_throw; lost simulators' trials move."""
+        names = self.parameters["simulators"]
         deadline = time.monotonic() + self.parameters["server_timeout"]
-        ready = [c for c in clients if c.wait_for_server(max(0.0, deadline - time.monotonic()))]
+        simulators = [Simulator(name, self.simulator_client(name)) for name in names]
+        ready = [s for s in simulators
+                 if s.client.wait_for_server(max(0.0, deadline - time.monotonic()))]
         if not ready:
-            raise CampaignError("no simulator answered: " + ", ".join(
-                self.parameters["simulators"]))
+            raise CampaignError("no simulator answered: " + ", ".join(names))
         trajectory = joint_trajectory(plan.evaluation.motion,
                                       list(self.parameters.config.arm.joint_names))
-        trials = perturbations.trials
-        outcome = empty_outcome(trials)
-        done = np.zeros(trials, bool)
-        pending = list(range(trials))
-        lock, finished = threading.Lock(), threading.Event()
-        in_flight: dict[int, float] = {}
-        reason = [""]
 
-        def dispatch(client: LockedActionClient) -> None:
-            with lock:
-                if not pending or goal_handle.is_cancel_requested or reason[0]:
-                    if not in_flight:
-                        finished.set()
-                    return
-                k = pending.pop(0)
-                in_flight[k] = time.monotonic()
-            goal = ExecuteThrow.Goal(trajectory=trajectory, trial_id=k,
+        def goal_of(k: int) -> ExecuteThrow.Goal:
+            return ExecuteThrow.Goal(trajectory=trajectory, trial_id=k,
                                      initial_offset=perturbations.initial_offset[k].tolist(),
                                      coulomb_friction=float(perturbations.coulomb_friction[k]))
-            client.send_goal_async(goal).add_done_callback(
-                lambda future, k=k: accepted(client, k, future))
 
-        def accepted(client: LockedActionClient, k: int, future) -> None:
-            handle = future.result()
-            if not handle.accepted:
-                complete(client, k, None)
-                return
-            handle.get_result_async().add_done_callback(
-                lambda result, k=k: complete(client, k, result.result().result.landing))
-
-        def complete(client: LockedActionClient, k: int, landing: Landing | None) -> None:
-            with lock:
-                if in_flight.pop(k, None) is None:
-                    return  # already given up on (trial_timeout)
-                if landing is None:
-                    outcome.failed[k] = True
-                else:
-                    store_landing(outcome, k, landing)
-                done[k] = True
-            self.feedback(goal_handle, outcome, done)
-            dispatch(client)
-
-        for client in ready:  # a second goal queued hides each round trip
-            for _ in range(self.parameters["goals_per_simulator"]):
-                dispatch(client)
-        while not finished.wait(0.05):
-            with lock:
-                late = [k for k, t in in_flight.items()
-                        if time.monotonic() - t > self.parameters["trial_timeout"]]
-                for k in late:
-                    del in_flight[k]
-                    outcome.failed[k] = done[k] = True
-                if late:
-                    reason[0] = f"trials {late} got no result within trial_timeout"
-                if reason[0] and not in_flight:
-                    break
+        outcome = empty_outcome(perturbations.trials)
+        done = np.zeros(perturbations.trials, bool)
+        dispatch = TrialDispatch(ready, goal_of, outcome, done,
+                                 self.parameters["goals_per_simulator"],
+                                 self.parameters["simulator_timeout"], self.get_logger(),
+                                 lambda: self.feedback(goal_handle, outcome, done))
+        reason = dispatch.run(lambda: goal_handle.is_cancel_requested)
+        notes = [f"{s.name} did not answer within server_timeout; not used"
+                 for s in simulators if s not in ready] + dispatch.notes
         if goal_handle.is_cancel_requested:
-            reason[0] = "canceled"
-        return outcome, done, reason[0]
+            reason = "canceled"
+        return outcome, done, reason, notes
 
     def simulator_client(self, name: str) -> LockedActionClient:
         if name not in self.simulator_clients:
@@ -287,6 +406,8 @@ class MonteCarloNode(Node):
             self.get_logger().warning(f"recorder stop: {response.message}")
 
     def call(self, client, request):
+        if not client.service_is_ready():
+            raise CampaignError(f"{client.srv_name} is not available")
         event = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: event.set())
@@ -304,12 +425,13 @@ class MonteCarloNode(Node):
             trials_done=count, landing_mean=float(np.mean(landed)) if landed.size else math.nan,
             landing_std=float(np.std(landed, ddof=1)) if landed.size > 1 else math.nan))
 
-    def fill_statistics(self, statistics, plan, finished, summary, done, reason) -> None:
+    def fill_statistics(self, statistics, plan, finished, summary, done, reason,
+                        notes) -> None:
         statistics.header = Header(stamp=self.get_clock().now().to_msg())
         statistics.release_x = plan.release_x
         statistics.trials_done = int(done.sum())
         statistics.complete = bool(done.all()) and not reason
-        statistics.message = reason
+        statistics.message = "; ".join([reason, *notes] if reason else notes)
         if finished is None:
             return
         statistics.trials_failed = summary["failed_trials"]

@@ -29,12 +29,14 @@ from throw_interfaces.action import ExecuteThrow
 from throw_interfaces.msg import Landing
 from throw_planner.messages import stamp, torque_program
 from throw_planner.motion import start_joint_angles
-from throw_planner.node_support import CellParameters, run
+from throw_planner.node_support import ACTION_QOS, CellParameters, run
 from throw_planner.params import ParameterSpec
 from throw_sim.plant import flight_path, simulate_throws
 
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 STREAM_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
+FEEDBACK_PERIOD = 0.5  # [s] of wall-clock time: a paced throw's feedback says it is alive
 NODE_PARAMETERS = (
     ParameterSpec("frame_id", "base_link", "frame of joint states, ball and markers"),
     ParameterSpec("joint_state_stride", 1,
@@ -61,6 +63,7 @@ class SimulatorNode(Node):
         self.busy = False
         self.lock = threading.Lock()  # sim_time and busy, shared with the idle timer
         self.throw_lock = threading.Lock()
+        self.last_feedback = 0.0  # wall clock of the running throw's last feedback
         # Deep enough for a whole throw and flight, so that no reader misses a sample.
         self.joint_publisher = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
@@ -71,7 +74,7 @@ class SimulatorNode(Node):
             self, ExecuteThrow, "~/execute_throw", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
             cancel_callback=lambda _: CancelResponse.ACCEPT,
-            callback_group=MutuallyExclusiveCallbackGroup(),
+            callback_group=MutuallyExclusiveCallbackGroup(), **ACTION_QOS,
             # Finished goals stay in every status message until this expires; a campaign
             # of thousands of throws makes that O(N) per message with the default 900 s.
             result_timeout=int(self.parameters["result_timeout"]))
@@ -160,8 +163,7 @@ class SimulatorNode(Node):
         else:
             landing.success, landing.landing_x = True, float(outcome.landing_x[0])
         self.landing_publisher.publish(landing)
-        goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=end_time - start_time,
-                                                           phase="landed"))
+        self.send_feedback(goal_handle, end_time - start_time, "landed")
         if landing.success:
             goal_handle.succeed()
         else:
@@ -182,11 +184,10 @@ class SimulatorNode(Node):
             t = i * program.time_step
             theta, theta_dot = outcome.joint_trajectory[i, 0, :, 0], outcome.joint_trajectory[
                 i, 1, :, 0]
-            self.pace(wall_start, t)
+            self.pace(goal_handle, wall_start, t, "throwing")
             self.publish_joints(start_time + t, theta, theta_dot, program.torque[i])
             if i == 0:
-                goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=t,
-                                                                   phase="throwing"))
+                self.send_feedback(goal_handle, t, "throwing")
             if i % marker_stride == 0 or i == samples - 1:
                 self.publish_markers(start_time + t, theta, None)
         return False
@@ -195,27 +196,36 @@ class SimulatorNode(Node):
         """Publish the ball's flight at ball_rate in simulated time."""
         config = self.parameters.config
         flight_time = float(outcome.flight_time[0])
-        count = max(2, int(flight_time * self.parameters["ball_rate"]) + 1)
+        count = min(max(2, int(flight_time * self.parameters["ball_rate"]) + 1),
+                    MAX_FLIGHT_POINTS)
         times = np.linspace(0.0, flight_time, count)
         path = flight_path(outcome.release_position[0], outcome.release_velocity[0],
                            config.arm.gravity, times)
         theta = outcome.joint_trajectory[-1, 0, :, 0]
         wall_start = time.monotonic()
-        goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=0.0, phase="flight"))
+        self.send_feedback(goal_handle, 0.0, "flight")
         for k, (t, (x, y)) in enumerate(zip(times, path, strict=True)):
-            self.pace(wall_start, t)
+            self.pace(goal_handle, wall_start, t, "flight")
             header = Header(stamp=stamp(release_time + t), frame_id=self.parameters["frame_id"])
             self.ball_publisher.publish(PointStamped(header=header, point=Point(x=x, y=y)))
             self.advance(release_time + t)
             if k % self.parameters["marker_stride"] == 0 or k == count - 1:
                 self.publish_markers(release_time + t, theta, path[: k + 1])
 
-    def pace(self, wall_start: float, sim_elapsed: float) -> None:
+    def pace(self, goal_handle, wall_start: float, sim_elapsed: float, phase: str) -> None:
+        """Wait for the wall clock at real_time_factor, with feedback every FEEDBACK_PERIOD."""
         factor = self.parameters["real_time_factor"]
-        if factor > 0:
-            delay = wall_start + sim_elapsed / factor - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+        if factor <= 0:
+            return
+        wake = wall_start + sim_elapsed / factor
+        while (delay := wake - time.monotonic()) > 0:
+            time.sleep(min(delay, FEEDBACK_PERIOD))
+            if time.monotonic() - self.last_feedback >= FEEDBACK_PERIOD:
+                self.send_feedback(goal_handle, sim_elapsed, phase)
+
+    def send_feedback(self, goal_handle, sim_time: float, phase: str) -> None:
+        goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=sim_time, phase=phase))
+        self.last_feedback = time.monotonic()
 
     # --------------------------------------------------------------- publish
     def publish_joints(self, sim_time: float, theta, theta_dot, torque) -> None:
