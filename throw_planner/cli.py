@@ -1,7 +1,8 @@
 """`throw-cell`: the command line.
 
 plan, sweep and montecarlo use the core without ROS; up starts the ROS 2 suite and
-call talks to a running one (both import ROS only when used).
+call talks to a running one (both import ROS only when used); recover mends a bag
+whose recorder was killed.
 """
 
 from __future__ import annotations
@@ -72,6 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--simulators", type=int, default=2, help="simulator nodes to start")
     demo.add_argument("--domain-id", type=int, help="ROS domain of the demo's suite "
                       "(default: a private one)")
+
+    recover = command("recover", "make a complete bag of one whose recorder was killed "
+                      "(metadata.yaml and an indexed MCAP file, as `ros2 bag reindex`)")
+    recover.add_argument("bag", type=Path, help="the bag folder")
 
     up = command("up", "start the ROS 2 suite (planner, simulator, Monte-Carlo, recorder)")
     up.add_argument("--simulators", type=int, default=1, help="simulator nodes to start")
@@ -191,6 +196,15 @@ def run_call_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
     return monte_carlo_summary(result)
 
 
+def run_recover(config: CellConfig, args: argparse.Namespace) -> dict:
+    from throw_sim.bag import recover
+
+    recovered = recover(args.bag)
+    return {"bag": str(recovered.path), "messages": sum(recovered.counts.values()),
+            **{f"topic {topic}": count for topic, count in recovered.counts.items()},
+            "damaged_file_kept_as": str(recovered.damaged_file)}
+
+
 def run_plan(config: CellConfig, args: argparse.Namespace) -> dict:
     plan = _plan(config, args.objective, args.release_x)
     return plan.summary()
@@ -297,9 +311,10 @@ def format_fields(result: dict) -> str:
 
 
 COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo,
-            "call plan": run_call_plan, "call montecarlo": run_call_montecarlo}
+            "call plan": run_call_plan, "call montecarlo": run_call_montecarlo,
+            "recover": run_recover}
 TEXT = {"plan": format_plan, "sweep": format_sweep, "montecarlo": format_montecarlo,
-        "call plan": format_fields, "call montecarlo": format_fields}
+        "call plan": format_fields, "call montecarlo": format_fields, "recover": format_fields}
 
 
 if __name__ == "__main__":

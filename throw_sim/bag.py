@@ -1,11 +1,21 @@
-"""rosbag2 bags without rosbag2: a rosbags type store that knows the suite's types."""
+"""rosbag2 bags without rosbag2: the suite's types for rosbags, and bag recovery."""
 
 from __future__ import annotations
 
 import re
+import shutil
+import struct
 import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.interfaces import Connection
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -88,3 +98,75 @@ def _rename_services(value, keep_srv: bool):
     if isinstance(value, list | tuple):
         return type(value)(_rename_services(item, keep_srv) for item in value)
     return value
+
+
+@dataclass
+class RecoveredBag:
+    """What `recover` made of a bag whose recorder died before closing it."""
+
+    path: Path
+    counts: dict[str, int]
+    damaged_file: Path  # the original MCAP file, kept
+
+
+def recorded_messages(mcap_path: Path) -> Iterator[tuple[Schema, Channel, Message]]:
+    """The messages of an MCAP file, in file order, up to its first incomplete record.
+
+    A file whose writer was killed has no summary or footer and may end inside a
+    record; everything before that is still there and is read here sequentially.
+    """
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with open(mcap_path, "rb") as stream:
+        records = StreamReader(stream, skip_magic=False).records
+        while True:
+            try:
+                record = next(records)
+            except (StopIteration, McapError, struct.error, EOFError):
+                return
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message) and record.channel_id in channels:
+                channel = channels[record.channel_id]
+                yield schemas[channel.schema_id], channel, record
+
+
+def recover(bag: Path, typestore: Typestore | None = None) -> RecoveredBag:
+    """Make a complete rosbag2 bag (metadata.yaml, indexed MCAP) of an unclosed one.
+
+    What `ros2 bag reindex` does for a bag whose recorder was killed: the messages
+    written so far are copied into a new MCAP file with its summary, metadata.yaml
+    is written, and the damaged file stays next to it as `<name>.mcap.damaged`.
+    """
+    bag = Path(bag)
+    if (bag / "metadata.yaml").exists():
+        raise ValueError(f"{bag} has a metadata.yaml: it was closed, nothing to recover")
+    files = sorted(bag.glob("*.mcap"))
+    if len(files) != 1:
+        raise ValueError(f"{bag} must hold one .mcap file, found {len(files)}")
+    typestore = typestore or cell_typestore()
+    work = bag.parent / f".{bag.name}.recovering"
+    shutil.rmtree(work, ignore_errors=True)
+    writer = Writer(work / bag.name, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    connections: dict[int, Connection] = {}
+    counts: dict[str, int] = {}
+    for schema, channel, message in recorded_messages(files[0]):
+        if channel.id not in connections:
+            qos = channel.metadata.get("offered_qos_profiles", "")
+            connections[channel.id] = writer.add_connection(
+                channel.topic, schema.name, msgdef=schema.data.decode(),
+                rihs01=typestore.hash_rihs01(schema.name),
+                offered_qos_profiles=parse_qos(qos) if qos else ())
+            counts[channel.topic] = 0
+        writer.write(connections[channel.id], message.log_time, message.data)
+        counts[channel.topic] += 1
+    writer.close()
+    damaged = files[0].with_name(files[0].name + ".damaged")
+    files[0].rename(damaged)
+    for made in (work / bag.name).iterdir():
+        made.rename(bag / made.name)
+    shutil.rmtree(work)
+    return RecoveredBag(bag, counts, damaged)

@@ -3,7 +3,9 @@
 Subscriptions are raw: the CDR bytes DDS delivers are written unchanged, with the
 type's RIHS01 hash and the publishers' QoS in metadata.yaml, as `ros2 bag record`
 does. Topics that appear later are picked up while recording. The bag is closed on
-stop, on SIGINT/SIGTERM and when the node is destroyed.
+stop, on SIGINT/SIGTERM and when the node is destroyed; while recording, what has
+arrived is put on disk every `flush_period`, so that a recorder killed outright leaves
+a file `throw-cell recover` turns into a complete bag.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from throw_interfaces.srv import StartRecording, StopRecording
-from throw_planner.node_support import declare, run
+from throw_planner.node_support import SERVICE_QOS, declare, run
 from throw_planner.params import ParameterSpec
 from throw_sim.bag import cell_typestore, connection_definition
 
@@ -50,6 +52,9 @@ NODE_PARAMETERS = (
                   "that DDS repairs arrive late)", 0.0, 60.0),
     ParameterSpec("max_settle_time", 3.0, "a stop waits at most this long for quiet [s]",
                   0.0, 600.0),
+    ParameterSpec("flush_period", 0.5,
+                  "write recorded messages to disk this often [s]: what a recorder killed "
+                  "with SIGKILL can lose", 0.01, 60.0),
 )
 
 
@@ -81,6 +86,21 @@ class Recording:
             self.counts[topic] += 1
             self.last_write = time.monotonic()
 
+    def flush(self) -> None:
+        """Put what is written so far on disk as a complete MCAP chunk.
+
+        rosbags keeps up to 1 MiB of messages in memory before it writes a chunk; a
+        recorder killed with SIGKILL would lose them. Flushed chunks stay readable
+        (see throw_sim.bag.recover) although the file has no summary.
+        """
+        with self.lock:
+            if self.writer is None:
+                return
+            storage = self.writer.storage  # rosbags' McapWriter: no public flush
+            if storage.chunk.bio.tell():
+                storage.close_chunk()
+            storage.bio.flush()
+
     def close(self) -> int:
         with self.lock:
             if self.writer is not None:
@@ -99,10 +119,13 @@ class RecorderNode(Node):
         self.streams: dict[str, tuple] = {}  # topic: (subscription, type, offered QoS)
         # One group: writes, the drain at stop, services and discovery never overlap.
         self.group = group = MutuallyExclusiveCallbackGroup()
-        self.create_service(StartRecording, "~/start", self.start_callback, callback_group=group)
-        self.create_service(StopRecording, "~/stop", self.stop_callback, callback_group=group)
+        self.create_service(StartRecording, "~/start", self.start_callback,
+                            qos_profile=SERVICE_QOS, callback_group=group)
+        self.create_service(StopRecording, "~/stop", self.stop_callback,
+                            qos_profile=SERVICE_QOS, callback_group=group)
         self.discovery = self.create_timer(self.parameters["discovery_period"], self.discover,
                                            group)
+        self.flusher = self.create_timer(self.parameters["flush_period"], self.flush, group)
         if self.parameters["autostart"]:
             self.start(Path(self.default_path()), self.parameters["topics"])
         self.get_logger().info(f"ready: services {self.get_fully_qualified_name()}/start, "
@@ -168,6 +191,10 @@ class RecorderNode(Node):
         self.get_logger().info(f"closed {recording.path}: {count} messages "
                                f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})")
         return recording
+
+    def flush(self) -> None:
+        if self.recording is not None:
+            self.recording.flush()
 
     def discover(self) -> list[str]:
         """Subscribe to wanted topics that now have publishers; the new subscriptions.
