@@ -233,6 +233,9 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:  # RCLError: SIGTERM's shutdown raced the executor's wait set
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
