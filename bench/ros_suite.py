@@ -1,9 +1,10 @@
 """Benchmarks of the ROS 2 suite over DDS (not tests): run with `make bench`.
 
-Starts `throw-cell up` with two simulators on a domain of its own, then times the
-plan_throw round trip, single throws through the simulator's action (with all its
-publishing), and Monte-Carlo campaigns in mode simulator (1 and 2 simulators)
-against mode batch.
+Starts the suite's nodes (two simulators) on a domain of its own, then times the
+plan_throw round trip alone, with 50 clients at once and during a campaign, single
+throws through the simulator's action (with all its publishing), Monte-Carlo
+campaigns in mode simulator (1 and 2 simulators) against mode batch, and how long a
+campaign takes to notice a simulator killed under it.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import os
 import statistics
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -20,16 +22,17 @@ sys.path.insert(0, str(ROOT / "test"))
 os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+import numpy as np  # noqa: E402
 import yaml  # noqa: E402
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
-from rcl_interfaces.srv import SetParameters  # noqa: E402
-from ros_harness import Harness, start_suite, stop_suite, wait_until  # noqa: E402
+from ros_harness import Cell, Harness, set_parameter, string_array, wait_until  # noqa: E402
 
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo  # noqa: E402
 from throw_interfaces.srv import PlanThrow  # noqa: E402
 from throw_planner.node_support import LockedActionClient  # noqa: E402
 
 TRIALS = 200
+CLIENTS = 50
+SIMULATORS = ["simulator_node", "simulator_node_2"]
 
 
 def main() -> None:
@@ -39,16 +42,16 @@ def main() -> None:
     params = workdir / "params.yaml"
     params.write_text(yaml.safe_dump(document))
     harness = Harness("bench_client")
-    suite = start_suite(params, simulators=2, log=workdir / "up.log")
+    cell = Cell(params, simulators=2, log=workdir / "cell.log")
     try:
         wait_until(lambda: harness.node.count_services("/plan_throw") > 0, what="plan_throw")
-        run(harness)
+        run(harness, cell)
     finally:
-        stop_suite(suite)
+        cell.stop()
         harness.close()
 
 
-def run(harness: Harness) -> None:
+def run(harness: Harness, cell: Cell) -> None:
     node = harness.node
     plans = node.create_client(PlanThrow, "plan_throw")
     harness.call(plans, PlanThrow.Request(landing_x=5.0))  # warm up
@@ -62,6 +65,8 @@ def run(harness: Harness) -> None:
           f"{statistics.median(latencies) * 1e3:.1f} ms, max {max(latencies) * 1e3:.1f} ms "
           f"(goal <= 50 ms); planning alone "
           f"{response.plan.planning_time.nanosec * 1e-6:.1f} ms")
+
+    concurrent_plans(harness, statistics.median(latencies))
 
     throws = LockedActionClient(node, ExecuteThrow, "/simulator_node/execute_throw")
     goal = ExecuteThrow.Goal(trajectory=response.plan.trajectory)
@@ -78,28 +83,89 @@ def run(harness: Harness) -> None:
     campaigns = LockedActionClient(node, RunMonteCarlo, "run_monte_carlo")
 
     def campaign(mode: str) -> float:
-        goal = RunMonteCarlo.Goal(release_x=[0.264], trials=TRIALS, initial_angle_std=0.005,
-                                  seed=1, mode=mode)
         started = time.perf_counter()
-        _, result = harness.run_action(campaigns, goal, timeout=600)
+        _, result = harness.run_action(campaigns, campaign_goal(mode, TRIALS), timeout=600)
         assert result.statistics.complete, result.statistics.message
         return time.perf_counter() - started
 
     batch = campaign("batch")
-    set_simulators(harness, ["simulator_node"])
+    set_simulators(harness, SIMULATORS[:1])
     one = campaign("simulator")
-    set_simulators(harness, ["simulator_node", "simulator_node_2"])
+    set_simulators(harness, SIMULATORS)
     two = campaign("simulator")
     print(f"run_monte_carlo, {TRIALS} trials: batch {batch * 1e3:.0f} ms; simulator x1 "
           f"{one:.2f} s ({TRIALS / one:.0f} trials/s, {one / batch:.0f}x batch); simulator x2 "
           f"{two:.2f} s ({TRIALS / two:.0f} trials/s, speed-up {one / two:.2f}x over x1)")
+    plans_during_campaign(harness, campaigns, plans)
+    killed_simulator(harness, campaigns, cell)
+
+
+def campaign_goal(mode: str, trials: int) -> RunMonteCarlo.Goal:
+    return RunMonteCarlo.Goal(release_x=[0.264], trials=trials, initial_angle_std=0.005,
+                              seed=1, mode=mode)
+
+
+def concurrent_plans(harness: Harness, alone: float) -> None:
+    """CLIENTS clients send one plan request each at the same moment."""
+    clients = [harness.node.create_client(PlanThrow, "plan_throw") for _ in range(CLIENTS)]
+    for client in clients:
+        assert client.wait_for_service(10.0)
+    latencies = [0.0] * CLIENTS
+    events = [threading.Event() for _ in range(CLIENTS)]
+    started = time.perf_counter()
+    for k, client in enumerate(clients):
+        def done(_, k=k) -> None:
+            latencies[k] = time.perf_counter() - started
+            events[k].set()
+        client.call_async(PlanThrow.Request(landing_x=4.8 + 0.01 * k)).add_done_callback(done)
+    assert all(event.wait(120.0) for event in events)
+    total = max(latencies)
+    p50, p99 = np.percentile(latencies, [50, 99])
+    print(f"plan_throw, {CLIENTS} clients at once: p50 {p50:.2f} s, p99 {p99:.2f} s, all "
+          f"answered in {total:.2f} s ({CLIENTS / total:.1f} plans/s; one at a time "
+          f"{1 / alone:.1f} plans/s)")
+    for client in clients:
+        harness.node.destroy_client(client)
+
+
+def plans_during_campaign(harness: Harness, campaigns, plans) -> None:
+    """plan_throw latency while a campaign runs through both simulators."""
+    handle = harness.result(campaigns.send_goal_async(campaign_goal("simulator", 2000)))
+    result = handle.get_result_async()
+    time.sleep(1.0)  # the campaign under way
+    latencies = []
+    for _ in range(10):
+        started = time.perf_counter()
+        harness.call(plans, PlanThrow.Request(landing_x=5.0))
+        latencies.append(time.perf_counter() - started)
+    running = not result.done()
+    harness.result(handle.cancel_goal_async())
+    harness.result(result, 60)
+    print(f"plan_throw during a campaign through 2 simulators: median "
+          f"{statistics.median(latencies) * 1e3:.0f} ms, max {max(latencies) * 1e3:.0f} ms"
+          f"{'' if running else ' (the campaign had ended: not measured under load)'}")
+
+
+def killed_simulator(harness: Harness, campaigns, cell: Cell) -> None:
+    """SIGKILL one of two simulators 1 s into a campaign; the campaign against none."""
+    for kill in (False, True):
+        started = time.perf_counter()
+        handle = harness.result(campaigns.send_goal_async(campaign_goal("simulator", 400)))
+        result = handle.get_result_async()
+        if kill:
+            time.sleep(1.0)
+            cell.process("simulator_node_2").kill()
+        response = harness.result(result, 120)
+        assert response.result.statistics.complete, response.result.statistics.message
+        elapsed = time.perf_counter() - started
+        if not kill:
+            undisturbed = elapsed
+    print(f"run_monte_carlo, 400 trials, simulator_node_2 killed after 1 s: {elapsed:.2f} s "
+          f"against {undisturbed:.2f} s undisturbed; {response.result.statistics.message}")
 
 
 def set_simulators(harness: Harness, names: list[str]) -> None:
-    client = harness.node.create_client(SetParameters, "/monte_carlo_node/set_parameters")
-    value = ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=names)
-    result = harness.call(client, SetParameters.Request(
-        parameters=[Parameter(name="simulators", value=value)])).results[0]
+    result = set_parameter(harness, "monte_carlo_node", "simulators", string_array(names))
     assert result.successful, result.reason
 
 

@@ -10,8 +10,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 import rclpy
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+
+from throw_interfaces.action import RunMonteCarlo
+from throw_planner.bringup import start, stop, suite_commands
 
 DEADLINE = 20.0  # [s] for anything a test waits on
 
@@ -54,6 +59,23 @@ class Harness:
         return response.status, response.result
 
 
+def campaign_goal(mode: str, record: bool = False, trials: int = 20) -> RunMonteCarlo.Goal:
+    return RunMonteCarlo.Goal(release_x=[0.264], trials=trials, initial_angle_std=0.005,
+                              coulomb_friction=[0.0, 1.0], seed=11, mode=mode, record=record)
+
+
+def set_parameter(harness, node_name: str, name: str, value: ParameterValue):
+    client = harness.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+    response = harness.call(client, SetParameters.Request(
+        parameters=[Parameter(name=name, value=value)]))
+    harness.node.destroy_client(client)
+    return response.results[0]
+
+
+def string_array(values: list[str]) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=values)
+
+
 def wait_until(condition: Callable[[], bool], timeout: float = DEADLINE,
                what: str = "condition") -> None:
     """Poll a condition (e.g. matched endpoints) until it holds or the deadline passes."""
@@ -83,3 +105,33 @@ def stop_suite(process: subprocess.Popen, timeout: float = DEADLINE) -> int:
             process.kill()
         if process.log_stream is not subprocess.DEVNULL:
             process.log_stream.close()
+
+
+class Cell:
+    """The suite's nodes as separate processes that a test can kill and restart.
+
+    Unlike `throw-cell up`, which stops everything when one node dies, the others
+    keep running here: that is what the fault tests need.
+    """
+
+    def __init__(self, params_file: Path, simulators: int, log: Path) -> None:
+        self.log = open(log, "w")  # noqa: SIM115 (closed in stop)
+        self.nodes = {node.name: node for node in suite_commands(params_file, simulators)}
+        start(list(self.nodes.values()), self.log)
+
+    def process(self, name: str) -> subprocess.Popen:
+        return self.nodes[name].process
+
+    def signal(self, name: str, signum: int, timeout: float = DEADLINE) -> int:
+        """Send a signal to one node and wait for it to exit; its exit status."""
+        process = self.process(name)
+        process.send_signal(signum)
+        return process.wait(timeout)
+
+    def restart(self, name: str) -> None:
+        assert self.process(name).poll() is not None, f"{name} is still running"
+        start([self.nodes[name]], self.log)
+
+    def stop(self) -> None:
+        stop(list(self.nodes.values()))
+        self.log.close()

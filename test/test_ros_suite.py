@@ -16,10 +16,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ros_harness import Harness, start_suite, stop_suite, wait_until
+from ros_harness import (
+    Harness,
+    campaign_goal,
+    set_parameter,
+    start_suite,
+    stop_suite,
+    string_array,
+    wait_until,
+)
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
@@ -176,21 +183,13 @@ def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, 
                                atol=2e-9)
 
 
-def campaign_goal(mode: str, record: bool = False, trials: int = 20) -> RunMonteCarlo.Goal:
-    return RunMonteCarlo.Goal(release_x=[0.264], trials=trials, initial_angle_std=0.005,
-                              coulomb_friction=[0.0, 1.0], seed=11, mode=mode, record=record)
+def test_up_gives_the_monte_carlo_node_every_simulator(harness, suite):
+    from rcl_interfaces.srv import GetParameters
 
-
-def set_parameter(harness, node_name: str, name: str, value: ParameterValue):
-    client = harness.node.create_client(SetParameters, f"/{node_name}/set_parameters")
-    response = harness.call(client, SetParameters.Request(
-        parameters=[Parameter(name=name, value=value)]))
+    client = harness.node.create_client(GetParameters, "/monte_carlo_node/get_parameters")
+    response = harness.call(client, GetParameters.Request(names=["simulators"]))
     harness.node.destroy_client(client)
-    return response.results[0]
-
-
-def string_array(values: list[str]) -> ParameterValue:
-    return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=values)
+    assert response.values[0].string_array_value == SIMULATORS
 
 
 def test_monte_carlo_through_two_simulators_equals_batch(harness, campaign_client):

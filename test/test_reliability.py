@@ -1,0 +1,372 @@
+"""Faults and load over real DDS: killed simulators and recorders, cancels, floods.
+
+The suite's nodes run as separate processes (ros_harness.Cell) that the tests kill
+with real signals and start again; every wait has a deadline.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import signal
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from action_msgs.msg import GoalStatus
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_harness import (
+    DEADLINE,
+    Cell,
+    Harness,
+    campaign_goal,
+    set_parameter,
+    string_array,
+    wait_until,
+)
+
+from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+from throw_interfaces.msg import Landing
+from throw_interfaces.srv import PlanThrow, StartRecording
+from throw_planner.messages import seconds
+from throw_planner.node_support import LockedActionClient
+from throw_planner.params import load_config
+from throw_planner.planner import plan_throw
+from throw_sim.bag import cell_typestore, recorded_messages, recover
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
+from throw_sim.plant import TorqueProgram
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
+SIMULATORS = ["simulator_node", "simulator_node_2"]
+SIMULATOR_TIMEOUT = 3.0  # the shipped monte_carlo_node.simulator_timeout [s]
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("reliability")
+
+
+@pytest.fixture(scope="module")
+def params_file(workdir) -> Path:
+    document = yaml.safe_load(CONFIG.read_text())
+    mc = document["monte_carlo_node"]["ros__parameters"]
+    mc["output_dir"] = str(workdir / "mc")
+    assert mc["simulator_timeout"] == SIMULATOR_TIMEOUT
+    document["recorder_node"]["ros__parameters"]["output_dir"] = str(workdir / "bags")
+    path = workdir / "params.yaml"
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+@pytest.fixture(scope="module")
+def harness():
+    h = Harness("reliability_client")
+    yield h
+    h.close()
+
+
+@pytest.fixture(scope="module")
+def clients(harness):
+    node = harness.node
+    return {"planner_node": node.create_client(PlanThrow, "plan_throw"),
+            "monte_carlo_node": LockedActionClient(node, RunMonteCarlo, "run_monte_carlo"),
+            "recorder_node": node.create_client(StartRecording, "/recorder_node/start"),
+            **{name: LockedActionClient(node, ExecuteThrow, f"/{name}/execute_throw")
+               for name in SIMULATORS}}
+
+
+def wait_ready(clients, names=None) -> None:
+    """Every node's server (clients are keyed by node name) answers."""
+    for name in names or clients:
+        client = clients[name]
+        ready = (client.wait_for_server(DEADLINE) if isinstance(client, LockedActionClient)
+                 else client.wait_for_service(DEADLINE))
+        assert ready, f"{name} did not come up"
+
+
+@pytest.fixture(scope="module")
+def cell(params_file, workdir, clients):
+    cell = Cell(params_file, simulators=2, log=workdir / "cell.log")
+    try:
+        wait_ready(clients)
+        yield cell
+    finally:
+        cell.stop()
+
+
+@pytest.fixture
+def one_simulator(harness, cell):
+    """The Monte-Carlo node uses simulator_node only (one landing publisher, in order)."""
+    assert set_parameter(harness, "monte_carlo_node", "simulators",
+                         string_array(["simulator_node"])).successful
+    yield
+    assert set_parameter(harness, "monte_carlo_node", "simulators",
+                         string_array(SIMULATORS)).successful
+
+
+def restart(cell, clients, name: str) -> None:
+    """Start a dead node again once its old endpoints have left the graph."""
+    client = clients[name]
+    if isinstance(client, LockedActionClient):
+        wait_until(lambda: not client.server_is_ready(), what=f"{name} gone from the graph")
+    else:
+        wait_until(lambda: not client.service_is_ready(), what=f"{name} gone from the graph")
+    cell.restart(name)
+    wait_ready(clients, [name])
+
+
+class Campaign:
+    """A run_monte_carlo goal in flight, with its latest feedback."""
+
+    def __init__(self, harness, clients, goal: RunMonteCarlo.Goal) -> None:
+        self.harness, self.trials_done = harness, 0
+        client = clients["monte_carlo_node"]
+        assert client.wait_for_server(DEADLINE)
+        self.handle = harness.result(client.send_goal_async(goal, self.feedback))
+        assert self.handle.accepted
+        self.result_future = self.handle.get_result_async()
+
+    def feedback(self, message) -> None:
+        self.trials_done = message.feedback.trials_done
+
+    def wait_for_trials(self, count: int) -> None:
+        wait_until(lambda: self.trials_done >= count, timeout=60, what=f"{count} trials")
+
+    def result(self, timeout: float = 120.0):
+        response = self.harness.result(self.result_future, timeout)
+        return response.status, response.result
+
+
+def expected_landings(goal: RunMonteCarlo.Goal) -> np.ndarray:
+    """The campaign's landings from the core alone (same plan, same draws)."""
+    config = load_config(CONFIG)
+    plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
+                      release_x=goal.release_x[0])
+    perturbations = draw_perturbations(goal.trials, goal.initial_angle_std,
+                                       tuple(goal.coulomb_friction), goal.seed)
+    program = TorqueProgram.from_motion(plan.evaluation.motion)
+    return run_monte_carlo(config.arm, program, perturbations, config.substeps).outcome.landing_x
+
+
+def check_output_folder(result) -> dict:
+    """trials.csv and summary.json agree with the statistics of the result."""
+    folder = Path(result.output_dir)
+    summary = json.loads((folder / "summary.json").read_text())
+    rows = (folder / "trials.csv").read_text().splitlines()
+    statistics = result.statistics
+    assert summary["trials_done"] == statistics.trials_done == len(rows) - 1
+    assert summary["complete"] == statistics.complete
+    assert summary["message"] == statistics.message
+    assert summary["landing_std"] == pytest.approx(statistics.landing_std)
+    done = np.flatnonzero(~np.isnan(result.landings))
+    assert sorted(int(row.split(",")[0]) for row in rows[1:]) == done.tolist()
+    return summary
+
+
+# ------------------------------------------------------------- killed simulators
+def test_campaign_completes_on_the_survivor_of_a_killed_simulator(harness, cell, clients):
+    goal = campaign_goal("simulator", trials=300)
+    campaign = Campaign(harness, clients, goal)
+    campaign.wait_for_trials(40)
+    cell.process("simulator_node_2").kill()
+    try:
+        status, result = campaign.result()
+        statistics = result.statistics
+        assert status == GoalStatus.STATUS_SUCCEEDED, statistics.message
+        assert statistics.complete and statistics.trials_done == 300
+        assert "simulator_node_2 lost" in statistics.message
+        assert "went to simulator_node" in statistics.message
+        # every trial, including the ones in flight on the killed simulator, is right
+        np.testing.assert_allclose(result.landings, expected_landings(goal), rtol=0,
+                                   atol=1e-9)
+        check_output_folder(result)
+    finally:
+        restart(cell, clients, "simulator_node_2")
+
+
+def test_killed_only_simulator_fails_the_rest_then_a_restarted_one_works(
+        harness, cell, clients, one_simulator):
+    campaign = Campaign(harness, clients, campaign_goal("simulator", trials=400))
+    campaign.wait_for_trials(20)
+    killed = time.monotonic()
+    cell.process("simulator_node").kill()
+    status, result = campaign.result()
+    noticed = time.monotonic() - killed
+    statistics = result.statistics
+    done = statistics.trials_done
+    assert status == GoalStatus.STATUS_ABORTED
+    assert not statistics.complete and 20 <= done < 400
+    assert statistics.message.startswith(f"no simulator left; {done} of 400 trials done; "
+                                         "simulator_node lost (")
+    assert "were not done" in statistics.message
+    # the bound is the parameter (or the 2 s DDS lease, whichever is first), plus slack
+    assert noticed < SIMULATOR_TIMEOUT + 5.0
+    assert check_output_folder(result)["complete"] is False
+    assert np.isfinite(statistics.landing_std)  # partial statistics of the done trials
+
+    restart(cell, clients, "simulator_node")
+    goal = campaign_goal("simulator", trials=20)
+    status, result = Campaign(harness, clients, goal).result()
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
+    assert result.statistics.message == ""
+    np.testing.assert_allclose(result.landings, expected_landings(goal), rtol=0, atol=1e-9)
+
+
+# ------------------------------------------------------------------- cancel
+def test_cancel_half_way_keeps_a_consistent_partial_campaign(harness, cell, clients):
+    campaign = Campaign(harness, clients, campaign_goal("simulator", record=True, trials=400))
+    campaign.wait_for_trials(100)
+    harness.result(campaign.handle.cancel_goal_async())
+    status, result = campaign.result()
+    statistics = result.statistics
+    assert status == GoalStatus.STATUS_CANCELED
+    assert not statistics.complete and statistics.message == "canceled"
+    assert 100 <= statistics.trials_done < 400
+    check_output_folder(result)
+    landings = bag_landings(Path(result.bag_path))
+    # the trials in flight at the cancel finish and are recorded; nothing else is
+    assert sorted(m.trial_id for m in landings) == np.flatnonzero(
+        ~np.isnan(result.landings)).tolist()
+
+    status, again = Campaign(harness, clients, campaign_goal("simulator")).result()
+    assert status == GoalStatus.STATUS_SUCCEEDED and again.statistics.complete
+
+
+def test_plan_during_a_campaign_is_answered_while_it_runs(harness, cell, clients):
+    campaign = Campaign(harness, clients, campaign_goal("simulator", trials=400))
+    campaign.wait_for_trials(20)
+    response = harness.call(clients["planner_node"], PlanThrow.Request(landing_x=5.0))
+    running = not campaign.result_future.done()
+    harness.result(campaign.handle.cancel_goal_async())
+    campaign.result()
+    assert response.success and running
+    assert response.plan.release.position.x == pytest.approx(0.2650, abs=5e-4)
+
+
+# ------------------------------------------------------------------ recorder
+def bag_messages(bag: Path, topic: str) -> list:
+    """The messages of one topic in a bag, read back with rosbags."""
+    from rosbags.rosbag2 import Reader
+
+    typestore = cell_typestore()
+    with Reader(bag) as reader:
+        return [typestore.deserialize_cdr(raw, connection.msgtype)
+                for connection, _, raw in reader.messages()
+                if connection.topic == topic]
+
+
+def bag_landings(bag: Path) -> list:
+    return bag_messages(bag, "/landing")
+
+
+@pytest.fixture
+def landing_log(harness, cell):
+    """Every landing the simulators publish, in the order they arrive here."""
+    log: list[Landing] = []
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    subscription = harness.node.create_subscription(Landing, "landing", log.append, qos)
+    wait_until(lambda: subscription.get_publisher_count() >= 2, what="landing publishers")
+    yield log
+    harness.node.destroy_subscription(subscription)
+
+
+def newest_bag(workdir: Path) -> Path:
+    bags = sorted((workdir / "mc").glob("*/bag"), key=lambda p: p.stat().st_mtime)
+    return bags[-1]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_recorder_stopped_by_a_signal_keeps_every_landing(harness, cell, clients, workdir,
+                                                         one_simulator, landing_log, signum):
+    campaign = Campaign(harness, clients, campaign_goal("simulator", record=True, trials=300))
+    campaign.wait_for_trials(40)
+    published_before = len(landing_log)
+    try:
+        assert cell.signal("recorder_node", signum) == 0
+        status, result = campaign.result()
+    finally:
+        restart(cell, clients, "recorder_node")
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
+    in_bag = [m.trial_id for m in bag_landings(Path(result.bag_path))]
+    published = [m.trial_id for m in landing_log]
+    # closed cleanly: exactly the first landings published, none missing, none extra
+    assert in_bag == published[:len(in_bag)]
+    assert published_before <= len(in_bag) < 300
+
+
+def test_killed_recorder_leaves_messages_that_recover_into_a_bag(harness, cell, clients,
+                                                                workdir, one_simulator,
+                                                                landing_log):
+    campaign = Campaign(harness, clients, campaign_goal("simulator", record=True, trials=300))
+    campaign.wait_for_trials(40)
+    bag = newest_bag(workdir)
+    mcap = bag / f"{bag.name}.mcap"
+
+    def on_disk() -> int:  # landings a reader finds in the file while it is written
+        return sum(channel.topic == "/landing" for _, channel, _ in recorded_messages(mcap))
+
+    wait_until(lambda: on_disk() >= 40, what="40 landings flushed to disk")
+    try:
+        cell.process("recorder_node").kill()
+        cell.process("recorder_node").wait(DEADLINE)
+        readable = on_disk()
+        status, result = campaign.result()
+    finally:
+        restart(cell, clients, "recorder_node")
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
+    assert not (bag / "metadata.yaml").exists()  # what SIGKILL leaves: no summary either
+
+    recovered = recover(bag)
+    in_bag = [m.trial_id for m in bag_landings(bag)]
+    assert recovered.counts["/landing"] == len(in_bag) == readable >= 40
+    assert in_bag == [m.trial_id for m in landing_log][:len(in_bag)]
+    # the state stream too, as far as the recorder had taken it from DDS (a killed
+    # process loses what it had not taken yet)
+    stamps = [seconds(m.header.stamp) for m in bag_messages(bag, "/joint_states")]
+    assert len(stamps) == recovered.counts["/joint_states"] > 0
+    assert np.all(np.diff(stamps) > 0)
+    assert recovered.damaged_file.exists()
+
+
+# ---------------------------------------------------------------------- load
+def test_fifty_concurrent_plan_clients_get_their_own_plans(harness, cell):
+    """50 clients, each with its own target, call plan_throw at once."""
+    targets = [4.8 + 0.04 * (k % 10) for k in range(50)]  # ten targets the arm reaches
+    config = load_config(CONFIG)
+    expected = {target: plan_throw(config.arm, dataclasses.replace(config.task,
+                                                                   landing_x=target),
+                                   config.planner, config.uncertainty)
+                for target in set(targets)}
+    plan_clients = [harness.node.create_client(PlanThrow, "plan_throw") for _ in targets]
+    for client in plan_clients:
+        assert client.wait_for_service(DEADLINE)
+
+    def call(k: int):
+        return harness.call(plan_clients[k], PlanThrow.Request(landing_x=targets[k]), 120)
+
+    with ThreadPoolExecutor(len(targets)) as pool:
+        responses = list(pool.map(call, range(len(targets))))
+    for target, response in zip(targets, responses, strict=True):
+        assert response.success, response.message
+        core = expected[target]
+        efforts = np.array([point.effort for point in response.plan.trajectory.points])
+        np.testing.assert_allclose(efforts, core.evaluation.motion.candidate(0)["torque"],
+                                   rtol=0, atol=1e-12)
+        assert response.plan.release.position.x == pytest.approx(core.release_x, abs=1e-12)
+    for client in plan_clients:
+        harness.node.destroy_client(client)
+
+
+def test_a_quick_plan_is_not_held_up_by_a_slow_one(harness, cell, clients):
+    """The planner's reentrant group: a one-point evaluation overtakes a full sweep."""
+    client = clients["planner_node"]
+    finished: list[str] = []
+    slow = client.call_async(PlanThrow.Request(landing_x=5.0, objective="combined"))
+    slow.add_done_callback(lambda _: finished.append("slow"))
+    quick = client.call_async(PlanThrow.Request(landing_x=5.0, release_x=[0.3]))
+    quick.add_done_callback(lambda _: finished.append("quick"))
+    assert harness.result(slow).success and harness.result(quick).success
+    assert finished == ["quick", "slow"]
