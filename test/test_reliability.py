@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import signal
+import subprocess
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -370,3 +372,21 @@ def test_a_quick_plan_is_not_held_up_by_a_slow_one(harness, cell, clients):
     quick.add_done_callback(lambda _: finished.append("quick"))
     assert harness.result(slow).success and harness.result(quick).success
     assert finished == ["quick", "slow"]
+
+
+def test_a_waiting_client_learns_that_the_monte_carlo_node_died(harness, cell, clients,
+                                                                landing_log):
+    command = [str(Path(sys.executable).parent / "throw-cell"), "call", "montecarlo",
+               "--trials", "2000", "--release-x", "0.264", "--mode", "simulator"]
+    client = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
+    try:
+        wait_until(lambda: len(landing_log) > 10, what="the campaign under way")
+        cell.process("monte_carlo_node").kill()
+        _, errors = client.communicate(timeout=DEADLINE)
+    finally:
+        if client.poll() is None:
+            client.kill()
+        restart(cell, clients, "monte_carlo_node")
+    assert client.returncode == 1
+    assert "the server went away before it answered" in errors

@@ -83,19 +83,22 @@ class SuiteClient:
         if not handle.accepted:
             raise SuiteUnavailableError("run_monte_carlo refused the goal")
         result_future = handle.get_result_async()
-        try:
-            return self._wait(result_future, timeout=None).result
+        try:  # as long as the campaign takes, while the server is there
+            return self._wait(result_future, timeout=None, alive=client.server_is_ready).result
         except KeyboardInterrupt:
             handle.cancel_goal_async()
             return self._wait(result_future).result
 
-    def _wait(self, future, timeout: float | None = -1.0):
+    def _wait(self, future, timeout: float | None = -1.0,
+              alive: Callable[[], bool] | None = None):
+        """The future's result within timeout (None: no limit, while alive() holds)."""
         event = threading.Event()
         future.add_done_callback(lambda _: event.set())
         limit = self.timeout if timeout == -1.0 else timeout
         if limit is None:
             while not event.wait(0.1):
-                pass
+                if alive is not None and not alive():
+                    raise SuiteUnavailableError("the server went away before it answered")
         elif not event.wait(limit):
             raise SuiteUnavailableError(f"no answer within {limit} s")
         return future.result()
