@@ -33,5 +33,15 @@ def uncertainty() -> Uncertainty:
     return Uncertainty()
 
 
+@pytest.fixture(scope="module")
+def harness(request):
+    """A ROS client node of the test module's own, spinning in the background."""
+    from ros_harness import Harness  # rclpy only for the tests that talk to nodes
+
+    h = Harness(f"{request.module.__name__}_client")
+    yield h
+    h.close()
+
+
 os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 200)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -17,8 +17,18 @@ from rclpy.node import Node
 
 from throw_interfaces.action import RunMonteCarlo
 from throw_planner.bringup import start, stop, suite_commands
+from throw_planner.node_support import LockedActionClient
 
 DEADLINE = 20.0  # [s] for anything a test waits on
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
+SIMULATORS = ["simulator_node", "simulator_node_2"]  # of a suite started with two
+
+
+def action_client(harness: Harness, action_type, name: str) -> LockedActionClient:
+    """An action client of the harness's node whose server answers."""
+    client = LockedActionClient(harness.node, action_type, name)
+    assert client.wait_for_server(DEADLINE), f"{name} did not come up"
+    return client
 
 
 class Harness:

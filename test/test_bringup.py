@@ -6,9 +6,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from ros_harness import DEADLINE, Harness, start_suite, stop_suite, wait_until
+from ros_harness import CONFIG, DEADLINE, start_suite, stop_suite, wait_until
 
-CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
 NODES = {"/planner_node", "/simulator_node", "/monte_carlo_node", "/recorder_node"}
 
 
@@ -23,13 +22,6 @@ def unique_params(tmp_path) -> Path:
     path = tmp_path / "up_params.yaml"
     shutil.copy(CONFIG, path)
     return path
-
-
-@pytest.fixture(scope="module")
-def harness():
-    h = Harness("bringup_test")
-    yield h
-    h.close()
 
 
 def node_names(harness) -> set[str]:

@@ -7,7 +7,6 @@ die or stop answering. Examples are derandomized, so that CI runs the same cases
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,15 +14,13 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from ros_harness import DEADLINE, Cell, Harness, set_parameter
+from ros_harness import CONFIG, DEADLINE, Cell, action_client, set_parameter
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
 from throw_planner.messages import duration, seconds
-from throw_planner.node_support import LockedActionClient
 
-CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
 GRAVITY = 9.81
 
 
@@ -55,14 +52,7 @@ def cell(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def harness(cell):
-    h = Harness("fuzz_client")
-    yield h
-    h.close()
-
-
-@pytest.fixture(scope="module")
-def plan_client(harness):
+def plan_client(harness, cell):
     client = harness.node.create_client(PlanThrow, "plan_throw")
     assert client.wait_for_service(DEADLINE)
     return client
@@ -166,10 +156,8 @@ def throw_goals(draw, trajectory: JointTrajectory) -> ExecuteThrow.Goal:
 
 
 @pytest.fixture(scope="module")
-def throw_client(harness):
-    client = LockedActionClient(harness.node, ExecuteThrow, "/simulator_node/execute_throw")
-    assert client.wait_for_server(DEADLINE)
-    return client
+def throw_client(harness, cell):
+    return action_client(harness, ExecuteThrow, "/simulator_node/execute_throw")
 
 
 @fuzz(300)
@@ -209,10 +197,8 @@ campaign_goals = st.one_of(
 
 
 @pytest.fixture(scope="module")
-def campaign_client(harness):
-    client = LockedActionClient(harness.node, RunMonteCarlo, "run_monte_carlo")
-    assert client.wait_for_server(DEADLINE)
-    return client
+def campaign_client(harness, cell):
+    return action_client(harness, RunMonteCarlo, "run_monte_carlo")
 
 
 @fuzz(200)

@@ -21,9 +21,10 @@ import yaml
 from action_msgs.msg import GoalStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import (
+    CONFIG,
     DEADLINE,
+    SIMULATORS,
     Cell,
-    Harness,
     campaign_goal,
     set_parameter,
     string_array,
@@ -41,8 +42,6 @@ from throw_sim.bag import cell_typestore, recorded_messages, recover
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
 
-CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
-SIMULATORS = ["simulator_node", "simulator_node_2"]
 SIMULATOR_TIMEOUT = 3.0  # the shipped monte_carlo_node.simulator_timeout [s]
 
 
@@ -61,13 +60,6 @@ def params_file(workdir) -> Path:
     path = workdir / "params.yaml"
     path.write_text(yaml.safe_dump(document))
     return path
-
-
-@pytest.fixture(scope="module")
-def harness():
-    h = Harness("reliability_client")
-    yield h
-    h.close()
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,8 @@ import yaml
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import (
-    Harness,
+    CONFIG,
+    SIMULATORS,
     campaign_goal,
     set_parameter,
     start_suite,
@@ -39,8 +40,6 @@ from throw_planner.params import load_config
 from throw_planner.planner import plan_throw
 from throw_sim.plant import simulate_throws
 
-CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
-SIMULATORS = ["simulator_node", "simulator_node_2"]
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -58,13 +57,6 @@ def params_file(workdir) -> Path:
     path = workdir / "params.yaml"
     path.write_text(yaml.safe_dump(document))
     return path
-
-
-@pytest.fixture(scope="module")
-def harness():
-    h = Harness()
-    yield h
-    h.close()
 
 
 @pytest.fixture(scope="module")
