@@ -95,13 +95,14 @@ def wait_until(condition: Callable[[], bool], timeout: float = DEADLINE,
         time.sleep(0.01)
 
 
-def start_suite(params_file: Path, simulators: int = 1, log: Path | None = None):
-    """`throw-cell up` in a subprocess; stop it with stop_suite."""
+def start_suite(params_file: Path, simulators: int = 1, log: Path | None = None,
+                *options: str):
+    """`throw-cell up` (with more options) in a subprocess; stop it with stop_suite."""
     out = open(log, "w") if log else subprocess.DEVNULL  # noqa: SIM115 (closed in stop_suite)
     process = subprocess.Popen([str(Path(sys.executable).parent / "throw-cell"), "up",
                                 "--params-file", str(params_file), "--simulators",
-                                str(simulators)], stdout=out, stderr=subprocess.STDOUT,
-                               start_new_session=True)
+                                str(simulators), *options], stdout=out,
+                               stderr=subprocess.STDOUT, start_new_session=True)
     process.log_stream = out
     return process
 

@@ -51,6 +51,29 @@ def test_a_dying_node_stops_the_suite_with_an_error(harness, unique_params, tmp_
     assert "planner_node exited with status -9" in (tmp_path / "up.log").read_text()
 
 
+def node_process(params: Path, name: str) -> list[int]:
+    return [pid for pid in processes_with(str(params))
+            if f"__node:={name}\0" in Path(f"/proc/{pid}/cmdline").read_text()]
+
+
+def test_respawn_starts_a_killed_node_again(harness, unique_params, tmp_path):
+    process = start_suite(unique_params, 1, tmp_path / "up.log", "--respawn", "2.5")
+    try:
+        wait_until(lambda: node_names(harness) >= NODES, what="all nodes")
+        [old] = node_process(unique_params, "simulator_node")
+        subprocess.run(["kill", "-KILL", str(old)], check=True)
+        wait_until(lambda: node_process(unique_params, "simulator_node") not in ([], [old]),
+                   what="a new simulator_node process")
+        wait_until(lambda: harness.node.count_publishers("/joint_states") == 1,
+                   what="the new simulator publishing")
+        assert process.poll() is None  # the suite stayed up
+    finally:
+        assert stop_suite(process) == 0
+    wait_until(lambda: not processes_with(str(unique_params)), what="no processes left")
+    log = (tmp_path / "up.log").read_text()
+    assert "simulator_node exited with status -9; respawning in 2.5 s" in log
+
+
 def test_up_refuses_a_bad_params_file(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    arm:\n      link_masses: [0.5, -0.5, 0.4]\n")

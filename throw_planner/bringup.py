@@ -2,7 +2,8 @@
 
 What `ros2 launch` would do, for machines without launch: start every node with the
 same parameter file, prefix each output line with the node's name, stop all of them
-on Ctrl-C or SIGTERM, and exit non-zero as soon as one of them dies.
+on Ctrl-C or SIGTERM, and exit non-zero as soon as one of them dies (or, with
+--respawn, start a dead node again).
 """
 
 from __future__ import annotations
@@ -101,8 +102,13 @@ def stop(nodes: list[NodeProcess], timeout: float = STOP_TIMEOUT) -> None:
             node.reader.join(timeout=1.0)
 
 
-def supervise(nodes: list[NodeProcess], out: TextIO = sys.stdout) -> int:
-    """Run until Ctrl-C / SIGTERM (status 0) or until a node dies (status 1)."""
+def supervise(nodes: list[NodeProcess], out: TextIO = sys.stdout,
+              respawn_delay: float | None = None) -> int:
+    """Run until Ctrl-C / SIGTERM (status 0) or until a node dies (status 1).
+
+    With a respawn_delay, a node that dies is started again that many seconds later
+    (launch's respawn=True); the delay lets its old endpoints leave the ROS graph.
+    """
     # A flag, not an Event: setting an Event from a signal handler can deadlock with
     # the main thread waiting on it.
     stopping = []
@@ -111,15 +117,24 @@ def supervise(nodes: list[NodeProcess], out: TextIO = sys.stdout) -> int:
     status = 0
     try:
         start(nodes, out)
+        respawn_at: dict[str, float] = {}
         while not stopping:
             time.sleep(0.1)
             dead = [n for n in nodes if n.process.poll() is not None]
-            if dead:
+            if dead and respawn_delay is None:
                 for node in dead:
                     out.write(f"[throw-cell up] {node.name} exited with status "
                               f"{node.process.returncode}; stopping the suite\n")
                 status = 1
                 break
+            for node in dead:
+                if node.name not in respawn_at:
+                    out.write(f"[throw-cell up] {node.name} exited with status "
+                              f"{node.process.returncode}; respawning in {respawn_delay} s\n")
+                    respawn_at[node.name] = time.monotonic() + respawn_delay
+                elif time.monotonic() >= respawn_at[node.name]:
+                    del respawn_at[node.name]
+                    start([node], out)
     finally:
         out.write("[throw-cell up] stopping\n")
         stop(nodes)

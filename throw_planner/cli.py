@@ -80,6 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     up = command("up", "start the ROS 2 suite (planner, simulator, Monte-Carlo, recorder)")
     up.add_argument("--simulators", type=int, default=1, help="simulator nodes to start")
+    up.add_argument("--respawn", type=float, nargs="?", const=3.0, default=None,
+                    metavar="DELAY", help="start a node that dies again after DELAY s "
+                    "(default 3) instead of stopping the suite")
 
     call = commands.add_parser("call", help="call a running suite over ROS 2",
                                description="call a running suite over ROS 2")
@@ -143,7 +146,10 @@ def run_up(config: CellConfig, args: argparse.Namespace) -> int:
     if args.simulators < 1:
         raise ValueError(f"--simulators must be at least 1, got {args.simulators}")
     params_file = (args.params_file or default_params_file()).resolve()
-    return supervise(suite_commands(params_file, args.simulators))
+    if args.respawn is not None and args.respawn < 0:
+        raise ValueError(f"--respawn must be a delay >= 0 s, got {args.respawn}")
+    return supervise(suite_commands(params_file, args.simulators),
+                     respawn_delay=args.respawn)
 
 
 def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
