@@ -7,6 +7,7 @@ die or stop answering. Examples are derandomized, so that CI runs the same cases
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from ros_harness import CONFIG, DEADLINE, Cell, action_client, set_parameter
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
-from throw_interfaces.srv import PlanThrow
+from throw_interfaces.srv import PlanThrow, StartRecording, StopRecording
 from throw_planner.messages import duration, seconds
 
 GRAVITY = 9.81
@@ -39,11 +40,17 @@ texts = st.one_of(st.sampled_from(["", "initial_angle", "coulomb", "combined", "
 
 
 @pytest.fixture(scope="module")
-def cell(tmp_path_factory):
-    workdir = tmp_path_factory.mktemp("fuzz")
+def workdir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("fuzz")
+
+
+@pytest.fixture(scope="module")
+def cell(workdir):
     document = yaml.safe_load(CONFIG.read_text())
     document["monte_carlo_node"]["ros__parameters"].update(
         output_dir=str(workdir / "mc"), max_trials=30)  # larger campaigns: refused
+    document["recorder_node"]["ros__parameters"].update(
+        output_dir=str(workdir / "bags"), settle_time=0.01, match_timeout=0.2)
     params = workdir / "params.yaml"
     params.write_text(yaml.safe_dump(document))
     cell = Cell(params, simulators=1, log=workdir / "cell.log")
@@ -222,3 +229,47 @@ def test_monte_carlo_node_survived_the_fuzz(cell, harness, campaign_client):
                               mode="batch")
     _, result = harness.run_action(campaign_client, goal)
     assert result.statistics.complete
+
+
+# ------------------------------------------------------------- start/stop recording
+@pytest.fixture(scope="module")
+def recorder_clients(harness, cell):
+    clients = (harness.node.create_client(StartRecording, "/recorder_node/start"),
+               harness.node.create_client(StopRecording, "/recorder_node/stop"))
+    for client in clients:
+        assert client.wait_for_service(DEADLINE)
+    return clients
+
+
+topic_names = st.one_of(st.sampled_from(["/landing", "landing", "/joint_states", "/ball",
+                                         "/no_such_topic", "", "/", "//x", "~/x", "a b"]),
+                        st.text(max_size=10))
+
+
+@fuzz(100)
+@given(name=st.one_of(st.just(""), st.text(max_size=20)),
+       where=st.sampled_from(["inside", "inside", "unwritable", "existing", "under a file"]),
+       topics=st.lists(topic_names, max_size=4))
+def test_fuzzed_recordings_start_and_stop_or_say_why(harness, recorder_clients, workdir,
+                                                      name, where, topics):
+    start, stop = recorder_clients
+    (workdir / "a_file").touch()
+    bag_path = {"inside": str(workdir / "fuzzed" / name) if name else "",  # "": default
+                "unwritable": "/proc/throw_cell/" + name,
+                "existing": str(workdir),
+                "under a file": str(workdir / "a_file" / (name or "bag"))}[where]
+    started = harness.call(start, StartRecording.Request(bag_path=bag_path, topics=topics))
+    stopped = harness.call(stop, StopRecording.Request())
+    if started.success:
+        assert stopped.success and stopped.bag_path == started.bag_path
+        assert (Path(started.bag_path) / "metadata.yaml").exists()
+    else:
+        assert started.message and not stopped.success
+        assert stopped.message == "not recording"
+
+
+def test_recorder_survived_the_fuzz(cell, harness, recorder_clients, workdir):
+    assert all_alive(cell)
+    start, stop = recorder_clients
+    assert harness.call(start, StartRecording.Request(bag_path=str(workdir / "last"))).success
+    assert harness.call(stop, StopRecording.Request()).success

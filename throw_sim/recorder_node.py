@@ -140,7 +140,12 @@ class RecorderNode(Node):
         path = Path(request.bag_path or self.default_path())
         try:
             self.start(path, list(request.topics) or self.parameters["topics"])
-        except Exception as error:  # a bad path, a type rosbags cannot store, ...
+        except OSError as error:
+            response.success = False
+            response.message = f"cannot create the bag folder {path}: {error.strerror}"
+            self.get_logger().warning(f"start refused: {response.message}")
+            return response
+        except Exception as error:  # a type rosbags cannot store, ...
             response.success, response.message = False, str(error)
             self.get_logger().warning(f"start refused: {error}")
             return response
