@@ -8,6 +8,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from ros_harness import CONFIG
+
+from throw_planner.params import load_config
+from throw_planner.planner import plan_throw
 
 FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
            "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",
@@ -54,18 +58,32 @@ def test_summary_holds_the_papers_numbers(report):
     assert summary["trials"] == TRIALS
 
 
-def test_campaign_bags_read_back(report):
+def test_campaign_bags_hold_every_landing_and_every_state(report):
     from rosbags.rosbag2 import Reader
 
+    from throw_sim.bag import cell_typestore
+
+    typestore = cell_typestore()
+    config = load_config(CONFIG)
     summary = json.loads((report / "summary.json").read_text())
     for name in ("optimal", "non_optimal"):
-        bag = summary["campaigns"][name]["bag_path"]
-        with Reader(bag) as reader:
-            counts = {c.topic: c.msgcount for c in reader.connections}
-        assert counts["/landing"] == TRIALS
-        # both arms' state streams (the second one's under its own name)
-        assert counts["/simulator_node_2/joint_states"] > 0
-        assert counts["/joint_states"] + counts["/simulator_node_2/joint_states"] >= TRIALS * 90
+        campaign = summary["campaigns"][name]
+        plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
+                          release_x=campaign["release_x"])
+        samples = len(plan.evaluation.motion.candidate(0)["torque"])
+        landings, moving = 0, 0
+        with Reader(campaign["bag_path"]) as reader:
+            for connection, _, raw in reader.messages():
+                if connection.topic == "/landing":
+                    landings += 1
+                elif connection.topic.endswith("joint_states"):  # both arms' streams
+                    message = typestore.deserialize_cdr(raw, connection.msgtype)
+                    moving += any(v != 0.0 for v in message.velocity)
+            topics = {c.topic for c in reader.connections}
+        assert landings == TRIALS
+        assert "/simulator_node_2/joint_states" in topics
+        # every throw's state stream whole: all samples but the resting first one
+        assert moving == TRIALS * (samples - 1)
 
 
 def test_a_second_run_never_overwrites_the_first(report):

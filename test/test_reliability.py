@@ -56,7 +56,9 @@ def params_file(workdir) -> Path:
     mc = document["monte_carlo_node"]["ros__parameters"]
     mc["output_dir"] = str(workdir / "mc")
     assert mc["simulator_timeout"] == SIMULATOR_TIMEOUT
-    document["recorder_node"]["ros__parameters"]["output_dir"] = str(workdir / "bags")
+    recorder = document["recorder_node"]["ros__parameters"]
+    recorder["output_dir"] = str(workdir / "bags")
+    recorder["topics"] += ["/simulator_node_2/joint_states", "/simulator_node_2/ball"]
     path = workdir / "params.yaml"
     path.write_text(yaml.safe_dump(document))
     return path
@@ -270,6 +272,24 @@ def landing_log(harness, cell):
 def newest_bag(workdir: Path) -> Path:
     bags = sorted((workdir / "mc").glob("*/bag"), key=lambda p: p.stat().st_mtime)
     return bags[-1]
+
+
+def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, cell,
+                                                                      clients):
+    """Both arms stream about 10000 messages a second; the bag must hold them all."""
+    goal = campaign_goal("simulator", record=True, trials=400)
+    status, result = Campaign(harness, clients, goal).result()
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
+    config = load_config(CONFIG)
+    plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
+                      release_x=goal.release_x[0])
+    samples = len(plan.evaluation.motion.candidate(0)["torque"])
+    bag = Path(result.bag_path)
+    moving = sum(any(v != 0.0 for v in state.velocity)
+                 for topic in ("/joint_states", "/simulator_node_2/joint_states")
+                 for state in bag_messages(bag, topic))
+    assert moving == 400 * (samples - 1)  # all but each throw's resting first sample
+    assert len(bag_landings(bag)) == 400
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

@@ -220,7 +220,7 @@ class RecorderNode(Node):
                 msgtype = types[topic][0]
                 subscription = self.create_subscription(
                     message_class(msgtype), topic,
-                    lambda data, topic=topic: self.receive(topic, data),
+                    lambda data, topic=topic: self.receive_batch(topic, data),
                     subscription_qos([info.qos_profile for info in publishers]), raw=True,
                     callback_group=self.group)
                 offered = [offered_qos(info.qos_profile) for info in publishers]
@@ -236,6 +236,15 @@ class RecorderNode(Node):
         """Write what DDS has delivered but the executor has not handed over yet."""
         while (taken := subscription.handle.take_message(subscription.msg_type, True)):
             self.receive(topic, taken[0])
+
+    def receive_batch(self, topic: str, data: bytes) -> None:
+        """The executor's callback: this message and all that queued up behind it.
+
+        One executor wake-up per message costs more than a throw's state stream
+        leaves time for; taking the queue in one go keeps up with it.
+        """
+        self.receive(topic, data)
+        self.drain(topic, self.streams[topic][0])
 
     def receive(self, topic: str, data: bytes) -> None:
         recording = self.recording
@@ -263,7 +272,7 @@ def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
     reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
     latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=10000,
+        history=HistoryPolicy.KEEP_LAST, depth=100_000,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 

@@ -34,7 +34,7 @@ from throw_planner.params import ParameterSpec
 from throw_sim.plant import flight_path, simulate_throws
 
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-STREAM_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+STREAM_QOS = QoSProfile(depth=20_000, reliability=ReliabilityPolicy.RELIABLE)
 MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
 FEEDBACK_PERIOD = 0.5  # [s] of wall-clock time: a paced throw's feedback says it is alive
 NODE_PARAMETERS = (
