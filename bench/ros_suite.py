@@ -23,8 +23,14 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import numpy as np  # noqa: E402
-import yaml  # noqa: E402
-from ros_harness import Cell, Harness, set_parameter, string_array, wait_until  # noqa: E402
+from ros_harness import (  # noqa: E402
+    Cell,
+    Harness,
+    set_parameter,
+    string_array,
+    suite_params,
+    wait_until,
+)
 
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo  # noqa: E402
 from throw_interfaces.srv import PlanThrow  # noqa: E402
@@ -37,10 +43,7 @@ SIMULATORS = ["simulator_node", "simulator_node_2"]
 
 def main() -> None:
     workdir = Path(tempfile.mkdtemp(prefix="throw_cell_bench_"))
-    document = yaml.safe_load((ROOT / "config" / "throw_cell.yaml").read_text())
-    document["monte_carlo_node"]["ros__parameters"]["output_dir"] = str(workdir / "mc")
-    params = workdir / "params.yaml"
-    params.write_text(yaml.safe_dump(document))
+    params = suite_params(workdir)
     harness = Harness("bench_client")
     cell = Cell(params, simulators=2, log=workdir / "cell.log")
     try:

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import rclpy
+import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import MultiThreadedExecutor
@@ -22,6 +23,18 @@ from throw_planner.node_support import LockedActionClient
 DEADLINE = 20.0  # [s] for anything a test waits on
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
 SIMULATORS = ["simulator_node", "simulator_node_2"]  # of a suite started with two
+
+
+def suite_params(workdir: Path, **nodes: dict) -> Path:
+    """The shipped parameter file with outputs in workdir and these node parameters."""
+    document = yaml.safe_load(CONFIG.read_text())
+    document["monte_carlo_node"]["ros__parameters"]["output_dir"] = str(workdir / "mc")
+    document["recorder_node"]["ros__parameters"]["output_dir"] = str(workdir / "bags")
+    for node, parameters in nodes.items():
+        document[node]["ros__parameters"].update(parameters)
+    path = workdir / "params.yaml"
+    path.write_text(yaml.safe_dump(document))
+    return path
 
 
 def action_client(harness: Harness, action_type, name: str) -> LockedActionClient:

@@ -11,11 +11,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from ros_harness import CONFIG, DEADLINE, Cell, action_client, set_parameter
+from ros_harness import DEADLINE, Cell, action_client, set_parameter, suite_params
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
@@ -46,13 +45,8 @@ def workdir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def cell(workdir):
-    document = yaml.safe_load(CONFIG.read_text())
-    document["monte_carlo_node"]["ros__parameters"].update(
-        output_dir=str(workdir / "mc"), max_trials=30)  # larger campaigns: refused
-    document["recorder_node"]["ros__parameters"].update(
-        output_dir=str(workdir / "bags"), settle_time=0.01, match_timeout=0.2)
-    params = workdir / "params.yaml"
-    params.write_text(yaml.safe_dump(document))
+    params = suite_params(workdir, monte_carlo_node={"max_trials": 30},  # more: refused
+                          recorder_node={"settle_time": 0.01, "match_timeout": 0.2})
     cell = Cell(params, simulators=1, log=workdir / "cell.log")
     yield cell
     cell.stop()

@@ -28,6 +28,7 @@ from ros_harness import (
     campaign_goal,
     set_parameter,
     string_array,
+    suite_params,
     wait_until,
 )
 
@@ -41,6 +42,7 @@ from throw_planner.planner import plan_throw
 from throw_sim.bag import cell_typestore, recorded_messages, recover
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
+from throw_sim.recorder_node import DEFAULT_TOPICS
 
 SIMULATOR_TIMEOUT = 3.0  # the shipped monte_carlo_node.simulator_timeout [s]
 
@@ -52,15 +54,10 @@ def workdir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def params_file(workdir) -> Path:
-    document = yaml.safe_load(CONFIG.read_text())
-    mc = document["monte_carlo_node"]["ros__parameters"]
-    mc["output_dir"] = str(workdir / "mc")
-    assert mc["simulator_timeout"] == SIMULATOR_TIMEOUT
-    recorder = document["recorder_node"]["ros__parameters"]
-    recorder["output_dir"] = str(workdir / "bags")
-    recorder["topics"] += ["/simulator_node_2/joint_states", "/simulator_node_2/ball"]
-    path = workdir / "params.yaml"
-    path.write_text(yaml.safe_dump(document))
+    path = suite_params(workdir, recorder_node={"topics": [
+        *DEFAULT_TOPICS, "/simulator_node_2/joint_states", "/simulator_node_2/ball"]})
+    assert yaml.safe_load(path.read_text())["monte_carlo_node"]["ros__parameters"][
+        "simulator_timeout"] == SIMULATOR_TIMEOUT
     return path
 
 

@@ -26,6 +26,7 @@ from ros_harness import (
     start_suite,
     stop_suite,
     string_array,
+    suite_params,
     wait_until,
 )
 from sensor_msgs.msg import JointState
@@ -51,12 +52,7 @@ def workdir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def params_file(workdir) -> Path:
-    document = yaml.safe_load(CONFIG.read_text())
-    document["monte_carlo_node"]["ros__parameters"]["output_dir"] = str(workdir / "mc")
-    document["recorder_node"]["ros__parameters"]["output_dir"] = str(workdir / "bags")
-    path = workdir / "params.yaml"
-    path.write_text(yaml.safe_dump(document))
-    return path
+    return suite_params(workdir)
 
 
 @pytest.fixture(scope="module")
