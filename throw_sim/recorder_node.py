@@ -37,6 +37,7 @@ from throw_sim.bag import cell_typestore, connection_definition
 
 DEFAULT_TOPICS = ["/joint_states", "/ball", "/landing", "/throw_plan",
                   "/monte_carlo_statistics", "/plan_throw/_service_event"]
+DRAIN_LIMIT = 5000  # messages taken from one subscription in one go
 NODE_PARAMETERS = (
     ParameterSpec("topics", DEFAULT_TOPICS, "topics recorded when a start request names none",
                   fixed_length=False),
@@ -232,9 +233,16 @@ class RecorderNode(Node):
                 recording.add(topic, msgtype, offered)
         return fresh
 
-    def drain(self, topic: str, subscription) -> None:
-        """Write what DDS has delivered but the executor has not handed over yet."""
-        while (taken := subscription.handle.take_message(subscription.msg_type, True)):
+    def drain(self, topic: str, subscription, limit: int = DRAIN_LIMIT) -> None:
+        """Write what DDS has delivered but the executor has not handed over yet.
+
+        At most `limit` messages, so that a stream faster than the recorder cannot
+        keep the other topics, the services and the timers waiting.
+        """
+        for _ in range(limit):
+            taken = subscription.handle.take_message(subscription.msg_type, True)
+            if not taken:
+                return
             self.receive(topic, taken[0])
 
     def receive_batch(self, topic: str, data: bytes) -> None:
