@@ -141,14 +141,11 @@ class RecorderNode(Node):
         path = Path(request.bag_path or self.default_path())
         try:
             self.start(path, list(request.topics) or self.parameters["topics"])
-        except OSError as error:
+        except Exception as error:  # a folder it cannot create, a type rosbags cannot store
             response.success = False
-            response.message = f"cannot create the bag folder {path}: {error.strerror}"
+            response.message = (f"cannot create the bag folder {path}: {error.strerror}"
+                                if isinstance(error, OSError) else str(error))
             self.get_logger().warning(f"start refused: {response.message}")
-            return response
-        except Exception as error:  # a type rosbags cannot store, ...
-            response.success, response.message = False, str(error)
-            self.get_logger().warning(f"start refused: {error}")
             return response
         response.success, response.bag_path = True, str(path.resolve())
         response.message = f"recording {len(self.recording.topics)} topics"
