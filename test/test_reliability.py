@@ -35,6 +35,7 @@ from ros_harness import (
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing
 from throw_interfaces.srv import PlanThrow, StartRecording
+from throw_planner.bringup import extra_arm_topics
 from throw_planner.messages import seconds
 from throw_planner.node_support import LockedActionClient
 from throw_planner.params import load_config
@@ -55,7 +56,7 @@ def workdir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def params_file(workdir) -> Path:
     path = suite_params(workdir, recorder_node={"topics": [
-        *DEFAULT_TOPICS, "/simulator_node_2/joint_states", "/simulator_node_2/ball"]})
+        *DEFAULT_TOPICS, *extra_arm_topics(len(SIMULATORS))]})
     assert yaml.safe_load(path.read_text())["monte_carlo_node"]["ros__parameters"][
         "simulator_timeout"] == SIMULATOR_TIMEOUT
     return path

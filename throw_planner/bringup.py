@@ -20,6 +20,7 @@ from typing import TextIO
 
 STOP_TIMEOUT = 10.0  # [s] from SIGINT to SIGKILL
 PR_SET_PDEATHSIG = 1
+ARM_STREAMS = ("joint_states", "ball", "sim_markers")  # per-arm topics of each simulator
 
 
 @dataclass
@@ -33,6 +34,11 @@ class NodeProcess:
 def simulator_names(simulators: int) -> list[str]:
     """simulator_node, simulator_node_2, ... (each reads the params section of its name)."""
     return ["simulator_node"] + [f"simulator_node_{k}" for k in range(2, simulators + 1)]
+
+
+def extra_arm_topics(simulators: int, topics: tuple[str, ...] = ARM_STREAMS[:2]) -> list[str]:
+    """The recorded streams of simulator_node_2, ...: /simulator_node_2/joint_states, ..."""
+    return [f"/{name}/{topic}" for name in simulator_names(simulators)[1:] for topic in topics]
 
 
 def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
@@ -53,8 +59,7 @@ def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
     nodes.append(node("throw_sim.simulator_node", names[0]))
     # Each further arm streams its state on its own topics; landings stay shared.
     nodes += [node("throw_sim.simulator_node", name,
-                   *[arg for topic in ("joint_states", "ball", "sim_markers")
-                     for arg in ("-r", f"{topic}:=/{name}/{topic}")])
+                   *[arg for topic in ARM_STREAMS for arg in ("-r", f"{topic}:=/{name}/{topic}")])
               for name in names[1:]]
     # Node-qualified: a plain -p loses to the file's monte_carlo_node section.
     nodes.append(node("throw_sim.monte_carlo_node", "monte_carlo_node", "-p",

@@ -20,7 +20,13 @@ import yaml
 
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
-from throw_planner.bringup import simulator_names, start, stop, suite_commands
+from throw_planner.bringup import (
+    extra_arm_topics,
+    simulator_names,
+    start,
+    stop,
+    suite_commands,
+)
 from throw_planner.client import ProgressBar, SuiteClient, monte_carlo_summary
 from throw_planner.messages import seconds
 from throw_planner.params import load_config
@@ -59,9 +65,8 @@ def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
         document[name] = {"ros__parameters": dict(simulator)}
     # Every arm's state stream goes into the bags (extra arms stream under their name).
     recorder = document["recorder_node"]["ros__parameters"]
-    recorder["topics"] = list(dict.fromkeys(recorder.get("topics", DEFAULT_TOPICS) + [
-        f"/{name}/{topic}" for name in simulator_names(simulators)[1:]
-        for topic in ("joint_states", "ball")]))
+    recorder["topics"] = list(dict.fromkeys(recorder.get("topics", DEFAULT_TOPICS)
+                                            + extra_arm_topics(simulators)))
     path = folder / "params.yaml"
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path
