@@ -32,7 +32,8 @@ $(STAMPS)/interfaces: $(STAMPS)/deps $(INTERFACE_SOURCES)
 	touch $@
 
 $(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
-	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e . \
+	  --config-settings editable_mode=compat
 	$(BIN)/python tools/link_data_files.py $(VENV)
 	$(BIN)/python -m throw_sim.kernel
 	touch $@
@@ -46,6 +47,7 @@ test: setup lint
 
 lint: setup
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports --no-cache
 
 bench: setup
 	$(BIN)/python bench/run.py

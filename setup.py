@@ -20,8 +20,7 @@ if __name__ == "__main__":
     setup(
         name=PACKAGE,
         version="0.1.0",
-        packages=find_packages(include=["throw_planner", "throw_planner.*", "throw_sim",
-                                        "throw_sim.*"]),
+        packages=find_packages(include=["throw_planner", "throw_sim", "throw_cell"]),
         data_files=DATA_FILES,
         install_requires=["setuptools", "numpy", "pyyaml"],
         zip_safe=True,
@@ -31,11 +30,11 @@ if __name__ == "__main__":
         license="Apache-2.0",
         entry_points={
             "console_scripts": [
-                "throw-cell = throw_planner.cli:main",
-                "planner_node = throw_planner.planner_node:main",
-                "simulator_node = throw_sim.simulator_node:main",
-                "monte_carlo_node = throw_sim.monte_carlo_node:main",
-                "recorder_node = throw_sim.recorder_node:main",
+                "throw-cell = throw_cell.cli:main",
+                "planner_node = throw_cell.planner_node:main",
+                "simulator_node = throw_cell.simulator_node:main",
+                "monte_carlo_node = throw_cell.monte_carlo_node:main",
+                "recorder_node = throw_cell.recorder_node:main",
             ],
         },
     )

@@ -32,9 +32,9 @@ from ros_harness import (  # noqa: E402
     wait_until,
 )
 
+from throw_cell.node_support import LockedActionClient  # noqa: E402
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo  # noqa: E402
 from throw_interfaces.srv import PlanThrow  # noqa: E402
-from throw_planner.node_support import LockedActionClient  # noqa: E402
 
 TRIALS = 200
 CLIENTS = 50
@@ -127,8 +127,7 @@ def concurrent_plans(harness: Harness, alone: float) -> None:
     print(f"plan_throw, {CLIENTS} clients at once: p50 {p50:.2f} s, p99 {p99:.2f} s, all "
           f"answered in {total:.2f} s ({CLIENTS / total:.1f} plans/s; one at a time "
           f"{1 / alone:.1f} plans/s)")
-    for client in clients:
-        harness.node.destroy_client(client)
+    harness.destroy(*clients)
 
 
 def plans_during_campaign(harness: Harness, campaigns, plans) -> None:

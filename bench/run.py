@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
+from throw_cell.params import load_config
 from throw_planner.motion import throw_motion
-from throw_planner.params import load_config
 from throw_planner.planner import plan_throw, sweep_releases
 from throw_planner.sensitivity import chain, discretize, friction_pattern, release_gradient
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo

@@ -5,7 +5,13 @@
      20 ms lets a recorder that stops right after a campaign still have every sample.
      A participant that dies without saying goodbye (SIGKILL) leaves the others' graph
      when its lease runs out, 20 s by default; 2 s here, announced every 0.5 s, so that
-     a killed simulator is noticed soon and a restarted one is not confused with it. -->
+     a killed simulator is noticed soon and a restarted one is not confused with it.
+     A service server takes a request as soon as its reader matches the client's writer,
+     but answers only once its response writer has matched the client's reader too
+     (rmw_fastrtps waits for that up to the writer's max_blocking_time, 100 ms by
+     default, and drops the answer after it). A node that has just started, on a busy
+     machine, can take longer than that: its first goal responses were lost, and a
+     restarted simulator looked dead. 2 s here. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="throw_cell_participant" is_default_profile="true">
     <rtps>
@@ -18,6 +24,11 @@
     </rtps>
   </participant>
   <data_writer profile_name="throw_cell_writer" is_default_profile="true">
+    <qos>
+      <reliability>
+        <max_blocking_time><sec>2</sec><nanosec>0</nanosec></max_blocking_time>
+      </reliability>
+    </qos>
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod>
     </times>

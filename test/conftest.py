@@ -5,6 +5,7 @@ set here before anything initializes rclpy, and inherited by the nodes they star
 """
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -45,3 +46,6 @@ def harness(request):
 
 os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 200)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# The test clients use the nodes' Fast DDS profile too (the nodes would set it anyway).
+os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(
+    Path(__file__).resolve().parents[1] / "config" / "fastdds.xml")

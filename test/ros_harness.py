@@ -13,12 +13,13 @@ import rclpy
 import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
+from throw_cell.bringup import start, stop, suite_commands
+from throw_cell.node_support import LockedActionClient
 from throw_interfaces.action import RunMonteCarlo
-from throw_planner.bringup import start, stop, suite_commands
-from throw_planner.node_support import LockedActionClient
 
 DEADLINE = 20.0  # [s] for anything a test waits on
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
@@ -45,13 +46,20 @@ def action_client(harness: Harness, action_type, name: str) -> LockedActionClien
 
 
 class Harness:
-    """An rclpy context with one node spun by a background executor."""
+    """An rclpy context with one node spun by a background executor.
+
+    The executor is single-threaded and entities are destroyed on its thread
+    (`destroy`): rclpy's executor builds its wait set from the node's entities
+    without a lock, and one destroyed from another thread meanwhile kills the spin
+    thread ("cannot use Destroyable because destruction was requested"), after which
+    no test of the module hears anything.
+    """
 
     def __init__(self, name: str = "test_client") -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = Node(name, context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
@@ -61,6 +69,21 @@ class Harness:
         self.thread.join()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+    def destroy(self, *entities) -> None:
+        """Destroy subscriptions, clients, ... of the node, on the executor's thread."""
+        done = threading.Event()
+
+        def destroy_all() -> None:
+            for entity in entities:
+                if isinstance(entity, Subscription):
+                    self.node.destroy_subscription(entity)
+                else:
+                    self.node.destroy_client(entity)
+            done.set()
+
+        self.executor.create_task(destroy_all)
+        assert done.wait(DEADLINE), "the executor did not destroy the entities"
 
     def result(self, future, timeout: float = DEADLINE):
         """The future's result, or a test failure at the deadline."""
@@ -91,7 +114,7 @@ def set_parameter(harness, node_name: str, name: str, value: ParameterValue):
     client = harness.node.create_client(SetParameters, f"/{node_name}/set_parameters")
     response = harness.call(client, SetParameters.Request(
         parameters=[Parameter(name=name, value=value)]))
-    harness.node.destroy_client(client)
+    harness.destroy(client)
     return response.results[0]
 
 

@@ -1,4 +1,4 @@
-"""throw_sim.bag.recover on MCAP files cut off as a killed recorder leaves them."""
+"""throw_cell.bag.recover on MCAP files cut off as a killed recorder leaves them."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
-from throw_sim.bag import cell_typestore, recorded_messages, recover
+from throw_cell.bag import cell_typestore, recorded_messages, recover
 
 TOPIC, MSGTYPE = "/landing", "throw_interfaces/msg/Landing"
 
@@ -87,7 +87,7 @@ def test_a_closed_bag_is_left_alone(tmp_path):
 
 
 def test_throw_cell_recover(killed_bag, capsys):
-    from throw_planner.cli import main
+    from throw_cell.cli import main
 
     assert main(["recover", str(killed_bag), "--json"]) == 0
     answer = json.loads(capsys.readouterr().out)

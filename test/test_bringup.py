@@ -83,11 +83,3 @@ def test_up_refuses_a_bad_params_file(tmp_path):
     assert result.returncode == 2
     assert "arm.link_masses must be positive" in result.stderr
     assert not processes_with(str(bad))
-
-
-def test_launch_file_is_valid_python_naming_every_node():
-    launch = Path(__file__).resolve().parents[1] / "launch" / "throw_cell.launch.py"
-    source = launch.read_text()
-    compile(source, str(launch), "exec")
-    for node in NODES:
-        assert f'executable="{node.strip("/")}"' in source

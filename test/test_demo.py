@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from ros_harness import CONFIG
 
-from throw_planner.params import load_config
+from throw_cell.params import load_config
 from throw_planner.planner import plan_throw
 
 FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
@@ -61,7 +61,7 @@ def test_summary_holds_the_papers_numbers(report):
 def test_campaign_bags_hold_every_landing_and_every_state(report):
     from rosbags.rosbag2 import Reader
 
-    from throw_sim.bag import cell_typestore
+    from throw_cell.bag import cell_typestore
 
     typestore = cell_typestore()
     config = load_config(CONFIG)
@@ -87,7 +87,7 @@ def test_campaign_bags_hold_every_landing_and_every_state(report):
 
 
 def test_a_second_run_never_overwrites_the_first(report):
-    from throw_planner.demo import run_folder
+    from throw_cell.demo import run_folder
 
     again = run_folder(report)
     assert again != report and again.name == f"{report.name}-2"

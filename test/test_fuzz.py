@@ -17,9 +17,9 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from ros_harness import DEADLINE, Cell, action_client, set_parameter, suite_params
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from throw_cell.messages import duration, seconds
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow, StartRecording, StopRecording
-from throw_planner.messages import duration, seconds
 
 GRAVITY = 9.81
 

@@ -12,10 +12,10 @@ import sys
 import pytest
 from ros_harness import DEADLINE
 
-NODES = {"planner_node": "throw_planner.planner_node",
-         "simulator_node": "throw_sim.simulator_node",
-         "monte_carlo_node": "throw_sim.monte_carlo_node",
-         "recorder_node": "throw_sim.recorder_node"}
+NODES = {"planner_node": "throw_cell.planner_node",
+         "simulator_node": "throw_cell.simulator_node",
+         "monte_carlo_node": "throw_cell.monte_carlo_node",
+         "recorder_node": "throw_cell.recorder_node"}
 
 SHARED = "/**:\n  ros__parameters:\n"
 

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from throw_planner.params import (
+from throw_cell.params import (
     PARAMETERS,
     SPECS,
     build_config,
@@ -95,8 +95,7 @@ def test_build_config_from_resolved_values():
 
 
 def test_node_sections_hold_the_nodes_defaults():
-    from throw_planner import planner_node
-    from throw_sim import monte_carlo_node, recorder_node, simulator_node
+    from throw_cell import monte_carlo_node, planner_node, recorder_node, simulator_node
 
     document = yaml.safe_load(CONFIG.read_text())
     for module, name in ((planner_node, "planner_node"), (simulator_node, "simulator_node"),

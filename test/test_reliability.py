@@ -32,18 +32,16 @@ from ros_harness import (
     wait_until,
 )
 
+from throw_cell.bag import cell_typestore, recorded_messages, recover
+from throw_cell.messages import seconds
+from throw_cell.node_support import LockedActionClient
+from throw_cell.params import load_config
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing
 from throw_interfaces.srv import PlanThrow, StartRecording
-from throw_planner.bringup import extra_arm_topics
-from throw_planner.messages import seconds
-from throw_planner.node_support import LockedActionClient
-from throw_planner.params import load_config
 from throw_planner.planner import plan_throw
-from throw_sim.bag import cell_typestore, recorded_messages, recover
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
-from throw_sim.recorder_node import DEFAULT_TOPICS
 
 SIMULATOR_TIMEOUT = 3.0  # the shipped monte_carlo_node.simulator_timeout [s]
 
@@ -55,8 +53,7 @@ def workdir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def params_file(workdir) -> Path:
-    path = suite_params(workdir, recorder_node={"topics": [
-        *DEFAULT_TOPICS, *extra_arm_topics(len(SIMULATORS))]})
+    path = suite_params(workdir)
     assert yaml.safe_load(path.read_text())["monte_carlo_node"]["ros__parameters"][
         "simulator_timeout"] == SIMULATOR_TIMEOUT
     return path
@@ -264,7 +261,7 @@ def landing_log(harness, cell):
     subscription = harness.node.create_subscription(Landing, "landing", log.append, qos)
     wait_until(lambda: subscription.get_publisher_count() >= 2, what="landing publishers")
     yield log
-    harness.node.destroy_subscription(subscription)
+    harness.destroy(subscription)
 
 
 def newest_bag(workdir: Path) -> Path:
@@ -368,8 +365,7 @@ def test_fifty_concurrent_plan_clients_get_their_own_plans(harness, cell):
         np.testing.assert_allclose(efforts, core.evaluation.motion.candidate(0)["torque"],
                                    rtol=0, atol=1e-12)
         assert response.plan.release.position.x == pytest.approx(core.release_x, abs=1e-12)
-    for client in plan_clients:
-        harness.node.destroy_client(client)
+    harness.destroy(*plan_clients)
 
 
 def test_a_quick_plan_is_not_held_up_by_a_slow_one(harness, cell, clients):

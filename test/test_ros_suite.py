@@ -32,12 +32,12 @@ from ros_harness import (
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from throw_cell.messages import seconds, torque_program
+from throw_cell.node_support import LockedActionClient
+from throw_cell.params import load_config
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner.messages import seconds, torque_program
-from throw_planner.node_support import LockedActionClient
-from throw_planner.params import load_config
 from throw_planner.planner import plan_throw
 from throw_sim.plant import simulate_throws
 
@@ -113,6 +113,34 @@ def test_a_client_in_another_process_gets_the_plan(suite, paper_plan):
     assert answer["points"] == len(paper_plan.trajectory.points)
 
 
+def throw_cell_call(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "call", *args],
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_a_refused_plan_call_exits_1_with_the_reason_on_stderr(suite):
+    out = throw_cell_call("plan", "--release-x", "5.0")  # far out of reach
+    assert out.returncode == 1, out.stderr
+    assert "throw-cell: plan_throw refused: no plan: release x = 5.0 is infeasible" in (
+        out.stderr)
+    assert "success                  False" in out.stdout  # the answer is still shown
+
+
+def test_a_refused_campaign_call_exits_1_with_the_reason_on_stderr(suite):
+    out = throw_cell_call("montecarlo", "--release-x", "nan", "--trials", "10",
+                          "--mode", "batch", "--json")
+    assert out.returncode == 1, out.stderr
+    assert ("throw-cell: run_monte_carlo did not complete: refused: goal fields must be "
+            "finite") in out.stderr
+    assert json.loads(out.stdout)["complete"] is False
+
+
+def test_bad_call_arguments_exit_2(suite):
+    out = throw_cell_call("montecarlo", "--trials", "0", "--release-x", "0.264")
+    assert out.returncode == 2
+    assert "--trials must be positive" in out.stderr
+
+
 def test_last_plan_and_markers_are_latched(harness, paper_plan):
     plans, markers = [], []
     node = harness.node
@@ -122,8 +150,7 @@ def test_last_plan_and_markers_are_latched(harness, paper_plan):
     wait_until(lambda: plans and markers, what="latched plan and markers")
     assert plans[-1].objective in ("initial_angle", "fixed")
     assert len(markers[-1].markers) == 3
-    for subscription in subscriptions:
-        node.destroy_subscription(subscription)
+    harness.destroy(*subscriptions)
 
 
 def test_plan_calls_are_introspected(harness, plan_client):
@@ -135,7 +162,7 @@ def test_plan_calls_are_introspected(harness, plan_client):
     wait_until(lambda: len(events) >= 2, what="request and response events")
     assert any(e.request and e.request[0].release_x[0] == 0.3 for e in events)
     assert any(e.response and e.response[0].success for e in events)
-    harness.node.destroy_subscription(subscription)
+    harness.destroy(subscription)
 
 
 def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, paper_plan,
@@ -160,7 +187,7 @@ def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, 
 
     wait_until(lambda: len(moving()) >= len(paper_plan.trajectory.points) - 1,
                what="the throw's joint states")
-    harness.node.destroy_subscription(subscription)
+    harness.destroy(subscription)
     throw = moving()
     stamps = [seconds(s.header.stamp) for s in throw]
     assert len(throw) == len(paper_plan.trajectory.points) - 1  # all but the resting start
@@ -176,7 +203,7 @@ def test_up_gives_the_monte_carlo_node_every_simulator(harness, suite):
 
     client = harness.node.create_client(GetParameters, "/monte_carlo_node/get_parameters")
     response = harness.call(client, GetParameters.Request(names=["simulators"]))
-    harness.node.destroy_client(client)
+    harness.destroy(client)
     assert response.values[0].string_array_value == SIMULATORS
 
 
@@ -193,6 +220,33 @@ def test_monte_carlo_through_two_simulators_equals_batch(harness, campaign_clien
     assert summary["landing_std"] == pytest.approx(simulated.statistics.landing_std)
     rows = (Path(simulated.output_dir) / "trials.csv").read_text().splitlines()
     assert len(rows) == 21
+
+
+def test_up_records_every_simulators_arm(harness, campaign_client, config):
+    """A recorded campaign through both simulators: both arms' motion is in the bag."""
+    from rosbags.rosbag2 import Reader
+
+    from throw_cell.bag import cell_typestore
+
+    _, result = harness.run_action(campaign_client, campaign_goal("simulator", True),
+                                   timeout=120)
+    assert result.statistics.complete, result.statistics.message
+    typestore = cell_typestore()
+    moving: dict[str, int] = {}
+    with Reader(result.bag_path) as reader:
+        for connection, _, raw in reader.messages():
+            if connection.msgtype == "sensor_msgs/msg/JointState":
+                state = typestore.deserialize_cdr(raw, connection.msgtype)
+                moving[connection.topic] = moving.get(connection.topic, 0) + any(
+                    v != 0.0 for v in state.velocity)
+        topics = {connection.topic for connection in reader.connections}
+    assert {"/ball", "/simulator_node_2/ball"} <= topics
+    core = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
+                      release_x=0.264)
+    samples = len(core.evaluation.motion.candidate(0)["torque"])
+    assert set(moving) == {"/joint_states", "/simulator_node_2/joint_states"}
+    assert min(moving.values()) > 0  # both arms threw
+    assert sum(moving.values()) == 20 * (samples - 1)  # all but each throw's first sample
 
 
 @pytest.fixture(scope="module")
@@ -213,7 +267,7 @@ def recorded_campaign(harness, campaign_client):
 def test_recorded_bag_reads_back_with_rosbags(recorded_campaign):
     from rosbags.rosbag2 import Reader
 
-    from throw_sim.bag import cell_typestore
+    from throw_cell.bag import cell_typestore
 
     typestore = cell_typestore()
     landings, stamps = [], []
@@ -382,7 +436,7 @@ def test_clock_and_real_time_factor(harness, throw_client, paper_plan):
 
     # the flight's last point is the landing: /clock reaches it
     wait_until(lambda: any(abs(t - landed) < 1e-6 for t in stamps()), what="/clock at landing")
-    harness.node.destroy_subscription(subscription)
+    harness.destroy(subscription)
     received = stamps()
     assert len([t for t in received if t <= landed]) > len(paper_plan.trajectory.points)
     steps = np.diff(received)

@@ -1,7 +1,9 @@
 """TrialDispatch with stand-in action clients: loss, reassignment, late answers, cancel.
 
 No DDS here: each fake simulator answers from a thread of its own (as an executor
-would) after a delay, never, or when the test says.
+would) after a delay, never, or when the test says: it may accept goals and then fall
+silent, or leave its first goal requests unanswered as a node that has just started
+does while discovery completes.
 """
 
 from __future__ import annotations
@@ -12,8 +14,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from throw_cell.monte_carlo_node import empty_outcome
+from throw_cell.trial_dispatch import GOAL_ATTEMPTS, Simulator, TrialDispatch
 from throw_interfaces.msg import Landing
-from throw_sim.monte_carlo_node import Simulator, TrialDispatch, empty_outcome
 
 
 class Future:
@@ -38,10 +41,17 @@ class Future:
 
 
 class FakeClient:
-    """A simulator's action client: lands trial k at 5 + k/1000 (+ offset), or holds it."""
+    """A simulator's action client: lands trial k at 5 + k/1000 (+ offset), or holds it.
 
-    def __init__(self, answers: bool = True, in_graph: bool = True, offset: float = 0.0):
+    answers: "all" (accept and land), "accept" (accept, then fall silent: no result),
+    "none" (no goal response at all). The first `dropped` goal requests get no answer
+    whatever `answers` says.
+    """
+
+    def __init__(self, answers: str = "all", in_graph: bool = True, offset: float = 0.0,
+                 dropped: int = 0):
         self.answers, self.in_graph, self.offset = answers, in_graph, offset
+        self.dropped = dropped
         self.delay = 0.002  # [s] per goal
         self.held: list[tuple[int, Future]] = []
         self.sent: list[int] = []
@@ -52,18 +62,19 @@ class FakeClient:
     def send_goal_async(self, goal, feedback_callback=None) -> Future:
         self.sent.append(goal.trial_id)
         future = Future()
-        if self.answers:
+        if len(self.sent) <= self.dropped or self.answers == "none":
+            self.held.append((goal.trial_id, future))
+        else:
             threading.Timer(self.delay, future.set_result,
                             [self.handle(goal.trial_id)]).start()
-        else:
-            self.held.append((goal.trial_id, future))
         return future
 
     def handle(self, k: int):
         result = Future()
-        landing = Landing(trial_id=k, success=True, landing_x=5.0 + k / 1000 + self.offset,
-                          flight_time=2.3)
-        result.set_result(SimpleNamespace(result=SimpleNamespace(landing=landing)))
+        if self.answers != "accept":
+            landing = Landing(trial_id=k, success=True,
+                              landing_x=5.0 + k / 1000 + self.offset, flight_time=2.3)
+            result.set_result(SimpleNamespace(result=SimpleNamespace(landing=landing)))
         return SimpleNamespace(accepted=True, get_result_async=lambda: result)
 
     def answer_late(self) -> None:
@@ -80,12 +91,12 @@ def dispatch(clients: dict[str, FakeClient], trials: int, silence: float = 0.2):
 
 
 def test_a_silent_simulator_is_lost_and_its_trials_go_to_the_other():
-    good, silent = FakeClient(), FakeClient(answers=False)
+    good, silent = FakeClient(), FakeClient(answers="accept")
     campaign = dispatch({"good": good, "silent": silent}, trials=40)
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
     assert campaign.done.all() and not campaign.outcome.failed.any()
     np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(40) / 1000)
-    assert len(silent.sent) == 2  # two in flight, then it fell silent
+    assert len(silent.sent) == 2  # two accepted, then it fell silent
     [note] = campaign.notes
     assert note.startswith("silent lost (nothing heard for ") and note.endswith(
         f"its trials {sorted(silent.sent)} went to good")
@@ -94,7 +105,7 @@ def test_a_silent_simulator_is_lost_and_its_trials_go_to_the_other():
 
 
 def test_a_simulator_that_leaves_the_graph_is_lost_at_once():
-    good, gone = FakeClient(), FakeClient(answers=False, in_graph=False)
+    good, gone = FakeClient(), FakeClient(answers="none", in_graph=False)
     campaign = dispatch({"good": good, "gone": gone}, trials=10, silence=60.0)
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
     assert campaign.done.all()
@@ -102,7 +113,7 @@ def test_a_simulator_that_leaves_the_graph_is_lost_at_once():
 
 
 def test_with_no_simulator_left_the_campaign_ends_with_the_reason():
-    campaign = dispatch({"only": FakeClient(answers=False)}, trials=10)
+    campaign = dispatch({"only": FakeClient(answers="accept")}, trials=10)
     reason = campaign.run(canceled=lambda: False, poll=0.01)
     assert reason == "no simulator left; 0 of 10 trials done"
     assert campaign.notes[0].endswith("its trials [0, 1] were not done")
@@ -110,9 +121,34 @@ def test_with_no_simulator_left_the_campaign_ends_with_the_reason():
 
 
 def test_cancel_stops_dispatching_and_waits_for_the_trials_in_flight():
-    slow = FakeClient(answers=False)
+    slow = FakeClient(answers="none")
     campaign = dispatch({"slow": slow}, trials=10, silence=60.0)
     threading.Timer(0.1, slow.answer_late).start()  # the two in flight come back later
     assert campaign.run(canceled=lambda: True, poll=0.01) == ""
     assert campaign.done.tolist() == [True, True] + [False] * 8
     assert slow.sent == [0, 1]
+
+
+def test_goal_requests_a_new_simulator_leaves_unanswered_are_sent_again():
+    """The restarted simulator's case: its first answers are lost; it is not lost."""
+    fresh = FakeClient(dropped=2)
+    campaign = dispatch({"fresh": fresh}, trials=10, silence=0.05)
+    assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    assert campaign.notes == []
+    np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(10) / 1000)
+    assert fresh.sent[:4] == [0, 1, 0, 1]  # both requests again, then on as usual
+    assert sorted(fresh.sent) == sorted([0, 1, *range(10)])
+    fresh.answer_late()  # the first requests' answers after all: nothing changes
+    np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(10) / 1000)
+
+
+def test_a_simulator_that_answers_no_goal_request_is_lost_after_the_attempts():
+    good, mute = FakeClient(), FakeClient(answers="none")
+    campaign = dispatch({"mute": mute, "good": good}, trials=20, silence=0.05)
+    assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    assert campaign.done.all() and not campaign.outcome.failed.any()
+    np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(20) / 1000)
+    assert mute.sent == [0, 1] * GOAL_ATTEMPTS
+    [note] = campaign.notes
+    assert note == (f"mute lost (it answered none of {GOAL_ATTEMPTS} goal requests for "
+                    "trial 0); its trials [0, 1] went to good")

@@ -1,0 +1,1 @@
+"""The method, free of ROS: arm model, flight, motion, landing sensitivity, planner."""

@@ -124,7 +124,7 @@ def integrate(theta0, torque, time_step, substeps, coulomb, coupling, gravity_mo
 
 
 def compile_ahead() -> None:
-    """Compile (and cache) the kernel for the plant's argument types."""
+    """Compile the kernel for the plant's argument types, or load it from numba's cache."""
     zeros = np.zeros(3)
     integrate(np.zeros((1, 3)), np.zeros((3, 3)), 1e-3, 1, np.zeros(1), np.eye(3), zeros,
               zeros, 9.81, np.empty((0, 2, 3, 1)))

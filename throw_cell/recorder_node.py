@@ -30,16 +30,16 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from throw_cell.bag import cell_typestore, connection_definition
+from throw_cell.bringup import RECORDED_TOPICS
+from throw_cell.node_support import SERVICE_QOS, declare, run
+from throw_cell.params import ParameterSpec
 from throw_interfaces.srv import StartRecording, StopRecording
-from throw_planner.node_support import SERVICE_QOS, declare, run
-from throw_planner.params import ParameterSpec
-from throw_sim.bag import cell_typestore, connection_definition
 
-DEFAULT_TOPICS = ["/joint_states", "/ball", "/landing", "/throw_plan",
-                  "/monte_carlo_statistics", "/plan_throw/_service_event"]
 DRAIN_LIMIT = 5000  # messages taken from one subscription in one go
 NODE_PARAMETERS = (
-    ParameterSpec("topics", DEFAULT_TOPICS, "topics recorded when a start request names none",
+    ParameterSpec("topics", RECORDED_TOPICS, "topics recorded when a start request names none "
+                  "(throw-cell up adds the streams of simulator_node_2, ...)",
                   fixed_length=False),
     ParameterSpec("output_dir", "results/bags", "where bags without an explicit path go"),
     ParameterSpec("autostart", False, "start recording when the node starts"),
@@ -92,7 +92,7 @@ class Recording:
 
         rosbags keeps up to 1 MiB of messages in memory before it writes a chunk; a
         recorder killed with SIGKILL would lose them. Flushed chunks stay readable
-        (see throw_sim.bag.recover) although the file has no summary.
+        (see throw_cell.bag.recover) although the file has no summary.
         """
         with self.lock:
             if self.writer is None:

@@ -1,6 +1,6 @@
 """What every throw_cell node shares: parameters with descriptors, validation, main().
 
-The parameter schema (`throw_planner.params`) is declared here with ROS descriptors
+The parameter schema (`throw_cell.params`) is declared here with ROS descriptors
 (type, description, ranges, choices). A node that cannot start with its parameters
 logs one line naming the parameter and exits with status 2.
 """
@@ -29,7 +29,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from throw_planner.params import (
+from throw_cell.params import (
     PARAMETERS,
     CellConfig,
     ParameterSpec,

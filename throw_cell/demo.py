@@ -18,20 +18,18 @@ from typing import TextIO
 import numpy as np
 import yaml
 
-from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
-from throw_interfaces.srv import PlanThrow
-from throw_planner.bringup import (
-    extra_arm_topics,
+from throw_cell.bringup import (
     simulator_names,
     start,
     stop,
     suite_commands,
 )
-from throw_planner.client import ProgressBar, SuiteClient, monte_carlo_summary
-from throw_planner.messages import seconds
-from throw_planner.params import load_config
-from throw_planner.report import write_report
-from throw_sim.recorder_node import DEFAULT_TOPICS
+from throw_cell.client import ProgressBar, SuiteClient, monte_carlo_summary
+from throw_cell.messages import seconds
+from throw_cell.params import load_config
+from throw_cell.report import write_report
+from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+from throw_interfaces.srv import PlanThrow
 
 FIXED_RELEASES = ("0.264", "0.180", "0.284", "0.330", "0.20", "0.40")
 FRICTION_POINTS = (("optimal (x_r = 0.284)", 0.284), ("non-optimal (x_r = 0.330)", 0.330))
@@ -63,10 +61,6 @@ def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
                      ball_rate=DEMO_BALL_RATE)
     for name in simulator_names(simulators):
         document[name] = {"ros__parameters": dict(simulator)}
-    # Every arm's state stream goes into the bags (extra arms stream under their name).
-    recorder = document["recorder_node"]["ros__parameters"]
-    recorder["topics"] = list(dict.fromkeys(recorder.get("topics", DEFAULT_TOPICS)
-                                            + extra_arm_topics(simulators)))
     path = folder / "params.yaml"
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path

@@ -13,11 +13,11 @@ from rclpy.service_introspection import ServiceIntrospectionState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
+from throw_cell.messages import plan_markers, plan_message
+from throw_cell.node_support import LATCHED, SERVICE_QOS, CellParameters, run
+from throw_cell.params import ParameterSpec
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner.messages import plan_markers, plan_message
-from throw_planner.node_support import LATCHED, SERVICE_QOS, CellParameters, run
-from throw_planner.params import ParameterSpec
 from throw_planner.planner import PlanningError, plan_throw
 
 INTROSPECTION = {"off": ServiceIntrospectionState.OFF,

@@ -18,9 +18,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
+from throw_cell.params import read_params_sections
+
 STOP_TIMEOUT = 10.0  # [s] from SIGINT to SIGKILL
 PR_SET_PDEATHSIG = 1
 ARM_STREAMS = ("joint_states", "ball", "sim_markers")  # per-arm topics of each simulator
+RECORDED_TOPICS = ["/joint_states", "/ball", "/landing", "/throw_plan",
+                   "/monte_carlo_statistics", "/plan_throw/_service_event"]
+"""The recorder's default topics (recorder_node.topics)."""
 
 
 @dataclass
@@ -41,12 +46,22 @@ def extra_arm_topics(simulators: int, topics: tuple[str, ...] = ARM_STREAMS[:2])
     return [f"/{name}/{topic}" for name in simulator_names(simulators)[1:] for topic in topics]
 
 
+def recorded_topics(params_file: Path) -> list[str]:
+    """recorder_node.topics as the parameter file sets it (its node section first)."""
+    sections = read_params_sections(params_file)
+    for section in ("recorder_node", "/recorder_node", "/**"):
+        if "topics" in sections.get(section, {}):
+            return list(sections[section]["topics"])
+    return list(RECORDED_TOPICS)
+
+
 def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
     """The four nodes (and extra simulators) with their ROS arguments.
 
     Extra simulators are named simulator_node_2, ... and publish joint_states, ball and
     sim_markers under their own name (/simulator_node_2/joint_states), so that every
     arm's state stream has one simulated clock; all publish on the shared landing topic.
+    The recorder records the extra arms' joint_states and ball besides the file's topics.
     """
     names = simulator_names(simulators)
 
@@ -55,16 +70,20 @@ def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
                                   "--params-file", str(params_file), "-r", f"__node:={name}",
                                   *extra])
 
-    nodes = [node("throw_planner.planner_node", "planner_node")]
-    nodes.append(node("throw_sim.simulator_node", names[0]))
+    nodes = [node("throw_cell.planner_node", "planner_node")]
+    nodes.append(node("throw_cell.simulator_node", names[0]))
     # Each further arm streams its state on its own topics; landings stay shared.
-    nodes += [node("throw_sim.simulator_node", name,
+    nodes += [node("throw_cell.simulator_node", name,
                    *[arg for topic in ARM_STREAMS for arg in ("-r", f"{topic}:=/{name}/{topic}")])
               for name in names[1:]]
     # Node-qualified: a plain -p loses to the file's monte_carlo_node section.
-    nodes.append(node("throw_sim.monte_carlo_node", "monte_carlo_node", "-p",
+    nodes.append(node("throw_cell.monte_carlo_node", "monte_carlo_node", "-p",
                       f"monte_carlo_node:simulators:={names!r}"))
-    nodes.append(node("throw_sim.recorder_node", "recorder_node"))
+    recorder = []
+    if simulators > 1:
+        topics = list(dict.fromkeys(recorded_topics(params_file) + extra_arm_topics(simulators)))
+        recorder = ["-p", f"recorder_node:topics:={topics!r}"]
+    nodes.append(node("throw_cell.recorder_node", "recorder_node", *recorder))
     return nodes
 
 

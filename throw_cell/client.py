@@ -14,10 +14,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from throw_cell.messages import seconds
+from throw_cell.node_support import LockedActionClient
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
-from throw_planner.messages import seconds
-from throw_planner.node_support import LockedActionClient
 
 
 class SuiteUnavailableError(RuntimeError):

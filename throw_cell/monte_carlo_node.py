@@ -15,12 +15,8 @@ import sys
 import threading
 import time
 import traceback
-from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -28,18 +24,20 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
-from throw_interfaces.msg import Landing, MonteCarloStatistics
-from throw_interfaces.srv import StartRecording, StopRecording
-from throw_planner.messages import joint_trajectory
-from throw_planner.node_support import (
+from throw_cell.messages import joint_trajectory
+from throw_cell.node_support import (
     ACTION_QOS,
     LATCHED,
     CellParameters,
     LockedActionClient,
     run,
 )
-from throw_planner.params import SPECS, ParameterSpec
+from throw_cell.params import SPECS, ParameterSpec
+from throw_cell.simulator_node import LANDING_QOS
+from throw_cell.trial_dispatch import Simulator, TrialDispatch
+from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+from throw_interfaces.msg import Landing, MonteCarloStatistics
+from throw_interfaces.srv import StartRecording, StopRecording
 from throw_planner.planner import plan_throw
 from throw_sim.montecarlo import (
     MonteCarloResult,
@@ -48,7 +46,6 @@ from throw_sim.montecarlo import (
     write_trials_csv,
 )
 from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
-from throw_sim.simulator_node import LANDING_QOS
 
 MODES = ("simulator", "batch")
 NODE_PARAMETERS = (
@@ -74,130 +71,6 @@ NODE_PARAMETERS = (
 
 class CampaignError(ValueError):
     """A goal that cannot run; the message says why."""
-
-
-@dataclass(eq=False)
-class Simulator:
-    """One simulator's part in a campaign: its trials in flight and when it last spoke."""
-
-    name: str
-    client: LockedActionClient
-    in_flight: set[int] = field(default_factory=set)
-    last_heard: float = 0.0
-    lost: bool = False
-
-
-class TrialDispatch:
-    """Trials spread over simulators, `per_simulator` goals in flight on each.
-
-    A simulator that sends nothing (goal response, feedback, result) for
-    `silence_limit` seconds while it has trials, or that leaves the ROS graph, is
-    lost: its trials go back to the queue for the others. Results of a lost
-    simulator that arrive late are ignored; the campaign ends when every trial is
-    done, when it is canceled (after the trials in flight), or when no simulator is
-    left.
-    """
-
-    def __init__(self, simulators: list[Simulator], goal_of: Callable[[int], Any],
-                 outcome: ThrowOutcome, done: np.ndarray, per_simulator: int,
-                 silence_limit: float, logger, progress: Callable[[], None]) -> None:
-        self.simulators, self.goal_of = simulators, goal_of
-        self.outcome, self.done = outcome, done
-        self.per_simulator, self.silence_limit = per_simulator, silence_limit
-        self.logger, self.progress = logger, progress
-        self.pending = deque(range(len(done)))
-        self.owner: dict[int, Simulator] = {}
-        self.lock = threading.Lock()
-        self.stopping = False
-        self.notes: list[str] = []
-
-    def run(self, canceled: Callable[[], bool], poll: float = 0.05) -> str:
-        """Dispatch until the campaign ends; the reason it is incomplete, or ''."""
-        self.fill()
-        while True:
-            time.sleep(poll)
-            with self.lock:
-                self.stopping = self.stopping or canceled()
-                now = time.monotonic()
-                for simulator in self.alive():
-                    silent = now - simulator.last_heard
-                    if simulator.in_flight and silent > self.silence_limit:
-                        self.lose(simulator, f"nothing heard for {silent:.1f} s")
-                    elif simulator.in_flight and not simulator.client.server_is_ready():
-                        self.lose(simulator, "its action server left the ROS graph")
-                alive = self.alive()
-                if not alive:
-                    return (f"no simulator left; {int(self.done.sum())} of "
-                            f"{len(self.done)} trials done")
-                if not self.owner and (self.stopping or not self.pending):
-                    return ""
-            self.fill()  # survivors take the trials of the lost
-
-    def alive(self) -> list[Simulator]:
-        return [s for s in self.simulators if not s.lost]
-
-    def fill(self) -> None:
-        for simulator in self.alive():
-            while self.dispatch(simulator):
-                pass
-
-    def dispatch(self, simulator: Simulator) -> bool:
-        """Send the next trial to the simulator if it has room; whether one was sent."""
-        with self.lock:
-            if (self.stopping or not self.pending or simulator.lost
-                    or len(simulator.in_flight) >= self.per_simulator):
-                return False
-            k = self.pending.popleft()
-            if not simulator.in_flight:
-                simulator.last_heard = time.monotonic()  # its silence counts from now
-            simulator.in_flight.add(k)
-            self.owner[k] = simulator
-        future = simulator.client.send_goal_async(
-            self.goal_of(k), feedback_callback=lambda _: self.heard(simulator))
-        future.add_done_callback(lambda f: self.accepted(simulator, k, f))
-        return True
-
-    @staticmethod
-    def heard(simulator: Simulator) -> None:
-        simulator.last_heard = time.monotonic()
-
-    def accepted(self, simulator: Simulator, k: int, future) -> None:
-        self.heard(simulator)
-        handle = future.result()
-        if not handle.accepted:
-            self.complete(simulator, k, None)
-            return
-        handle.get_result_async().add_done_callback(
-            lambda result: self.complete(simulator, k, result.result().result.landing))
-
-    def complete(self, simulator: Simulator, k: int, landing: Landing | None) -> None:
-        with self.lock:
-            if self.owner.get(k) is not simulator:
-                return  # a lost simulator's late answer: the trial went elsewhere
-            del self.owner[k]
-            simulator.in_flight.discard(k)
-            self.heard(simulator)
-            if landing is None:
-                self.outcome.failed[k] = True
-            else:
-                store_landing(self.outcome, k, landing)
-            self.done[k] = True
-        self.progress()
-        self.dispatch(simulator)
-
-    def lose(self, simulator: Simulator, why: str) -> None:
-        """With the lock held: give up on a simulator and queue its trials again."""
-        trials = sorted(simulator.in_flight)
-        simulator.lost = True
-        simulator.in_flight.clear()
-        for k in trials:
-            del self.owner[k]
-        self.pending.extendleft(reversed(trials))
-        others = [s.name for s in self.alive()]
-        note = (f"{simulator.name} lost ({why}); its trials {trials} "
-                + (f"went to {', '.join(others)}" if others else "were not done"))
-        self.notes.append(note)
-        self.logger.warning(note)
 
 
 class MonteCarloNode(Node):
@@ -471,14 +344,6 @@ def empty_outcome(trials: int) -> ThrowOutcome:
 def store(outcome: ThrowOutcome, part: slice, piece: ThrowOutcome) -> None:
     for name in ("release_position", "release_velocity", "landing_x", "flight_time", "failed"):
         getattr(outcome, name)[part] = getattr(piece, name)
-
-
-def store_landing(outcome: ThrowOutcome, k: int, landing: Landing) -> None:
-    outcome.release_position[k] = (landing.release_position.x, landing.release_position.y)
-    outcome.release_velocity[k] = (landing.release_velocity.x, landing.release_velocity.y)
-    outcome.landing_x[k] = landing.landing_x if landing.success else math.nan
-    outcome.flight_time[k] = landing.flight_time
-    outcome.failed[k] = not landing.success
 
 
 def subset(result: MonteCarloResult, mask: np.ndarray) -> MonteCarloResult:

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from throw_planner.bringup import suite_commands, supervise
-from throw_planner.params import CellConfig, default_params_file, load_config
+from throw_cell.bringup import suite_commands, supervise
+from throw_cell.params import CellConfig, default_params_file, load_config
 from throw_planner.planner import OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
 from throw_sim.montecarlo import (
     campaign_summary,
@@ -139,6 +139,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(result, indent=2))
     else:
         print(TEXT[command](result))
+    refusal = REFUSAL.get(command, lambda _: None)(result)
+    if refusal:  # the suite answered, but refused or failed: scripts see status 1
+        print(f"{PROG}: {refusal}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -153,7 +157,7 @@ def run_up(config: CellConfig, args: argparse.Namespace) -> int:
 
 
 def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
-    from throw_planner.demo import run_demo
+    from throw_cell.demo import run_demo
 
     trials = args.trials or (200 if args.quick else config.trials)
     if trials <= 0 or args.simulators < 1:
@@ -167,8 +171,8 @@ def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
 
 
 def run_call_plan(config: CellConfig, args: argparse.Namespace) -> dict:
+    from throw_cell.client import SuiteClient, plan_response_summary
     from throw_interfaces.srv import PlanThrow
-    from throw_planner.client import SuiteClient, plan_response_summary
 
     request = PlanThrow.Request(
         landing_x=config.task.landing_x if args.landing_x is None else args.landing_x,
@@ -179,8 +183,8 @@ def run_call_plan(config: CellConfig, args: argparse.Namespace) -> dict:
 
 
 def run_call_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
+    from throw_cell.client import ProgressBar, SuiteClient, monte_carlo_summary
     from throw_interfaces.action import RunMonteCarlo
-    from throw_planner.client import ProgressBar, SuiteClient, monte_carlo_summary
 
     trials = config.trials if args.trials is None else args.trials
     if trials <= 0:
@@ -203,7 +207,7 @@ def run_call_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
 
 
 def run_recover(config: CellConfig, args: argparse.Namespace) -> dict:
-    from throw_sim.bag import recover
+    from throw_cell.bag import recover
 
     recovered = recover(args.bag)
     return {"bag": str(recovered.path), "messages": sum(recovered.counts.values()),
@@ -316,6 +320,12 @@ def format_fields(result: dict) -> str:
     return "\n".join(f"{key:<24} {value}" for key, value in result.items())
 
 
+REFUSAL = {
+    "call plan": lambda r: None if r["success"] else f"plan_throw refused: {r['message']}",
+    "call montecarlo": lambda r: None if r["complete"] else (
+        f"run_monte_carlo did not complete: {r['message'] or 'no reason given'}"),
+}
+"""What a call's answer says went wrong (None: it succeeded)."""
 COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo,
             "call plan": run_call_plan, "call montecarlo": run_call_montecarlo,
             "recover": run_recover}

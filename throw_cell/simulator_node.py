@@ -25,12 +25,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from throw_cell.messages import stamp, torque_program
+from throw_cell.node_support import ACTION_QOS, CellParameters, run
+from throw_cell.params import ParameterSpec
 from throw_interfaces.action import ExecuteThrow
 from throw_interfaces.msg import Landing
-from throw_planner.messages import stamp, torque_program
 from throw_planner.motion import start_joint_angles
-from throw_planner.node_support import ACTION_QOS, CellParameters, run
-from throw_planner.params import ParameterSpec
+from throw_sim.kernel import compile_ahead
 from throw_sim.plant import flight_path, simulate_throws
 
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -59,6 +60,9 @@ class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__("simulator_node")
         self.parameters = CellParameters(self, NODE_PARAMETERS)
+        # Load the compiled plant now: the first goal must not wait for it (on a busy
+        # machine that took seconds, and the Monte-Carlo node took the silence for death).
+        compile_ahead()
         self.sim_time = 0.0
         self.busy = False
         self.lock = threading.Lock()  # sim_time and busy, shared with the idle timer

@@ -1,0 +1,196 @@
+"""Trials of a campaign spread over simulator action servers (ROS-free logic).
+
+The Monte-Carlo node hands this dispatcher one action client per simulator; the
+dispatcher only uses what an rclpy ActionClient offers (send_goal_async with
+feedback, futures with done callbacks, server_is_ready), so it is tested with
+stand-in clients and no DDS (test/test_trial_dispatch.py).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from throw_sim.plant import ThrowOutcome
+
+GOAL_ATTEMPTS = 3  # requests for a trial's goal before a simulator that answers none is lost
+
+
+@dataclass(eq=False)
+class Simulator:
+    """One simulator's part in a campaign: its trials in flight and when it last spoke."""
+
+    name: str
+    client: Any  # an rclpy ActionClient of ExecuteThrow (LockedActionClient)
+    in_flight: set[int] = field(default_factory=set)  # trials sent to it
+    accepted: set[int] = field(default_factory=set)  # of those, the goals it accepted
+    # The others, whose goal it has not answered yet: (requests sent, when the last went).
+    requested: dict[int, tuple[int, float]] = field(default_factory=dict)
+    last_heard: float = 0.0
+    lost: bool = False
+
+
+class TrialDispatch:
+    """Trials spread over simulators, `per_simulator` goals in flight on each.
+
+    A simulator is lost when it leaves the ROS graph, or when it sends nothing (goal
+    response, feedback, result) for `silence_limit` seconds while it runs trials it
+    accepted: its trials go back to the queue for the others. A goal request it has
+    not answered within `silence_limit` is sent again (DDS drops the answers of a node
+    that has only just started until discovery completes; the node never runs such a
+    goal); only a simulator that answers none of GOAL_ATTEMPTS requests is lost.
+    Late answers of a lost simulator, or to a repeated request, are ignored. The
+    campaign ends when every trial is done, when it is canceled (after the trials in
+    flight), or when no simulator is left.
+    """
+
+    def __init__(self, simulators: list[Simulator], goal_of: Callable[[int], Any],
+                 outcome: ThrowOutcome, done: np.ndarray, per_simulator: int,
+                 silence_limit: float, logger, progress: Callable[[], None]) -> None:
+        self.simulators, self.goal_of = simulators, goal_of
+        self.outcome, self.done = outcome, done
+        self.per_simulator, self.silence_limit = per_simulator, silence_limit
+        self.logger, self.progress = logger, progress
+        self.pending = deque(range(len(done)))
+        self.owner: dict[int, Simulator] = {}
+        self.lock = threading.Lock()
+        self.stopping = False
+        self.notes: list[str] = []
+
+    def run(self, canceled: Callable[[], bool], poll: float = 0.05) -> str:
+        """Dispatch until the campaign ends; the reason it is incomplete, or ''."""
+        self.fill()
+        while True:
+            time.sleep(poll)
+            with self.lock:
+                self.stopping = self.stopping or canceled()
+                resend = [(simulator, k) for simulator in self.alive()
+                          for k in self.check(simulator, time.monotonic())]
+                alive = self.alive()
+                if not alive:
+                    return (f"no simulator left; {int(self.done.sum())} of "
+                            f"{len(self.done)} trials done")
+                if not self.owner and (self.stopping or not self.pending):
+                    return ""
+            for simulator, k in resend:
+                self.send(simulator, k)
+            self.fill()  # survivors take the trials of the lost
+
+    def check(self, simulator: Simulator, now: float) -> list[int]:
+        """With the lock held: lose the simulator, or the trials to request again."""
+        if simulator.in_flight and not simulator.client.server_is_ready():
+            self.lose(simulator, "its action server left the ROS graph")
+            return []
+        silent = now - simulator.last_heard
+        if simulator.accepted and silent > self.silence_limit:
+            self.lose(simulator, f"nothing heard for {silent:.1f} s")
+            return []
+        unanswered = [k for k, (_, sent) in simulator.requested.items()
+                      if now - sent > self.silence_limit]
+        exhausted = [k for k in unanswered if simulator.requested[k][0] >= GOAL_ATTEMPTS]
+        if exhausted:
+            self.lose(simulator, f"it answered none of {GOAL_ATTEMPTS} goal requests for "
+                                 f"trial {exhausted[0]}")
+            return []
+        return unanswered
+
+    def alive(self) -> list[Simulator]:
+        return [s for s in self.simulators if not s.lost]
+
+    def fill(self) -> None:
+        for simulator in self.alive():
+            while self.dispatch(simulator):
+                pass
+
+    def dispatch(self, simulator: Simulator) -> bool:
+        """Send the next trial to the simulator if it has room; whether one was sent."""
+        with self.lock:
+            if (self.stopping or not self.pending or simulator.lost
+                    or len(simulator.in_flight) >= self.per_simulator):
+                return False
+            k = self.pending.popleft()
+            if not simulator.accepted:
+                simulator.last_heard = time.monotonic()  # its silence counts from now
+            simulator.in_flight.add(k)
+            self.owner[k] = simulator
+        self.send(simulator, k)
+        return True
+
+    def send(self, simulator: Simulator, k: int) -> None:
+        """A goal request for trial k (again, if an earlier one went unanswered)."""
+        with self.lock:
+            if self.owner.get(k) is not simulator or k in simulator.accepted:
+                return
+            attempts, _ = simulator.requested.get(k, (0, 0.0))
+            simulator.requested[k] = (attempts + 1, time.monotonic())
+        future = simulator.client.send_goal_async(
+            self.goal_of(k), feedback_callback=lambda _: self.heard(simulator))
+        future.add_done_callback(lambda f: self.answered(simulator, k, f))
+
+    @staticmethod
+    def heard(simulator: Simulator) -> None:
+        simulator.last_heard = time.monotonic()
+
+    def answered(self, simulator: Simulator, k: int, future) -> None:
+        """The simulator's goal response for trial k."""
+        handle = future.result()
+        with self.lock:
+            self.heard(simulator)
+            if self.owner.get(k) is not simulator or k in simulator.accepted:
+                return  # a lost simulator's, or a repeated request's, late answer
+            del simulator.requested[k]
+            if handle.accepted:
+                simulator.accepted.add(k)
+        if not handle.accepted:
+            self.complete(simulator, k, None)
+            return
+        handle.get_result_async().add_done_callback(
+            lambda result: self.complete(simulator, k, result.result().result.landing))
+
+    def complete(self, simulator: Simulator, k: int, landing: Any | None) -> None:
+        with self.lock:
+            if self.owner.get(k) is not simulator:
+                return  # a lost simulator's late answer: the trial went elsewhere
+            del self.owner[k]
+            simulator.in_flight.discard(k)
+            simulator.accepted.discard(k)
+            self.heard(simulator)
+            if landing is None:
+                self.outcome.failed[k] = True
+            else:
+                store_landing(self.outcome, k, landing)
+            self.done[k] = True
+        self.progress()
+        self.dispatch(simulator)
+
+    def lose(self, simulator: Simulator, why: str) -> None:
+        """With the lock held: give up on a simulator and queue its trials again."""
+        trials = sorted(simulator.in_flight)
+        simulator.lost = True
+        simulator.in_flight.clear()
+        simulator.accepted.clear()
+        simulator.requested.clear()
+        for k in trials:
+            del self.owner[k]
+        self.pending.extendleft(reversed(trials))
+        others = [s.name for s in self.alive()]
+        note = (f"{simulator.name} lost ({why}); its trials {trials} "
+                + (f"went to {', '.join(others)}" if others else "were not done"))
+        self.notes.append(note)
+        self.logger.warning(note)
+
+
+def store_landing(outcome: ThrowOutcome, k: int, landing: Any) -> None:
+    """A throw_interfaces Landing into trial k of the outcome."""
+    outcome.release_position[k] = (landing.release_position.x, landing.release_position.y)
+    outcome.release_velocity[k] = (landing.release_velocity.x, landing.release_velocity.y)
+    outcome.landing_x[k] = landing.landing_x if landing.success else math.nan
+    outcome.flight_time[k] = landing.flight_time
+    outcome.failed[k] = not landing.success
