@@ -104,18 +104,18 @@ def test_plan_efforts_equal_the_core_torques(paper_plan, config):
     assert paper_plan.initial_angle_index == pytest.approx(36.1, rel=0.02)
 
 
+def throw_cell_call(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "call", *args],
+                          capture_output=True, text=True, timeout=60)
+
+
 def test_a_client_in_another_process_gets_the_plan(suite, paper_plan):
-    out = subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "call", "plan",
-                          "--json"], capture_output=True, text=True, timeout=60, check=True)
+    out = throw_cell_call("plan", "--json")
+    assert out.returncode == 0, out.stderr
     answer = json.loads(out.stdout)
     assert answer["success"] is True
     assert answer["release_x"] == pytest.approx(paper_plan.release.position.x, abs=1e-12)
     assert answer["points"] == len(paper_plan.trajectory.points)
-
-
-def throw_cell_call(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "call", *args],
-                          capture_output=True, text=True, timeout=60)
 
 
 def test_a_refused_plan_call_exits_1_with_the_reason_on_stderr(suite):
