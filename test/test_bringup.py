@@ -30,13 +30,19 @@ def node_names(harness) -> set[str]:
 
 
 def test_up_starts_every_node_and_ctrl_c_stops_them(harness, unique_params, tmp_path):
-    process = start_suite(unique_params, simulators=2, log=tmp_path / "up.log")
-    wait_until(lambda: NODES | {"/simulator_node_2"} <= node_names(harness), what="all nodes")
+    log = tmp_path / "up.log"
+    process = start_suite(unique_params, simulators=2, log=log)
+    names = sorted(NODES | {"/simulator_node_2"})
+    # A node is in the graph before it has finished starting: wait for its "ready" line.
+    wait_until(lambda: all(f"[{name[1:]}]: ready" in log.read_text() for name in names),
+               what="every node ready")
+    assert set(names) <= node_names(harness)
     assert len(processes_with(str(unique_params))) == 6  # up and its five nodes
     assert stop_suite(process) == 0
     wait_until(lambda: not processes_with(str(unique_params)), what="no processes left")
-    log = (tmp_path / "up.log").read_text()
-    assert "[planner_node]" in log and "ready" in log
+    text = log.read_text()
+    assert "[throw-cell up] stopping" in text
+    assert "Traceback" not in text and "exception" not in text.lower(), text
 
 
 def test_a_dying_node_stops_the_suite_with_an_error(harness, unique_params, tmp_path):

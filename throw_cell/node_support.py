@@ -12,6 +12,7 @@ import itertools
 import os
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -208,6 +209,30 @@ class CellParameters:
         return SetParametersResult(successful=True)
 
 
+SHUTDOWN_GRACE = 2.0
+"""How long a stopping node waits for the callbacks still running [s]."""
+
+
+class NodeExecutor(MultiThreadedExecutor):
+    """A MultiThreadedExecutor whose running callbacks can be waited for at shutdown.
+
+    Ctrl-C ends spin() in the main thread while worker threads may still be in callbacks;
+    destroying the node under them invalidates their entities mid-call (InvalidHandle,
+    printed as "exception was never retrieved") and lets the recorder's final stop race
+    its own writes. rclpy's Executor.shutdown(timeout) does not wait for them (jazzy).
+    """
+
+    def wait_for_callbacks(self, timeout: float) -> bool:
+        """Stop dispatching and wait for the started callbacks; False if some still run."""
+        self.shutdown()
+        deadline = time.monotonic() + timeout
+        while any(not task.done() for task in self._futures):  # the callbacks it started
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+
 def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = None,
         threads: int = 2) -> int:
     """init, build the node, spin until Ctrl-C or SIGTERM, shut down cleanly.
@@ -217,7 +242,7 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     # The suite's Fast DDS profile (config/fastdds.xml), unless the user chose one.
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                           str(default_params_file().parent / "fastdds.xml"))
-    node = None
+    node = executor = None
     try:
         check_params_files(sys.argv if args is None else args)
         try:
@@ -225,7 +250,7 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
         except RuntimeError as error:  # rcl's RCLError: arguments it cannot parse
             raise StartupError(str(error).split(", at /")[0]) from None
         node = node_factory()
-        executor = MultiThreadedExecutor(num_threads=threads)
+        executor = NodeExecutor(num_threads=threads)
         executor.add_node(node)
         executor.spin()
     except StartupError as error:
@@ -237,6 +262,9 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
         if rclpy.ok():
             raise
     finally:
+        if executor is not None and not executor.wait_for_callbacks(SHUTDOWN_GRACE):
+            print(f"[{name}] stopping with callbacks still running after {SHUTDOWN_GRACE} s",
+                  file=sys.stderr)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
