@@ -269,7 +269,7 @@ def newest_bag(workdir: Path) -> Path:
     return bags[-1]
 
 
-def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, cell,
+def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, cell, workdir,
                                                                       clients):
     """Both arms stream about 10000 messages a second; the bag must hold them all."""
     goal = campaign_goal("simulator", record=True, trials=400)
@@ -283,7 +283,9 @@ def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, 
     moving = sum(any(v != 0.0 for v in state.velocity)
                  for topic in ("/joint_states", "/simulator_node_2/joint_states")
                  for state in bag_messages(bag, topic))
-    assert moving == 400 * (samples - 1)  # all but each throw's resting first sample
+    recorder = [line for line in (workdir / "cell.log").read_text().splitlines()
+                if "[recorder_node]" in line]
+    assert moving == 400 * (samples - 1), recorder  # all but each throw's first sample
     assert len(bag_landings(bag)) == 400
 
 

@@ -51,7 +51,7 @@ NODE_PARAMETERS = (
     ParameterSpec("settle_time", 0.2,
                   "a stop closes the bag once no message came for this long [s] (samples "
                   "that DDS repairs arrive late)", 0.0, 60.0),
-    ParameterSpec("max_settle_time", 3.0, "a stop waits at most this long for quiet [s]",
+    ParameterSpec("max_settle_time", 10.0, "a stop waits at most this long for quiet [s]",
                   0.0, 600.0),
     ParameterSpec("flush_period", 0.5,
                   "write recorded messages to disk this often [s]: what a recorder killed "
@@ -183,10 +183,16 @@ class RecorderNode(Node):
         """Close the bag once the topics are quiet, with what has arrived; the recording."""
         recording = self.recording
         deadline = time.monotonic() + self.parameters["max_settle_time"]
-        while time.monotonic() < deadline:
+        while True:
             for topic in recording.connections:
                 self.drain(topic, self.streams[topic][0])
             if time.monotonic() - recording.last_write >= self.parameters["settle_time"]:
+                break
+            if time.monotonic() >= deadline:
+                self.get_logger().warning(
+                    f"closing {recording.path} after max_settle_time "
+                    f"({self.parameters['max_settle_time']} s) with messages still arriving: "
+                    "what comes later is not in the bag")
                 break
             time.sleep(0.01)
         self.recording = None
