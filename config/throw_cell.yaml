@@ -14,7 +14,8 @@
     task:
       landing_x: 5.0                       # x_l [m]
       landing_velocity: [2.0, -12.0]       # [vx, vy] at landing [m/s]
-      landing_time: 2.5                    # t_l [s]
+      landing_time: 2.5                    # t_l [s] (fixed flight)
+      landing_height: 0.0                  # y_l [m]: 0 = the floor, or a bin's height
       start_position: [0.0, 0.5]           # x_e(0) [m]
       start_orientation: 0.0               # phi_e(0), from the vertical [rad]
     planner:
@@ -23,7 +24,14 @@
       sweep_step: 0.002                    # [m]
       refine_tolerance: 1.0e-06            # [m]
       objective: initial_angle             # initial_angle | coulomb | combined
-      torque_limits: [0.0, 0.0, 0.0]       # [Nm], 0 = no limit
+      torque_limits: [0.0, 0.0, 0.0]       # [Nm], 0 = no limit; free flight needs them
+      flight: fixed                        # fixed (the paper's parabola) | free
+      free:                                # the free-flight search's bounds
+        motion_time_range: [0.08, 0.6]     # t_r [s]
+        flight_time_range: [0.2, 2.0]      # release to landing [s]
+        max_release_speed: 15.0            # [m/s]
+        singularity_margin: 0.1            # smallest |sin theta_2| on the way
+        refine_starts: 3                   # grid throws refined with SLSQP
     uncertainty:
       initial_angle_std: 0.005             # sigma [rad]
       coulomb_friction: 1.0                # mu_c [Nm]
@@ -57,6 +65,7 @@ monte_carlo_node:
     batch_chunk: 500
     histogram_bins: 40
     server_timeout: 5.0                 # [s]
+    recorder_stop_timeout: 15.0         # [s] above the recorder's max_settle_time
     goals_per_simulator: 2              # trials sent ahead to each simulator
     simulator_timeout: 3.0              # [s] of silence before a simulator's trials move
 recorder_node:
@@ -68,5 +77,5 @@ recorder_node:
     discovery_period: 0.2               # [s]
     match_timeout: 2.0                  # [s]
     settle_time: 0.2                    # [s] of quiet before a stop closes the bag
-    max_settle_time: 3.0                # [s]
+    max_settle_time: 10.0               # [s] a stop waits at most this long for quiet
     flush_period: 0.5                   # [s] to disk; what a SIGKILL can lose

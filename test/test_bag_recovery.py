@@ -20,7 +20,7 @@ def landing_bytes(typestore, trial_id: int) -> bytes:
             stamp=typestore.types["builtin_interfaces/msg/Time"](sec=trial_id, nanosec=0),
             frame_id="base_link"),
         trial_id=trial_id, success=True, message="", landing_x=5.0 + 1e-3 * trial_id,
-        flight_time=2.3,
+        flight_time=2.3, landing_height=0.0,
         release_position=typestore.types["geometry_msgs/msg/Point"](x=0.264, y=1.0, z=0.0),
         release_velocity=typestore.types["geometry_msgs/msg/Vector3"](x=2.0, y=11.0, z=0.0),
         initial_offset=np.zeros(3), coulomb_friction=0.0)

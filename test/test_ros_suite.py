@@ -318,6 +318,11 @@ def test_recorded_bag_reads_back_with_mcap(recorded_campaign):
     ({"landing_x": 5.0, "release_x_range": [0.0, 0.1]}, "no feasible release in [0.0, 0.1]"),
     ({"landing_x": 5.0, "release_x_range": [0.3, 0.2]}, "min < max"),
     ({"landing_x": 5.0, "release_x": [0.9]}, "release x = 0.9 is infeasible"),
+    ({"landing_x": 5.0, "flight": "free"}, "free flight needs planner.torque_limits"),
+    ({"landing_x": 5.0, "flight": "sideways"}, "flight must be empty, fixed or free"),
+    ({"landing_x": 5.0, "flight": "free", "landing_time": [2.5]}, "give no landing_velocity"),
+    ({"landing_x": 5.0, "landing_height": [math.nan]}, "must be finite"),
+    ({"landing_x": 5.0, "landing_height": [-1.0]}, "task.landing_height must be in [0, 10]"),
 ])
 def test_bad_plan_requests_get_a_reason(harness, plan_client, request_fields, fragment):
     response = harness.call(plan_client, PlanThrow.Request(**request_fields))
@@ -374,6 +379,10 @@ def test_negative_friction_throw_is_refused(harness, throw_client, paper_plan):
     ({"coulomb_friction": [1.0, 0.5]}, "coulomb_friction must be"),
     ({"mode": "cloud"}, "mode must be one of"),
     ({"objective": "fastest"}, "objective must be one of"),
+    ({"flight": "free", "release_x": []}, "free flight needs planner.torque_limits"),
+    ({"flight": "free"}, "cannot go with flight free"),
+    ({"flight": "sideways"}, "flight must be empty, fixed or free"),
+    ({"landing_height": [math.nan]}, "must be finite"),
 ])
 def test_bad_campaigns_get_a_reason(harness, campaign_client, changes, fragment):
     goal = campaign_goal("batch", trials=5)
@@ -402,6 +411,30 @@ def test_valid_parameter_changes_apply_to_the_next_plan(harness, plan_client, su
     finally:
         value.string_value = "initial_angle"
         set_parameter(harness, "planner_node", "planner.objective", value)
+
+
+def test_a_free_flight_to_a_raised_target_is_planned_and_lands_there(
+        harness, plan_client, throw_client, suite):
+    limits = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                            double_array_value=[100.0, 100.0, 20.0])
+    try:
+        assert set_parameter(harness, "planner_node", "planner.torque_limits", limits).successful
+        response = harness.call(plan_client, PlanThrow.Request(
+            landing_x=4.0, landing_height=[0.5], flight="free"), timeout=120.0)
+    finally:
+        limits.double_array_value = [0.0, 0.0, 0.0]
+        set_parameter(harness, "planner_node", "planner.torque_limits", limits)
+    assert response.success, response.message
+    plan = response.plan
+    assert (plan.flight, plan.landing_x, plan.landing_height) == ("free", 4.0, 0.5)
+    assert max(plan.peak_torque[:2]) <= 100.0 and plan.peak_torque[2] <= 20.0
+    assert plan.landing_velocity[1] < 0 and plan.release.position.y > 0.5
+    assert plan.initial_angle_index < 0.1  # the paper's optimum: 36.2
+    goal = ExecuteThrow.Goal(trajectory=plan.trajectory, trial_id=11, landing_height=0.5)
+    _, result = harness.run_action(throw_client, goal)
+    assert result.landing.success and result.landing.landing_height == 0.5
+    assert abs(result.landing.landing_x - 4.0) < 5e-3
+    assert result.landing.flight_time == pytest.approx(plan.flight_time, abs=2e-3)
 
 
 def test_clock_and_real_time_factor(harness, throw_client, paper_plan):

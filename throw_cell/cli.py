@@ -8,6 +8,7 @@ whose recorder was killed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -19,7 +20,7 @@ import numpy as np
 
 from throw_cell.bringup import suite_commands, supervise
 from throw_cell.params import CellConfig, default_params_file, load_config
-from throw_planner.planner import OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
+from throw_planner.planner import FLIGHTS, OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
 from throw_sim.montecarlo import (
     campaign_summary,
     draw_perturbations,
@@ -44,9 +45,20 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_argument("--json", action="store_true", help="print JSON instead of text")
         return sub
 
+    def target_options(sub: argparse.ArgumentParser, local: bool) -> None:
+        sub.add_argument("--landing-x", type=float, help="target x_l [m] (default: "
+                         "task.landing_x)")
+        sub.add_argument("--landing-height", type=float, help="target height y_l [m] "
+                         "(default: task.landing_height)")
+        sub.add_argument("--flight", choices=FLIGHTS, help="default: planner.flight")
+        if local:
+            sub.add_argument("--torque-limits", type=float, nargs=3, metavar="NM",
+                             help="per-joint limits [Nm] (default: planner.torque_limits)")
+
     plan = command("plan", "plan the robust throw, or evaluate one release point")
     plan.add_argument("--objective", choices=OBJECTIVES, help="default: planner.objective")
     plan.add_argument("--release-x", type=float, help="evaluate this release x [m]")
+    target_options(plan, local=True)
 
     sweep = command("sweep", "sensitivity indices over the release-x range (Fig. 6, 7)")
     sweep.add_argument("--step", type=float, help="candidate spacing [m] "
@@ -64,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default: uncertainty.coulomb_friction)")
     montecarlo.add_argument("--seed", type=int, help="default: montecarlo.seed")
     montecarlo.add_argument("--csv", type=Path, help="write one row per trial to this file")
+    target_options(montecarlo, local=True)
 
     demo = command("demo", "the paper's experiment through the cell, with a report folder")
     demo.add_argument("--out", type=Path, help="report folder (default: results/<time>/)")
@@ -98,9 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
         return sub
 
     call_plan = target("plan", "call plan_throw")
-    call_plan.add_argument("--landing-x", type=float, help="default: task.landing_x")
     call_plan.add_argument("--objective", choices=OBJECTIVES)
     call_plan.add_argument("--release-x", type=float, help="evaluate this release x [m]")
+    target_options(call_plan, local=False)
     call_mc = target("montecarlo", "run a run_monte_carlo goal with a progress bar")
     which = call_mc.add_mutually_exclusive_group()
     which.add_argument("--release-x", type=float, help="throw from this release x [m]")
@@ -113,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     call_mc.add_argument("--seed", type=int, help="default: montecarlo.seed")
     call_mc.add_argument("--mode", choices=("simulator", "batch"), default="simulator")
     call_mc.add_argument("--record", action="store_true", help="record a rosbag2 bag")
+    target_options(call_mc, local=False)
     return parser
 
 
@@ -176,8 +190,8 @@ def run_call_plan(config: CellConfig, args: argparse.Namespace) -> dict:
 
     request = PlanThrow.Request(
         landing_x=config.task.landing_x if args.landing_x is None else args.landing_x,
-        objective=args.objective or "",
-        release_x=[] if args.release_x is None else [args.release_x])
+        landing_height=_optional(args.landing_height), flight=args.flight or "",
+        objective=args.objective or "", release_x=_optional(args.release_x))
     with SuiteClient(args.timeout) as client:
         return plan_response_summary(client.plan(request))
 
@@ -198,7 +212,8 @@ def run_call_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
                            if args.initial_angle_std is None else args.initial_angle_std),
         coulomb_friction=args.coulomb_friction,
         seed=config.seed if args.seed is None else args.seed, mode=args.mode,
-        record=args.record)
+        record=args.record, landing_x=_optional(args.landing_x),
+        landing_height=_optional(args.landing_height), flight=args.flight or "")
     progress = ProgressBar(trials)
     with SuiteClient(args.timeout) as client:
         result = client.monte_carlo(goal, progress.update)
@@ -216,8 +231,22 @@ def run_recover(config: CellConfig, args: argparse.Namespace) -> dict:
 
 
 def run_plan(config: CellConfig, args: argparse.Namespace) -> dict:
-    plan = _plan(config, args.objective, args.release_x)
+    plan = _plan(with_target(config, args), args.objective, args.release_x, args.flight)
     return plan.summary()
+
+
+def with_target(config: CellConfig, args: argparse.Namespace) -> CellConfig:
+    """The configuration with the command line's target and torque limits."""
+    task = {name: value for name, value in (("landing_x", args.landing_x),
+                                             ("landing_height", args.landing_height))
+            if value is not None}
+    planner = {} if args.torque_limits is None else {"torque_limits": tuple(args.torque_limits)}
+    return dataclasses.replace(config, task=dataclasses.replace(config.task, **task),
+                               planner=dataclasses.replace(config.planner, **planner))
+
+
+def _optional(value: float | None) -> list[float]:
+    return [] if value is None else [value]
 
 
 def run_sweep(config: CellConfig, args: argparse.Namespace) -> dict:
@@ -241,21 +270,25 @@ def run_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
     friction = friction[0] if len(friction) == 1 else tuple(friction)
     seed = config.seed if args.seed is None else args.seed
     perturbations = draw_perturbations(trials, sigma, friction, seed)
-    plan = _plan(config, args.objective, args.release_x)
+    config = with_target(config, args)
+    plan = _plan(config, args.objective, args.release_x, args.flight)
     program = TorqueProgram.from_motion(plan.evaluation.motion)
     started = time.perf_counter()
-    result = run_monte_carlo(config.arm, program, perturbations, config.substeps)
+    height = plan.flight.landing_height
+    result = run_monte_carlo(config.arm, program, perturbations, config.substeps, height)
     elapsed = time.perf_counter() - started
-    nominal = simulate_throws(config.arm, program, np.zeros((1, 3)), 0.0, config.substeps)
+    nominal = simulate_throws(config.arm, program, np.zeros((1, 3)), 0.0, config.substeps,
+                              landing_height=height)
     if args.csv:
         write_trials_csv(args.csv, result)
-    return {**campaign_summary(plan, result, config.task.landing_x),
+    return {**campaign_summary(plan, result, plan.flight.landing_x),
             "nominal_landing": _number(nominal.landing_x[0]), "simulation_time": elapsed}
 
 
-def _plan(config: CellConfig, objective: str | None, release_x: float | None) -> ThrowPlan:
+def _plan(config: CellConfig, objective: str | None, release_x: float | None,
+          flight: str | None = None) -> ThrowPlan:
     return plan_throw(config.arm, config.task, config.planner, config.uncertainty,
-                      objective=objective, release_x=release_x)
+                      objective=objective, release_x=release_x, flight=flight)
 
 
 def _number(value: float) -> float | None:
@@ -264,8 +297,11 @@ def _number(value: float) -> float | None:
 
 def format_plan(p: dict) -> str:
     s = p["initial_angle_sensitivity"]
+    v = p["landing_velocity"]
     lines = [
-        f"objective            {p['objective']}",
+        f"objective            {p['objective']}, {p['flight']} flight",
+        f"target               x_l = {p['landing_x']:.4f} m, y_l = {p['landing_height']:.4f} m;"
+        f" landing velocity [{v[0]:.3f}, {v[1]:.3f}] m/s after {p['flight_time']:.4f} s",
         f"release point        x_r = {p['release_x']:.4f} m, y_r = {p['release_y']:.4f} m, "
         f"t_r = {p['release_time']:.4f} s",
         f"release velocity     [{p['release_velocity'][0]:.3f}, {p['release_velocity'][1]:.3f}]"
@@ -275,12 +311,17 @@ def format_plan(p: dict) -> str:
         f"d x_l / d mu_c       {p['coulomb_sensitivity']:.5f} m/Nm (I_Co = "
         f"{p['coulomb_index']:.5f})",
         f"predicted std        {p['predicted_landing_std']:.4f} m (sigma = "
-        f"{p['initial_angle_std']} rad, mu_c = {p['coulomb_friction']} Nm)",
+        f"{p['initial_angle_std']} rad, mu_c = {p['coulomb_friction']} Nm); "
+        f"second order {p['second_order_landing_std']:.5f} m",
         f"start joint angles   {np.round(p['start_joint_angles'], 4).tolist()} rad",
         f"peak torque          {np.round(p['peak_torque'], 2).tolist()} Nm",
         f"samples              {p['sample_count']} at {p['time_step'] * 1e3:.4f} ms "
         f"(planned in {p['planning_time'] * 1e3:.0f} ms)",
     ]
+    if "search" in p:
+        s = p["search"]
+        lines.append(f"free-flight search   {s['coarse_feasible']} of {s['coarse_candidates']} "
+                     f"grid throws feasible; refine gain {s['refine_gain']:.2f}x")
     return "\n".join(lines)
 
 
@@ -310,7 +351,8 @@ def format_montecarlo(r: dict) -> str:
         f"{r['initial_angle_std']} rad, mu_c = {r['coulomb_friction']} Nm, seed {r['seed']}",
         f"landing              mean {r['landing_mean']:.4f} m, std {r['landing_std']:.4f} m",
         f"predicted            mean {r['predicted_landing_mean']:.4f} m, std "
-        f"{r['predicted_landing_std']:.4f} m (linearized)",
+        f"{r['predicted_landing_std']:.4f} m (linearized); second order mean "
+        f"{r['second_order_landing_mean']:.4f} m, std {r['second_order_landing_std']:.4f} m",
         f"nominal landing      {r['nominal_landing']:.4f} m (no perturbation)",
         f"simulated in         {r['simulation_time'] * 1e3:.0f} ms",
     ])

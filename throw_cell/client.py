@@ -139,11 +139,16 @@ def plan_response_summary(response: PlanThrow.Response) -> dict:
     plan = response.plan
     return {
         "success": response.success, "message": response.message,
-        "objective": plan.objective, "release_x": plan.release.position.x,
+        "objective": plan.objective, "flight": plan.flight, "landing_x": plan.landing_x,
+        "landing_height": plan.landing_height,
+        "landing_velocity": list(plan.landing_velocity), "landing_time": plan.landing_time,
+        "flight_time": plan.flight_time, "release_x": plan.release.position.x,
         "release_y": plan.release.position.y, "release_time": plan.release.time,
         "initial_angle_index": plan.initial_angle_index,
         "coulomb_sensitivity": plan.coulomb_sensitivity,
         "predicted_landing_std": plan.predicted_landing_std,
+        "second_order_landing_std": plan.second_order_landing_std,
+        "peak_torque": list(plan.peak_torque),
         "points": len(plan.trajectory.points), "planning_time": seconds(plan.planning_time),
     }
 
@@ -158,5 +163,7 @@ def monte_carlo_summary(result) -> dict:
         "landing_std": statistics.landing_std,
         "predicted_landing_mean": statistics.predicted_landing_mean,
         "predicted_landing_std": statistics.predicted_landing_std,
+        "second_order_landing_mean": statistics.second_order_landing_mean,
+        "second_order_landing_std": statistics.second_order_landing_std,
         "output_dir": result.output_dir, "bag_path": result.bag_path,
     }

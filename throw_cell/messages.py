@@ -15,7 +15,7 @@ from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
 from throw_planner.ballistics import ThrowTask
 from throw_planner.motion import ThrowMotion
 from throw_planner.planner import ThrowPlan
-from throw_sim.plant import TorqueProgram, ballistic_landing, flight_path
+from throw_sim.plant import TorqueProgram, flight_path
 
 STEP_TOLERANCE = 1e-6  # [s]: time_from_start carries nanoseconds
 
@@ -95,9 +95,10 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
     """The ThrowPlan message of a planned throw."""
     summary = plan.summary()
     position, velocity = _release(plan)
-    msg = ThrowPlanMsg(header=header, objective=plan.objective, landing_x=task.landing_x,
-                       landing_velocity=list(task.landing_velocity),
-                       landing_time=task.landing_time)
+    msg = ThrowPlanMsg(header=header, objective=plan.objective, flight=summary["flight"],
+                       landing_x=summary["landing_x"], landing_height=summary["landing_height"],
+                       landing_velocity=summary["landing_velocity"],
+                       landing_time=summary["landing_time"], flight_time=summary["flight_time"])
     msg.trajectory = joint_trajectory(plan.evaluation.motion, joint_names)
     msg.trajectory.header = header
     msg.release.position = Point(x=float(position[0]), y=float(position[1]))
@@ -110,6 +111,7 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
     msg.coulomb_sensitivity = summary["coulomb_sensitivity"]
     msg.coulomb_index = summary["coulomb_index"]
     msg.predicted_landing_std = summary["predicted_landing_std"]
+    msg.second_order_landing_std = summary["second_order_landing_std"]
     msg.initial_angle_std = summary["initial_angle_std"]
     msg.coulomb_friction = summary["coulomb_friction"]
     msg.peak_torque = summary["peak_torque"]
@@ -127,8 +129,8 @@ def plan_markers(plan: ThrowPlan, task: ThrowTask, gravity: float,
                  header: Header) -> MarkerArray:
     """RViz markers: the parabola from release to landing, the release point, the target."""
     position, velocity = _release(plan)
-    flight_time, _ = ballistic_landing(position, velocity, gravity)
-    path = flight_path(position, velocity, gravity, np.linspace(0.0, float(flight_time), 100))
+    path = flight_path(position, velocity, gravity,
+                       np.linspace(0.0, plan.flight.flight_time, 100))
     parabola = Marker(header=header, ns="throw_plan", id=0, type=Marker.LINE_STRIP,
                       action=Marker.ADD, color=ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0))
     parabola.scale.x = 0.02
@@ -141,7 +143,7 @@ def plan_markers(plan: ThrowPlan, task: ThrowTask, gravity: float,
     release.scale.x = release.scale.y = release.scale.z = 0.08
     target = Marker(header=header, ns="throw_plan", id=2, type=Marker.CYLINDER,
                     action=Marker.ADD, color=ColorRGBA(r=0.1, g=0.8, b=0.2, a=0.8))
-    target.pose.position = Point(x=float(task.landing_x))
+    target.pose.position = Point(x=float(task.landing_x), y=float(task.landing_height))
     target.pose.orientation.x = math.sqrt(0.5)  # cylinder axis along y: a post at x_l
     target.pose.orientation.w = math.sqrt(0.5)
     target.scale.x = target.scale.y = 0.3

@@ -9,6 +9,7 @@ summary.json to its own folder, and is recorded when the goal asks for it.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -38,7 +39,8 @@ from throw_cell.trial_dispatch import Simulator, TrialDispatch
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
-from throw_planner.planner import plan_throw
+from throw_planner.ballistics import ThrowTask
+from throw_planner.planner import FLIGHTS, plan_throw
 from throw_sim.montecarlo import (
     MonteCarloResult,
     campaign_summary,
@@ -62,6 +64,9 @@ NODE_PARAMETERS = (
     ParameterSpec("histogram_bins", 40, "bins of the landing histogram", 1, 10_000),
     ParameterSpec("server_timeout", 5.0,
                   "how long to wait for a simulator or the recorder to answer [s]", 0.1, 600.0),
+    ParameterSpec("recorder_stop_timeout", 15.0,
+                  "how long a recorder's stop may take: it writes what is still arriving "
+                  "(its max_settle_time) [s]", 0.1, 600.0),
     ParameterSpec("goals_per_simulator", 2, "trials sent ahead to each simulator", 1, 100),
     ParameterSpec("simulator_timeout", 3.0,
                   "a simulator with trials that sends nothing for this long is lost; its "
@@ -122,9 +127,11 @@ class MonteCarloNode(Node):
         try:
             mode, friction = self.check_goal(goal)
             config = self.parameters.config
-            plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
+            task = self.task_of(goal, config.task)
+            plan = plan_throw(config.arm, task, config.planner, config.uncertainty,
                               objective=goal.objective or None,
-                              release_x=goal.release_x[0] if goal.release_x else None)
+                              release_x=goal.release_x[0] if goal.release_x else None,
+                              flight=goal.flight or None)
             perturbations = draw_perturbations(goal.trials, goal.initial_angle_std, friction,
                                                goal.seed)
         except ValueError as error:
@@ -154,7 +161,7 @@ class MonteCarloNode(Node):
 
         # The trials that are done (all of them for a complete campaign) and their numbers.
         finished = subset(MonteCarloResult(perturbations, outcome), done) if outcome else None
-        summary = (campaign_summary(plan, finished, self.parameters.config.task.landing_x)
+        summary = (campaign_summary(plan, finished, plan.flight.landing_x)
                    if finished else None)
         self.fill_statistics(statistics, plan, finished, summary, done, reason, notes)
         result.statistics = statistics
@@ -167,7 +174,8 @@ class MonteCarloNode(Node):
         self.get_logger().info(
             f"{campaign_id}: {statistics.trials_done} trials, mean "
             f"{statistics.landing_mean:.4f} m, std {statistics.landing_std:.4f} m "
-            f"(predicted {statistics.predicted_landing_std:.4f} m)"
+            f"(predicted {statistics.predicted_landing_std:.4f} m, second order "
+            f"{statistics.second_order_landing_std:.4f} m)"
             + (f"; {statistics.message}" if statistics.message else ""))
         if goal_handle.is_cancel_requested:
             goal_handle.canceled()
@@ -186,7 +194,8 @@ class MonteCarloNode(Node):
         if goal.trials > self.parameters["max_trials"]:
             raise ValueError(f"trials {goal.trials} exceeds max_trials "
                              f"{self.parameters['max_trials']}")
-        numbers = [goal.initial_angle_std, *goal.coulomb_friction, *goal.release_x]
+        numbers = [goal.initial_angle_std, *goal.coulomb_friction, *goal.release_x,
+                   *goal.landing_x, *goal.landing_height]
         if not all(math.isfinite(v) for v in numbers):
             raise ValueError("goal fields must be finite (got NaN or inf)")
         friction = list(goal.coulomb_friction) or [0.0]
@@ -197,7 +206,20 @@ class MonteCarloNode(Node):
             if max(values) > SPECS[name].maximum:
                 raise ValueError(f"{goal_field} must be at most {SPECS[name].maximum}, got "
                                  f"{max(values)}")
+        if goal.flight and goal.flight not in FLIGHTS:
+            raise ValueError(f"flight must be empty, {' or '.join(FLIGHTS)}; "
+                             f"got {goal.flight!r}")
         return mode, friction[0] if len(friction) == 1 else tuple(friction)
+
+    @staticmethod
+    def task_of(goal, default: ThrowTask) -> ThrowTask:
+        """The configured task with the goal's target, where it gives one."""
+        changes = {}
+        if goal.landing_x:
+            changes["landing_x"] = goal.landing_x[0]
+        if goal.landing_height:
+            changes["landing_height"] = goal.landing_height[0]
+        return dataclasses.replace(default, **changes)
 
     # ----------------------------------------------------------------- modes
     def run_batch(self, goal_handle, plan, program, perturbations):
@@ -212,11 +234,13 @@ class MonteCarloNode(Node):
                 return outcome, done, "canceled", []
             part = slice(start, min(start + chunk, trials))
             piece = simulate_throws(arm, program, perturbations.initial_offset[part],
-                                    perturbations.coulomb_friction[part], substeps)
+                                    perturbations.coulomb_friction[part], substeps,
+                                    landing_height=plan.flight.landing_height)
             store(outcome, part, piece)
             done[part] = True
             for k in range(part.start, part.stop):
-                self.landing_publisher.publish(self.landing_message(k, outcome, perturbations))
+                self.landing_publisher.publish(self.landing_message(k, outcome, perturbations,
+                                                                    plan.flight.landing_height))
             self.feedback(goal_handle, outcome, done)
         return outcome, done, "", []
 
@@ -235,7 +259,8 @@ class MonteCarloNode(Node):
         def goal_of(k: int) -> ExecuteThrow.Goal:
             return ExecuteThrow.Goal(trajectory=trajectory, trial_id=k,
                                      initial_offset=perturbations.initial_offset[k].tolist(),
-                                     coulomb_friction=float(perturbations.coulomb_friction[k]))
+                                     coulomb_friction=float(perturbations.coulomb_friction[k]),
+                                     landing_height=plan.flight.landing_height)
 
         outcome = empty_outcome(perturbations.trials)
         done = np.zeros(perturbations.trials, bool)
@@ -271,21 +296,23 @@ class MonteCarloNode(Node):
         if not result.bag_path:
             return
         try:
-            response = self.call(self.stop_client, StopRecording.Request())
+            response = self.call(self.stop_client, StopRecording.Request(),
+                                 self.parameters["recorder_stop_timeout"])
         except CampaignError as error:
             self.get_logger().error(f"recording {result.bag_path} not closed: {error}")
             return
         if not response.success:
             self.get_logger().warning(f"recorder stop: {response.message}")
 
-    def call(self, client, request):
+    def call(self, client, request, timeout: float | None = None):
         if not client.service_is_ready():
             raise CampaignError(f"{client.srv_name} is not available")
         event = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: event.set())
-        if not event.wait(self.parameters["server_timeout"]):
-            raise CampaignError(f"{client.srv_name} did not answer within server_timeout")
+        timeout = self.parameters["server_timeout"] if timeout is None else timeout
+        if not event.wait(timeout):
+            raise CampaignError(f"{client.srv_name} did not answer within {timeout} s")
         return future.result()
 
     # ---------------------------------------------------------------- output
@@ -312,6 +339,8 @@ class MonteCarloNode(Node):
         statistics.landing_std = summary["landing_std"]
         statistics.predicted_landing_mean = summary["predicted_landing_mean"]
         statistics.predicted_landing_std = summary["predicted_landing_std"]
+        statistics.second_order_landing_mean = summary["second_order_landing_mean"]
+        statistics.second_order_landing_std = summary["second_order_landing_std"]
         if finished.succeeded.size:
             counts, edges = np.histogram(finished.succeeded, self.parameters["histogram_bins"])
             statistics.histogram_counts = counts.tolist()
@@ -325,10 +354,12 @@ class MonteCarloNode(Node):
                    "message": statistics.message}
         (folder / "summary.json").write_text(json.dumps(summary, indent=2))
 
-    def landing_message(self, k: int, outcome: ThrowOutcome, perturbations) -> Landing:
+    def landing_message(self, k: int, outcome: ThrowOutcome, perturbations,
+                        landing_height: float) -> Landing:
         failed = bool(outcome.failed[k])
         return Landing(
             header=Header(stamp=self.get_clock().now().to_msg()), trial_id=k,
+            landing_height=landing_height,
             success=not failed, message="the trial failed" if failed else "",
             landing_x=float(outcome.landing_x[k]), flight_time=float(outcome.flight_time[k]),
             initial_offset=perturbations.initial_offset[k].tolist(),

@@ -18,7 +18,8 @@ import yaml
 
 from throw_planner.arm import MASS_MODELS, ArmModel
 from throw_planner.ballistics import ThrowTask
-from throw_planner.planner import OBJECTIVES, PlannerConfig, Uncertainty
+from throw_planner.free_flight import FreeFlightConfig
+from throw_planner.planner import FLIGHTS, OBJECTIVES, PlannerConfig, Uncertainty
 
 PACKAGE = "throw_cell"
 
@@ -55,7 +56,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("task.landing_x", 5.0, "target landing point x_l [m] (eq. 55)", -100.0, 100.0),
     ParameterSpec("task.landing_velocity", [2.0, -12.0],
                   "ball velocity at landing [vx > 0, vy < 0] [m/s] (eq. 55)"),
-    ParameterSpec("task.landing_time", 2.5, "landing time t_l [s]", 0.0, 100.0),
+    ParameterSpec("task.landing_time", 2.5, "landing time t_l [s] (fixed flight)", 0.0, 100.0),
+    ParameterSpec("task.landing_height", 0.0,
+                  "landing height y_l [m]: the ball descends through (x_l, y_l); 0 = floor",
+                  0.0, 10.0),
     ParameterSpec("task.start_position", [0.0, 0.5],
                   "end-effector start position x_e(0) [m] (eq. 56)"),
     ParameterSpec("task.start_orientation", 0.0,
@@ -72,7 +76,21 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "initial_angle: min I_init; coulomb: min |dx_l/dmu_c|; combined: min "
                   "predicted landing variance", choices=OBJECTIVES),
     ParameterSpec("planner.torque_limits", [0.0, 0.0, 0.0],
-                  "per-joint |tau| limits [Nm]; 0 = no limit (the paper has none)"),
+                  "per-joint |tau| limits [Nm]; 0 = no limit (the paper has none); free "
+                  "flight needs them"),
+    ParameterSpec("planner.flight", "fixed",
+                  "fixed: release on the task's parabola (the paper); free: the planner "
+                  "chooses release point, flight and motion time", choices=FLIGHTS),
+    ParameterSpec("planner.free.motion_time_range", [0.08, 0.6],
+                  "free flight: bounds of the motion time t_r [s]"),
+    ParameterSpec("planner.free.flight_time_range", [0.2, 2.0],
+                  "free flight: bounds of the time from release to landing [s]"),
+    ParameterSpec("planner.free.max_release_speed", 15.0,
+                  "free flight: largest release speed [m/s]", 0.1, 100.0),
+    ParameterSpec("planner.free.singularity_margin", 0.1,
+                  "free flight: smallest |sin theta_2| along the motion", 0.0, 0.99),
+    ParameterSpec("planner.free.refine_starts", 3,
+                  "free flight: best grid throws refined with SLSQP", 1, 20),
     ParameterSpec("uncertainty.initial_angle_std", 0.005,
                   "sigma of the initial joint angles [rad] (eq. 59)", 0.0, 1.0),
     ParameterSpec("uncertainty.coulomb_friction", 1.0,
@@ -205,10 +223,15 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
                    v["arm.elbow_up"], tuple(v["arm.joint_names"]))
     task = ThrowTask(v["task.landing_x"], tuple(v["task.landing_velocity"]),
                      v["task.landing_time"], tuple(v["task.start_position"]),
-                     v["task.start_orientation"])
+                     v["task.start_orientation"], v["task.landing_height"])
+    free = FreeFlightConfig(tuple(v["planner.free.motion_time_range"]),
+                            tuple(v["planner.free.flight_time_range"]),
+                            v["planner.free.max_release_speed"],
+                            v["planner.free.singularity_margin"], v["planner.free.refine_starts"])
     planner = PlannerConfig(v["planner.sample_time"], tuple(v["planner.release_x_range"]),
                             v["planner.sweep_step"], v["planner.refine_tolerance"],
-                            v["planner.objective"], tuple(v["planner.torque_limits"]))
+                            v["planner.objective"], tuple(v["planner.torque_limits"]),
+                            v["planner.flight"], free)
     uncertainty = Uncertainty(v["uncertainty.initial_angle_std"],
                               v["uncertainty.coulomb_friction"])
     return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],

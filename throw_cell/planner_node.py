@@ -18,7 +18,7 @@ from throw_cell.node_support import LATCHED, SERVICE_QOS, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner.planner import PlanningError, plan_throw
+from throw_planner.planner import FLIGHTS, PlanningError, plan_throw
 
 INTROSPECTION = {"off": ServiceIntrospectionState.OFF,
                  "metadata": ServiceIntrospectionState.METADATA,
@@ -75,19 +75,29 @@ class PlannerNode(Node):
     @staticmethod
     def task_of(request: PlanThrow.Request, default) -> tuple:
         """The task and planner options of a request; empty fields keep the defaults."""
-        numbers = [request.landing_x, *request.landing_velocity, *request.landing_time,
-                   *request.release_x, *request.release_x_range]
+        numbers = [request.landing_x, *request.landing_height, *request.landing_velocity,
+                   *request.landing_time, *request.release_x, *request.release_x_range]
         if not all(math.isfinite(v) for v in numbers):
             raise ValueError("request fields must be finite (got NaN or inf)")
         changes = {"landing_x": request.landing_x}
+        if request.landing_height:
+            changes["landing_height"] = request.landing_height[0]
         if len(request.landing_velocity) == 2:
             changes["landing_velocity"] = tuple(request.landing_velocity)
         elif len(request.landing_velocity) != 0:
             raise ValueError("landing_velocity must be empty or [vx, vy]")
         if request.landing_time:
             changes["landing_time"] = request.landing_time[0]
+        if request.flight and request.flight not in FLIGHTS:
+            raise ValueError(f"flight must be empty, {' or '.join(FLIGHTS)}; "
+                             f"got {request.flight!r}")
+        fixed = bool(request.landing_velocity or request.landing_time)
+        if fixed and request.flight == "free":
+            raise ValueError("a free flight is chosen by the planner: give no landing_velocity "
+                             "or landing_time with it")
         options = {"objective": request.objective or None,
-                   "release_x": request.release_x[0] if request.release_x else None}
+                   "release_x": request.release_x[0] if request.release_x else None,
+                   "flight": "fixed" if fixed else request.flight or None}
         if len(request.release_x_range) == 2:
             options["release_x_range"] = tuple(request.release_x_range)
         elif len(request.release_x_range) != 0:

@@ -30,12 +30,15 @@ from throw_cell.node_support import ACTION_QOS, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_interfaces.action import ExecuteThrow
 from throw_interfaces.msg import Landing
+from throw_planner.ballistics import MAX_LANDING_HEIGHT
 from throw_planner.motion import start_joint_angles
 from throw_sim.kernel import compile_ahead
 from throw_sim.plant import flight_path, simulate_throws
 
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-STREAM_QOS = QoSProfile(depth=20_000, reliability=ReliabilityPolicy.RELIABLE)
+# Deep enough for a recorder that falls seconds behind two arms' streams on a loaded
+# machine: a reliable keep-last writer drops its oldest unacknowledged samples when full.
+STREAM_QOS = QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE)
 MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
 FEEDBACK_PERIOD = 0.5  # [s] of wall-clock time: a paced throw's feedback says it is alive
 NODE_PARAMETERS = (
@@ -116,7 +119,7 @@ class SimulatorNode(Node):
 
     def throw(self, goal_handle) -> ExecuteThrow.Result:
         goal = goal_handle.request
-        landing = Landing(trial_id=goal.trial_id)
+        landing = Landing(trial_id=goal.trial_id, landing_height=goal.landing_height)
         landing.initial_offset = list(goal.initial_offset)
         landing.coulomb_friction = goal.coulomb_friction
         try:
@@ -127,6 +130,9 @@ class SimulatorNode(Node):
             if not math.isfinite(goal.coulomb_friction) or goal.coulomb_friction < 0:
                 raise ValueError(f"coulomb_friction must be finite and non-negative, got "
                                  f"{goal.coulomb_friction}")
+            if not 0.0 <= goal.landing_height <= MAX_LANDING_HEIGHT:  # NaN included
+                raise ValueError(f"landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, got "
+                                 f"{goal.landing_height}")
         except ValueError as error:
             landing.success, landing.message = False, f"bad goal: {error}"
             self.get_logger().warning(f"trial {goal.trial_id}: {landing.message}")
@@ -135,7 +141,8 @@ class SimulatorNode(Node):
 
         config = self.parameters.config
         outcome = simulate_throws(config.arm, program, offset[None], goal.coulomb_friction,
-                                  config.substeps, record=True)
+                                  config.substeps, record=True,
+                                  landing_height=goal.landing_height)
         with self.lock:
             self.busy = True
             start_time = self.sim_time + program.time_step  # after the last stamp

@@ -145,13 +145,24 @@ class ArmModel:
         ones = np.ones((1, 3, *theta.shape[1:]))
         return np.concatenate([self.tip_jacobian(theta), ones])
 
-    def inverse_kinematics(self, pose: np.ndarray) -> np.ndarray:
-        """Joint angles for poses [x, y, phi] (3, *batch); NaN where out of reach."""
+    def _wrist(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Wrist position (x, y) and cos(theta_2) for poses [x, y, phi]."""
         l1, l2, l3 = self.lengths
         alpha3 = pose[2] + 0.5 * np.pi
         wrist_x = pose[0] - l3 * np.cos(alpha3)
         wrist_y = pose[1] - l3 * np.sin(alpha3)
-        cos_elbow = (wrist_x**2 + wrist_y**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
+        return wrist_x, wrist_y, (wrist_x**2 + wrist_y**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
+
+    def elbow_clearance(self, pose: np.ndarray) -> np.ndarray:
+        """1 - cos^2(theta_2) for poses: sin^2 of the elbow angle within reach, negative
+        beyond it, 0 at a singular (stretched or folded) configuration."""
+        return 1.0 - self._wrist(pose)[2] ** 2
+
+    def inverse_kinematics(self, pose: np.ndarray) -> np.ndarray:
+        """Joint angles for poses [x, y, phi] (3, *batch); NaN where out of reach."""
+        l1, l2, _ = self.lengths
+        alpha3 = pose[2] + 0.5 * np.pi
+        wrist_x, wrist_y, cos_elbow = self._wrist(pose)
         with np.errstate(invalid="ignore"):
             theta2 = np.arccos(np.where(np.abs(cos_elbow) <= 1.0, cos_elbow, np.nan))
         if not self.elbow_up:

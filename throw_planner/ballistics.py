@@ -12,6 +12,8 @@ import numpy as np
 
 from throw_planner.arm import inverse3, matmul3
 
+MAX_LANDING_HEIGHT = 10.0  # [m]: a bin, not the sky
+
 
 @dataclass(frozen=True)
 class ThrowTask:
@@ -22,10 +24,11 @@ class ThrowTask:
     landing_time: float = 2.5
     start_position: tuple[float, float] = (0.0, 0.5)
     start_orientation: float = 0.0
+    landing_height: float = 0.0  # y_l: the ball descends through (x_l, y_l)
 
     def __post_init__(self) -> None:
         values = [self.landing_x, *self.landing_velocity, self.landing_time,
-                  *self.start_position, self.start_orientation]
+                  *self.start_position, self.start_orientation, self.landing_height]
         if len(self.landing_velocity) != 2 or len(self.start_position) != 2:
             raise ValueError("task.landing_velocity and task.start_position must be [x, y] pairs")
         if not np.all(np.isfinite(values)):
@@ -39,6 +42,13 @@ class ThrowTask:
                 f"got {self.landing_velocity[1]}")
         if self.landing_time <= 0:
             raise ValueError(f"task.landing_time must be positive, got {self.landing_time}")
+        if not 0.0 <= self.landing_height <= MAX_LANDING_HEIGHT:
+            raise ValueError(f"task.landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, "
+                             f"got {self.landing_height}")
+
+    @property
+    def landing_point(self) -> tuple[float, float]:
+        return self.landing_x, self.landing_height
 
 
 @dataclass(frozen=True)
@@ -69,7 +79,7 @@ def release_state(task: ThrowTask, release_x: np.ndarray, gravity: float) -> Rel
     vx, vy = task.landing_velocity
     a, b, c = parabola_coefficients(
         np.full_like(release_x, task.landing_x), np.full_like(release_x, vx),
-        np.zeros_like(release_x), np.full_like(release_x, vy), gravity)
+        np.full_like(release_x, task.landing_height), np.full_like(release_x, vy), gravity)
     x_dot = np.full_like(release_x, vx)  # eq. 9
     time = task.landing_time - (task.landing_x - release_x) / x_dot  # eq. 9
     y = a * release_x**2 + b * release_x + c  # eq. 10
@@ -80,17 +90,44 @@ def release_state(task: ThrowTask, release_x: np.ndarray, gravity: float) -> Rel
     return ReleaseState(np.stack([release_x, y]), np.stack([x_dot, y_dot]), time, orientation)
 
 
-def landing_x(position: np.ndarray, velocity: np.ndarray, gravity: float) -> np.ndarray:
-    """Landing x_l for a release state (eq. 40); NaN where the ball never reaches y=0."""
-    a, b, c = parabola_coefficients(position[0], velocity[0], position[1], velocity[1], gravity)
+def free_release_state(landing_point: tuple[float, float], release_position: np.ndarray,
+                       flight_time: np.ndarray, release_time: np.ndarray,
+                       gravity: float) -> ReleaseState:
+    """Release at a point that reaches the landing point after a flight time.
+
+    The free flight's counterpart of release_state: x_dot = (x_l - x_r) / T and
+    y_l = y_r + y_dot T - g T^2 / 2 give the velocity; phi_r as in eq. 13.
+    """
+    x, y = np.asarray(release_position, dtype=float)
+    flight_time = np.asarray(flight_time, dtype=float)
+    x_dot = (landing_point[0] - x) / flight_time
+    y_dot = (landing_point[1] - y) / flight_time + 0.5 * gravity * flight_time
+    return ReleaseState(np.stack([x, y]), np.stack([x_dot, y_dot]),
+                        np.asarray(release_time, dtype=float) * np.ones_like(x),
+                        np.arctan2(-x_dot, y_dot))
+
+
+def flight_time(position: np.ndarray, velocity: np.ndarray, gravity: float,
+                height: float = 0.0) -> np.ndarray:
+    """Time from release until the ball descends through y = height; NaN if it never does."""
+    with np.errstate(invalid="ignore"):
+        return (velocity[1] + np.sqrt(velocity[1] ** 2 + 2.0 * gravity * (position[1] - height))
+                ) / gravity
+
+
+def landing_x(position: np.ndarray, velocity: np.ndarray, gravity: float,
+              height: float = 0.0) -> np.ndarray:
+    """Landing x_l for a release state (eq. 40) at y = height; NaN where never reached."""
+    a, b, c = parabola_coefficients(position[0], velocity[0], position[1] - height, velocity[1],
+                                    gravity)
     with np.errstate(invalid="ignore"):
         return (-b - np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
 
 
-def landing_gradient(position: np.ndarray, velocity: np.ndarray,
-                     gravity: float) -> tuple[np.ndarray, np.ndarray]:
-    """d x_l / d x_r and d x_l / d x_r_dot, each (2, *batch) (eqs 41-46)."""
-    x, y = position
+def landing_gradient(position: np.ndarray, velocity: np.ndarray, gravity: float,
+                     height: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """d x_l / d x_r and d x_l / d x_r_dot at y = height, each (2, *batch) (eqs 41-46)."""
+    x, y = position[0], position[1] - height  # eq. 40 with the landing at y = 0
     x_dot, y_dot = velocity
     x_inv = inverse3(_flight_matrix(x, x_dot))
     coeffs = matmul3(x_inv, _flight_vector(y, y_dot, gravity))

@@ -33,6 +33,7 @@ class ThrowMotion:
     torque: np.ndarray
     feasible: np.ndarray  # (K,) bool
     reason: tuple[str, ...]  # why a candidate is infeasible ('' when feasible)
+    elbow_clearance: np.ndarray  # (K,) min of sin^2(theta_2) over the path; < 0: out of reach
 
     @property
     def slot_count(self) -> int:
@@ -60,7 +61,8 @@ class ThrowMotion:
                   for name in ("theta", "theta_dot", "theta_ddot", "torque")}
         return ThrowMotion(self.release_x[pick], self.release.take(k), self.sample_count[pick],
                            self.time_step[pick], self.time[pick, slots], **joints,
-                           feasible=self.feasible[pick], reason=(self.reason[k],))
+                           feasible=self.feasible[pick], reason=(self.reason[k],),
+                           elbow_clearance=self.elbow_clearance[pick])
 
     def candidate(self, k: int) -> dict[str, np.ndarray]:
         """One candidate's samples: time (N,), theta/theta_dot/theta_ddot/torque (N, 3)."""
@@ -102,15 +104,30 @@ def start_joint_angles(arm: ArmModel, task: ThrowTask) -> np.ndarray:
 
 def throw_motion(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_time: float,
                  torque_limits: np.ndarray | None = None) -> ThrowMotion:
-    """Plan the motion to each candidate release x (eqs 11-16) by IK and inverse dynamics."""
-    release_x = np.atleast_1d(np.asarray(release_x, dtype=float))
+    """Plan the motion to each candidate release x on the task's parabola (eqs 9-16)."""
+    release = release_state(task, np.atleast_1d(np.asarray(release_x, dtype=float)),
+                            arm.gravity)
+    return release_motion(arm, task, release, sample_time, torque_limits)
+
+
+def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample_time: float,
+                   torque_limits: np.ndarray | None = None, intervals: np.ndarray | None = None,
+                   singularity_margin: float = 0.0) -> ThrowMotion:
+    """Plan the motion from the task's start pose to each release state (eqs 11-16).
+
+    `intervals` fixes each candidate's number of time steps (else t_r / sample_time,
+    rounded), so that the grid changes continuously with t_r. A candidate is
+    infeasible where |sin theta_2| falls below `singularity_margin` on the way.
+    """
+    release_x = release.position[0]
     start_theta = start_joint_angles(arm, task)
-    release = release_state(task, release_x, arm.gravity)
     reasons = np.full(release_x.shape, "", dtype=object)
     reasons[release.position[1] < 0] = "release below the ground"
     reasons[release.time <= 0] = "release time not positive"
     duration = np.where(release.time > 0, release.time, 1.0)
-    intervals = np.maximum(np.rint(duration / sample_time).astype(int), MIN_INTERVALS)
+    if intervals is None:
+        intervals = np.rint(duration / sample_time).astype(int)
+    intervals = np.maximum(np.broadcast_to(intervals, release_x.shape), MIN_INTERVALS)
     sample_count = intervals + 1
     slots = int(np.max(sample_count[reasons == ""], initial=MIN_INTERVALS + 1))
     sample_count = np.minimum(sample_count, slots)
@@ -127,9 +144,12 @@ def throw_motion(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_t
 
     theta = np.unwrap(arm.inverse_kinematics(pose), axis=-1)
     theta += np.rint((start_theta[:, None] - theta[:, :, 0]) / (2 * np.pi))[..., None] * 2 * np.pi
-    out_of_reach = ~np.all(np.isfinite(theta), axis=(0, 2)) | np.any(
-        np.abs(np.sin(theta[1])) < 1e-6, axis=1)
+    clearance = np.min(arm.elbow_clearance(pose), axis=-1)
+    out_of_reach = ~np.all(np.isfinite(theta), axis=(0, 2)) | (clearance < 1e-12)
     reasons[(reasons == "") & out_of_reach] = "motion out of reach"
+    near_singular = clearance < singularity_margin**2
+    reasons[(reasons == "") & near_singular] = (
+        f"motion within |sin theta_2| < {singularity_margin} of a singular configuration")
     theta = np.where(np.isfinite(theta), theta, start_theta[:, None, None])
 
     jacobian = arm.pose_jacobian(theta)
@@ -146,4 +166,4 @@ def throw_motion(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_t
         reasons[(reasons == "") & over] = "torque limit exceeded"
     time = np.maximum(step_index, 0) * time_step[:, None]
     return ThrowMotion(release_x, release, sample_count, time_step, time, theta, theta_dot,
-                       theta_ddot, torque, reasons == "", tuple(reasons))
+                       theta_ddot, torque, reasons == "", tuple(reasons), clearance)

@@ -1,23 +1,28 @@
 """The robust throw: the release point that minimizes a landing-sensitivity objective.
 
-Paper Sec. V: sweep candidate release x over a range, then refine around the best
-candidate by repeated finer sweeps. Infeasible candidates (out of reach, released
-below the ground, over a torque limit) are skipped, not errors.
+Fixed flight, paper Sec. V: sweep candidate release x along the task's parabola, then
+refine around the best candidate by repeated finer sweeps. Infeasible candidates (out
+of reach, released below the ground, over a torque limit) are skipped, not errors.
+Free flight (`throw_planner.free_flight`): the planner chooses the release point, the
+flight and the motion time, and minimizes the second-order prediction.
 """
 
 from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask
+from throw_planner.ballistics import ThrowTask, flight_time
+from throw_planner.free_flight import FreeFlightConfig, FreeFlightError, search_free_flight
+from throw_planner.second_order import LandingExpansion, landing_expansion, landing_expansions
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate
 
 OBJECTIVES = ("initial_angle", "coulomb", "combined")
+FLIGHTS = ("fixed", "free")
 REFINE_POINTS = 17
 
 
@@ -35,8 +40,11 @@ class PlannerConfig:
     refine_tolerance: float = 1e-6
     objective: str = "initial_angle"
     torque_limits: tuple[float, float, float] = (0.0, 0.0, 0.0)  # 0: no limit
+    flight: str = "fixed"  # fixed: the task's parabola (the paper); free: chosen
+    free: FreeFlightConfig = field(default_factory=FreeFlightConfig)
 
     def __post_init__(self) -> None:
+        check_flight(self.flight)
         if not np.isfinite(self.sample_time) or self.sample_time <= 0:
             raise ValueError(f"planner.sample_time must be positive, got {self.sample_time}")
         check_release_range(self.release_x_range)
@@ -72,11 +80,24 @@ class Uncertainty:
         return (self.initial_angle_std * evaluation.initial_angle_index) ** 2 + (
             self.coulomb_friction * evaluation.coulomb_sensitivity) ** 2
 
+    def objective_friction(self, objective: str) -> float:
+        """The mu_c that an objective weighs (initial_angle: none; coulomb: mu_c alone)."""
+        return 0.0 if objective == "initial_angle" else self.coulomb_friction
+
+    def objective_angle_std(self, objective: str) -> float:
+        return 0.0 if objective == "coulomb" else self.initial_angle_std
+
 
 def check_objective(objective: str) -> str:
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
     return objective
+
+
+def check_flight(flight: str) -> str:
+    if flight not in FLIGHTS:
+        raise ValueError(f"flight must be one of {', '.join(FLIGHTS)}; got {flight!r}")
+    return flight
 
 
 def check_release_range(release_x_range) -> tuple[float, float]:
@@ -100,15 +121,49 @@ def objective_value(evaluation: ReleaseEvaluation, objective: str,
     return np.where(evaluation.feasible, value, np.inf)
 
 
+def second_order_error(expansions: list[LandingExpansion], objective: str,
+                       uncertainty: Uncertainty) -> np.ndarray:
+    """sqrt of the second-order mean square landing error that an objective weighs."""
+    std, friction = (uncertainty.objective_angle_std(objective),
+                     uncertainty.objective_friction(objective))
+    return np.sqrt([e.mean_square_error(std, friction) for e in expansions])
+
+
+@dataclass(frozen=True)
+class Flight:
+    """How the ball flies to the target: the task's parabola, or the one the planner chose."""
+
+    mode: str  # fixed | free
+    landing_x: float  # x_l [m]
+    landing_height: float  # y_l [m]
+    landing_velocity: tuple[float, float]  # [m/s] as the ball descends through y_l
+    landing_time: float  # t_l from the start of the throw [s]
+    flight_time: float  # from release to landing [s]
+
+    @classmethod
+    def of(cls, mode: str, evaluation: ReleaseEvaluation, task: ThrowTask,
+           gravity: float) -> Flight:
+        release = evaluation.motion.release
+        duration = float(flight_time(release.position[:, 0], release.velocity[:, 0], gravity,
+                                     task.landing_height))
+        vx, vy = release.velocity[:, 0]
+        return cls(mode, task.landing_x, task.landing_height,
+                   (float(vx), float(vy - gravity * duration)),
+                   float(release.time[0]) + duration, duration)
+
+
 @dataclass(frozen=True)
 class ThrowPlan:
     """A planned throw: one evaluated release point and, when optimized, the sweep."""
 
     objective: str  # an objective, or "fixed" for an evaluated release x
     evaluation: ReleaseEvaluation  # the chosen candidate (K = 1)
-    sweep: ReleaseEvaluation | None
+    sweep: ReleaseEvaluation | None  # the fixed flight's sweep over release x
     uncertainty: Uncertainty
     planning_time: float  # [s]
+    flight: Flight
+    expansion: LandingExpansion  # second order in theta(0), mu_c
+    search: dict | None = None  # the free flight's search figures
 
     @property
     def release_x(self) -> float:
@@ -116,13 +171,27 @@ class ThrowPlan:
 
     @property
     def predicted_landing_std(self) -> float:
+        """The paper's linear prediction sqrt(sigma^2 I_init^2 + mu_c^2 I_Co^2)."""
         return float(np.sqrt(self.uncertainty.landing_variance(self.evaluation)[0]))
+
+    @property
+    def second_order_landing_std(self) -> float:
+        """sqrt(E[(x_l - x_l nominal)^2]) with second-order terms, theta(0) ~ N(0, sigma^2)
+        and mu_c at its configured value."""
+        return float(np.sqrt(self.expansion.mean_square_error(
+            self.uncertainty.initial_angle_std, self.uncertainty.coulomb_friction)))
 
     def summary(self) -> dict:
         """The plan's numbers, in plain Python types (the CLI's JSON keys)."""
-        e, m = self.evaluation, self.evaluation.motion
+        e, m, f = self.evaluation, self.evaluation.motion, self.flight
         return {
             "objective": self.objective,
+            "flight": f.mode,
+            "landing_x": f.landing_x,
+            "landing_height": f.landing_height,
+            "landing_velocity": list(f.landing_velocity),
+            "landing_time": f.landing_time,
+            "flight_time": f.flight_time,
             "release_x": self.release_x,
             "release_y": float(m.release.position[1, 0]),
             "release_time": float(m.release.time[0]),
@@ -135,11 +204,13 @@ class ThrowPlan:
             "start_joint_angles": m.theta[:, 0, 0].tolist(),
             "peak_torque": m.peak_torque[0].tolist(),
             "predicted_landing_std": self.predicted_landing_std,
+            "second_order_landing_std": self.second_order_landing_std,
             "initial_angle_std": self.uncertainty.initial_angle_std,
             "coulomb_friction": self.uncertainty.coulomb_friction,
             "sample_count": int(m.sample_count[0]),
             "time_step": float(m.time_step[0]),
             "planning_time": self.planning_time,
+            **({"search": self.search} if self.search else {}),
         }
 
 
@@ -166,17 +237,24 @@ def infeasibility_summary(evaluation: ReleaseEvaluation) -> str:
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")
 def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertainty: Uncertainty,
                objective: str | None = None, release_x: float | None = None,
-               release_x_range: tuple[float, float] | None = None) -> ThrowPlan:
-    """Optimize the release point for an objective, or evaluate a fixed release x."""
+               release_x_range: tuple[float, float] | None = None,
+               flight: str | None = None) -> ThrowPlan:
+    """The robust throw for an objective (fixed or free flight), or one evaluated release x."""
     started = time.perf_counter()
     objective = check_objective(objective or config.objective)
+    if release_x is not None and flight == "free":
+        raise ValueError("release_x evaluates a point of the fixed flight; "
+                         "it cannot go with flight free")
+    flight = check_flight(flight or config.flight)
     if release_x is not None:
         if not np.isfinite(release_x):
             raise ValueError(f"release_x must be finite, got {release_x}")
         chosen = evaluate(arm, task, [release_x], config.sample_time, config.torque_limits)
         if not chosen.feasible[0]:
             raise PlanningError(f"release x = {release_x} is infeasible: {chosen.motion.reason[0]}")
-        return ThrowPlan("fixed", chosen, None, uncertainty, time.perf_counter() - started)
+        return _plan(arm, task, "fixed", "fixed", chosen, None, uncertainty, started)
+    if flight == "free":
+        return _plan_free_flight(arm, task, config, uncertainty, objective, started)
 
     low, high = check_release_range(release_x_range or config.release_x_range)
     sweep = sweep_releases(arm, task, config, (low, high))
@@ -198,4 +276,34 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         index = int(np.argmin(refined_values))
         if refined_values[index] <= objective_value(chosen, objective, uncertainty)[0]:
             chosen, center = refined.take(index), float(bracket[index])
-    return ThrowPlan(objective, chosen, sweep, uncertainty, time.perf_counter() - started)
+    return _plan(arm, task, "fixed", objective, chosen, sweep, uncertainty, started)
+
+
+def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
+                      uncertainty: Uncertainty, objective: str, started: float) -> ThrowPlan:
+    """The grid ranks by the paper's objective; the refine minimizes its second order."""
+    def refine_objective(evaluation: ReleaseEvaluation) -> np.ndarray:
+        values = second_order_error(landing_expansions(arm, evaluation, task.landing_height),
+                                    objective, uncertainty)
+        return np.where(evaluation.feasible, values, np.inf)
+
+    try:
+        search = search_free_flight(arm, task, config.sample_time, config.torque_limits,
+                                    config.free, lambda e: objective_value(e, objective,
+                                                                           uncertainty),
+                                    refine_objective)
+    except FreeFlightError as error:
+        raise PlanningError(str(error)) from None
+    figures = {"coarse_candidates": search.coarse_candidates,
+               "coarse_feasible": search.coarse_feasible, "coarse_best": search.coarse_best,
+               "refined": search.refined, "refine_gain": search.refine_gain}
+    return _plan(arm, task, "free", objective, search.evaluation, None, uncertainty, started,
+                 figures)
+
+
+def _plan(arm: ArmModel, task: ThrowTask, mode: str, objective: str,
+          chosen: ReleaseEvaluation, sweep: ReleaseEvaluation | None, uncertainty: Uncertainty,
+          started: float, search: dict | None = None) -> ThrowPlan:
+    expansion = landing_expansion(arm, chosen, task.landing_height)
+    return ThrowPlan(objective, chosen, sweep, uncertainty, time.perf_counter() - started,
+                     Flight.of(mode, chosen, task, arm.gravity), expansion, search)

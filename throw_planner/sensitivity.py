@@ -150,19 +150,20 @@ def friction_pattern(motion: ThrowMotion) -> np.ndarray:
     return np.moveaxis(-np.sign(motion.theta_dot), 0, -1)
 
 
-def release_gradient(arm: ArmModel, motion: ThrowMotion) -> tuple[np.ndarray, np.ndarray]:
+def release_gradient(arm: ArmModel, motion: ThrowMotion,
+                     landing_height: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Predicted landing and d x_l / d q_N (K, 6) from the release state (eqs 34-47)."""
     theta, theta_dot = motion.theta[:, :, -1], motion.theta_dot[:, :, -1]
     jacobian = arm.tip_jacobian(theta)  # dF/dtheta, (2, 3, K)
     position = arm.tip_position(theta)
     velocity = matmul3(jacobian, theta_dot)  # eq. 34
-    d_position, d_velocity = landing_gradient(position, velocity, arm.gravity)
+    d_position, d_velocity = landing_gradient(position, velocity, arm.gravity, landing_height)
     d_theta = (np.einsum("i...,ij...->j...", d_position, jacobian)
                + np.einsum("i...,ij...->j...", d_velocity,
                            arm.tip_velocity_jacobian(theta, theta_dot)))  # eqs 35, 47
     d_theta_dot = np.einsum("i...,ij...->j...", d_velocity, jacobian)
     gradient = np.concatenate([d_theta, d_theta_dot]).T
-    return landing_x(position, velocity, arm.gravity), gradient
+    return landing_x(position, velocity, arm.gravity, landing_height), gradient
 
 
 def chain(model: DiscreteModel, k: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -187,17 +188,25 @@ def chain(model: DiscreteModel, k: int = 0) -> tuple[np.ndarray, np.ndarray, np.
 
 def evaluate(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_time: float,
              torque_limits: np.ndarray | None = None) -> ReleaseEvaluation:
-    """Landing sensitivities for each candidate release x (eqs 47-54), NaN if infeasible.
+    """Landing sensitivities for each candidate release x on the task's parabola."""
+    return evaluate_motion(arm, throw_motion(arm, task, release_x, sample_time, torque_limits),
+                           task.landing_height)
+
+
+def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 0.0,
+                    friction: np.ndarray | None = None) -> ReleaseEvaluation:
+    """Landing sensitivities of each candidate motion (eqs 47-54), NaN if infeasible.
+
+    `friction` is the pattern delta_i (3, K, Nmax); by default -sign(theta_dot).
 
     The adjoint lambda_i = d x_l/d q_N A_{N-1} ... A_i runs backward over the A_i of
     eq. 26; with s = S (M_i^-1 delta_i + M_{i+1}^-1 delta_{i+1}) (see _Transitions),
     B1_i delta_i + B2_i delta_{i+1} = h [h s; s].
     """
-    motion = throw_motion(arm, task, release_x, sample_time, torque_limits)
     f1, f2, mass_inverse = linearize(arm, motion)
     step = _transitions(motion, f1, f2)
-    predicted_landing, gradient = release_gradient(arm, motion)
-    delta = -np.sign(motion.theta_dot)  # eqs 51-52
+    predicted_landing, gradient = release_gradient(arm, motion, landing_height)
+    delta = -np.sign(motion.theta_dot) if friction is None else friction  # eqs 51-52
     friction = matmul3(mass_inverse, delta)
     friction_response = matmul3(step.schur, friction[:, :, :-1] + friction[:, :, 1:])
     # lambda_{i+1} (B1_i delta_i + B2_i delta_{i+1}) = h [h s; s] with s the response

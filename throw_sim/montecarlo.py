@@ -94,9 +94,12 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
     shift, spread = predicted_landing_spread(index, coulomb, p.initial_angle_std,
                                              p.coulomb_range)
     low, high = p.coulomb_range
+    second_shift, second_variance = plan.expansion.moments(p.initial_angle_std, p.coulomb_range)
     return {
         "release_x": plan.release_x,
         "objective": plan.objective,
+        "flight": plan.flight.mode,
+        "landing_height": plan.flight.landing_height,
         "trials": p.trials,
         "failed_trials": int(np.sum(result.outcome.failed)),
         "initial_angle_std": p.initial_angle_std,
@@ -106,16 +109,19 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
         "landing_std": result.landing_std,
         "predicted_landing_mean": target_landing_x + shift,
         "predicted_landing_std": spread,
+        "second_order_landing_mean": target_landing_x + second_shift,
+        "second_order_landing_std": float(np.sqrt(second_variance)),
         "initial_angle_index": index,
         "coulomb_sensitivity": coulomb,
     }
 
 
 def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Perturbations,
-                    substeps: int = 1) -> MonteCarloResult:
+                    substeps: int = 1, landing_height: float = 0.0) -> MonteCarloResult:
     """Throw every perturbed trial through the nonlinear plant in one batch."""
     outcome = simulate_throws(arm, program, perturbations.initial_offset,
-                              perturbations.coulomb_friction, substeps)
+                              perturbations.coulomb_friction, substeps,
+                              landing_height=landing_height)
     return MonteCarloResult(perturbations, outcome)
 
 

@@ -5,7 +5,7 @@ A batch of trials is integrated at once with classical RK4 (paper Sec. VI; compi
 feed-forward torques linearly interpolated between their samples, viscous friction
 from the arm model, Coulomb friction -mu_c sign(theta_dot) on the simulated state
 (eq. 50), perturbed initial joint angles (eq. 59), release at t_r and a ballistic
-flight to y = 0.
+flight until the ball descends through the landing height.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from throw_planner.arm import ArmModel
+from throw_planner.ballistics import flight_time as descent_time
 from throw_planner.motion import ThrowMotion
 from throw_sim.kernel import integrate
 
@@ -65,7 +66,7 @@ class ThrowOutcome:
 
 def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
                     coulomb_friction: np.ndarray | float = 0.0, substeps: int = 1,
-                    record: bool = False) -> ThrowOutcome:
+                    record: bool = False, landing_height: float = 0.0) -> ThrowOutcome:
     """Integrate K throws from theta(0) = start + offset (K, 3) and fly the balls."""
     if substeps < 1:
         raise ValueError(f"substeps must be at least 1, got {substeps}")
@@ -84,7 +85,8 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     with np.errstate(all="ignore"):
         position = arm.tip_position(theta)
         velocity = np.einsum("ij...,j...->i...", arm.tip_jacobian(theta), theta_dot)
-        flight_time, landing = ballistic_landing(position, velocity, arm.gravity)
+        flight_time, landing = ballistic_landing(position, velocity, arm.gravity,
+                                                 landing_height)
     failed = ~np.isfinite(landing) | (position[1] < 0) | ~np.all(np.isfinite(theta_dot), axis=0)
     landing = np.where(failed, np.nan, landing)
     return ThrowOutcome(position.T, velocity.T, landing, np.where(failed, np.nan, flight_time),
@@ -124,12 +126,11 @@ def integrate_numpy(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     return theta, omega
 
 
-def ballistic_landing(position: np.ndarray, velocity: np.ndarray,
-                      gravity: float) -> tuple[np.ndarray, np.ndarray]:
-    """Flight time and landing x of a ball from (x, y), (vx, vy) to y = 0."""
-    vy = velocity[1]
-    flight_time = (vy + np.sqrt(vy * vy + 2.0 * gravity * position[1])) / gravity
-    return flight_time, position[0] + velocity[0] * flight_time
+def ballistic_landing(position: np.ndarray, velocity: np.ndarray, gravity: float,
+                      height: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Flight time and landing x of a ball from (x, y), (vx, vy) down through y = height."""
+    time = descent_time(position, velocity, gravity, height)
+    return time, position[0] + velocity[0] * time
 
 
 def flight_path(release_position: np.ndarray, release_velocity: np.ndarray, gravity: float,

@@ -4,7 +4,8 @@ std_msgs/Header header                # stamp: simulated time of landing; frame_
 uint64 trial_id
 bool success                          # false: the trial failed (diverged, released underground)
 string message                        # why it failed
-float64 landing_x                     # x where the ball reaches y = 0 [m]
+float64 landing_x                     # x where the ball descends through the landing height [m]
+float64 landing_height                # y of the landing [m] (0: the floor)
 float64 flight_time                   # from release to landing [s]
 geometry_msgs/Point release_position  # [m]
 geometry_msgs/Vector3 release_velocity  # [m/s]

@@ -11,6 +11,8 @@ float64 landing_mean                  # [m]
 float64 landing_std                   # sample std (ddof 1) [m]
 float64 predicted_landing_mean        # linearized: x_l + mean(mu_c) d x_l/d mu_c [m]
 float64 predicted_landing_std         # linearized: sqrt(sigma^2 I_init^2 + var(mu_c) I_Co^2) [m]
+float64 second_order_landing_mean     # with the second-order terms [m]
+float64 second_order_landing_std      # with the second-order terms [m]
 float64[] histogram_edges             # [m], one more than counts
 uint32[] histogram_counts
 bool complete

@@ -4,9 +4,12 @@
 std_msgs/Header header
 
 string objective                  # initial_angle | coulomb | combined | fixed
+string flight                     # fixed: the task's parabola | free: chosen by the planner
 float64 landing_x                 # target landing x_l [m]
+float64 landing_height            # target landing height y_l [m]
 float64[2] landing_velocity       # [vx, vy] of the ball at landing [m/s]
-float64 landing_time              # t_l [s]
+float64 landing_time              # t_l from the start of the throw [s]
+float64 flight_time               # from release to landing [s]
 
 # One point per sample (time step planner.sample_time, adjusted so release is a
 # sample): joint positions, velocities, accelerations and the feed-forward torques
@@ -20,6 +23,7 @@ float64 initial_angle_index                 # I_init = ||d x_l / d theta(0)|| (e
 float64 coulomb_sensitivity                 # d x_l / d mu_c [m/Nm] (eq 54), signed
 float64 coulomb_index                       # I_Co = |d x_l / d mu_c| (eq 58)
 float64 predicted_landing_std               # sqrt(sigma^2 I_init^2 + mu_c^2 I_Co^2) [m]
+float64 second_order_landing_std            # with the second-order terms [m]
 float64 initial_angle_std                   # sigma used for the prediction [rad]
 float64 coulomb_friction                    # mu_c used for the prediction [Nm]
 float64[3] peak_torque                      # max |tau| per joint [Nm]

@@ -1,0 +1,174 @@
+"""Free flight: the planner chooses release point, flight and motion time.
+
+Checked against the nonlinear plant: the chosen throws land on their target, stay
+within the torque limits, and their simulated spread is what the second-order
+prediction says (the first-order one is close to zero at these optima).
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from throw_planner.ballistics import (
+    ThrowTask,
+    flight_time,
+    free_release_state,
+    landing_gradient,
+    landing_x,
+)
+from throw_planner.planner import PlannerConfig, PlanningError, Uncertainty, plan_throw
+from throw_planner.second_order import LandingExpansion, landing_expansion
+from throw_planner.sensitivity import evaluate
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
+from throw_sim.plant import TorqueProgram, simulate_throws
+
+G = 9.81
+LIMITS = (100.0, 100.0, 20.0)
+TRIALS = 2000
+SIGMA = 0.005
+
+
+def free_config(limits=LIMITS) -> PlannerConfig:
+    return PlannerConfig(flight="free", torque_limits=limits)
+
+
+def test_free_release_state_flies_through_the_landing_point():
+    position = np.array([[0.3, 1.2, -0.5], [1.0, 0.8, 1.5]])
+    times = np.array([0.5, 0.9, 1.3])
+    release = free_release_state((4.0, 0.5), position, times, 0.2, G)
+    # closed form of the flight: where is the ball after T?
+    x = position[0] + release.velocity[0] * times
+    y = position[1] + release.velocity[1] * times - 0.5 * G * times**2
+    np.testing.assert_allclose(x, 4.0, atol=1e-12)
+    np.testing.assert_allclose(y, 0.5, atol=1e-12)
+    # and it is descending there, so the landing functions find that crossing
+    np.testing.assert_allclose(flight_time(release.position, release.velocity, G, 0.5), times,
+                               atol=1e-12)
+    np.testing.assert_allclose(landing_x(release.position, release.velocity, G, 0.5), 4.0,
+                               atol=1e-12)
+
+
+def test_landing_gradient_at_a_height_matches_finite_differences():
+    state = np.array([0.4, 1.1, 3.0, 2.5])
+    height, step = 0.7, 1e-6
+
+    def land(s):
+        return landing_x(s[:2, None], s[2:, None], G, height)[0]
+
+    d_position, d_velocity = landing_gradient(state[:2, None], state[2:, None], G, height)
+    numeric = [(land(state + step * e) - land(state - step * e)) / (2 * step)
+               for e in np.eye(4)]
+    np.testing.assert_allclose(np.concatenate([d_position[:, 0], d_velocity[:, 0]]), numeric,
+                               rtol=1e-7)
+
+
+def plant_angle_hessian(arm, program, step=1e-3) -> np.ndarray:
+    """Central differences of the nonlinear plant's landing in theta(0)."""
+    eye = np.eye(3) * step
+    hessian = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            offsets = np.array([a * eye[i] + b * eye[j]
+                                for a, b in ((1, 1), (1, -1), (-1, 1), (-1, -1))])
+            pp, pm, mp, mm = simulate_throws(arm, program, offsets).landing_x
+            hessian[i, j] = (pp - pm - mp + mm) / (4 * step * step)
+    return hessian
+
+
+def test_second_order_angle_terms_match_the_plant_at_the_papers_optimum(arm, task):
+    evaluation = evaluate(arm, task, [0.264], 1e-3)
+    expansion = landing_expansion(arm, evaluation)
+    plant = plant_angle_hessian(arm, TorqueProgram.from_motion(evaluation.motion))
+    np.testing.assert_allclose(expansion.hessian[:3, :3], plant,
+                               atol=0.01 * np.linalg.norm(plant))
+
+
+def test_moments_equal_those_of_the_quadratic_expansion_sampled():
+    rng = np.random.default_rng(3)
+    gradient = np.array([0.3, -0.2, 0.05, 0.01])
+    square = rng.normal(size=(4, 4))
+    expansion = LandingExpansion(gradient, 20.0 * (square + square.T))
+    samples = 2_000_000
+    p = np.column_stack([rng.normal(0, SIGMA, (samples, 3)), rng.uniform(0.2, 1.0, samples)])
+    x = p @ gradient + 0.5 * np.einsum("ki,ij,kj->k", p, expansion.hessian, p)
+    mean, variance = expansion.moments(SIGMA, (0.2, 1.0))
+    assert mean == pytest.approx(np.mean(x), rel=5e-3)
+    assert variance == pytest.approx(np.var(x), rel=5e-3)
+
+
+@pytest.fixture(scope="module")
+def free_plans(arm):
+    """Free-flight plans, each checked by its Monte-Carlo campaign (initial angles only)."""
+    cases = {"5 m": (ThrowTask(landing_x=5.0), LIMITS),
+             "5 m, 50 Nm": (ThrowTask(landing_x=5.0), (50.0, 50.0, 10.0)),
+             "4 m, raised 0.5 m": (ThrowTask(landing_x=4.0, landing_height=0.5), LIMITS)}
+    plans = {}
+    for name, (task, limits) in cases.items():
+        plan = plan_throw(arm, task, free_config(limits), Uncertainty(SIGMA, 0.0),
+                          "initial_angle")
+        program = TorqueProgram.from_motion(plan.evaluation.motion)
+        perturbations = draw_perturbations(TRIALS, SIGMA, 0.0, seed=1)
+        result = run_monte_carlo(arm, program, perturbations, landing_height=task.landing_height)
+        nominal = simulate_throws(arm, program, np.zeros((1, 3)),
+                                  landing_height=task.landing_height).landing_x[0]
+        plans[name] = (task, limits, plan, result, nominal)
+    return plans
+
+
+@pytest.mark.parametrize("name", ["5 m", "5 m, 50 Nm", "4 m, raised 0.5 m"])
+def test_a_free_throw_lands_on_target_within_its_limits(free_plans, name):
+    task, limits, plan, _, nominal = free_plans[name]
+    assert plan.flight.mode == "free"
+    assert np.all(plan.evaluation.motion.peak_torque[0] <= np.array(limits))
+    assert abs(nominal - task.landing_x) < 5e-3
+    release = plan.evaluation.motion.release
+    assert release.position[1, 0] > task.landing_height
+    assert plan.flight.landing_velocity[1] < 0  # descending through the target
+    assert plan.flight.landing_time == pytest.approx(release.time[0] + plan.flight.flight_time)
+
+
+@pytest.mark.parametrize("name, at_most", [("5 m", 0.0047), ("5 m, 50 Nm", 0.0051),
+                                           ("4 m, raised 0.5 m", 0.0047)])
+def test_the_simulated_spread_is_the_second_order_prediction(free_plans, name, at_most):
+    _, _, plan, result, _ = free_plans[name]
+    _, variance = plan.expansion.moments(SIGMA, 0.0)
+    assert result.landing_std == pytest.approx(np.sqrt(variance), rel=0.05)
+    assert result.landing_std <= at_most
+    # far below the paper's optimum (std 0.18 m): the free flight chooses its throw
+    assert plan.search["refine_gain"] >= 1.0
+
+
+def test_the_paper_target_is_many_times_more_accurate_than_the_papers_optimum(
+        arm, task, free_plans):
+    paper = plan_throw(arm, task, PlannerConfig(), Uncertainty(SIGMA, 0.0), "initial_angle")
+    result = free_plans["5 m"][3]
+    assert paper.flight.mode == "fixed" and paper.release_x == pytest.approx(0.264, abs=2e-3)
+    assert result.landing_std < paper.predicted_landing_std / 30
+
+
+def test_free_flight_without_torque_limits_is_refused(arm):
+    with pytest.raises(PlanningError, match=r"planner\.torque_limits"):
+        plan_throw(arm, ThrowTask(), free_config((0.0, 0.0, 0.0)), Uncertainty())
+
+
+def test_a_target_too_far_names_the_binding_constraint(arm):
+    far = ThrowTask(landing_x=50.0)
+    with pytest.raises(PlanningError, match="max_release_speed"):
+        plan_throw(arm, far, free_config(), Uncertainty())
+    faster = dataclasses.replace(free_config(), free=dataclasses.replace(
+        free_config().free, max_release_speed=100.0))
+    with pytest.raises(PlanningError, match="torque limit exceeded"):
+        plan_throw(arm, far, faster, Uncertainty())
+
+
+@pytest.mark.parametrize("height, why", [(-0.5, "task.landing_height"),
+                                         (np.nan, "finite"), (50.0, "task.landing_height")])
+def test_bad_landing_heights_are_refused(height, why):
+    with pytest.raises(ValueError, match=why):
+        dataclasses.replace(ThrowTask(), landing_height=height)
+
+
+def test_a_target_behind_the_arm_or_above_its_reach_is_refused(arm):
+    with pytest.raises(PlanningError, match="reach"):
+        plan_throw(arm, ThrowTask(landing_x=-3.0), free_config(), Uncertainty())

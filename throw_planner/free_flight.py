@@ -1,0 +1,253 @@
+"""Free flight: the planner chooses the release point, the flight and the motion time.
+
+The paper fixes the flight (one parabola through the target, eqs 55, 56) and searches
+the release x along it. A free throw is z = (x_r, y_r, T, t_r): the release point
+anywhere the end-effector reaches, the flight time T to the landing point (x_l, y_l)
+(which fixes the release velocity, `free_release_state`) and the motion time t_r.
+The search evaluates a coarse grid of z in batches, then refines the best few starts
+with SLSQP under the constraints (torque limits, distance from singular
+configurations, release speed); the refine holds each start's number of time steps
+fixed, so that the objective changes continuously with t_r.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from throw_planner.arm import ArmModel
+from throw_planner.ballistics import ThrowTask, free_release_state
+from throw_planner.motion import release_motion
+from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
+
+Objective = Callable[[ReleaseEvaluation], np.ndarray]
+"""Values to minimize per candidate (non-negative), +inf where infeasible: a cheap one
+ranks the grid, a full one (e.g. with second-order terms) guides the refine."""
+
+COARSE_SAMPLE_TIME = 4e-3  # [s] of the grid search; the refine uses the planner's
+COARSE_CHUNK = 20_000  # candidate samples per batch, to bound memory
+GRID_POSITIONS = (12, 8)  # release x, release y
+GRID_TIMES = (7, 6)  # flight time, motion time
+RELEASE_CLEARANCE = 0.02  # [m] the release stays this far above the landing height
+FINITE_STEP = 1e-6  # forward-difference step in the refine's unit box
+REFINE_ITERATIONS = 100
+REFINE_TOLERANCE = 1e-9  # SLSQP ftol on the objective scaled to 1 at the start
+TORQUE_SLACK = 1e-6  # relative margin kept below a torque limit
+
+
+@dataclass(frozen=True)
+class FreeFlightConfig:
+    """Bounds of the free-flight search (parameters planner.free.*)."""
+
+    motion_time_range: tuple[float, float] = (0.08, 0.6)  # t_r [s]
+    flight_time_range: tuple[float, float] = (0.2, 2.0)  # T [s]
+    max_release_speed: float = 15.0  # [m/s]
+    singularity_margin: float = 0.1  # min |sin theta_2| along the motion
+    refine_starts: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("motion_time_range", "flight_time_range"):
+            low, high = getattr(self, name)
+            if not (np.isfinite(low) and np.isfinite(high) and 0 < low < high):
+                raise ValueError(f"planner.free.{name} must be [min, max] with 0 < min < max, "
+                                 f"got [{low}, {high}]")
+        if not np.isfinite(self.max_release_speed) or self.max_release_speed <= 0:
+            raise ValueError("planner.free.max_release_speed must be positive, "
+                             f"got {self.max_release_speed}")
+        if not 0 <= self.singularity_margin < 1:
+            raise ValueError("planner.free.singularity_margin must be in [0, 1), "
+                             f"got {self.singularity_margin}")
+        if self.refine_starts < 1:
+            raise ValueError(f"planner.free.refine_starts must be at least 1, "
+                             f"got {self.refine_starts}")
+
+
+@dataclass(frozen=True)
+class FreeFlightSearch:
+    """The chosen free throw and what the search went through."""
+
+    evaluation: ReleaseEvaluation  # K = 1
+    flight_time: float  # T [s]
+    coarse_candidates: int
+    coarse_feasible: int
+    coarse_best: float  # refine objective of the grid's best throw, on the planner's grid
+    refined: float  # objective of the chosen throw
+
+    @property
+    def refine_gain(self) -> float:
+        """How many times the refine lowered the grid's best objective."""
+        return self.coarse_best / self.refined if self.refined > 0 else np.inf
+
+
+@dataclass(frozen=True)
+class _Box:
+    """z = (x_r, y_r, T, t_r) from the unit box: positions linear, times logarithmic."""
+
+    low: np.ndarray
+    high: np.ndarray
+
+    def point(self, unit: np.ndarray) -> np.ndarray:
+        z = self.low + (self.high - self.low) * unit
+        z[..., 2:] = np.exp(z[..., 2:])
+        return z
+
+    def unit(self, z: np.ndarray) -> np.ndarray:
+        logs = np.concatenate([z[..., :2], np.log(z[..., 2:])], axis=-1)
+        return (logs - self.low) / (self.high - self.low)
+
+
+def search_box(arm: ArmModel, task: ThrowTask, config: FreeFlightConfig) -> _Box:
+    """Release points within the arm's reach, short of the target and above its height."""
+    reach = float(np.sum(arm.lengths))
+    x_high = min(reach, task.landing_x - RELEASE_CLEARANCE)
+    y_low = max(-reach, task.landing_height + RELEASE_CLEARANCE)
+    if x_high <= -reach or y_low >= reach:
+        raise FreeFlightError(f"the target ({task.landing_x}, {task.landing_height}) leaves no "
+                              f"release point within the arm's reach ({reach:g} m) that is "
+                              "behind it and above it")
+    (t_low, t_high), (m_low, m_high) = config.flight_time_range, config.motion_time_range
+    return _Box(np.array([-reach, y_low, np.log(t_low), np.log(m_low)]),
+                np.array([x_high, reach, np.log(t_high), np.log(m_high)]))
+
+
+class FreeFlightError(ValueError):
+    """No free throw reaches the target within the constraints; the message says why."""
+
+
+def evaluate_flights(arm: ArmModel, task: ThrowTask, z: np.ndarray, sample_time: float,
+                     config: FreeFlightConfig | None, torque_limits=None,
+                     intervals: np.ndarray | None = None) -> tuple[ReleaseEvaluation, np.ndarray]:
+    """Evaluate throws z (K, 4) and say why each is infeasible ('' if it is not).
+
+    With a config, its singularity margin and release speed bound are checked; without
+    one (and without torque limits) only a motion out of reach is infeasible.
+    """
+    release = free_release_state(task.landing_point, z[:, :2].T, z[:, 2], z[:, 3], arm.gravity)
+    margin = config.singularity_margin if config else 0.0
+    motion = release_motion(arm, task, release, sample_time, torque_limits, intervals, margin)
+    reasons = np.array(motion.reason, dtype=object)
+    if config:  # the speed first: it says what a target too far needs
+        too_fast = np.linalg.norm(release.velocity, axis=0) > config.max_release_speed
+        reasons[too_fast] = ("release speed over planner.free.max_release_speed "
+                             f"({config.max_release_speed:g} m/s)")
+    return evaluate_motion(arm, motion, task.landing_height), reasons
+
+
+def coarse_grid(box: _Box) -> np.ndarray:
+    """Throws z of the grid (K, 4), reachable release points only."""
+    axes = [np.linspace(0.0, 1.0, n) for n in (*GRID_POSITIONS, *GRID_TIMES)]
+    unit = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 4)
+    z = box.point(unit)
+    return z[np.hypot(z[:, 0], z[:, 1]) < box.high[1]]  # high[1] is the reach
+
+
+def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torque_limits,
+                       config: FreeFlightConfig, objective: Objective,
+                       refine_objective: Objective | None = None) -> FreeFlightSearch:
+    """The free throw to the task's landing point that minimizes the objective."""
+    if not any(limit > 0 for limit in torque_limits):
+        raise FreeFlightError("free flight needs planner.torque_limits: with no limit the "
+                              "fastest throw is always better, so the search has no optimum")
+    box = search_box(arm, task, config)
+    grid = coarse_grid(box)
+    values, reasons = np.full(len(grid), np.inf), np.empty(len(grid), dtype=object)
+    coarse_step = max(sample_time, COARSE_SAMPLE_TIME)
+    order = np.argsort(grid[:, 3])  # similar motion times share a batch's slot count
+    per_chunk = max(1, COARSE_CHUNK // int(np.ceil(config.motion_time_range[1] / coarse_step)))
+    for chunk in np.array_split(order, int(np.ceil(len(order) / per_chunk))):
+        evaluation, why = evaluate_flights(arm, task, grid[chunk], coarse_step, config,
+                                           torque_limits)
+        values[chunk] = np.where(why == "", objective(evaluation), np.inf)
+        reasons[chunk] = why
+    feasible = np.isfinite(values)
+    if not np.any(feasible):
+        counts = Counter(reasons)
+        raise FreeFlightError(
+            f"no free throw reaches ({task.landing_x}, {task.landing_height}) within the "
+            f"constraints; of {len(grid)} grid throws: "
+            + ", ".join(f"{n} {why}" for why, n in counts.most_common()))
+    starts = _distinct_best(grid, values, box, config.refine_starts)
+    refine_objective = refine_objective or objective
+    results = [_refine(arm, task, z, sample_time, torque_limits, config, refine_objective, box)
+               for z in starts]
+    value, z, evaluation, _ = min(results, key=lambda result: result[0])
+    if not np.isfinite(value):
+        raise FreeFlightError("the refine found no feasible throw from the grid's best starts")
+    return FreeFlightSearch(evaluation, float(z[2]), len(grid), int(np.sum(feasible)),
+                            results[0][3], float(value))
+
+
+def _distinct_best(grid: np.ndarray, values: np.ndarray, box: _Box, count: int) -> list:
+    """The best grid throws, skipping neighbours of one already taken."""
+    taken: list[np.ndarray] = []
+    unit = box.unit(grid)
+    spacing = 1.0 / (np.array([*GRID_POSITIONS, *GRID_TIMES]) - 1)
+    for k in np.argsort(values):
+        if not np.isfinite(values[k]) or len(taken) == count:
+            break
+        if all(np.any(np.abs(unit[k] - box.unit(z)) > 1.5 * spacing) for z in taken):
+            taken.append(grid[k])
+    return taken
+
+
+def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: float,
+            torque_limits, config: FreeFlightConfig, objective: Objective,
+            box: _Box) -> tuple[float, np.ndarray, ReleaseEvaluation, float]:
+    """SLSQP from one start in the unit box: (objective, z, evaluation) of the best
+    feasible of the result and the start (inf if neither is), and the start's objective."""
+    intervals = np.array([max(2, int(np.rint(start[3] / sample_time)))])
+    limits = np.asarray(torque_limits, dtype=float)
+    limited = limits > 0
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def measures(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Objective and constraints (>= 0) at unit and at its forward-difference points."""
+        key = unit.tobytes()
+        if key not in cache:
+            points = np.vstack([unit, unit + FINITE_STEP * np.eye(4)])
+            z = box.point(points)
+            evaluation, _ = evaluate_flights(arm, task, z, sample_time, None, None,
+                                             np.repeat(intervals, 5))
+            motion = evaluation.motion
+            value = objective(evaluation)
+            speed = np.linalg.norm(motion.release.velocity, axis=0)
+            constraints = np.column_stack([
+                1.0 - TORQUE_SLACK - motion.peak_torque[:, limited] / limits[limited],
+                motion.elbow_clearance - config.singularity_margin**2,
+
+                1.0 - speed / config.max_release_speed])
+            bad = ~np.isfinite(value) | ~np.all(np.isfinite(constraints), axis=1)
+            value = np.where(bad, 1e6, value / scale) ** 2
+            constraints[bad] = -1.0
+            cache.clear()
+            cache[key] = (value, constraints)
+        return cache[key]
+
+    def gradient(values: np.ndarray) -> np.ndarray:
+        return (values[1:] - values[0]) / FINITE_STEP
+
+    start_evaluation, _ = evaluate_flights(arm, task, start[None], sample_time, None, None,
+                                           intervals)
+    scale = float(objective(start_evaluation)[0])
+    if not np.isfinite(scale) or scale <= 0:
+        scale = 1.0
+    upper = 1.0 - FINITE_STEP  # room for the forward differences
+    result = minimize(
+        lambda u: measures(u)[0][0], np.clip(box.unit(start), 0.0, upper),
+        jac=lambda u: gradient(measures(u)[0]), method="SLSQP",
+        bounds=[(0.0, upper)] * 4,
+        constraints=[{"type": "ineq", "fun": lambda u: measures(u)[1][0],
+                      "jac": lambda u: gradient(measures(u)[1]).T}],
+        options={"maxiter": REFINE_ITERATIONS, "ftol": REFINE_TOLERANCE})
+    best: tuple = (np.inf, start, start_evaluation)
+    for z in (box.point(result.x.copy()), start):
+        evaluation, why = evaluate_flights(arm, task, z[None], sample_time, config,
+                                           torque_limits, intervals)
+        value = float(objective(evaluation)[0]) if why[0] == "" else np.inf
+        if value < best[0]:
+            best = (value, z, evaluation)
+    return (*best, scale)

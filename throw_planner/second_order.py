@@ -1,0 +1,148 @@
+"""Second-order landing prediction: the curvature the linearization leaves out.
+
+The paper predicts the landing spread from the first-order sensitivities (eqs 49, 54,
+59). A search that drives them towards zero (a free flight can) leaves the spread to
+second-order terms, which the linear prediction does not see. Here the Hessian of
+x_l in p = (theta(0), mu_c) comes from the same linearized, trapezoidal model: the
+first-order sensitivities are re-evaluated along the motion moved by +-eps times its
+first-order response to each p_j (propagated forward with eq. 25), and central
+differences of them give the Hessian's columns. The friction pattern stays the
+nominal one (eqs 51-52).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from throw_planner.arm import ArmModel, matmul3
+from throw_planner.motion import ThrowMotion
+from throw_planner.sensitivity import (
+    ReleaseEvaluation,
+    discretize,
+    evaluate_motion,
+    friction_pattern,
+    linearize,
+)
+
+ANGLE_STEP = 1e-4  # [rad] of the central differences
+FRICTION_STEP = 1e-3  # [Nm]
+
+
+@dataclass(frozen=True)
+class LandingExpansion:
+    """x_l(p) ~ x_l + g.p + p.H.p / 2 for p = (theta(0) offsets, mu_c)."""
+
+    gradient: np.ndarray  # (4,): d x_l / d theta(0) (eq. 49), d x_l / d mu_c (eq. 54)
+    hessian: np.ndarray  # (4, 4)
+
+    def moments(self, initial_angle_std: float,
+                coulomb_friction: float | tuple[float, float]) -> tuple[float, float]:
+        """Mean shift and variance of x_l for theta(0) ~ N(0, sigma^2 I) and mu_c fixed or
+        uniform in [a, b], independent (exact for the quadratic expansion)."""
+        g, h = self.gradient[:3], self.gradient[3]
+        angle_hessian, cross, curvature = self.hessian[:3, :3], self.hessian[:3, 3], (
+            self.hessian[3, 3])
+        low, high = np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (2,))
+        mu1, mu2, mu3, mu4 = (uniform_moment(low, high, k) for k in (1, 2, 3, 4))
+        s2 = initial_angle_std**2
+        # D = h mu + c mu^2 / 2, the part in mu_c alone
+        friction_mean = h * mu1 + 0.5 * curvature * mu2
+        friction_square = h * h * mu2 + h * curvature * mu3 + 0.25 * curvature**2 * mu4
+        mean = 0.5 * s2 * np.trace(angle_hessian) + friction_mean
+        variance = (s2 * g @ g + 0.5 * s2 * s2 * np.sum(angle_hessian * angle_hessian)
+                    + s2 * mu2 * cross @ cross + 2.0 * s2 * mu1 * g @ cross
+                    + friction_square - friction_mean**2)
+        return float(mean), float(max(variance, 0.0))
+
+    def mean_square_error(self, initial_angle_std: float,
+                          coulomb_friction: float | tuple[float, float]) -> float:
+        """E[(x_l(p) - x_l)^2]: the variance plus the squared mean shift. At first order
+        with mu_c fixed it is the paper's sigma^2 I_init^2 + mu_c^2 (d x_l/d mu_c)^2."""
+        mean, variance = self.moments(initial_angle_std, coulomb_friction)
+        return variance + mean * mean
+
+
+def uniform_moment(low: float, high: float, k: int) -> float:
+    """E[mu^k] for mu uniform in [low, high] (mu = low when they are equal)."""
+    if high == low:
+        return float(low**k)
+    return float((high ** (k + 1) - low ** (k + 1)) / ((k + 1) * (high - low)))
+
+
+def landing_expansion(arm: ArmModel, evaluation: ReleaseEvaluation,
+                      landing_height: float = 0.0) -> LandingExpansion:
+    """The gradient and Hessian of x_l in (theta(0), mu_c) for one candidate (K = 1)."""
+    return landing_expansions(arm, evaluation, landing_height)[0]
+
+
+def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
+                       landing_height: float = 0.0) -> list[LandingExpansion]:
+    """landing_expansion of every candidate, in one batch."""
+    motion = evaluation.motion
+    count = len(motion.release_x)
+    responses = first_order_responses(arm, motion)  # (K, 4, 6, Nmax)
+    steps = np.array([ANGLE_STEP] * 3 + [FRICTION_STEP])
+    f1, f2, mass_inverse = linearize(arm, motion)
+    pattern = -np.sign(motion.theta_dot)
+    moved = []
+    for sign in (1.0, -1.0):
+        for j in range(4):
+            response = sign * steps[j] * np.moveaxis(responses[:, j], 0, 1)  # (6, K, Nmax)
+            d_theta, d_theta_dot = response[:3], response[3:]
+            d_theta_ddot = matmul3(f1, d_theta) + matmul3(f2, d_theta_dot)  # eq. 21
+            if j == 3:
+                d_theta_ddot = d_theta_ddot + sign * steps[j] * matmul3(mass_inverse, pattern)
+            moved.append((d_theta, d_theta_dot, d_theta_ddot))
+    batch = replace(
+        _repeat(motion, 8),
+        theta=np.concatenate([motion.theta + m[0] for m in moved], axis=1),
+        theta_dot=np.concatenate([motion.theta_dot + m[1] for m in moved], axis=1),
+        theta_ddot=np.concatenate([motion.theta_ddot + m[2] for m in moved], axis=1))
+    moved_evaluation = evaluate_motion(arm, batch, landing_height,
+                                       np.concatenate([pattern] * 8, axis=1))
+    gradients = np.column_stack([moved_evaluation.initial_angle_sensitivity,
+                                 moved_evaluation.coulomb_sensitivity]).reshape(8, count, 4)
+    hessians = (gradients[:4] - gradients[4:]) / (2.0 * steps[:, None, None])  # (4, K, 4)
+    nominal = np.column_stack([evaluation.initial_angle_sensitivity,
+                               evaluation.coulomb_sensitivity])
+    return [LandingExpansion(nominal[k], 0.5 * (hessians[:, k] + hessians[:, k].T))
+            for k in range(count)]
+
+
+def first_order_responses(arm: ArmModel, motion: ThrowMotion) -> np.ndarray:
+    """d q_i / d p_j along each motion (eq. 25 run forward), (K, 4, 6, Nmax).
+
+    p_0..2 are the initial angles (q_0 = e_j), p_3 is mu_c, entering as the torque
+    mu_c delta_i (eqs 50-52).
+    """
+    model = discretize(arm, motion)
+    delta = friction_pattern(motion)  # (K, Nmax, 3)
+    friction_input = (np.einsum("kiab,kib->kia", model.input_now, delta[:, :-1])
+                      + np.einsum("kiab,kib->kia", model.input_next, delta[:, 1:]))
+    count, slots = len(motion.release_x), motion.slot_count
+    responses = np.zeros((count, 4, slots, 6))
+    responses[:, :3, 0, :3] = np.eye(3)
+    for i in range(slots - 1):
+        responses[:, :, i + 1] = np.einsum("kab,kjb->kja", model.state[:, i], responses[:, :, i])
+        responses[:, 3, i + 1] += friction_input[:, i]
+    return np.moveaxis(responses, 2, 3)
+
+
+def _repeat(motion: ThrowMotion, times: int) -> ThrowMotion:
+    """The candidates of a motion repeated `times` times along the batch axis."""
+    def tile(values: np.ndarray, axis: int) -> np.ndarray:
+        return np.concatenate([values] * times, axis=axis)
+
+    release = motion.release
+    return replace(
+        motion, release_x=tile(motion.release_x, 0),
+        release=replace(release, position=tile(release.position, 1),
+                        velocity=tile(release.velocity, 1), time=tile(release.time, 0),
+                        orientation=tile(release.orientation, 0)),
+        sample_count=tile(motion.sample_count, 0), time_step=tile(motion.time_step, 0),
+        time=tile(motion.time, 0), theta=tile(motion.theta, 1),
+        theta_dot=tile(motion.theta_dot, 1), theta_ddot=tile(motion.theta_ddot, 1),
+        torque=tile(motion.torque, 1), feasible=tile(motion.feasible, 0),
+        reason=motion.reason * times, elbow_clearance=tile(motion.elbow_clearance, 0))
