@@ -171,14 +171,23 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
             f"constraints; of {len(grid)} grid throws: "
             + ", ".join(f"{n} {why}" for why, n in counts.most_common()))
     starts = _distinct_best(grid, values, box, config.refine_starts)
-    refine_objective = refine_objective or objective
-    results = [_refine(arm, task, z, sample_time, torque_limits, config, refine_objective, box)
-               for z in starts]
+    results = [_refine(arm, task, z, sample_time, torque_limits, config, objective, box)
+               for z in starts]  # with the cheap objective from every start
     value, z, evaluation, _ = min(results, key=lambda result: result[0])
     if not np.isfinite(value):
         raise FreeFlightError("the refine found no feasible throw from the grid's best starts")
+    coarse_best = float((refine_objective or objective)(
+        _on_grid(arm, task, starts[0], sample_time))[0])
+    if refine_objective is not None:  # then the full objective from the best of them
+        value, z, evaluation, _ = _refine(arm, task, z, sample_time, torque_limits, config,
+                                          refine_objective, box)
     return FreeFlightSearch(evaluation, float(z[2]), len(grid), int(np.sum(feasible)),
-                            results[0][3], float(value))
+                            coarse_best, float(value))
+
+
+def _on_grid(arm: ArmModel, task: ThrowTask, z: np.ndarray,
+             sample_time: float) -> ReleaseEvaluation:
+    return evaluate_flights(arm, task, z[None], sample_time, None)[0]
 
 
 def _distinct_best(grid: np.ndarray, values: np.ndarray, box: _Box, count: int) -> list:
