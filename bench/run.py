@@ -1,4 +1,5 @@
-"""Benchmarks of the core (not tests): the paper's sweep and a 2000-trial Monte-Carlo.
+"""Benchmarks of the core (not tests): the paper's sweep, a 2000-trial Monte-Carlo and
+free-flight plans.
 
 Each is timed side by side with a straightforward implementation (the sweep one
 candidate at a time with the eq. 31-33 products formed literally; the Monte-Carlo as
@@ -7,6 +8,7 @@ a vectorized numpy RK4), and the ratio printed. Run with `make bench`.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -72,6 +74,18 @@ def main() -> None:
     print(f"(b) Monte-Carlo, {trials} trials, {len(program.torque)} samples, RK4")
     print(f"    compiled kernel   {batch * 1e3:8.1f} ms   (goal <= 30 ms)")
     print(f"    numpy batch RK4   {reference * 1e3:8.1f} ms   ratio {reference / batch:6.1f}x")
+
+    limited = dataclasses.replace(config.planner, flight="free",
+                                  torque_limits=(100.0, 100.0, 20.0))
+    print("\n(c) free-flight plans under [100, 100, 20] Nm (grid, then SLSQP)")
+    for target in (3.0, 5.0, 7.0):
+        task = dataclasses.replace(config.task, landing_x=target)
+        started = time.perf_counter()
+        free = plan_throw(config.arm, task, limited, config.uncertainty, "initial_angle")
+        elapsed = time.perf_counter() - started
+        print(f"    x_l = {target} m   {elapsed:6.2f} s   (goal <= 0.15 s cold)   refine gain "
+              f"{free.search['refine_gain']:.1f}x, "
+              f"{free.search['coarse_candidates']} grid throws")
 
 
 if __name__ == "__main__":
