@@ -26,7 +26,11 @@ def test_plan_json_has_every_key():
                          "initial_angle_index", "coulomb_sensitivity", "coulomb_index",
                          "start_joint_angles", "peak_torque", "objective",
                          "predicted_landing_std", "sample_count"}
-    assert plan["objective"] == "initial_angle"
+    assert plan["objective"] == "initial_angle" and plan["flight"] == "fixed"
+    assert (plan["landing_x"], plan["landing_height"]) == (5.0, 0.0)
+    assert plan["landing_velocity"] == pytest.approx([2.0, -12.0], abs=1e-9)
+    assert plan["landing_time"] == pytest.approx(2.5, abs=1e-9)
+    assert plan["flight_time"] == pytest.approx(2.5 - plan["release_time"], abs=1e-9)
     assert 0.25 <= plan["release_x"] <= 0.29
     assert plan["initial_angle_index"] == pytest.approx(36.1, rel=0.02)
     assert len(plan["initial_angle_sensitivity"]) == 3
@@ -95,3 +99,27 @@ def test_bad_params_file_is_one_line_and_exit_2(tmp_path, yaml_body, fragment):
     assert result.returncode == 2
     assert fragment in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_free_flight_plan_and_campaign_for_a_raised_target():
+    target = ("--flight", "free", "--landing-x", "3.0", "--landing-height", "0.5",
+              "--torque-limits", "100", "100", "20")
+    plan = json.loads(run("plan", *target, "--json").stdout)
+    assert (plan["flight"], plan["landing_x"], plan["landing_height"]) == ("free", 3.0, 0.5)
+    assert plan["landing_velocity"][1] < 0 and plan["release_y"] > 0.5
+    assert max(plan["peak_torque"][:2]) <= 100 and plan["peak_torque"][2] <= 20
+    assert plan["search"]["refine_gain"] >= 1.0
+    campaign = json.loads(run("montecarlo", "--objective", "initial_angle", *target,
+                              "--trials", "2000", "--initial-angle-std", "0.005",
+                              "--coulomb-friction", "0", "--json").stdout)
+    assert campaign["flight"] == "free" and campaign["landing_height"] == 0.5
+    assert abs(campaign["nominal_landing"] - 3.0) < 5e-3
+    assert campaign["landing_std"] == pytest.approx(campaign["second_order_landing_std"],
+                                                    rel=0.05)
+    assert campaign["predicted_landing_std"] < 0.5 * campaign["landing_std"]  # first order
+
+
+def test_free_flight_without_torque_limits_names_the_parameter():
+    result = run("plan", "--flight", "free", check=False)
+    assert result.returncode == 2
+    assert "free flight needs planner.torque_limits" in result.stderr

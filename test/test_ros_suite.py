@@ -437,6 +437,28 @@ def test_a_free_flight_to_a_raised_target_is_planned_and_lands_there(
     assert result.landing.flight_time == pytest.approx(plan.flight_time, abs=2e-3)
 
 
+def test_a_campaign_plans_a_free_flight_for_its_target(harness, campaign_client, suite):
+    limits = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                            double_array_value=[100.0, 100.0, 20.0])
+    goal = RunMonteCarlo.Goal(objective="initial_angle", landing_x=[3.0], landing_height=[0.5],
+                              flight="free", trials=2000, initial_angle_std=0.005, seed=3,
+                              mode="batch")
+    try:
+        assert set_parameter(harness, "monte_carlo_node", "planner.torque_limits",
+                             limits).successful
+        _, result = harness.run_action(campaign_client, goal, timeout=120.0)
+    finally:
+        limits.double_array_value = [0.0, 0.0, 0.0]
+        set_parameter(harness, "monte_carlo_node", "planner.torque_limits", limits)
+    statistics = result.statistics
+    assert statistics.complete, statistics.message
+    assert abs(statistics.landing_mean - 3.0) < 5e-3
+    assert statistics.landing_std == pytest.approx(statistics.second_order_landing_std,
+                                                   rel=0.05)
+    summary = json.loads((Path(result.output_dir) / "summary.json").read_text())
+    assert (summary["flight"], summary["landing_height"]) == ("free", 0.5)
+
+
 def test_clock_and_real_time_factor(harness, throw_client, paper_plan):
     """publish_clock puts simulated time on /clock; real_time_factor paces the throw."""
     from rosgraph_msgs.msg import Clock
