@@ -85,6 +85,12 @@ def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> To
     return TorqueProgram(torque, float(time_step), start)
 
 
+def fill_fields(message, values: dict, names: tuple[str, ...]) -> None:
+    """Set the message's fields of these names from a summary of the same keys."""
+    for name in names:
+        setattr(message, name, values[name])
+
+
 def _release(plan: ThrowPlan) -> tuple[np.ndarray, np.ndarray]:
     release = plan.evaluation.motion.release
     return release.position[:, 0], release.velocity[:, 0]
@@ -105,16 +111,10 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
     msg.release.velocity = Vector3(x=float(velocity[0]), y=float(velocity[1]))
     msg.release.time = summary["release_time"]
     msg.release.orientation = summary["release_orientation"]
-    msg.start_joint_angles = summary["start_joint_angles"]
-    msg.initial_angle_sensitivity = summary["initial_angle_sensitivity"]
-    msg.initial_angle_index = summary["initial_angle_index"]
-    msg.coulomb_sensitivity = summary["coulomb_sensitivity"]
-    msg.coulomb_index = summary["coulomb_index"]
-    msg.predicted_landing_std = summary["predicted_landing_std"]
-    msg.second_order_landing_std = summary["second_order_landing_std"]
-    msg.initial_angle_std = summary["initial_angle_std"]
-    msg.coulomb_friction = summary["coulomb_friction"]
-    msg.peak_torque = summary["peak_torque"]
+    fill_fields(msg, summary, (
+        "start_joint_angles", "initial_angle_sensitivity", "initial_angle_index",
+        "coulomb_sensitivity", "coulomb_index", "predicted_landing_std",
+        "second_order_landing_std", "initial_angle_std", "coulomb_friction", "peak_torque"))
     if plan.sweep is not None:
         sweep = plan.sweep
         msg.sweep_release_x = sweep.motion.release_x.tolist()

@@ -25,7 +25,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from throw_cell.messages import joint_trajectory
+from throw_cell.messages import fill_fields, joint_trajectory
 from throw_cell.node_support import (
     ACTION_QOS,
     LATCHED,
@@ -335,12 +335,9 @@ class MonteCarloNode(Node):
         if finished is None:
             return
         statistics.trials_failed = summary["failed_trials"]
-        statistics.landing_mean = summary["landing_mean"]
-        statistics.landing_std = summary["landing_std"]
-        statistics.predicted_landing_mean = summary["predicted_landing_mean"]
-        statistics.predicted_landing_std = summary["predicted_landing_std"]
-        statistics.second_order_landing_mean = summary["second_order_landing_mean"]
-        statistics.second_order_landing_std = summary["second_order_landing_std"]
+        fill_fields(statistics, summary, (
+            "landing_mean", "landing_std", "predicted_landing_mean", "predicted_landing_std",
+            "second_order_landing_mean", "second_order_landing_std"))
         if finished.succeeded.size:
             counts, edges = np.histogram(finished.succeeded, self.parameters["histogram_bins"])
             statistics.histogram_counts = counts.tolist()
