@@ -80,9 +80,14 @@ class Uncertainty:
         return (self.initial_angle_std * evaluation.initial_angle_index) ** 2 + (
             self.coulomb_friction * evaluation.coulomb_sensitivity) ** 2
 
-    def objective_friction(self, objective: str) -> float:
-        """The mu_c that an objective weighs (initial_angle: none; coulomb: mu_c alone)."""
-        return 0.0 if objective == "initial_angle" else self.coulomb_friction
+    @property
+    def friction_range(self) -> tuple[float, float]:
+        """The second-order law of mu_c: anywhere in [0, mu_c] (the paper varies 0..1)."""
+        return 0.0, self.coulomb_friction
+
+    def objective_friction(self, objective: str) -> tuple[float, float]:
+        """The mu_c range an objective weighs (initial_angle: none; coulomb: mu_c alone)."""
+        return (0.0, 0.0) if objective == "initial_angle" else self.friction_range
 
     def objective_angle_std(self, objective: str) -> float:
         return 0.0 if objective == "coulomb" else self.initial_angle_std
@@ -123,7 +128,8 @@ def objective_value(evaluation: ReleaseEvaluation, objective: str,
 
 def second_order_error(expansions: list[LandingExpansion], objective: str,
                        uncertainty: Uncertainty) -> np.ndarray:
-    """sqrt of the second-order mean square landing error that an objective weighs."""
+    """sqrt of the second-order mean square miss of the target that an objective weighs:
+    theta(0) ~ N(0, sigma^2) and mu_c uniform in [0, mu_c] (its mean shift counts)."""
     std, friction = (uncertainty.objective_angle_std(objective),
                      uncertainty.objective_friction(objective))
     return np.sqrt([e.mean_square_error(std, friction) for e in expansions])
@@ -176,10 +182,11 @@ class ThrowPlan:
 
     @property
     def second_order_landing_std(self) -> float:
-        """sqrt(E[(x_l - x_l nominal)^2]) with second-order terms, theta(0) ~ N(0, sigma^2)
-        and mu_c at its configured value."""
-        return float(np.sqrt(self.expansion.mean_square_error(
-            self.uncertainty.initial_angle_std, self.uncertainty.coulomb_friction)))
+        """The landing std with second-order terms, theta(0) ~ N(0, sigma^2) and mu_c
+        uniform in [0, mu_c]."""
+        _, variance = self.expansion.moments(self.uncertainty.initial_angle_std,
+                                             self.uncertainty.friction_range)
+        return float(np.sqrt(variance))
 
     def summary(self) -> dict:
         """The plan's numbers, in plain Python types (the CLI's JSON keys)."""

@@ -58,8 +58,8 @@ class LandingExpansion:
 
     def mean_square_error(self, initial_angle_std: float,
                           coulomb_friction: float | tuple[float, float]) -> float:
-        """E[(x_l(p) - x_l)^2]: the variance plus the squared mean shift. At first order
-        with mu_c fixed it is the paper's sigma^2 I_init^2 + mu_c^2 (d x_l/d mu_c)^2."""
+        """E[(x_l(p) - x_l)^2]: the variance plus the squared mean shift (a miss of the
+        target). At first order with mu_c fixed: sigma^2 I_init^2 + mu_c^2 (d x_l/d mu_c)^2."""
         mean, variance = self.moments(initial_angle_std, coulomb_friction)
         return variance + mean * mean
 

@@ -23,7 +23,7 @@ float64 initial_angle_index                 # I_init = ||d x_l / d theta(0)|| (e
 float64 coulomb_sensitivity                 # d x_l / d mu_c [m/Nm] (eq 54), signed
 float64 coulomb_index                       # I_Co = |d x_l / d mu_c| (eq 58)
 float64 predicted_landing_std               # sqrt(sigma^2 I_init^2 + mu_c^2 I_Co^2) [m]
-float64 second_order_landing_std            # with the second-order terms [m]
+float64 second_order_landing_std            # with second-order terms, mu_c in [0, mu_c] [m]
 float64 initial_angle_std                   # sigma used for the prediction [rad]
 float64 coulomb_friction                    # mu_c used for the prediction [Nm]
 float64[3] peak_torque                      # max |tau| per joint [Nm]
