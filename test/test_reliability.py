@@ -269,9 +269,35 @@ def newest_bag(workdir: Path) -> Path:
     return bags[-1]
 
 
+def wait_for_still_arms(harness, quiet: float = 0.5) -> None:
+    """Until neither arm has streamed a moving sample for `quiet` seconds.
+
+    The previous test's campaign can end while the last samples of its throws are
+    still on their way to the recorder; a recording started then holds them too.
+    """
+    from sensor_msgs.msg import JointState
+
+    last_moving = [time.monotonic()]
+
+    def heard(state: JointState) -> None:
+        if any(v != 0.0 for v in state.velocity):
+            last_moving[0] = time.monotonic()
+
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    subscriptions = [harness.node.create_subscription(JointState, topic, heard, qos)
+                     for topic in ("/joint_states", "/simulator_node_2/joint_states")]
+    try:
+        wait_until(lambda: all(s.get_publisher_count() for s in subscriptions),
+                   what="both arms' joint_states")
+        wait_until(lambda: time.monotonic() - last_moving[0] > quiet, what="still arms")
+    finally:
+        harness.destroy(*subscriptions)
+
+
 def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, cell, workdir,
                                                                       clients):
     """Both arms stream about 10000 messages a second; the bag must hold them all."""
+    wait_for_still_arms(harness)
     goal = campaign_goal("simulator", record=True, trials=400)
     status, result = Campaign(harness, clients, goal).result()
     assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message

@@ -179,14 +179,21 @@ class RecorderNode(Node):
             time.sleep(0.01)
         self.get_logger().info(f"recording {', '.join(self.recording.topics)} into {path}")
 
-    def stop(self) -> Recording:
-        """Close the bag once the topics are quiet, with what has arrived; the recording."""
+    def stop(self, settle: bool = True) -> Recording:
+        """Close the bag with what has arrived; the recording.
+
+        A stop request waits until the topics are quiet (samples that DDS repairs come
+        late); a node shutting down writes what has been delivered and closes.
+        """
         recording = self.recording
         deadline = time.monotonic() + self.parameters["max_settle_time"]
         while True:
-            for topic in recording.connections:
-                self.drain(topic, self.streams[topic][0])
-            if time.monotonic() - recording.last_write >= self.parameters["settle_time"]:
+            taken = sum(self.drain(topic, self.streams[topic][0])
+                        for topic in recording.connections)
+            if not settle and not taken:
+                break
+            if settle and (time.monotonic() - recording.last_write
+                           >= self.parameters["settle_time"]):
                 break
             if time.monotonic() >= deadline:
                 self.get_logger().warning(
@@ -236,17 +243,18 @@ class RecorderNode(Node):
                 recording.add(topic, msgtype, offered)
         return fresh
 
-    def drain(self, topic: str, subscription, limit: int = DRAIN_LIMIT) -> None:
-        """Write what DDS has delivered but the executor has not handed over yet.
+    def drain(self, topic: str, subscription, limit: int = DRAIN_LIMIT) -> int:
+        """Write what DDS has delivered but the executor has not handed over yet; how many.
 
         At most `limit` messages, so that a stream faster than the recorder cannot
         keep the other topics, the services and the timers waiting.
         """
-        for _ in range(limit):
+        for count in range(limit):
             taken = subscription.handle.take_message(subscription.msg_type, True)
             if not taken:
-                return
+                return count
             self.receive(topic, taken[0])
+        return limit
 
     def receive_batch(self, topic: str, data: bytes) -> None:
         """The executor's callback: this message and all that queued up behind it.
@@ -264,7 +272,7 @@ class RecorderNode(Node):
 
     def destroy_node(self) -> None:
         if self.recording is not None:
-            self.stop()
+            self.stop(settle=False)
         super().destroy_node()
 
 
