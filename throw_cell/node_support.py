@@ -267,7 +267,11 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
                   file=sys.stderr)
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except RuntimeError:  # RCLError: rclpy's signal handler thread shut it down first
+            if rclpy.ok():
+                raise
     return 0
 
 
