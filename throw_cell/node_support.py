@@ -223,14 +223,17 @@ class NodeExecutor(MultiThreadedExecutor):
     """
 
     def wait_for_callbacks(self, timeout: float) -> bool:
-        """Stop dispatching and wait for the started callbacks; False if some still run."""
-        self.shutdown()
+        """After spin: wait for the started callbacks, then shut down; False if some still
+        run. (Shutting down first destroys the guard condition that each callback
+        triggers when it ends: "cannot use Destroyable".)"""
         deadline = time.monotonic() + timeout
         while any(not task.done() for task in self._futures):  # the callbacks it started
             if time.monotonic() >= deadline:
-                return False
+                break
             time.sleep(0.005)
-        return True
+        finished = all(task.done() for task in self._futures)
+        self.shutdown()
+        return finished
 
 
 def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = None,
