@@ -232,6 +232,12 @@ class NodeExecutor(MultiThreadedExecutor):
                 break
             time.sleep(0.005)
         finished = all(task.done() for task in self._futures)
+        for task in self._futures:
+            error = task.exception() if task.done() else None
+            # rclpy shuts the context down on SIGINT/SIGTERM by itself, so a callback
+            # running then can fail on its node; that is the shutdown, not a fault.
+            if error is not None and rclpy.ok():
+                print(f"callback failed while stopping: {error!r}", file=sys.stderr)
         self.shutdown()
         return finished
 
