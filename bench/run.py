@@ -16,7 +16,14 @@ import numpy as np
 from throw_cell.params import load_config
 from throw_planner.motion import throw_motion
 from throw_planner.planner import plan_throw, sweep_releases
-from throw_planner.sensitivity import chain, discretize, friction_pattern, release_gradient
+from throw_planner.second_order import landing_expansion, landing_expansions
+from throw_planner.sensitivity import (
+    chain,
+    discretize,
+    evaluate_motion,
+    friction_pattern,
+    release_gradient,
+)
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, integrate_numpy
 
@@ -61,7 +68,18 @@ def main() -> None:
           f"   (max rel. difference of I_init {agree:.1e})")
     plan_time = best_of(5, lambda: plan_throw(config.arm, config.task, config.planner,
                                               config.uncertainty))
-    print(f"    full plan (sweep + refine) {plan_time * 1e3:.1f} ms\n")
+    print(f"    full plan (sweep + refine) {plan_time * 1e3:.1f} ms")
+    motion = sweep.motion
+    compiled = best_of(10, lambda: evaluate_motion(config.arm, motion))
+    reference = best_of(3, lambda: evaluate_motion(config.arm, motion, compiled=False))
+    print(f"    sensitivities of the {len(candidates)} motions: compiled sweep "
+          f"{compiled * 1e3:.1f} ms, numpy {reference * 1e3:.1f} ms, "
+          f"ratio {reference / compiled:.1f}x")
+    single = sweep.take(int(np.nanargmin(sweep.initial_angle_index)))
+    compiled = best_of(10, lambda: landing_expansion(config.arm, single))
+    reference = best_of(3, lambda: landing_expansions(config.arm, single, compiled=False))
+    print(f"    second-order expansion of one throw: compiled {compiled * 1e3:.2f} ms, "
+          f"numpy {reference * 1e3:.2f} ms, ratio {reference / compiled:.1f}x\n")
 
     plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty)
     program = TorqueProgram.from_motion(plan.evaluation.motion)

@@ -173,11 +173,13 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
     starts = _distinct_best(grid, values, box, config.refine_starts)
     results = [_refine(arm, task, z, sample_time, torque_limits, config, objective, box)
                for z in starts]  # with the cheap objective from every start
-    value, z, evaluation, _ = min(results, key=lambda result: result[0])
+    full = refine_objective or objective
+    ranked = [(float(full(evaluation)[0]) if np.isfinite(value) else np.inf, z, evaluation)
+              for value, z, evaluation, _ in results]  # by the full objective
+    value, z, evaluation = min(ranked, key=lambda result: result[0])
     if not np.isfinite(value):
         raise FreeFlightError("the refine found no feasible throw from the grid's best starts")
-    coarse_best = float((refine_objective or objective)(
-        _on_grid(arm, task, starts[0], sample_time))[0])
+    coarse_best = float(full(_on_grid(arm, task, starts[0], sample_time))[0])
     if refine_objective is not None:  # then the full objective from the best of them
         value, z, evaluation, _ = _refine(arm, task, z, sample_time, torque_limits, config,
                                           refine_objective, box)

@@ -16,13 +16,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from throw_planner import sensitivity_kernel
 from throw_planner.arm import ArmModel, matmul3
 from throw_planner.motion import ThrowMotion
 from throw_planner.sensitivity import (
     ReleaseEvaluation,
     discretize,
     evaluate_motion,
-    friction_pattern,
     linearize,
 )
 
@@ -78,30 +78,24 @@ def landing_expansion(arm: ArmModel, evaluation: ReleaseEvaluation,
 
 
 def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
-                       landing_height: float = 0.0) -> list[LandingExpansion]:
+                       landing_height: float = 0.0,
+                       compiled: bool = True) -> list[LandingExpansion]:
     """landing_expansion of every candidate, in one batch."""
     motion = evaluation.motion
     count = len(motion.release_x)
-    responses = first_order_responses(arm, motion)  # (K, 4, 6, Nmax)
+    responses, accelerations = first_order_responses(arm, motion, compiled)
     steps = np.array([ANGLE_STEP] * 3 + [FRICTION_STEP])
-    f1, f2, mass_inverse = linearize(arm, motion)
-    pattern = -np.sign(motion.theta_dot)
-    moved = []
-    for sign in (1.0, -1.0):
-        for j in range(4):
-            response = sign * steps[j] * np.moveaxis(responses[:, j], 0, 1)  # (6, K, Nmax)
-            d_theta, d_theta_dot = response[:3], response[3:]
-            d_theta_ddot = matmul3(f1, d_theta) + matmul3(f2, d_theta_dot)  # eq. 21
-            if j == 3:
-                d_theta_ddot = d_theta_ddot + sign * steps[j] * matmul3(mass_inverse, pattern)
-            moved.append((d_theta, d_theta_dot, d_theta_ddot))
+    moved = [sign * steps[j] * np.moveaxis(np.concatenate(
+        [responses[:, j], accelerations[:, j]], axis=1), 0, 1)  # (9, K, Nmax)
+             for sign in (1.0, -1.0) for j in range(4)]
     batch = replace(
         _repeat(motion, 8),
-        theta=np.concatenate([motion.theta + m[0] for m in moved], axis=1),
-        theta_dot=np.concatenate([motion.theta_dot + m[1] for m in moved], axis=1),
-        theta_ddot=np.concatenate([motion.theta_ddot + m[2] for m in moved], axis=1))
+        theta=np.concatenate([motion.theta + m[:3] for m in moved], axis=1),
+        theta_dot=np.concatenate([motion.theta_dot + m[3:6] for m in moved], axis=1),
+        theta_ddot=np.concatenate([motion.theta_ddot + m[6:] for m in moved], axis=1))
+    pattern = -np.sign(motion.theta_dot)  # the nominal one (eqs 51-52)
     moved_evaluation = evaluate_motion(arm, batch, landing_height,
-                                       np.concatenate([pattern] * 8, axis=1))
+                                       np.concatenate([pattern] * 8, axis=1), compiled)
     gradients = np.column_stack([moved_evaluation.initial_angle_sensitivity,
                                  moved_evaluation.coulomb_sensitivity]).reshape(8, count, 4)
     hessians = (gradients[:4] - gradients[4:]) / (2.0 * steps[:, None, None])  # (4, K, 4)
@@ -111,23 +105,35 @@ def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
             for k in range(count)]
 
 
-def first_order_responses(arm: ArmModel, motion: ThrowMotion) -> np.ndarray:
-    """d q_i / d p_j along each motion (eq. 25 run forward), (K, 4, 6, Nmax).
+def first_order_responses(arm: ArmModel, motion: ThrowMotion,
+                          compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """d q_i / d p_j along each motion (eq. 25 run forward), (K, 4, 6, Nmax), and
+    d theta_ddot_i / d p_j = F1 d theta_i + F2 d theta_dot_i (+ M^-1 delta_i for mu_c,
+    eq. 21), (K, 4, 3, Nmax); slots before a candidate's first sample hold its start.
 
     p_0..2 are the initial angles (q_0 = e_j), p_3 is mu_c, entering as the torque
-    mu_c delta_i (eqs 50-52).
+    mu_c delta_i (eqs 50-52). The compiled sweep and this numpy one agree to 1e-10.
     """
+    delta = -np.sign(motion.theta_dot)
+    if compiled:
+        return sensitivity_kernel.forward_sweep(arm, motion, delta)
     model = discretize(arm, motion)
-    delta = friction_pattern(motion)  # (K, Nmax, 3)
-    friction_input = (np.einsum("kiab,kib->kia", model.input_now, delta[:, :-1])
-                      + np.einsum("kiab,kib->kia", model.input_next, delta[:, 1:]))
+    pattern = np.moveaxis(delta, 0, -1)  # (K, Nmax, 3)
+    friction_input = (np.einsum("kiab,kib->kia", model.input_now, pattern[:, :-1])
+                      + np.einsum("kiab,kib->kia", model.input_next, pattern[:, 1:]))
     count, slots = len(motion.release_x), motion.slot_count
     responses = np.zeros((count, 4, slots, 6))
     responses[:, :3, 0, :3] = np.eye(3)
     for i in range(slots - 1):
         responses[:, :, i + 1] = np.einsum("kab,kjb->kja", model.state[:, i], responses[:, :, i])
         responses[:, 3, i + 1] += friction_input[:, i]
-    return np.moveaxis(responses, 2, 3)
+    responses = np.moveaxis(responses, 2, 3)
+    f1, f2, mass_inverse = linearize(arm, motion)
+    accelerations = np.stack(
+        [matmul3(f1, np.moveaxis(responses[:, j, :3], 0, 1))
+         + matmul3(f2, np.moveaxis(responses[:, j, 3:], 0, 1))
+         + (matmul3(mass_inverse, delta) if j == 3 else 0.0) for j in range(4)])
+    return responses, np.moveaxis(accelerations, 2, 0)
 
 
 def _repeat(motion: ThrowMotion, times: int) -> ThrowMotion:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from throw_planner import sensitivity_kernel
 from throw_planner.arm import ArmModel, inverse3, matmul3
 from throw_planner.ballistics import ThrowTask, landing_gradient, landing_x
 from throw_planner.motion import ThrowMotion, throw_motion
@@ -194,10 +195,29 @@ def evaluate(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_time:
 
 
 def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 0.0,
-                    friction: np.ndarray | None = None) -> ReleaseEvaluation:
+                    friction: np.ndarray | None = None,
+                    compiled: bool = True) -> ReleaseEvaluation:
     """Landing sensitivities of each candidate motion (eqs 47-54), NaN if infeasible.
 
-    `friction` is the pattern delta_i (3, K, Nmax); by default -sign(theta_dot).
+    `friction` is the pattern delta_i (3, K, Nmax); by default -sign(theta_dot). The
+    compiled sweep (`sensitivity_kernel`) and the numpy one (`adjoint_sensitivities`, the
+    reference) agree to 1e-10.
+    """
+    predicted_landing, gradient = release_gradient(arm, motion, landing_height)
+    delta = -np.sign(motion.theta_dot) if friction is None else friction  # eqs 51-52
+    if compiled:
+        initial, coulomb = sensitivity_kernel.adjoint_sweep(arm, motion, delta, gradient)
+    else:
+        initial, coulomb = adjoint_sensitivities(arm, motion, gradient, delta)
+    infeasible = ~motion.feasible
+    for values in (predicted_landing, gradient, initial, coulomb):
+        values[infeasible] = np.nan
+    return ReleaseEvaluation(motion, predicted_landing, gradient, initial, coulomb)
+
+
+def adjoint_sensitivities(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray,
+                          delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """d x_l / d theta(0) (K, 3) and d x_l / d mu_c (K,) from d x_l / d q_N, in numpy.
 
     The adjoint lambda_i = d x_l/d q_N A_{N-1} ... A_i runs backward over the A_i of
     eq. 26; with s = S (M_i^-1 delta_i + M_{i+1}^-1 delta_{i+1}) (see _Transitions),
@@ -205,8 +225,6 @@ def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 
     """
     f1, f2, mass_inverse = linearize(arm, motion)
     step = _transitions(motion, f1, f2)
-    predicted_landing, gradient = release_gradient(arm, motion, landing_height)
-    delta = -np.sign(motion.theta_dot) if friction is None else friction  # eqs 51-52
     friction = matmul3(mass_inverse, delta)
     friction_response = matmul3(step.schur, friction[:, :, :-1] + friction[:, :, 1:])
     # lambda_{i+1} (B1_i delta_i + B2_i delta_{i+1}) = h [h s; s] with s the response
@@ -221,10 +239,7 @@ def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 
         adjoint = adjoint @ state[:, i]
     initial = adjoint[:, 0, :3]  # d x_l / d q_N script-A [I; 0], eqs 48, 49
     coulomb = np.einsum("kia,kia->k", adjoints, friction_input)  # eqs 53, 54
-    infeasible = ~motion.feasible
-    for values in (predicted_landing, gradient, initial, coulomb):
-        values[infeasible] = np.nan
-    return ReleaseEvaluation(motion, predicted_landing, gradient, initial, coulomb)
+    return initial, coulomb
 
 
 def _blocks(top_left, top_right, bottom_left, bottom_right) -> np.ndarray:

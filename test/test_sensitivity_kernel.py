@@ -1,0 +1,81 @@
+"""The compiled sweeps (`sensitivity_kernel`) equal the numpy reference to 1e-10."""
+
+import numpy as np
+import pytest
+
+from throw_planner.arm import ArmModel
+from throw_planner.ballistics import ThrowTask
+from throw_planner.motion import throw_motion
+from throw_planner.second_order import first_order_responses, landing_expansions
+from throw_planner.sensitivity import evaluate_motion
+
+DT = 1e-3
+SECOND_ARM = ArmModel(link_lengths=(0.8, 1.1, 0.3), link_masses=(0.9, 0.35, 0.15),
+                      viscous_friction=(0.4, 2.0, 0.1))
+
+
+def relative_difference(compiled: np.ndarray, reference: np.ndarray) -> float:
+    """max |compiled - reference| over the largest |reference|, NaN where both are."""
+    assert np.array_equal(np.isnan(compiled), np.isnan(reference))
+    scale = np.nanmax(np.abs(reference))
+    assert scale > 0
+    return float(np.nanmax(np.abs(compiled - reference)) / scale)
+
+
+@pytest.fixture(params=["paper", "paper_236_slots", "second_arm"])
+def case(request, arm, task):
+    """The paper's whole sweep (235 slots), with one more slot (the sweeps alternate two
+    buffers by the slot's parity), and another arm throwing from its own start pose."""
+    if request.param == "paper":
+        return arm, throw_motion(arm, task, np.arange(0.104, 0.47, 0.002), DT)
+    if request.param == "paper_236_slots":
+        motion = throw_motion(arm, task, np.linspace(0.104, 0.47, 184), DT)
+        assert motion.slot_count % 2 == 0
+        return arm, motion
+    second_task = ThrowTask(start_position=(0.3, 0.6), start_orientation=0.4)
+    return SECOND_ARM, throw_motion(SECOND_ARM, second_task, np.linspace(0.15, 0.45, 40), DT)
+
+
+def test_the_compiled_adjoint_sweep_equals_numpy(case):
+    arm, motion = case
+    assert 20 <= motion.feasible.sum() < len(motion.feasible)  # both kinds in the batch
+    compiled = evaluate_motion(arm, motion)
+    reference = evaluate_motion(arm, motion, compiled=False)
+    for name in ("initial_angle_sensitivity", "coulomb_sensitivity", "landing_x"):
+        assert relative_difference(getattr(compiled, name), getattr(reference, name)) < 1e-10
+
+
+def test_the_compiled_forward_sweep_equals_numpy(case):
+    arm, motion = case
+    valid = motion.valid[:, None, None, :] & motion.feasible[:, None, None, None]
+    for compiled, reference in zip(first_order_responses(arm, motion),
+                                   first_order_responses(arm, motion, compiled=False),
+                                   strict=True):
+        assert compiled.shape == reference.shape
+        assert relative_difference(np.where(valid, compiled, np.nan),
+                                   np.where(valid, reference, np.nan)) < 1e-10
+
+
+def test_compiled_and_numpy_second_order_expansions_agree(case):
+    """The Hessians are central differences of the sensitivities (steps 1e-4 rad and 1e-3 Nm),
+    so 1e-10 of the sensitivities become about 1e-7 of the Hessian's largest entry."""
+    arm, motion = case
+    feasible = np.flatnonzero(motion.feasible)[::8]
+    evaluation = evaluate_motion(arm, motion)
+    picked = [evaluation.take(int(k)) for k in feasible]
+    for single in picked:
+        compiled, = landing_expansions(arm, single)
+        reference, = landing_expansions(arm, single, compiled=False)
+        assert relative_difference(compiled.gradient, reference.gradient) < 1e-10
+        assert relative_difference(compiled.hessian, reference.hessian) < 1e-6
+
+
+def test_a_custom_friction_pattern_is_used(arm, task):
+    motion = throw_motion(arm, task, np.array([0.264, 0.33]), DT)
+    pattern = np.cos(np.arange(motion.theta.size)).reshape(motion.theta.shape)
+    compiled = evaluate_motion(arm, motion, friction=pattern)
+    reference = evaluate_motion(arm, motion, friction=pattern, compiled=False)
+    default = evaluate_motion(arm, motion)
+    assert relative_difference(compiled.coulomb_sensitivity,
+                               reference.coulomb_sensitivity) < 1e-10
+    assert np.all(np.abs(compiled.coulomb_sensitivity - default.coulomb_sensitivity) > 1e-3)
