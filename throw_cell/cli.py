@@ -237,11 +237,9 @@ def run_plan(config: CellConfig, args: argparse.Namespace) -> dict:
 
 def with_target(config: CellConfig, args: argparse.Namespace) -> CellConfig:
     """The configuration with the command line's target and torque limits."""
-    task = {name: value for name, value in (("landing_x", args.landing_x),
-                                             ("landing_height", args.landing_height))
-            if value is not None}
     planner = {} if args.torque_limits is None else {"torque_limits": tuple(args.torque_limits)}
-    return dataclasses.replace(config, task=dataclasses.replace(config.task, **task),
+    return dataclasses.replace(config, task=config.task.aimed_at(args.landing_x,
+                                                                 args.landing_height),
                                planner=dataclasses.replace(config.planner, **planner))
 
 

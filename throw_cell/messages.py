@@ -85,6 +85,11 @@ def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> To
     return TorqueProgram(torque, float(time_step), start)
 
 
+def optional(values) -> float | None:
+    """The value of an optional field (a sequence of at most one), or None if it is empty."""
+    return values[0] if len(values) else None
+
+
 def fill_fields(message, values: dict, names: tuple[str, ...]) -> None:
     """Set the message's fields of these names from a summary of the same keys."""
     for name in names:

@@ -9,7 +9,6 @@ summary.json to its own folder, and is recorded when the goal asks for it.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import sys
@@ -25,7 +24,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from throw_cell.messages import fill_fields, joint_trajectory
+from throw_cell.messages import fill_fields, joint_trajectory, optional
 from throw_cell.node_support import (
     ACTION_QOS,
     LATCHED,
@@ -39,7 +38,6 @@ from throw_cell.trial_dispatch import Simulator, TrialDispatch
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
-from throw_planner.ballistics import ThrowTask
 from throw_planner.planner import FLIGHTS, plan_throw
 from throw_sim.montecarlo import (
     MonteCarloResult,
@@ -127,10 +125,10 @@ class MonteCarloNode(Node):
         try:
             mode, friction = self.check_goal(goal)
             config = self.parameters.config
-            task = self.task_of(goal, config.task)
+            task = config.task.aimed_at(optional(goal.landing_x), optional(goal.landing_height))
             plan = plan_throw(config.arm, task, config.planner, config.uncertainty,
                               objective=goal.objective or None,
-                              release_x=goal.release_x[0] if goal.release_x else None,
+                              release_x=optional(goal.release_x),
                               flight=goal.flight or None)
             perturbations = draw_perturbations(goal.trials, goal.initial_angle_std, friction,
                                                goal.seed)
@@ -210,16 +208,6 @@ class MonteCarloNode(Node):
             raise ValueError(f"flight must be empty, {' or '.join(FLIGHTS)}; "
                              f"got {goal.flight!r}")
         return mode, friction[0] if len(friction) == 1 else tuple(friction)
-
-    @staticmethod
-    def task_of(goal, default: ThrowTask) -> ThrowTask:
-        """The configured task with the goal's target, where it gives one."""
-        changes = {}
-        if goal.landing_x:
-            changes["landing_x"] = goal.landing_x[0]
-        if goal.landing_height:
-            changes["landing_height"] = goal.landing_height[0]
-        return dataclasses.replace(default, **changes)
 
     # ----------------------------------------------------------------- modes
     def run_batch(self, goal_handle, plan, program, perturbations):

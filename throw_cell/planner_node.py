@@ -13,7 +13,7 @@ from rclpy.service_introspection import ServiceIntrospectionState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from throw_cell.messages import plan_markers, plan_message
+from throw_cell.messages import optional, plan_markers, plan_message
 from throw_cell.node_support import LATCHED, SERVICE_QOS, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_interfaces.msg import ThrowPlan
@@ -79,9 +79,7 @@ class PlannerNode(Node):
                    *request.landing_time, *request.release_x, *request.release_x_range]
         if not all(math.isfinite(v) for v in numbers):
             raise ValueError("request fields must be finite (got NaN or inf)")
-        changes = {"landing_x": request.landing_x}
-        if request.landing_height:
-            changes["landing_height"] = request.landing_height[0]
+        changes = {}
         if len(request.landing_velocity) == 2:
             changes["landing_velocity"] = tuple(request.landing_velocity)
         elif len(request.landing_velocity) != 0:
@@ -96,13 +94,14 @@ class PlannerNode(Node):
             raise ValueError("a free flight is chosen by the planner: give no landing_velocity "
                              "or landing_time with it")
         options = {"objective": request.objective or None,
-                   "release_x": request.release_x[0] if request.release_x else None,
+                   "release_x": optional(request.release_x),
                    "flight": "fixed" if fixed else request.flight or None}
         if len(request.release_x_range) == 2:
             options["release_x_range"] = tuple(request.release_x_range)
         elif len(request.release_x_range) != 0:
             raise ValueError("release_x_range must be empty or [min, max]")
-        return dataclasses.replace(default, **changes), options
+        target = default.aimed_at(request.landing_x, optional(request.landing_height))
+        return dataclasses.replace(target, **changes), options
 
 
 def main(args: list[str] | None = None) -> int:

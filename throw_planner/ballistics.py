@@ -6,7 +6,7 @@ over release candidates (trailing batch axes).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -49,6 +49,14 @@ class ThrowTask:
     @property
     def landing_point(self) -> tuple[float, float]:
         return self.landing_x, self.landing_height
+
+    def aimed_at(self, landing_x: float | None = None,
+                 landing_height: float | None = None) -> ThrowTask:
+        """The task with another target; None keeps the task's own value."""
+        changes = {name: value for name, value in (("landing_x", landing_x),
+                                                    ("landing_height", landing_height))
+                   if value is not None}
+        return replace(self, **changes)
 
 
 @dataclass(frozen=True)

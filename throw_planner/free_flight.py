@@ -35,7 +35,8 @@ GRID_TIMES = (7, 6)  # flight time, motion time
 RELEASE_CLEARANCE = 0.02  # [m] the release stays this far above the landing height
 FINITE_STEP = 1e-6  # forward-difference step in the refine's unit box
 REFINE_ITERATIONS = 100
-REFINE_TOLERANCE = 1e-9  # SLSQP ftol on the objective scaled to 1 at the start
+REFINE_TOLERANCE = 1e-6  # SLSQP ftol, objective scaled to 1 at the start; 1e-9 gave the
+# same plans to 6 digits (targets 3, 5, 7 m; 50 and 100 Nm) in up to 2.6 times the time
 TORQUE_SLACK = 1e-6  # relative margin kept below a torque limit
 
 
