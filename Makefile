@@ -8,7 +8,7 @@ STAMPS := $(VENV)/.stamps
 BUILD := build/throw_interfaces
 INTERFACE_SOURCES := $(shell find throw_interfaces -type f)
 PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/throw_cell $(wildcard config/*.yaml config/*.xml) \
-  $(wildcard launch/*.py) throw_sim/kernel.py throw_planner/sensitivity_kernel.py
+  $(wildcard launch/*.py) $(wildcard throw_sim/kernel.py throw_planner/*kernel.py throw_planner/compiled.py)
 
 .PHONY: setup demo test lint bench clean
 
@@ -37,6 +37,7 @@ $(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
 	$(BIN)/python tools/link_data_files.py $(VENV)
 	$(BIN)/python -m throw_sim.kernel
 	$(BIN)/python -m throw_planner.sensitivity_kernel
+	$(BIN)/python -m throw_planner.motion_kernel
 	touch $@
 
 # The main job: the paper's experiment through the cell, into results/<time>/.

@@ -73,7 +73,8 @@ def test_a_task_aimed_elsewhere_keeps_everything_else():
     task = ThrowTask(landing_velocity=(3.0, -8.0), landing_height=0.4)
     assert task.aimed_at() == task
     moved = task.aimed_at(3.0)
-    assert (moved.landing_x, moved.landing_height, moved.landing_velocity) == (3.0, 0.4, (3.0, -8.0))
+    assert (moved.landing_x, moved.landing_height) == (3.0, 0.4)
+    assert moved.landing_velocity == (3.0, -8.0)
     assert task.aimed_at(None, 0.0).landing_point == (task.landing_x, 0.0)
     with pytest.raises(ValueError, match="landing_height"):
         task.aimed_at(4.0, -0.1)

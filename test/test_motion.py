@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from throw_planner.motion import quintic_rest_to_state, throw_motion
+from throw_planner.motion import throw_motion
+from throw_planner.quintic import quintic_rest_to_state
 
 
 def test_quintic_boundary_conditions():

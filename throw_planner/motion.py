@@ -12,8 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from throw_planner import motion_kernel
 from throw_planner.arm import ArmModel, matmul3, solve3
 from throw_planner.ballistics import ReleaseState, ThrowTask, release_state
+from throw_planner.quintic import quintic_rest_to_state
 
 MIN_INTERVALS = 2
 
@@ -73,26 +75,6 @@ class ThrowMotion:
         return out
 
 
-def quintic_rest_to_state(start: np.ndarray, end: np.ndarray, end_velocity: np.ndarray,
-                          duration: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, ...]:
-    """5th-order polynomial (eq. 11) at normalized time s = t / t_r in [0, 1].
-
-    Boundary conditions (eq. 12, as the paper's results imply): at rest at s = 0 (zero
-    velocity and acceleration); at s = 1 the end position, the end velocity and zero
-    acceleration. Returns position, velocity and acceleration in real time.
-    """
-    delta = end - start
-    scaled_velocity = end_velocity * duration
-    s2, s3 = s * s, s * s * s
-    position = start + delta * s3 * (10 - 15 * s + 6 * s2) + scaled_velocity * s3 * (
-        -4 + 7 * s - 3 * s2)
-    velocity = (delta * s2 * (30 - 60 * s + 30 * s2)
-                + scaled_velocity * s2 * (-12 + 28 * s - 15 * s2)) / duration
-    acceleration = (delta * s * (60 - 180 * s + 120 * s2)
-                    + scaled_velocity * s * (-24 + 84 * s - 60 * s2)) / duration**2
-    return position, velocity, acceleration
-
-
 def start_joint_angles(arm: ArmModel, task: ThrowTask) -> np.ndarray:
     """theta(0) for the task's start pose (3,); raises if the pose is out of reach."""
     theta = arm.inverse_kinematics(np.array([*task.start_position, task.start_orientation]))
@@ -112,12 +94,14 @@ def throw_motion(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_t
 
 def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample_time: float,
                    torque_limits: np.ndarray | None = None, intervals: np.ndarray | None = None,
-                   singularity_margin: float = 0.0) -> ThrowMotion:
+                   singularity_margin: float = 0.0, compiled: bool = True) -> ThrowMotion:
     """Plan the motion from the task's start pose to each release state (eqs 11-16).
 
     `intervals` fixes each candidate's number of time steps (else t_r / sample_time,
     rounded), so that the grid changes continuously with t_r. A candidate is
-    infeasible where |sin theta_2| falls below `singularity_margin` on the way.
+    infeasible where |sin theta_2| falls below `singularity_margin` on the way. The
+    compiled joint motions (`motion_kernel`) and the numpy ones (compiled=False, the
+    reference) agree to 1e-10.
     """
     release_x = release.position[0]
     start_theta = start_joint_angles(arm, task)
@@ -136,28 +120,20 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     step_index = np.arange(slots)[None, :] - (slots - sample_count)[:, None]
     s = np.clip(step_index / intervals[:, None], 0.0, 1.0)
 
-    start_pose = np.array([*task.start_position, task.start_orientation])[:, None, None]
-    end_pose = np.concatenate([release.position, release.orientation[None]])[:, :, None]
+    start_pose = np.array([*task.start_position, task.start_orientation])
+    end_pose = np.concatenate([release.position, release.orientation[None]])
     end_velocity = np.concatenate([release.velocity, np.zeros((1, *release_x.shape))])
-    pose, pose_dot, pose_ddot = quintic_rest_to_state(
-        start_pose, end_pose, end_velocity[:, :, None], duration[None, :, None], s[None])
-
-    theta = np.unwrap(arm.inverse_kinematics(pose), axis=-1)
-    theta += np.rint((start_theta[:, None] - theta[:, :, 0]) / (2 * np.pi))[..., None] * 2 * np.pi
-    clearance = np.min(arm.elbow_clearance(pose), axis=-1)
-    out_of_reach = ~np.all(np.isfinite(theta), axis=(0, 2)) | (clearance < 1e-12)
+    if compiled:
+        theta, theta_dot, theta_ddot, torque, clearance, reached = motion_kernel.joint_motions(
+            arm, start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta)
+    else:
+        theta, theta_dot, theta_ddot, torque, clearance, reached = _joint_motions(
+            arm, start_pose, end_pose, end_velocity, duration, s, start_theta)
+    out_of_reach = ~reached | (clearance < 1e-12)
     reasons[(reasons == "") & out_of_reach] = "motion out of reach"
     near_singular = clearance < singularity_margin**2
     reasons[(reasons == "") & near_singular] = (
         f"motion within |sin theta_2| < {singularity_margin} of a singular configuration")
-    theta = np.where(np.isfinite(theta), theta, start_theta[:, None, None])
-
-    jacobian = arm.pose_jacobian(theta)
-    theta_dot = solve3(jacobian, pose_dot)
-    curvature = np.concatenate([matmul3(arm.tip_velocity_jacobian(theta, theta_dot), theta_dot),
-                                np.zeros((1, *theta.shape[1:]))])
-    theta_ddot = solve3(jacobian, pose_ddot - curvature)
-    torque = arm.inverse_dynamics(theta, theta_dot, theta_ddot)
 
     if torque_limits is not None:
         limits = np.asarray(torque_limits, dtype=float)
@@ -167,3 +143,26 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     time = np.maximum(step_index, 0) * time_step[:, None]
     return ThrowMotion(release_x, release, sample_count, time_step, time, theta, theta_dot,
                        theta_ddot, torque, reasons == "", tuple(reasons), clearance)
+
+
+def _joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,
+                   end_velocity: np.ndarray, duration: np.ndarray, s: np.ndarray,
+                   start_theta: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Joint motions along the quintic paths at normalized times s (K, Nmax), in numpy:
+    theta, theta_dot, theta_ddot, torque (3, K, Nmax), the elbow clearance (K,) and
+    whether the inverse kinematics found every sample (K,) (eqs 11-17)."""
+    pose, pose_dot, pose_ddot = quintic_rest_to_state(
+        start_pose[:, None, None], end_pose[:, :, None], end_velocity[:, :, None],
+        duration[None, :, None], s[None])
+    theta = np.unwrap(arm.inverse_kinematics(pose), axis=-1)
+    theta += np.rint((start_theta[:, None] - theta[:, :, 0]) / (2 * np.pi))[..., None] * 2 * np.pi
+    clearance = np.min(arm.elbow_clearance(pose), axis=-1)
+    reached = np.all(np.isfinite(theta), axis=(0, 2))
+    theta = np.where(np.isfinite(theta), theta, start_theta[:, None, None])
+    jacobian = arm.pose_jacobian(theta)
+    theta_dot = solve3(jacobian, pose_dot)
+    curvature = np.concatenate([matmul3(arm.tip_velocity_jacobian(theta, theta_dot), theta_dot),
+                                np.zeros((1, *theta.shape[1:]))])
+    theta_ddot = solve3(jacobian, pose_ddot - curvature)
+    torque = arm.inverse_dynamics(theta, theta_dot, theta_ddot)
+    return theta, theta_dot, theta_ddot, torque, clearance, reached

@@ -12,32 +12,12 @@ forward (eq. 25) sweep. The tests hold both paths equal to 1e-10.
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
-import numba
 import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
+from throw_planner.compiled import arm_arguments, inverse3, threads_for
 from throw_planner.motion import ThrowMotion
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _inverse3(m, out):
-    """out = m^-1 for a 3x3 m, by the adjugate."""
-    out[0, 0] = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
-    out[0, 1] = m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]
-    out[0, 2] = m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]
-    out[1, 0] = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
-    out[1, 1] = m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]
-    out[1, 2] = m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]
-    out[2, 0] = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
-    out[2, 1] = m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]
-    out[2, 2] = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-    det = m[0, 0] * out[0, 0] + m[0, 1] * out[1, 0] + m[0, 2] * out[2, 0]
-    for a in range(3):
-        for b in range(3):
-            out[a, b] /= det
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -85,7 +65,7 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
             d_alpha_dot[j, k] = 2.0 * coupling[j, k] * sin_diff * alpha_dot[k]
         d_alpha[j, j] += diagonal
     _joint_space(absolute_mass, joint)
-    _inverse3(joint, mass_inverse)
+    inverse3(joint, mass_inverse)
     _joint_space(d_alpha, absolute_mass)  # d tau / d theta
     _joint_space(d_alpha_dot, joint)  # d tau / d theta_dot, without the viscous term
     for j in range(3):
@@ -106,7 +86,7 @@ def _step(h, f1_now, f2_now, f1_next, f2_next, schur, coupled, damped, work):
         for b in range(3):
             eye = 1.0 if a == b else 0.0
             work[a, b] = eye - h * f2_next[a, b] - h * h * f1_next[a, b]
-    _inverse3(work, schur)
+    inverse3(work, schur)
     for a in range(3):
         for b in range(3):
             coupled[a, b] = 0.0
@@ -252,14 +232,10 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     return states, accelerations
 
 
-PARALLEL_SAMPLES = 20_000  # a batch with fewer samples runs on one thread: waking the
-# others costs more than they save, and on a loaded machine far more
-
-
 def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, delta: np.ndarray,
                   gradient: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """d x_l / d theta(0) (K, 3) and d x_l / d mu_c (K,) of each motion, compiled."""
-    with _threads_for(motion):
+    with threads_for(motion.theta[0].size):
         return _adjoint_sweep(*motion_arguments(motion, delta), np.ascontiguousarray(gradient),
                               *arm_arguments(arm))
 
@@ -267,19 +243,8 @@ def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, delta: np.ndarray,
 def forward_sweep(arm: ArmModel, motion: ThrowMotion,
                   delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First-order responses of each motion (see `_forward_sweep`), compiled."""
-    with _threads_for(motion):
+    with threads_for(motion.theta[0].size):
         return _forward_sweep(*motion_arguments(motion, delta), *arm_arguments(arm))
-
-
-@contextmanager
-def _threads_for(motion: ThrowMotion):
-    previous = numba.get_num_threads()
-    small = motion.theta[0].size < PARALLEL_SAMPLES
-    numba.set_num_threads(1 if small else numba.config.NUMBA_NUM_THREADS)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(previous)
 
 
 def motion_arguments(motion: ThrowMotion, delta: np.ndarray) -> tuple:
@@ -288,12 +253,6 @@ def motion_arguments(motion: ThrowMotion, delta: np.ndarray) -> tuple:
               for values in (motion.theta, motion.theta_dot, motion.theta_ddot, delta)),
             np.ascontiguousarray(motion.time_step, dtype=float),
             motion.first_slot.astype(np.int64))
-
-
-def arm_arguments(arm: ArmModel) -> tuple:
-    """The arm's parameters as the compiled sweeps take them."""
-    return (arm.coupling, arm.gravity_moment, np.asarray(arm.viscous_friction, dtype=float),
-            float(arm.gravity))
 
 
 def compile_ahead() -> None:

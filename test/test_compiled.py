@@ -1,11 +1,11 @@
-"""The compiled sweeps (`sensitivity_kernel`) equal the numpy reference to 1e-10."""
+"""The compiled paths (`motion_kernel`, `sensitivity_kernel`) equal the numpy reference to 1e-10."""
 
 import numpy as np
 import pytest
 
 from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask
-from throw_planner.motion import throw_motion
+from throw_planner.ballistics import ThrowTask, free_release_state, release_state
+from throw_planner.motion import release_motion, throw_motion
 from throw_planner.second_order import first_order_responses, landing_expansions
 from throw_planner.sensitivity import evaluate_motion
 
@@ -34,6 +34,38 @@ def case(request, arm, task):
         return arm, motion
     second_task = ThrowTask(start_position=(0.3, 0.6), start_orientation=0.4)
     return SECOND_ARM, throw_motion(SECOND_ARM, second_task, np.linspace(0.15, 0.45, 40), DT)
+
+
+def test_compiled_joint_motions_equal_numpy(case, task):
+    arm, motion = case
+    second = arm is SECOND_ARM
+    start = ThrowTask(start_position=(0.3, 0.6), start_orientation=0.4) if second else task
+    release = release_state(start, motion.release_x, arm.gravity)
+    reference = release_motion(arm, start, release, DT, (100.0, 100.0, 20.0), compiled=False)
+    compiled = release_motion(arm, start, release, DT, (100.0, 100.0, 20.0))
+    assert compiled.reason == reference.reason
+    assert set(reference.reason) > {""}  # feasible and infeasible candidates alike
+    np.testing.assert_allclose(compiled.elbow_clearance, reference.elbow_clearance, rtol=1e-12)
+    feasible = reference.feasible
+    for name in ("theta", "theta_dot", "theta_ddot", "torque"):
+        assert relative_difference(getattr(compiled, name)[:, feasible],
+                                   getattr(reference, name)[:, feasible]) < 1e-10
+
+
+def test_compiled_free_flight_motions_equal_numpy(arm, task):
+    """Release points all over the reach, wrapping joint angles and unreachable paths."""
+    grid = np.stack(np.meshgrid(np.linspace(-1.8, 1.8, 9), np.linspace(0.1, 1.9, 7),
+                                [0.3, 1.2], [0.1, 0.4], indexing="ij"), -1).reshape(-1, 4)
+    release = free_release_state(task.landing_point, grid[:, :2].T, grid[:, 2], grid[:, 3],
+                                 arm.gravity)
+    reference = release_motion(arm, task, release, DT, compiled=False)
+    compiled = release_motion(arm, task, release, DT)
+    assert compiled.reason == reference.reason
+    feasible = reference.feasible
+    assert 20 < feasible.sum() < len(grid)
+    for name in ("theta", "theta_dot", "theta_ddot", "torque"):
+        assert relative_difference(getattr(compiled, name)[:, feasible],
+                                   getattr(reference, name)[:, feasible]) < 1e-10
 
 
 def test_the_compiled_adjoint_sweep_equals_numpy(case):

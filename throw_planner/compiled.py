@@ -1,0 +1,49 @@
+"""What the compiled kernels (`motion_kernel`, `sensitivity_kernel`) share (numba)."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+import numba
+import numpy as np
+from numba import njit
+
+from throw_planner.arm import ArmModel
+
+PARALLEL_SAMPLES = 20_000  # a batch with fewer samples runs on one thread: waking the
+# others costs more than they save, and on a loaded machine far more
+
+
+@contextmanager
+def threads_for(samples: int):
+    """Run the compiled loops inside on one thread for fewer than PARALLEL_SAMPLES samples."""
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1 if samples < PARALLEL_SAMPLES else numba.config.NUMBA_NUM_THREADS)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
+
+
+def arm_arguments(arm: ArmModel) -> tuple:
+    """The arm's dynamic parameters as the kernels take them."""
+    return (arm.coupling, arm.gravity_moment, np.asarray(arm.viscous_friction, dtype=float),
+            float(arm.gravity))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def inverse3(m, out):
+    """out = m^-1 for a 3x3 m, by the adjugate."""
+    out[0, 0] = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
+    out[0, 1] = m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]
+    out[0, 2] = m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]
+    out[1, 0] = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
+    out[1, 1] = m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]
+    out[1, 2] = m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]
+    out[2, 0] = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
+    out[2, 1] = m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]
+    out[2, 2] = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    det = m[0, 0] * out[0, 0] + m[0, 1] * out[1, 0] + m[0, 2] * out[2, 0]
+    for a in range(3):
+        for b in range(3):
+            out[a, b] /= det
