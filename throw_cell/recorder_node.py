@@ -171,13 +171,25 @@ class RecorderNode(Node):
         for topic, (subscription, _, _) in self.streams.items():
             self.drain(topic, subscription)  # not recording: what came before start goes
         self.recording = Recording(path, [t if t.startswith("/") else f"/{t}" for t in topics])
-        fresh = self.discover()
+        self.discover()
+        # Every publisher in the graph, also one that came after a subscription was made
+        # (a restarted simulator), is matched before the start is answered: what it
+        # publishes next is recorded.
         deadline = time.monotonic() + self.parameters["match_timeout"]
-        while time.monotonic() < deadline and any(
-                self.streams[topic][0].get_publisher_count() < self.count_publishers(topic)
-                for topic in fresh):
+        while unmatched := self.unmatched_topics():
+            if time.monotonic() >= deadline:
+                self.get_logger().warning(
+                    f"recording starts with publishers of {', '.join(unmatched)} not yet "
+                    f"matched after match_timeout ({self.parameters['match_timeout']} s): "
+                    "their first messages may be missing")
+                break
             time.sleep(0.01)
         self.get_logger().info(f"recording {', '.join(self.recording.topics)} into {path}")
+
+    def unmatched_topics(self) -> list[str]:
+        """Recorded topics with more publishers in the graph than their subscription has."""
+        return [topic for topic in self.recording.topics if topic in self.streams and (
+            self.streams[topic][0].get_publisher_count() < self.count_publishers(topic))]
 
     def stop(self, settle: bool = True) -> Recording:
         """Close the bag with what has arrived; the recording.
