@@ -11,6 +11,7 @@
       mass_model: uniform_rod              # uniform_rod | point_mass
       elbow_up: true                       # IK branch theta2 > 0
       joint_names: [joint1, joint2, joint3]
+      payload_mass: 0.0                    # carried at the end-effector [kg]; the ball is massless
     task:
       landing_x: 5.0                       # x_l [m]
       landing_velocity: [2.0, -12.0]       # [vx, vy] at landing [m/s]
@@ -35,6 +36,14 @@
     uncertainty:
       initial_angle_std: 0.005             # sigma [rad]
       coulomb_friction: 1.0                # mu_c [Nm]
+      # The arm's other model errors, in every plan's uncertainty budget (the paper's
+      # two above are what the objectives weigh and the Monte-Carlo perturbs):
+      link_mass_std: [0.01, 0.01, 0.008]   # [kg], 2% of Table I
+      link_length_std: [0.001, 0.001, 0.001]  # [m]
+      viscous_friction_std: [0.1, 0.1, 0.1]   # [Nms/rad], 10%
+      torque_gain_std: [0.01, 0.01, 0.01]  # applied = (1 + k) commanded, 1%
+      torque_offset_std: [0.05, 0.05, 0.05]   # [Nm]
+      payload_mass_std: 0.005              # [kg]
     simulation:
       substeps: 1                          # RK4 steps per torque sample
     montecarlo:

@@ -34,6 +34,18 @@ def test_plan_json_has_every_key():
     assert 0.25 <= plan["release_x"] <= 0.29
     assert plan["initial_angle_index"] == pytest.approx(36.1, rel=0.02)
     assert len(plan["initial_angle_sensitivity"]) == 3
+    budget = {row["source"]: row for row in plan["uncertainty_budget"]}
+    assert set(budget["link_mass_3"]) == {"source", "sensitivity", "std", "variance", "share"}
+    assert budget["link_mass_3"]["std"] == 0.008  # the shipped default
+    assert sum(row["share"] for row in budget.values()) == pytest.approx(1.0)
+    assert plan["budget_landing_std"] > plan["predicted_landing_std"]
+
+
+def test_plan_text_prints_the_budget_largest_share_first():
+    out = run("plan").stdout
+    table = out[out.index("uncertainty budget"):].splitlines()[2:]
+    shares = [float(line.split()[-1].rstrip("%")) for line in table]
+    assert len(table) == 20 and shares == sorted(shares, reverse=True)
 
 
 def test_plan_fixed_release_text():

@@ -102,6 +102,13 @@ def test_plan_efforts_equal_the_core_torques(paper_plan, config):
     assert paper_plan.release.position.x == pytest.approx(core.release_x, abs=1e-12)
     assert len(paper_plan.sweep_release_x) == 184
     assert paper_plan.initial_angle_index == pytest.approx(36.1, rel=0.02)
+    rows = core.budget.rows()
+    assert [s.source for s in paper_plan.uncertainty_budget] == [r["source"] for r in rows]
+    for name in ("sensitivity", "std", "variance", "share"):
+        assert [getattr(s, name) for s in paper_plan.uncertainty_budget] == pytest.approx(
+            [r[name] for r in rows], rel=1e-12, abs=0)
+    assert paper_plan.budget_landing_std == pytest.approx(core.budget.landing_std, rel=1e-12)
+    assert core.budget.landing_std > core.predicted_landing_std
 
 
 def throw_cell_call(*args: str) -> subprocess.CompletedProcess:
@@ -116,6 +123,13 @@ def test_a_client_in_another_process_gets_the_plan(suite, paper_plan):
     assert answer["success"] is True
     assert answer["release_x"] == pytest.approx(paper_plan.release.position.x, abs=1e-12)
     assert answer["points"] == len(paper_plan.trajectory.points)
+    assert [r["source"] for r in answer["uncertainty_budget"]] == [
+        s.source for s in paper_plan.uncertainty_budget]
+    assert answer["budget_landing_std"] == paper_plan.budget_landing_std
+    text = throw_cell_call("plan")
+    assert text.returncode == 0, text.stderr
+    assert "uncertainty budget (landing std over all sources" in text.stdout
+    assert "link_mass_3" in text.stdout
 
 
 def test_a_refused_plan_call_exits_1_with_the_reason_on_stderr(suite):

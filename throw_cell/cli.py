@@ -320,7 +320,25 @@ def format_plan(p: dict) -> str:
         s = p["search"]
         lines.append(f"free-flight search   {s['coarse_feasible']} of {s['coarse_candidates']} "
                      f"grid throws feasible; refine gain {s['refine_gain']:.2f}x")
+    return "\n".join([*lines, "", format_budget(p)])
+
+
+def format_budget(p: dict) -> str:
+    """The uncertainty budget as a table, largest share first."""
+    rows = sorted(p["uncertainty_budget"], key=lambda r: -r["share"])
+    lines = [f"uncertainty budget (landing std over all sources "
+             f"{p['budget_landing_std']:.4f} m)",
+             f"  {'source':<20} {'d x_l / d p':>12} {'std':>10} {'std of x_l':>11} {'share':>7}"]
+    lines += [f"  {r['source']:<20} {r['sensitivity']:12.4g} {r['std']:10.4g} "
+              f"{np.sqrt(r['variance']):9.5f} m {r['share']:6.1%}" for r in rows]
     return "\n".join(lines)
+
+
+def format_call_plan(p: dict) -> str:
+    fields = {key: value for key, value in p.items() if key != "uncertainty_budget"}
+    if not p["success"]:
+        return format_fields(fields)
+    return "\n".join([format_fields(fields), "", format_budget(p)])
 
 
 def format_sweep(result: dict) -> str:
@@ -370,7 +388,8 @@ COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo,
             "call plan": run_call_plan, "call montecarlo": run_call_montecarlo,
             "recover": run_recover}
 TEXT = {"plan": format_plan, "sweep": format_sweep, "montecarlo": format_montecarlo,
-        "call plan": format_fields, "call montecarlo": format_fields, "recover": format_fields}
+        "call plan": format_call_plan, "call montecarlo": format_fields,
+        "recover": format_fields}
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
+from throw_interfaces.msg import UncertaintySource
 from throw_planner.ballistics import ThrowTask
 from throw_planner.motion import ThrowMotion
 from throw_planner.planner import ThrowPlan
@@ -119,7 +120,9 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
     fill_fields(msg, summary, (
         "start_joint_angles", "initial_angle_sensitivity", "initial_angle_index",
         "coulomb_sensitivity", "coulomb_index", "predicted_landing_std",
-        "second_order_landing_std", "initial_angle_std", "coulomb_friction", "peak_torque"))
+        "second_order_landing_std", "initial_angle_std", "coulomb_friction", "peak_torque",
+        "budget_landing_std"))
+    msg.uncertainty_budget = [UncertaintySource(**row) for row in summary["uncertainty_budget"]]
     if plan.sweep is not None:
         sweep = plan.sweep
         msg.sweep_release_x = sweep.motion.release_x.tolist()

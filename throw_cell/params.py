@@ -19,6 +19,7 @@ import yaml
 from throw_planner.arm import MASS_MODELS, ArmModel
 from throw_planner.ballistics import ThrowTask
 from throw_planner.free_flight import FreeFlightConfig
+from throw_planner.model_sensitivity import PER_JOINT_SOURCES
 from throw_planner.planner import FLIGHTS, OBJECTIVES, PlannerConfig, Uncertainty
 
 PACKAGE = "throw_cell"
@@ -53,6 +54,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("arm.elbow_up", True, "inverse-kinematics branch theta2 > 0"),
     ParameterSpec("arm.joint_names", ["joint1", "joint2", "joint3"],
                   "names in JointState and JointTrajectory"),
+    ParameterSpec("arm.payload_mass", 0.0,
+                  "point mass carried at the end-effector during the throw [kg]; the "
+                  "model's ball is massless", 0.0, 100.0),
     ParameterSpec("task.landing_x", 5.0, "target landing point x_l [m] (eq. 55)", -100.0, 100.0),
     ParameterSpec("task.landing_velocity", [2.0, -12.0],
                   "ball velocity at landing [vx > 0, vy < 0] [m/s] (eq. 55)"),
@@ -96,6 +100,20 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("uncertainty.coulomb_friction", 1.0,
                   "Coulomb friction coefficient mu_c [Nm] (eq. 50; the paper varies 0..1)",
                   0.0, 100.0),
+    ParameterSpec("uncertainty.link_mass_std", [0.01, 0.01, 0.008],
+                  "std of the link masses [kg] (budget; default 2% of Table I)", 0.0, 100.0),
+    ParameterSpec("uncertainty.link_length_std", [0.001, 0.001, 0.001],
+                  "std of the link lengths [m] (budget)", 0.0, 1.0),
+    ParameterSpec("uncertainty.viscous_friction_std", [0.1, 0.1, 0.1],
+                  "std of the viscous friction coefficients [Nms/rad] (budget; 10%)",
+                  0.0, 100.0),
+    ParameterSpec("uncertainty.torque_gain_std", [0.01, 0.01, 0.01],
+                  "std of the actuators' torque gains k, applied = (1 + k) commanded "
+                  "(budget; 1%)", 0.0, 1.0),
+    ParameterSpec("uncertainty.torque_offset_std", [0.05, 0.05, 0.05],
+                  "std of the actuators' torque offsets [Nm] (budget)", 0.0, 100.0),
+    ParameterSpec("uncertainty.payload_mass_std", 0.005,
+                  "std of the mass carried at the end-effector [kg] (budget)", 0.0, 100.0),
     ParameterSpec("simulation.substeps", 1, "RK4 steps per torque sample", 1, 1000),
     ParameterSpec("montecarlo.trials", 2000, "Monte-Carlo trials per campaign", 1, 10_000_000),
     ParameterSpec("montecarlo.seed", 0, "seed of the Monte-Carlo perturbations", 0, 2**31 - 1),
@@ -220,7 +238,7 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
     v = values
     arm = ArmModel(tuple(v["arm.link_lengths"]), tuple(v["arm.link_masses"]),
                    tuple(v["arm.viscous_friction"]), v["arm.gravity"], v["arm.mass_model"],
-                   v["arm.elbow_up"], tuple(v["arm.joint_names"]))
+                   v["arm.elbow_up"], tuple(v["arm.joint_names"]), v["arm.payload_mass"])
     task = ThrowTask(v["task.landing_x"], tuple(v["task.landing_velocity"]),
                      v["task.landing_time"], tuple(v["task.start_position"]),
                      v["task.start_orientation"], v["task.landing_height"])
@@ -232,8 +250,10 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
                             v["planner.sweep_step"], v["planner.refine_tolerance"],
                             v["planner.objective"], tuple(v["planner.torque_limits"]),
                             v["planner.flight"], free)
-    uncertainty = Uncertainty(v["uncertainty.initial_angle_std"],
-                              v["uncertainty.coulomb_friction"])
+    uncertainty = Uncertainty(
+        v["uncertainty.initial_angle_std"], v["uncertainty.coulomb_friction"],
+        *(tuple(v[f"uncertainty.{kind}_std"]) for kind in PER_JOINT_SOURCES),
+        v["uncertainty.payload_mass_std"])
     return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],
                       v["montecarlo.trials"], v["montecarlo.seed"])
 

@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MonteCarloStatistics.msg"
   "msg/ReleaseState.msg"
   "msg/ThrowPlan.msg"
+  "msg/UncertaintySource.msg"
   "srv/PlanThrow.srv"
   "srv/StartRecording.srv"
   "srv/StopRecording.srv"

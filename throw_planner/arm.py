@@ -77,6 +77,7 @@ class ArmModel:
     mass_model: str = "uniform_rod"
     elbow_up: bool = True  # elbow branch theta2 > 0
     joint_names: tuple[str, str, str] = ("joint1", "joint2", "joint3")
+    payload_mass: float = 0.0  # point mass at the end-effector during the throw [kg]
     lengths: np.ndarray = field(init=False, repr=False, compare=False)
     coupling: np.ndarray = field(init=False, repr=False, compare=False)
     gravity_moment: np.ndarray = field(init=False, repr=False, compare=False)
@@ -94,6 +95,8 @@ class ArmModel:
                 f"arm.viscous_friction must be non-negative, got {list(self.viscous_friction)}")
         if not np.isfinite(self.gravity) or self.gravity <= 0:
             raise ValueError(f"arm.gravity must be positive, got {self.gravity}")
+        if not np.isfinite(self.payload_mass) or self.payload_mass < 0:
+            raise ValueError(f"arm.payload_mass must be non-negative, got {self.payload_mass}")
         if self.mass_model not in MASS_MODELS:
             raise ValueError(f"arm.mass_model must be one of {', '.join(MASS_MODELS)}, "
                              f"got {self.mass_model!r}")
@@ -106,11 +109,14 @@ class ArmModel:
         # lever[k, j]: distance along link j that moves the centre of mass of link k.
         lever = np.where(np.arange(3)[:, None] > np.arange(3)[None, :], lengths[None, :], 0.0)
         lever[np.diag_indices(3)] = com
-        # Inertia in absolute angles: M_jk = P_jk cos(alpha_j - alpha_k) + delta_jk I_j.
-        coupling = np.einsum("k,kj,kl->jl", masses, lever, lever) + np.diag(inertia)
+        # Inertia in absolute angles: M_jk = P_jk cos(alpha_j - alpha_k) + delta_jk I_j;
+        # a payload at the end-effector is one more point mass, moved by every link.
+        coupling = (np.einsum("k,kj,kl->jl", masses, lever, lever) + np.diag(inertia)
+                    + self.payload_mass * np.outer(lengths, lengths))
         object.__setattr__(self, "lengths", lengths)
         object.__setattr__(self, "coupling", coupling)
-        object.__setattr__(self, "gravity_moment", masses @ lever)  # w_j = sum_k m_k r_kj
+        object.__setattr__(self, "gravity_moment",  # w_j = sum_k m_k r_kj
+                           masses @ lever + self.payload_mass * lengths)
 
     # ----------------------------------------------------------------- kinematics
     def tip_position(self, theta: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from throw_planner.ballistics import ThrowTask, flight_time
 from throw_planner.free_flight import FreeFlightConfig, FreeFlightError, search_free_flight
 from throw_planner.second_order import LandingExpansion, landing_expansion, landing_expansions
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate
+from throw_planner.uncertainty import Uncertainty, UncertaintyBudget
 
 OBJECTIVES = ("initial_angle", "coulomb", "combined")
 FLIGHTS = ("fixed", "free")
@@ -58,39 +59,6 @@ class PlannerConfig:
                 not np.isfinite(v) or v < 0 for v in self.torque_limits):
             raise ValueError("planner.torque_limits must be 3 non-negative values (0: no limit), "
                              f"got {list(self.torque_limits)}")
-
-
-@dataclass(frozen=True)
-class Uncertainty:
-    """Model uncertainty the plan should be robust to (parameters uncertainty.*)."""
-
-    initial_angle_std: float = 0.005  # sigma of theta(0) [rad], eq. 59
-    coulomb_friction: float = 1.0  # magnitude of the unknown mu_c [Nm], eq. 50
-
-    def __post_init__(self) -> None:
-        if not np.isfinite(self.initial_angle_std) or self.initial_angle_std < 0:
-            raise ValueError("uncertainty.initial_angle_std must be non-negative, "
-                             f"got {self.initial_angle_std}")
-        if not np.isfinite(self.coulomb_friction) or self.coulomb_friction < 0:
-            raise ValueError("uncertainty.coulomb_friction must be non-negative, "
-                             f"got {self.coulomb_friction}")
-
-    def landing_variance(self, evaluation: ReleaseEvaluation) -> np.ndarray:
-        """Predicted variance sigma^2 I_init^2 + mu_c^2 (d x_l/d mu_c)^2."""
-        return (self.initial_angle_std * evaluation.initial_angle_index) ** 2 + (
-            self.coulomb_friction * evaluation.coulomb_sensitivity) ** 2
-
-    @property
-    def friction_range(self) -> tuple[float, float]:
-        """The second-order law of mu_c: anywhere in [0, mu_c] (the paper varies 0..1)."""
-        return 0.0, self.coulomb_friction
-
-    def objective_friction(self, objective: str) -> tuple[float, float]:
-        """The mu_c range an objective weighs (initial_angle: none; coulomb: mu_c alone)."""
-        return (0.0, 0.0) if objective == "initial_angle" else self.friction_range
-
-    def objective_angle_std(self, objective: str) -> float:
-        return 0.0 if objective == "coulomb" else self.initial_angle_std
 
 
 def check_objective(objective: str) -> str:
@@ -169,6 +137,7 @@ class ThrowPlan:
     planning_time: float  # [s]
     flight: Flight
     expansion: LandingExpansion  # second order in theta(0), mu_c
+    budget: UncertaintyBudget  # every model source's share of the landing variance
     search: dict | None = None  # the free flight's search figures
 
     @property
@@ -217,6 +186,8 @@ class ThrowPlan:
             "sample_count": int(m.sample_count[0]),
             "time_step": float(m.time_step[0]),
             "planning_time": self.planning_time,
+            "uncertainty_budget": self.budget.rows(),
+            "budget_landing_std": self.budget.landing_std,
             **({"search": self.search} if self.search else {}),
         }
 
@@ -312,5 +283,6 @@ def _plan(arm: ArmModel, task: ThrowTask, mode: str, objective: str,
           chosen: ReleaseEvaluation, sweep: ReleaseEvaluation | None, uncertainty: Uncertainty,
           started: float, search: dict | None = None) -> ThrowPlan:
     expansion = landing_expansion(arm, chosen, task.landing_height)
+    budget = UncertaintyBudget.of(arm, chosen, uncertainty, task.landing_height)
     return ThrowPlan(objective, chosen, sweep, uncertainty, time.perf_counter() - started,
-                     Flight.of(mode, chosen, task, arm.gravity), expansion, search)
+                     Flight.of(mode, chosen, task, arm.gravity), expansion, budget, search)

@@ -28,6 +28,11 @@ float64 initial_angle_std                   # sigma used for the prediction [rad
 float64 coulomb_friction                    # mu_c used for the prediction [Nm]
 float64[3] peak_torque                      # max |tau| per joint [Nm]
 
+# Every model source with its std (parameters uncertainty.*): the linear landing
+# variance it contributes and its share; budget_landing_std is over all of them.
+UncertaintySource[] uncertainty_budget
+float64 budget_landing_std                  # [m]
+
 # The sweep over candidate release points (Fig. 6 and 7); empty for a fixed release.
 float64[] sweep_release_x
 bool[] sweep_feasible

@@ -1,0 +1,107 @@
+"""Landing sensitivity to the arm's model parameters (the paper's eqs 50-54, extended).
+
+The paper treats one model error besides the initial angles: Coulomb friction, a
+torque mu_c delta_i along the motion (eqs 50-52) that the discretized dynamics carry
+to the release (eqs 53, 54). Every parameter p of the plant enters the same way. The
+arm runs the nominal torques tau_i; with p off by dp its forward dynamics
+theta_ddot = M^-1 (tau_applied(p) - h(q, p)) move as if a torque
+
+    pattern_i dp,   pattern_i = d tau_applied / dp - d ID / dp  at (q_i, theta_ddot_i)
+
+were added, with ID the inverse dynamics (eq. 17). So d x_l / dp is the Coulomb sweep
+of `sensitivity.evaluate_motion` with delta_i replaced by pattern_i:
+
+    torque gain k_j (tau_applied = (1 + k) tau):  tau_j,i e_j
+    torque offset o_j:                            e_j
+    viscous friction b_j:                         -theta_dot_j,i e_j
+    link mass m_j, payload mass, link length l_j: -d ID / dp (ID is linear in the
+                                                  masses; central differences)
+
+A link length also moves the end-effector at the release for the same joint state
+(eq. 34): d x_e / d l_j = (cos a_j, sin a_j), d x_e_dot / d l_j = a_dot_j (-sin a_j,
+cos a_j), which the landing gradient (eqs 41-46) turns into d x_l / d l_j.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from throw_planner.arm import JOINT_COUNT, ArmModel, cumulative
+from throw_planner.ballistics import landing_gradient
+from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
+
+PER_JOINT_SOURCES = ("link_mass", "link_length", "viscous_friction", "torque_gain",
+                     "torque_offset")
+SOURCES = (*(f"{kind}_{j + 1}" for kind in PER_JOINT_SOURCES for j in range(JOINT_COUNT)),
+           "payload_mass")
+"""Model parameters beyond the paper's two, by the names of the uncertainty budget."""
+
+LENGTH_STEP = 1e-6  # [m] central differences of the inverse dynamics in a link length
+MASS_STEP = 1e-3  # [kg] of the (linear) inverse dynamics in a mass
+
+
+def parameter_sensitivities(arm: ArmModel, evaluation: ReleaseEvaluation,
+                            landing_height: float = 0.0,
+                            compiled: bool = True) -> dict[str, np.ndarray]:
+    """d x_l / d p (K,) of each candidate for every source of SOURCES, NaN if infeasible."""
+    motion = evaluation.motion
+    patterns = torque_patterns(arm, evaluation)
+    out = {source: evaluate_motion(arm, motion, landing_height, pattern,
+                                   compiled).coulomb_sensitivity
+           for source, pattern in patterns.items()}
+    release = _release_length_terms(arm, evaluation, landing_height)
+    for j in range(JOINT_COUNT):
+        out[f"link_length_{j + 1}"] = out[f"link_length_{j + 1}"] + release[j]
+    return {source: out[source] for source in SOURCES}
+
+
+def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation) -> dict[str, np.ndarray]:
+    """pattern_i of every source along each motion, (3, K, Nmax)."""
+    motion = evaluation.motion
+    joints = (motion.theta, motion.theta_dot, motion.theta_ddot)
+    unit = np.eye(JOINT_COUNT)[:, :, None, None]  # unit[j] is e_j, broadcast over (K, N)
+    patterns = {}
+    for j in range(JOINT_COUNT):
+        patterns[f"torque_gain_{j + 1}"] = unit[j] * motion.torque[j]
+        patterns[f"torque_offset_{j + 1}"] = np.broadcast_to(unit[j], motion.torque.shape)
+        patterns[f"viscous_friction_{j + 1}"] = -unit[j] * motion.theta_dot[j]
+        patterns[f"link_mass_{j + 1}"] = -_inverse_dynamics_derivative(
+            arm, "link_masses", j, MASS_STEP, joints)
+        patterns[f"link_length_{j + 1}"] = -_inverse_dynamics_derivative(
+            arm, "link_lengths", j, LENGTH_STEP, joints)
+    patterns["payload_mass"] = -_inverse_dynamics_derivative(
+        arm, "payload_mass", None, MASS_STEP, joints)
+    return {source: np.ascontiguousarray(p) for source, p in patterns.items()}
+
+
+def _inverse_dynamics_derivative(arm: ArmModel, name: str, joint: int | None, step: float,
+                                 joints: tuple[np.ndarray, ...]) -> np.ndarray:
+    """d ID / dp by central differences in the arm parameter `name` (entry `joint`)."""
+    def shifted(delta: float) -> ArmModel:
+        if joint is None:
+            return replace(arm, **{name: getattr(arm, name) + delta})
+        values = list(getattr(arm, name))
+        values[joint] += delta
+        return replace(arm, **{name: tuple(values)})
+
+    if joint is None:  # the payload is zero nominally: ID is linear in it, step forward
+        return (shifted(step).inverse_dynamics(*joints) - arm.inverse_dynamics(*joints)) / step
+    return (shifted(step).inverse_dynamics(*joints)
+            - shifted(-step).inverse_dynamics(*joints)) / (2.0 * step)
+
+
+def _release_length_terms(arm: ArmModel, evaluation: ReleaseEvaluation,
+                          landing_height: float) -> np.ndarray:
+    """d x_l / d l_j through the end-effector's release state at fixed joints, (3, K)."""
+    motion = evaluation.motion
+    theta, theta_dot = motion.theta[:, :, -1], motion.theta_dot[:, :, -1]
+    alpha, alpha_dot = cumulative(theta), cumulative(theta_dot)
+    position = arm.tip_position(theta)
+    velocity = np.einsum("ij...,j...->i...", arm.tip_jacobian(theta), theta_dot)
+    d_position, d_velocity = landing_gradient(position, velocity, arm.gravity, landing_height)
+    d_tip = np.stack([np.cos(alpha), np.sin(alpha)])  # (2, 3, K)
+    d_tip_velocity = alpha_dot * np.stack([-np.sin(alpha), np.cos(alpha)])
+    return (np.einsum("iK,ijK->jK", d_position, d_tip)
+            + np.einsum("iK,ijK->jK", d_velocity, d_tip_velocity))
