@@ -11,7 +11,12 @@ from throw_planner.ballistics import ThrowTask
 from throw_planner.model_sensitivity import SOURCES, parameter_sensitivities
 from throw_planner.planner import PlannerConfig, plan_throw
 from throw_planner.sensitivity import evaluate
-from throw_planner.uncertainty import BUDGET_SOURCES, PAPER_SOURCES, Uncertainty
+from throw_planner.uncertainty import (
+    BUDGET_SOURCES,
+    PAPER_SOURCES,
+    Uncertainty,
+    UncertaintyBudget,
+)
 from throw_sim.plant import TorqueProgram, simulate_throws
 
 DT = 1e-3
@@ -141,3 +146,20 @@ def test_a_payload_is_a_point_mass_at_the_end_effector(arm):
     tip_acceleration[1] += arm.gravity
     np.testing.assert_allclose(extra, 0.2 * np.einsum("ij...,i...->j...", jacobian,
                                                        tip_acceleration), rtol=1e-10)
+
+
+def test_combined_weighs_every_source_with_a_std(arm, task):
+    """With the model stds, `combined` minimizes the budget's variance over all sources
+    (on the sweep, to the refine's tolerance); without them it is the paper's."""
+    everything = Uncertainty(0.005, 1.0, link_mass_std=(0.01, 0.01, 0.008),
+                             viscous_friction_std=(0.1, 0.1, 0.1),
+                             torque_gain_std=(0.01, 0.01, 0.01), payload_mass_std=0.005)
+    robust = plan_throw(arm, task, PlannerConfig(), everything, "combined")
+    paper = plan_throw(arm, task, PlannerConfig(), Uncertainty(0.005, 1.0), "combined")
+    assert robust.release_x != pytest.approx(paper.release_x, abs=0.01)
+    assert robust.budget.landing_std < 0.9 * UncertaintyBudget.of(
+        arm, paper.evaluation, everything).landing_std
+    sweep = robust.sweep
+    total = everything.landing_variance(sweep) + (
+        everything.model_variance(arm, sweep))
+    assert robust.budget.variance <= np.nanmin(total[sweep.feasible]) * (1 + 1e-9)

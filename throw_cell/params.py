@@ -78,7 +78,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "refinement stops when candidates are this close [m]", 1e-9, 0.1),
     ParameterSpec("planner.objective", "initial_angle",
                   "initial_angle: min I_init; coulomb: min |dx_l/dmu_c|; combined: min "
-                  "predicted landing variance", choices=OBJECTIVES),
+                  "predicted landing variance over every source with a std "
+                  "(uncertainty.*)", choices=OBJECTIVES),
     ParameterSpec("planner.torque_limits", [0.0, 0.0, 0.0],
                   "per-joint |tau| limits [Nm]; 0 = no limit (the paper has none); free "
                   "flight needs them"),

@@ -43,37 +43,50 @@ MASS_STEP = 1e-3  # [kg] of the (linear) inverse dynamics in a mass
 
 
 def parameter_sensitivities(arm: ArmModel, evaluation: ReleaseEvaluation,
-                            landing_height: float = 0.0,
-                            compiled: bool = True) -> dict[str, np.ndarray]:
-    """d x_l / d p (K,) of each candidate for every source of SOURCES, NaN if infeasible."""
+                            landing_height: float = 0.0, compiled: bool = True,
+                            sources: tuple[str, ...] = SOURCES) -> dict[str, np.ndarray]:
+    """d x_l / d p (K,) of each candidate for the sources (of SOURCES), NaN if infeasible."""
     motion = evaluation.motion
-    patterns = torque_patterns(arm, evaluation)
     out = {source: evaluate_motion(arm, motion, landing_height, pattern,
                                    compiled).coulomb_sensitivity
-           for source, pattern in patterns.items()}
-    release = _release_length_terms(arm, evaluation, landing_height)
-    for j in range(JOINT_COUNT):
-        out[f"link_length_{j + 1}"] = out[f"link_length_{j + 1}"] + release[j]
-    return {source: out[source] for source in SOURCES}
+           for source, pattern in torque_patterns(arm, evaluation, sources).items()}
+    if any(source.startswith("link_length") for source in sources):
+        release = _release_length_terms(arm, evaluation, landing_height)
+        for j in range(JOINT_COUNT):
+            if f"link_length_{j + 1}" in out:
+                out[f"link_length_{j + 1}"] = out[f"link_length_{j + 1}"] + release[j]
+    return out
 
 
-def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation) -> dict[str, np.ndarray]:
-    """pattern_i of every source along each motion, (3, K, Nmax)."""
+def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
+                    sources: tuple[str, ...] = SOURCES) -> dict[str, np.ndarray]:
+    """pattern_i of each source along each motion, (3, K, Nmax)."""
+    unknown = set(sources) - set(SOURCES)
+    if unknown:
+        raise ValueError(f"unknown model sources {sorted(unknown)}; known: {', '.join(SOURCES)}")
     motion = evaluation.motion
     joints = (motion.theta, motion.theta_dot, motion.theta_ddot)
     unit = np.eye(JOINT_COUNT)[:, :, None, None]  # unit[j] is e_j, broadcast over (K, N)
     patterns = {}
-    for j in range(JOINT_COUNT):
-        patterns[f"torque_gain_{j + 1}"] = unit[j] * motion.torque[j]
-        patterns[f"torque_offset_{j + 1}"] = np.broadcast_to(unit[j], motion.torque.shape)
-        patterns[f"viscous_friction_{j + 1}"] = -unit[j] * motion.theta_dot[j]
-        patterns[f"link_mass_{j + 1}"] = -_inverse_dynamics_derivative(
-            arm, "link_masses", j, MASS_STEP, joints)
-        patterns[f"link_length_{j + 1}"] = -_inverse_dynamics_derivative(
-            arm, "link_lengths", j, LENGTH_STEP, joints)
-    patterns["payload_mass"] = -_inverse_dynamics_derivative(
-        arm, "payload_mass", None, MASS_STEP, joints)
-    return {source: np.ascontiguousarray(p) for source, p in patterns.items()}
+    for source in sources:
+        if source == "payload_mass":
+            pattern = -_inverse_dynamics_derivative(arm, "payload_mass", None, MASS_STEP, joints)
+        else:
+            kind, _, joint = source.rpartition("_")
+            j = int(joint) - 1
+            if kind == "torque_gain":
+                pattern = unit[j] * motion.torque[j]
+            elif kind == "torque_offset":
+                pattern = np.broadcast_to(unit[j], motion.torque.shape)
+            elif kind == "viscous_friction":
+                pattern = -unit[j] * motion.theta_dot[j]
+            elif kind == "link_mass":
+                pattern = -_inverse_dynamics_derivative(arm, "link_masses", j, MASS_STEP, joints)
+            else:
+                pattern = -_inverse_dynamics_derivative(arm, "link_lengths", j, LENGTH_STEP,
+                                                        joints)
+        patterns[source] = np.ascontiguousarray(pattern)
+    return patterns
 
 
 def _inverse_dynamics_derivative(arm: ArmModel, name: str, joint: int | None, step: float,

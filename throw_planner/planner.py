@@ -94,6 +94,16 @@ def objective_value(evaluation: ReleaseEvaluation, objective: str,
     return np.where(evaluation.feasible, value, np.inf)
 
 
+def robust_objective(arm: ArmModel, evaluation: ReleaseEvaluation, objective: str,
+                     uncertainty: Uncertainty, landing_height: float = 0.0) -> np.ndarray:
+    """objective_value, with `combined` over every source: the paper's two and each model
+    parameter with a std (their linear variance, `Uncertainty.model_variance`)."""
+    value = objective_value(evaluation, objective, uncertainty)
+    if objective == "combined":
+        value = value + uncertainty.model_variance(arm, evaluation, landing_height)
+    return np.where(evaluation.feasible, value, np.inf)
+
+
 def second_order_error(expansions: list[LandingExpansion], objective: str,
                        uncertainty: Uncertainty) -> np.ndarray:
     """sqrt of the second-order mean square miss of the target that an objective weighs:
@@ -236,7 +246,10 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
 
     low, high = check_release_range(release_x_range or config.release_x_range)
     sweep = sweep_releases(arm, task, config, (low, high))
-    values = objective_value(sweep, objective, uncertainty)
+    def value_of(evaluation: ReleaseEvaluation) -> np.ndarray:
+        return robust_objective(arm, evaluation, objective, uncertainty, task.landing_height)
+
+    values = value_of(sweep)
     if not np.any(np.isfinite(values)):
         raise PlanningError(f"no feasible release in [{low}, {high}]: "
                             f"{infeasibility_summary(sweep)}")
@@ -249,20 +262,24 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         bracket = np.linspace(max(low, center - spacing), min(high, center + spacing),
                               REFINE_POINTS)
         refined = evaluate(arm, task, bracket, config.sample_time, config.torque_limits)
-        refined_values = objective_value(refined, objective, uncertainty)
+        refined_values = value_of(refined)
         spacing = bracket[1] - bracket[0]
         index = int(np.argmin(refined_values))
-        if refined_values[index] <= objective_value(chosen, objective, uncertainty)[0]:
+        if refined_values[index] <= value_of(chosen)[0]:
             chosen, center = refined.take(index), float(bracket[index])
     return _plan(arm, task, "fixed", objective, chosen, sweep, uncertainty, started)
 
 
 def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
                       uncertainty: Uncertainty, objective: str, started: float) -> ThrowPlan:
-    """The grid ranks by the paper's objective; the refine minimizes its second order."""
+    """The grid and a first refine rank by the paper's objective; the last refine minimizes
+    its second order, for `combined` with the model sources' linear variance added."""
     def refine_objective(evaluation: ReleaseEvaluation) -> np.ndarray:
         values = second_order_error(landing_expansions(arm, evaluation, task.landing_height),
                                     objective, uncertainty)
+        if objective == "combined":
+            values = np.sqrt(values**2 + uncertainty.model_variance(arm, evaluation,
+                                                                    task.landing_height))
         return np.where(evaluation.feasible, values, np.inf)
 
     try:

@@ -50,6 +50,17 @@ class Uncertainty:
         return (self.initial_angle_std * evaluation.initial_angle_index) ** 2 + (
             self.coulomb_friction * evaluation.coulomb_sensitivity) ** 2
 
+    def model_variance(self, arm: ArmModel, evaluation: ReleaseEvaluation,
+                       landing_height: float = 0.0) -> np.ndarray:
+        """The linear landing variance (K,) of the model sources beyond the paper's two."""
+        stds = {source: std for source, std in self.source_stds().items()
+                if source in SOURCES and std > 0}
+        variance = np.zeros(len(evaluation.landing_x))
+        for source, values in parameter_sensitivities(arm, evaluation, landing_height,
+                                                      sources=tuple(stds)).items():
+            variance = variance + (values * stds[source]) ** 2
+        return variance
+
     @property
     def friction_range(self) -> tuple[float, float]:
         """The second-order law of mu_c: anywhere in [0, mu_c] (the paper varies 0..1)."""
