@@ -91,3 +91,15 @@ def test_a_second_run_never_overwrites_the_first(report):
 
     again = run_folder(report)
     assert again != report and again.name == f"{report.name}-2"
+
+
+def test_the_demo_reproduces_the_paper_with_its_two_sources_only(tmp_path):
+    from throw_cell.demo import suite_params
+
+    shipped = load_config(CONFIG).uncertainty
+    assert shipped.link_mass_std != (0.0, 0.0, 0.0)  # the shipped budget has them
+    demo = load_config(suite_params(CONFIG, tmp_path, 2)).uncertainty
+    assert (demo.initial_angle_std, demo.coulomb_friction) == (
+        shipped.initial_angle_std, shipped.coulomb_friction)
+    assert all(std == 0.0 for source, std in demo.source_stds().items()
+               if not source.startswith(("initial_angle", "coulomb")))

@@ -30,6 +30,7 @@ from throw_cell.params import load_config
 from throw_cell.report import write_report
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
+from throw_planner.model_sensitivity import PER_JOINT_SOURCES
 
 FIXED_RELEASES = ("0.264", "0.180", "0.284", "0.330", "0.20", "0.40")
 FRICTION_POINTS = (("optimal (x_r = 0.284)", 0.284), ("non-optimal (x_r = 0.330)", 0.330))
@@ -49,11 +50,19 @@ def run_folder(out: Path | None) -> Path:
 
 
 def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
-    """The user's parameter file, with the campaign and bag folders inside the run."""
+    """The user's parameter file, with the campaign and bag folders inside the run and
+    the paper's two uncertainty sources only."""
     document = yaml.safe_load(params_file.read_text())
     for node, output in (("monte_carlo_node", "campaigns"), ("recorder_node", "bags")):
         section = document.setdefault(node, {}).setdefault("ros__parameters", {})
         section["output_dir"] = str(folder / output)
+    # The paper's reproduction weighs its two sources only: the other model sources'
+    # stds are 0 here (they would move the combined objective's optimum).
+    shared = document.setdefault("/**", {}).setdefault("ros__parameters", {})
+    uncertainty = shared.setdefault("uncertainty", {})
+    for kind in PER_JOINT_SOURCES:
+        uncertainty[f"{kind}_std"] = [0.0, 0.0, 0.0]
+    uncertainty["payload_mass_std"] = 0.0
     # The report draws flights from release states; 20 ball positions per simulated
     # second keep the recorded flights smooth for a viewer at half the traffic. Extra
     # simulators read a section under their own name.

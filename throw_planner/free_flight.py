@@ -172,18 +172,28 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
             f"constraints; of {len(grid)} grid throws: "
             + ", ".join(f"{n} {why}" for why, n in counts.most_common()))
     starts = _distinct_best(grid, values, box, config.refine_starts)
-    results = [_refine(arm, task, z, sample_time, torque_limits, config, objective, box)
-               for z in starts]  # with the cheap objective from every start
+    # The cheap objective from every start; on the grid's coarse time step when a full
+    # refine on the planner's follows (a quarter of the samples for the same throws).
+    first_step = sample_time if refine_objective is None else coarse_step
+    results = [_refine(arm, task, z, first_step, torque_limits, config, objective, box)
+               for z in starts]
     full = refine_objective or objective
-    ranked = [(float(full(evaluation)[0]) if np.isfinite(value) else np.inf, z, evaluation)
-              for value, z, evaluation, _ in results]  # by the full objective
-    value, z, evaluation = min(ranked, key=lambda result: result[0])
-    if not np.isfinite(value):
+    ranked = []  # by the full objective, on the planner's time step
+    for cheap, z, _, _ in results:
+        evaluation, why = evaluate_flights(arm, task, z[None], sample_time, config,
+                                           torque_limits)
+        value = float(full(evaluation)[0]) if np.isfinite(cheap) and why[0] == "" else np.inf
+        ranked.append((value, cheap, z, evaluation))
+    value, cheap, z, evaluation = min(ranked, key=lambda result: result[:2])
+    if not np.isfinite(cheap):
         raise FreeFlightError("the refine found no feasible throw from the grid's best starts")
     coarse_best = float(full(_on_grid(arm, task, starts[0], sample_time))[0])
     if refine_objective is not None:  # then the full objective from the best of them
         value, z, evaluation, _ = _refine(arm, task, z, sample_time, torque_limits, config,
                                           refine_objective, box)
+        if not np.isfinite(value):
+            raise FreeFlightError("the refine found no feasible throw on the planner's time "
+                                  f"step ({sample_time} s) near the grid's best starts")
     return FreeFlightSearch(evaluation, float(z[2]), len(grid), int(np.sum(feasible)),
                             coarse_best, float(value))
 
