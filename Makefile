@@ -35,9 +35,7 @@ $(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e . \
 	  --config-settings editable_mode=compat
 	$(BIN)/python tools/link_data_files.py $(VENV)
-	$(BIN)/python -m throw_sim.kernel
-	$(BIN)/python -m throw_planner.sensitivity_kernel
-	$(BIN)/python -m throw_planner.motion_kernel
+	$(BIN)/python setup.py --quiet compile_kernels
 	touch $@
 
 # The main job: the paper's experiment through the cell, into results/<time>/.

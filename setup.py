@@ -1,6 +1,11 @@
+import os
+import subprocess
+import sys
 from pathlib import Path
+from typing import ClassVar
 
-from setuptools import find_packages, setup
+from setuptools import Command, find_packages, setup
+from setuptools.command.install import install
 
 PACKAGE = "throw_cell"
 HERE = Path(__file__).resolve().parent
@@ -16,6 +21,43 @@ DATA_FILES = [
      [str(path.relative_to(HERE)) for path in sorted(HERE.glob("launch/*.launch.py"))]),
 ]
 
+# numba kernels, compiled into their package's __pycache__ (20-45 s cold); a process
+# that finds them there loads them in about a second.
+KERNELS = ("throw_sim.kernel", "throw_planner.sensitivity_kernel", "throw_planner.motion_kernel")
+
+
+def compile_kernels(package_dir: str) -> None:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        filter(None, [package_dir, os.environ.get("PYTHONPATH")])))
+    for module in KERNELS:
+        subprocess.run([sys.executable, "-m", module], env=env, cwd=package_dir, check=True)
+
+
+class CompileKernels(Command):
+    """`setup.py compile_kernels`: compile the kernels of the source tree (make setup)."""
+
+    description = "compile the numba kernels into the source tree's cache"
+    user_options: ClassVar[list] = []  # distutils wants a list
+
+    def initialize_options(self) -> None:
+        pass
+
+    def finalize_options(self) -> None:
+        pass
+
+    def run(self) -> None:
+        compile_kernels(str(HERE))
+
+
+class InstallWithKernels(install):
+    """An install (colcon build) also compiles the installed kernels, so that a node's
+    first plan does not wait for numba."""
+
+    def run(self) -> None:
+        super().run()
+        compile_kernels(self.install_lib)
+
+
 if __name__ == "__main__":
     setup(
         name=PACKAGE,
@@ -28,6 +70,7 @@ if __name__ == "__main__":
         maintainer_email="throw-cell@example.com",
         description="Robust throw planning, simulation and Monte-Carlo for a planar 3-DOF arm.",
         license="Apache-2.0",
+        cmdclass={"compile_kernels": CompileKernels, "install": InstallWithKernels},
         entry_points={
             "console_scripts": [
                 "throw-cell = throw_cell.cli:main",

@@ -27,6 +27,7 @@
       objective: initial_angle             # initial_angle | coulomb | combined
       torque_limits: [0.0, 0.0, 0.0]       # [Nm], 0 = no limit; free flight needs them
       flight: fixed                        # fixed (the paper's parabola) | free
+      braking_time_range: [0.1, 1.5]       # follow-through to rest after the release [s]
       free:                                # the free-flight search's bounds
         motion_time_range: [0.08, 0.6]     # t_r [s]
         flight_time_range: [0.2, 2.0]      # release to landing [s]
@@ -44,6 +45,7 @@
       torque_gain_std: [0.01, 0.01, 0.01]  # applied = (1 + k) commanded, 1%
       torque_offset_std: [0.05, 0.05, 0.05]   # [Nm]
       payload_mass_std: 0.005              # [kg]
+      release_delay_std: 0.001             # the gripper lets go this late or early [s]
     simulation:
       substeps: 1                          # RK4 steps per torque sample
     montecarlo:

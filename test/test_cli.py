@@ -45,7 +45,7 @@ def test_plan_text_prints_the_budget_largest_share_first():
     out = run("plan").stdout
     table = out[out.index("uncertainty budget"):].splitlines()[2:]
     shares = [float(line.split()[-1].rstrip("%")) for line in table]
-    assert len(table) == 20 and shares == sorted(shares, reverse=True)
+    assert len(table) == 21 and shares == sorted(shares, reverse=True)  # every source
 
 
 def test_plan_fixed_release_text():

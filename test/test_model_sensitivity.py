@@ -158,7 +158,7 @@ def test_combined_weighs_every_source_with_a_std(arm, task):
     paper = plan_throw(arm, task, PlannerConfig(), Uncertainty(0.005, 1.0), "combined")
     assert robust.release_x != pytest.approx(paper.release_x, abs=0.01)
     assert robust.budget.landing_std < 0.9 * UncertaintyBudget.of(
-        arm, paper.evaluation, everything).landing_std
+        arm, paper.evaluation, everything, paper.follow_through).landing_std
     sweep = robust.sweep
     total = everything.landing_variance(sweep) + (
         everything.model_variance(arm, sweep))

@@ -313,6 +313,8 @@ def format_plan(p: dict) -> str:
         f"second order {p['second_order_landing_std']:.5f} m",
         f"start joint angles   {np.round(p['start_joint_angles'], 4).tolist()} rad",
         f"peak torque          {np.round(p['peak_torque'], 2).tolist()} Nm",
+        f"follow-through       brakes to rest in {p['braking_time']:.3f} s, peak torque "
+        f"{np.round(p['braking_peak_torque'], 2).tolist()} Nm",
         f"samples              {p['sample_count']} at {p['time_step'] * 1e3:.4f} ms "
         f"(planned in {p['planning_time'] * 1e3:.0f} ms)",
     ]

@@ -63,6 +63,7 @@ def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
     for kind in PER_JOINT_SOURCES:
         uncertainty[f"{kind}_std"] = [0.0, 0.0, 0.0]
     uncertainty["payload_mass_std"] = 0.0
+    uncertainty["release_delay_std"] = 0.0
     # The report draws flights from release states; 20 ball positions per simulated
     # second keep the recorded flights smooth for a viewer at half the traffic. Extra
     # simulators read a section under their own name.

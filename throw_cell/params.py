@@ -86,6 +86,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("planner.flight", "fixed",
                   "fixed: release on the task's parabola (the paper); free: the planner "
                   "chooses release point, flight and motion time", choices=FLIGHTS),
+    ParameterSpec("planner.braking_time_range", [0.1, 1.5],
+                  "follow-through: the arm brakes to rest after the release in the shortest "
+                  "time of this range [s] within planner.torque_limits (without limits: "
+                  "within the throw's own peak torques)"),
     ParameterSpec("planner.free.motion_time_range", [0.08, 0.6],
                   "free flight: bounds of the motion time t_r [s]"),
     ParameterSpec("planner.free.flight_time_range", [0.2, 2.0],
@@ -115,6 +119,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "std of the actuators' torque offsets [Nm] (budget)", 0.0, 100.0),
     ParameterSpec("uncertainty.payload_mass_std", 0.005,
                   "std of the mass carried at the end-effector [kg] (budget)", 0.0, 100.0),
+    ParameterSpec("uncertainty.release_delay_std", 0.001,
+                  "std of the moment the gripper lets go [s] (budget)", 0.0, 0.1),
     ParameterSpec("simulation.substeps", 1, "RK4 steps per torque sample", 1, 1000),
     ParameterSpec("montecarlo.trials", 2000, "Monte-Carlo trials per campaign", 1, 10_000_000),
     ParameterSpec("montecarlo.seed", 0, "seed of the Monte-Carlo perturbations", 0, 2**31 - 1),
@@ -250,11 +256,11 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
     planner = PlannerConfig(v["planner.sample_time"], tuple(v["planner.release_x_range"]),
                             v["planner.sweep_step"], v["planner.refine_tolerance"],
                             v["planner.objective"], tuple(v["planner.torque_limits"]),
-                            v["planner.flight"], free)
+                            v["planner.flight"], free, tuple(v["planner.braking_time_range"]))
     uncertainty = Uncertainty(
         v["uncertainty.initial_angle_std"], v["uncertainty.coulomb_friction"],
         *(tuple(v[f"uncertainty.{kind}_std"]) for kind in PER_JOINT_SOURCES),
-        v["uncertainty.payload_mass_std"])
+        v["uncertainty.payload_mass_std"], v["uncertainty.release_delay_std"])
     return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],
                       v["montecarlo.trials"], v["montecarlo.seed"])
 

@@ -17,6 +17,12 @@ import numpy as np
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, flight_time
+from throw_planner.follow_through import (
+    BRAKING_TIME_RANGE,
+    FollowThrough,
+    FollowThroughError,
+    follow_through,
+)
 from throw_planner.free_flight import FreeFlightConfig, FreeFlightError, search_free_flight
 from throw_planner.second_order import LandingExpansion, landing_expansion, landing_expansions
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate
@@ -43,6 +49,7 @@ class PlannerConfig:
     torque_limits: tuple[float, float, float] = (0.0, 0.0, 0.0)  # 0: no limit
     flight: str = "fixed"  # fixed: the task's parabola (the paper); free: chosen
     free: FreeFlightConfig = field(default_factory=FreeFlightConfig)
+    braking_time_range: tuple[float, float] = BRAKING_TIME_RANGE  # follow-through T_b [s]
 
     def __post_init__(self) -> None:
         check_flight(self.flight)
@@ -55,6 +62,10 @@ class PlannerConfig:
             raise ValueError(
                 f"planner.refine_tolerance must be positive, got {self.refine_tolerance}")
         check_objective(self.objective)
+        low, high = self.braking_time_range
+        if not (np.isfinite(low) and np.isfinite(high) and 0 < low <= high):
+            raise ValueError("planner.braking_time_range must be [min, max] with "
+                             f"0 < min <= max, got [{low}, {high}]")
         if len(self.torque_limits) != 3 or any(
                 not np.isfinite(v) or v < 0 for v in self.torque_limits):
             raise ValueError("planner.torque_limits must be 3 non-negative values (0: no limit), "
@@ -148,6 +159,7 @@ class ThrowPlan:
     flight: Flight
     expansion: LandingExpansion  # second order in theta(0), mu_c
     budget: UncertaintyBudget  # every model source's share of the landing variance
+    follow_through: FollowThrough  # the braking after the release
     search: dict | None = None  # the free flight's search figures
 
     @property
@@ -198,6 +210,8 @@ class ThrowPlan:
             "planning_time": self.planning_time,
             "uncertainty_budget": self.budget.rows(),
             "budget_landing_std": self.budget.landing_std,
+            "braking_time": self.follow_through.duration,
+            "braking_peak_torque": self.follow_through.peak_torque.tolist(),
             **({"search": self.search} if self.search else {}),
         }
 
@@ -240,7 +254,7 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         chosen = evaluate(arm, task, [release_x], config.sample_time, config.torque_limits)
         if not chosen.feasible[0]:
             raise PlanningError(f"release x = {release_x} is infeasible: {chosen.motion.reason[0]}")
-        return _plan(arm, task, "fixed", "fixed", chosen, None, uncertainty, started)
+        return _plan(arm, task, config, "fixed", "fixed", chosen, None, uncertainty, started)
     if flight == "free":
         return _plan_free_flight(arm, task, config, uncertainty, objective, started)
 
@@ -267,7 +281,7 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         index = int(np.argmin(refined_values))
         if refined_values[index] <= value_of(chosen)[0]:
             chosen, center = refined.take(index), float(bracket[index])
-    return _plan(arm, task, "fixed", objective, chosen, sweep, uncertainty, started)
+    return _plan(arm, task, config, "fixed", objective, chosen, sweep, uncertainty, started)
 
 
 def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
@@ -292,14 +306,21 @@ def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
     figures = {"coarse_candidates": search.coarse_candidates,
                "coarse_feasible": search.coarse_feasible, "coarse_best": search.coarse_best,
                "refined": search.refined, "refine_gain": search.refine_gain}
-    return _plan(arm, task, "free", objective, search.evaluation, None, uncertainty, started,
-                 figures)
+    return _plan(arm, task, config, "free", objective, search.evaluation, None, uncertainty,
+                 started, figures)
 
 
-def _plan(arm: ArmModel, task: ThrowTask, mode: str, objective: str,
+def _plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str, objective: str,
           chosen: ReleaseEvaluation, sweep: ReleaseEvaluation | None, uncertainty: Uncertainty,
           started: float, search: dict | None = None) -> ThrowPlan:
+    try:
+        braking = follow_through(arm, chosen.motion, config.torque_limits,
+                                 config.braking_time_range)
+    except FollowThroughError as error:
+        raise PlanningError(f"release x = {float(chosen.motion.release_x[0]):.4f}: "
+                            f"{error}") from None
     expansion = landing_expansion(arm, chosen, task.landing_height)
-    budget = UncertaintyBudget.of(arm, chosen, uncertainty, task.landing_height)
+    budget = UncertaintyBudget.of(arm, chosen, uncertainty, braking, task.landing_height)
     return ThrowPlan(objective, chosen, sweep, uncertainty, time.perf_counter() - started,
-                     Flight.of(mode, chosen, task, arm.gravity), expansion, budget, search)
+                     Flight.of(mode, chosen, task, arm.gravity), expansion, budget, braking,
+                     search)

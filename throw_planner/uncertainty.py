@@ -2,9 +2,13 @@
 
 The paper's two sources (initial joint angles, Coulomb friction; eqs 49, 54, 59) make
 the predicted landing std that the objectives weigh and the Monte-Carlo checks. The
-arm's other model parameters (`model_sensitivity.SOURCES`) get a std each; the budget
-lists, per source, d x_l / dp, its std, the variance (d x_l / dp std)^2 of the linear
-prediction and its share of the landing variance over all sources.
+arm's other model parameters (`model_sensitivity.SOURCES`) and the moment the gripper
+lets go get a std each; the budget lists, per source, d x_l / dp, its std, the
+variance it contributes and its share of the landing variance over all sources. The
+variance is the linear (d x_l / dp std)^2, except for the release delay: the landing
+is far from linear in it (the end-effector's jerk), so its variance is that of the
+landing from the planned end-effector state at t_r + delay, delay ~ N(0, std^2)
+(Gauss-Hermite quadrature).
 """
 
 from __future__ import annotations
@@ -14,11 +18,15 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from throw_planner.arm import JOINT_COUNT, ArmModel
+from throw_planner.ballistics import landing_x
+from throw_planner.follow_through import FollowThrough, nominal_release_state
 from throw_planner.model_sensitivity import PER_JOINT_SOURCES, SOURCES, parameter_sensitivities
 from throw_planner.sensitivity import ReleaseEvaluation
 
 PAPER_SOURCES = (*(f"initial_angle_{j + 1}" for j in range(JOINT_COUNT)), "coulomb_friction")
-BUDGET_SOURCES = PAPER_SOURCES + SOURCES
+BUDGET_SOURCES = (*PAPER_SOURCES, *SOURCES, "release_delay")
+DELAY_NODES = 40  # Gauss-Hermite nodes of the release delay's variance
+DELAY_STEP = 1e-6  # [s] central difference of the landing in the release delay
 
 
 @dataclass(frozen=True)
@@ -33,6 +41,7 @@ class Uncertainty:
     torque_gain_std: tuple[float, float, float] = (0.0, 0.0, 0.0)  # of (1 + k) tau [-]
     torque_offset_std: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [Nm]
     payload_mass_std: float = 0.0  # [kg] at the end-effector during the throw
+    release_delay_std: float = 0.0  # [s] of the moment the gripper lets go
 
     def __post_init__(self) -> None:
         for item in fields(self):
@@ -81,44 +90,49 @@ class Uncertainty:
             for j, std in enumerate(getattr(self, f"{kind}_std")):
                 stds[f"{kind}_{j + 1}"] = float(std)
         stds["payload_mass"] = self.payload_mass_std
+        stds["release_delay"] = self.release_delay_std
         return stds
 
 
 @dataclass(frozen=True)
 class BudgetEntry:
-    """One source of the budget: d x_l / dp and the std of p."""
+    """One source of the budget: d x_l / dp, the std of p and the variance of x_l."""
 
     source: str
     sensitivity: float
     std: float
+    variance: float
 
-    @property
-    def variance(self) -> float:
-        return (self.sensitivity * self.std) ** 2
+    @classmethod
+    def linear(cls, source: str, sensitivity: float, std: float) -> BudgetEntry:
+        return cls(source, sensitivity, std, (sensitivity * std) ** 2)
 
 
 @dataclass(frozen=True)
 class UncertaintyBudget:
-    """Per source of BUDGET_SOURCES, the linear landing variance it contributes."""
+    """Per source of BUDGET_SOURCES, the landing variance it contributes."""
 
     entries: tuple[BudgetEntry, ...]
 
     @classmethod
     def of(cls, arm: ArmModel, evaluation: ReleaseEvaluation, uncertainty: Uncertainty,
-           landing_height: float = 0.0) -> UncertaintyBudget:
-        """The budget of one throw (K = 1)."""
+           braking: FollowThrough, landing_height: float = 0.0) -> UncertaintyBudget:
+        """The budget of one throw (K = 1) with its follow-through."""
         sensitivities = {f"initial_angle_{j + 1}": evaluation.initial_angle_sensitivity[0, j]
                          for j in range(JOINT_COUNT)}
         sensitivities["coulomb_friction"] = evaluation.coulomb_sensitivity[0]
         sensitivities.update({source: values[0] for source, values in
                               parameter_sensitivities(arm, evaluation, landing_height).items()})
         stds = uncertainty.source_stds()
-        return cls(tuple(BudgetEntry(source, float(sensitivities[source]), stds[source])
-                         for source in BUDGET_SOURCES))
+        entries = [BudgetEntry.linear(source, float(sensitivities[source]), stds[source])
+                   for source in BUDGET_SOURCES[:-1]]
+        entries.append(release_delay_entry(arm, evaluation, braking, stds["release_delay"],
+                                           landing_height))
+        return cls(tuple(entries))
 
     @property
     def variance(self) -> float:
-        """The landing variance over all sources (independent, linear)."""
+        """The landing variance over all sources (independent)."""
         return float(sum(entry.variance for entry in self.entries))
 
     @property
@@ -131,3 +145,21 @@ class UncertaintyBudget:
         return [{"source": e.source, "sensitivity": e.sensitivity, "std": e.std,
                  "variance": e.variance, "share": e.variance / total if total > 0 else 0.0}
                 for e in self.entries]
+
+
+def release_delay_entry(arm: ArmModel, evaluation: ReleaseEvaluation, braking: FollowThrough,
+                        std: float, landing_height: float = 0.0) -> BudgetEntry:
+    """d x_l / d delay at 0 and the variance of x_l for delay ~ N(0, std^2)."""
+    def landing(delays: np.ndarray) -> np.ndarray:
+        position, velocity = nominal_release_state(arm, evaluation.motion, braking, delays)
+        return landing_x(position, velocity, arm.gravity, landing_height)
+
+    slope = np.diff(landing(np.array([-DELAY_STEP, DELAY_STEP])))[0] / (2 * DELAY_STEP)
+    variance = 0.0
+    if std > 0:
+        nodes, weights = np.polynomial.hermite_e.hermegauss(DELAY_NODES)
+        weights = weights / weights.sum()
+        reach = (-float(evaluation.motion.release.time[0]), braking.duration)
+        values = landing(np.clip(std * nodes, *reach))
+        variance = float(weights @ (values - weights @ values) ** 2)
+    return BudgetEntry("release_delay", float(slope), std, variance)

@@ -60,74 +60,104 @@ def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscou
     out[2] = (d13 * rhs[0] + d23 * rhs[1] + d33 * rhs[2]) / det
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _rk4_step(theta, omega, h, tau0, tau_half, tau1, mu, coupling, gravity_moment, viscous,
+              gravity, scratch):
+    """One classical RK4 step of length h in place; scratch is (8, 3)."""
+    k1v, k2v, k3v, k4v = scratch[0], scratch[1], scratch[2], scratch[3]
+    k2x, k3x, k4x, stage_theta = scratch[4], scratch[5], scratch[6], scratch[7]
+    acceleration(theta, omega, tau0, mu, coupling, gravity_moment, viscous, gravity, k1v)
+    for j in range(3):
+        stage_theta[j] = theta[j] + 0.5 * h * omega[j]
+        k2x[j] = omega[j] + 0.5 * h * k1v[j]
+    acceleration(stage_theta, k2x, tau_half, mu, coupling, gravity_moment, viscous, gravity,
+                 k2v)
+    for j in range(3):
+        stage_theta[j] = theta[j] + 0.5 * h * k2x[j]
+        k3x[j] = omega[j] + 0.5 * h * k2v[j]
+    acceleration(stage_theta, k3x, tau_half, mu, coupling, gravity_moment, viscous, gravity,
+                 k3v)
+    for j in range(3):
+        stage_theta[j] = theta[j] + h * k3x[j]
+        k4x[j] = omega[j] + h * k3v[j]
+    acceleration(stage_theta, k4x, tau1, mu, coupling, gravity_moment, viscous, gravity, k4v)
+    for j in range(3):
+        theta[j] += h / 6.0 * (omega[j] + 2 * k2x[j] + 2 * k3x[j] + k4x[j])
+        omega[j] += h / 6.0 * (k1v[j] + 2 * k2v[j] + 2 * k3v[j] + k4v[j])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _integrate_interval(theta, omega, torque_now, torque_next, fraction, substeps, time_step,
+                        mu, coupling, gravity_moment, viscous, gravity, taus, scratch):
+    """RK4 over the first `fraction` of one sample interval, torques linear in time."""
+    h = fraction * time_step / substeps
+    tau0, tau_half, tau1 = taus[0], taus[1], taus[2]
+    for sub in range(substeps):
+        for j in range(3):
+            slope = (torque_next[j] - torque_now[j]) * fraction / substeps
+            tau0[j] = torque_now[j] + slope * sub
+            tau_half[j] = tau0[j] + 0.5 * slope
+            tau1[j] = tau0[j] + slope
+        _rk4_step(theta, omega, h, tau0, tau_half, tau1, mu, coupling, gravity_moment,
+                  viscous, gravity, scratch)
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
-def integrate(theta0, torque, time_step, substeps, coulomb, coupling, gravity_moment, viscous,
-              gravity, history):
+def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupling,
+              gravity_moment, viscous, gravity, history):
     """Classical RK4 of every trial from rest at theta0 (K, 3) under torques (N, 3).
 
     Torques are linearly interpolated between samples; `substeps` RK4 steps per sample
-    interval. Returns theta and theta_dot at the last sample, each (K, 3); when history
-    has shape (N, 2, 3, K) it receives every sample's state (else pass (0, 2, 3, K)).
+    interval. Returns theta and theta_dot at each trial's release_time (K,) [s], within
+    the program (a time between samples is reached by a shorter last interval), each
+    (K, 3); when history has shape (N, 2, 3, K) it receives every sample's state (else
+    pass (0, 2, 3, K)), and the trials run to the program's end.
     """
     trials = theta0.shape[0]
     samples = torque.shape[0]
-    h = time_step / substeps
-    final_theta = np.empty((trials, 3))
-    final_omega = np.empty((trials, 3))
+    release_theta = np.empty((trials, 3))
+    release_omega = np.empty((trials, 3))
     record = history.shape[0] == samples
     for k in prange(trials):
         theta = theta0[k].copy()
         omega = np.zeros(3)
-        k1v, k2v, k3v, k4v = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-        k2x, k3x, k4x = np.empty(3), np.empty(3), np.empty(3)
-        stage_theta = np.empty(3)
-        tau0, tau_half, tau1 = np.empty(3), np.empty(3), np.empty(3)
+        scratch, taus = np.empty((8, 3)), np.empty((3, 3))
+        captured_theta, captured_omega = np.empty(3), np.empty(3)
         mu = coulomb[k]
-        for i in range(samples - 1):
+        position = release_time[k] / time_step  # in samples
+        base = min(int(np.floor(position + 1e-9)), samples - 1)
+        fraction = max(0.0, min(position - base, 1.0)) if base < samples - 1 else 0.0
+        if fraction < 1e-9:
+            fraction = 0.0
+        for i in range(samples):
             if record:
                 for j in range(3):
                     history[i, 0, j, k] = theta[j]
                     history[i, 1, j, k] = omega[j]
-            for sub in range(substeps):
+            if i == base:
                 for j in range(3):
-                    slope = (torque[i + 1, j] - torque[i, j]) / substeps
-                    tau0[j] = torque[i, j] + slope * sub
-                    tau_half[j] = tau0[j] + 0.5 * slope
-                    tau1[j] = tau0[j] + slope
-                acceleration(theta, omega, tau0, mu, coupling, gravity_moment, viscous,
-                             gravity, k1v)
-                for j in range(3):
-                    stage_theta[j] = theta[j] + 0.5 * h * omega[j]
-                    k2x[j] = omega[j] + 0.5 * h * k1v[j]
-                acceleration(stage_theta, k2x, tau_half, mu, coupling, gravity_moment,
-                             viscous, gravity, k2v)
-                for j in range(3):
-                    stage_theta[j] = theta[j] + 0.5 * h * k2x[j]
-                    k3x[j] = omega[j] + 0.5 * h * k2v[j]
-                acceleration(stage_theta, k3x, tau_half, mu, coupling, gravity_moment,
-                             viscous, gravity, k3v)
-                for j in range(3):
-                    stage_theta[j] = theta[j] + h * k3x[j]
-                    k4x[j] = omega[j] + h * k3v[j]
-                acceleration(stage_theta, k4x, tau1, mu, coupling, gravity_moment, viscous,
-                             gravity, k4v)
-                for j in range(3):
-                    theta[j] += h / 6.0 * (omega[j] + 2 * k2x[j] + 2 * k3x[j] + k4x[j])
-                    omega[j] += h / 6.0 * (k1v[j] + 2 * k2v[j] + 2 * k3v[j] + k4v[j])
-        if record:
-            for j in range(3):
-                history[samples - 1, 0, j, k] = theta[j]
-                history[samples - 1, 1, j, k] = omega[j]
-        final_theta[k] = theta
-        final_omega[k] = omega
-    return final_theta, final_omega
+                    captured_theta[j], captured_omega[j] = theta[j], omega[j]
+                if fraction > 0.0:
+                    _integrate_interval(captured_theta, captured_omega, torque[i], torque[i + 1],
+                                        fraction, substeps, time_step, mu, coupling,
+                                        gravity_moment, viscous, gravity, taus, scratch)
+                if not record:
+                    break
+            if i == samples - 1:
+                break
+            _integrate_interval(theta, omega, torque[i], torque[i + 1], 1.0, substeps,
+                                time_step, mu, coupling, gravity_moment, viscous, gravity,
+                                taus, scratch)
+        release_theta[k] = captured_theta
+        release_omega[k] = captured_omega
+    return release_theta, release_omega
 
 
 def compile_ahead() -> None:
     """Compile the kernel for the plant's argument types, or load it from numba's cache."""
     zeros = np.zeros(3)
-    integrate(np.zeros((1, 3)), np.zeros((3, 3)), 1e-3, 1, np.zeros(1), np.eye(3), zeros,
-              zeros, 9.81, np.empty((0, 2, 3, 1)))
+    integrate(np.zeros((1, 3)), np.zeros((3, 3)), 1e-3, 1, np.zeros(1), np.full(1, 2e-3),
+              np.eye(3), zeros, zeros, 9.81, np.empty((0, 2, 3, 1)))
 
 
 if __name__ == "__main__":

@@ -16,17 +16,20 @@ import numpy as np
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import flight_time as descent_time
+from throw_planner.follow_through import FollowThrough
 from throw_planner.motion import ThrowMotion
 from throw_sim.kernel import integrate
 
 
 @dataclass(frozen=True)
 class TorqueProgram:
-    """Feed-forward torques tau_1..tau_N at equal steps, release at the last sample."""
+    """Feed-forward torques tau_1..tau_N at equal steps; the release at sample
+    release_index (default the last; later samples are the follow-through)."""
 
     torque: np.ndarray  # (N, 3)
     time_step: float
     start_theta: np.ndarray  # nominal theta(0), (3,)
+    release_index: int | None = None
 
     def __post_init__(self) -> None:
         torque = np.asarray(self.torque, dtype=float)
@@ -40,15 +43,31 @@ class TorqueProgram:
             raise ValueError("start_theta must be 3 finite joint angles")
         object.__setattr__(self, "torque", np.ascontiguousarray(torque))
         object.__setattr__(self, "start_theta", np.asarray(self.start_theta, dtype=float))
+        last = len(torque) - 1
+        index = last if self.release_index is None else self.release_index
+        if not 1 <= index <= last:
+            raise ValueError(f"release_index must be within the program's samples 1..{last}, "
+                             f"got {index}")
+        object.__setattr__(self, "release_index", int(index))
 
     @classmethod
-    def from_motion(cls, motion: ThrowMotion, k: int = 0) -> TorqueProgram:
-        """The feed-forward torques of candidate k of a planned motion."""
+    def from_motion(cls, motion: ThrowMotion, k: int = 0,
+                    follow_through: FollowThrough | None = None) -> TorqueProgram:
+        """The feed-forward torques of candidate k of a planned motion, and of its
+        follow-through after the release if one is given."""
         samples = motion.candidate(k)
-        return cls(samples["torque"], float(motion.time_step[k]), samples["theta"][0])
+        torque = samples["torque"]
+        if follow_through is not None:
+            torque = np.concatenate([torque, follow_through.torque.T])
+        return cls(torque, float(motion.time_step[k]), samples["theta"][0],
+                   len(samples["torque"]) - 1)
 
     @property
     def release_time(self) -> float:
+        return self.time_step * self.release_index
+
+    @property
+    def end_time(self) -> float:
         return self.time_step * (len(self.torque) - 1)
 
 
@@ -66,8 +85,10 @@ class ThrowOutcome:
 
 def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
                     coulomb_friction: np.ndarray | float = 0.0, substeps: int = 1,
-                    record: bool = False, landing_height: float = 0.0) -> ThrowOutcome:
-    """Integrate K throws from theta(0) = start + offset (K, 3) and fly the balls."""
+                    record: bool = False, landing_height: float = 0.0,
+                    release_delay: np.ndarray | float = 0.0) -> ThrowOutcome:
+    """Integrate K throws from theta(0) = start + offset (K, 3) and fly the balls, each
+    let go release_delay [s] after the program's release (negative: early)."""
     if substeps < 1:
         raise ValueError(f"substeps must be at least 1, got {substeps}")
     offset = np.atleast_2d(np.asarray(initial_offset, dtype=float))
@@ -75,12 +96,20 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     coulomb = np.array(np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (trials,)))
     if np.any(coulomb < 0) or not np.all(np.isfinite(coulomb)):
         raise ValueError("coulomb_friction must be finite and non-negative")
+    release_time = program.release_time + np.array(
+        np.broadcast_to(np.asarray(release_delay, dtype=float), (trials,)))
+    tolerance = 1e-9 * program.time_step
+    if not np.all(np.isfinite(release_time)) or np.any(
+            (release_time < -tolerance) | (release_time > program.end_time + tolerance)):
+        raise ValueError(f"release_delay must keep the release within the program "
+                         f"[{-program.release_time:g}, "
+                         f"{program.end_time - program.release_time:g}] s")
     theta0 = program.start_theta[None, :] + offset
     history = np.empty((len(program.torque) if record else 0, 2, 3, trials))
     final_theta, final_omega = integrate(
         theta0, program.torque, program.time_step, substeps, coulomb,
-        arm.coupling, arm.gravity_moment, np.asarray(arm.viscous_friction, dtype=float),
-        arm.gravity, history)
+        np.clip(release_time, 0.0, program.end_time), arm.coupling, arm.gravity_moment,
+        np.asarray(arm.viscous_friction, dtype=float), arm.gravity, history)
     theta, theta_dot = final_theta.T, final_omega.T
     with np.errstate(all="ignore"):
         position = arm.tip_position(theta)

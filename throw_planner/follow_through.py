@@ -1,0 +1,119 @@
+"""Follow-through: after the release the arm brakes to rest (beyond the paper).
+
+The paper's trajectory ends at the release with the arm at full speed. Here each joint
+continues from its release state (theta_N, theta_dot_N, theta_ddot_N) along the
+polynomial of lowest degree that reaches rest with zero acceleration after T_b:
+
+    theta_dot(s) = theta_dot_N (1 - 3 s^2 + 2 s^3) + theta_ddot_N T_b s (1 - s)^2,  s = t / T_b
+
+so that position, velocity and acceleration are continuous at the release (the
+end-effector's acceleration there is the quintic's, 0 by eq. 12), and the arm stops
+where it stops. T_b is the shortest braking time in a range whose torques stay within
+the torque limits; without limits, within the throw's own peak torques, or if none
+does, the one that exceeds them least (a release with large joint accelerations).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from throw_planner.arm import ArmModel
+from throw_planner.motion import ThrowMotion
+from throw_planner.quintic import quintic_rest_to_state
+
+BRAKING_TIME_RANGE = (0.1, 1.5)  # [s] searched for the shortest feasible T_b
+BRAKING_TIMES = 29  # candidates, geometric in the range
+
+
+@dataclass(frozen=True)
+class FollowThrough:
+    """Samples after the release at the motion's time step, arrays (3, M); the last at rest."""
+
+    duration: float  # T_b [s]
+    time_step: float
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    theta_ddot: np.ndarray
+    torque: np.ndarray
+
+    @property
+    def peak_torque(self) -> np.ndarray:
+        return np.max(np.abs(self.torque), axis=1)
+
+
+class FollowThroughError(ValueError):
+    """The arm cannot brake within the torque limits; the message says what it needs."""
+
+
+def braking_path(theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
+                 duration: float, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration at s = t / T_b in [0, 1] from a release state (3,)."""
+    v, a, t = theta_dot[:, None], theta_ddot[:, None], duration
+    position = theta[:, None] + t * (v * (s - s**3 + 0.5 * s**4)
+                                     + a * t * (0.5 * s**2 - 2.0 / 3.0 * s**3 + 0.25 * s**4))
+    velocity = v * (1 - 3 * s**2 + 2 * s**3) + a * t * s * (1 - s) ** 2
+    acceleration = (v * (-6 * s + 6 * s**2) + a * t * (1 - 4 * s + 3 * s**2)) / t
+    return position, velocity, acceleration
+
+
+def follow_through(arm: ArmModel, motion: ThrowMotion, torque_limits=None,
+                   time_range: tuple[float, float] = BRAKING_TIME_RANGE) -> FollowThrough:
+    """The shortest braking of candidate 0 of a motion (K = 1) within the limits."""
+    limits = np.asarray(torque_limits if torque_limits is not None else (0.0,) * 3, dtype=float)
+    peak = motion.peak_torque[0]
+    bound = np.where(limits > 0, limits, peak)  # without a limit: the throw's own peak
+    step = float(motion.time_step[0])
+    release = (motion.theta[:, 0, -1], motion.theta_dot[:, 0, -1], motion.theta_ddot[:, 0, -1])
+    gentlest, needed = None, np.inf
+    for duration in np.geomspace(*time_range, BRAKING_TIMES):
+        braking = _braking(arm, release, duration, step)
+        ratio = float(np.max(braking.peak_torque / bound))
+        if ratio <= 1 + 1e-9:
+            return braking
+        if ratio < needed:
+            gentlest, needed = braking, ratio
+    if not np.any(limits > 0):  # no limit to keep: the braking nearest the throw's torques
+        return gentlest
+    needed = gentlest.peak_torque
+    raise FollowThroughError(
+        f"the arm cannot brake to rest within {time_range[1]:g} s: it would need "
+        f"{np.round(needed, 1).tolist()} Nm against {np.round(bound, 1).tolist()} Nm "
+        "(planner.torque_limits)")
+
+
+def _braking(arm: ArmModel, release: tuple[np.ndarray, ...], duration: float,
+             step: float) -> FollowThrough:
+    samples = max(2, int(np.ceil(duration / step - 1e-9)))
+    duration = samples * step  # a whole number of the throw's time steps
+    s = np.arange(1, samples + 1) / samples
+    theta, theta_dot, theta_ddot = braking_path(*release, duration, s)
+    torque = arm.inverse_dynamics(theta, theta_dot, theta_ddot)
+    return FollowThrough(duration, step, theta, theta_dot, theta_ddot, torque)
+
+
+def nominal_release_state(arm: ArmModel, motion: ThrowMotion, braking: FollowThrough,
+                          delays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The end-effector's planned position and velocity (2, D) at t_r + delay: on the
+    throw's quintic (eq. 11) before the release, on the braking path after it."""
+    delays = np.asarray(delays, dtype=float)
+    release = motion.release
+    duration = float(release.time[0])
+    if np.any(delays < -duration) or np.any(delays > braking.duration):
+        raise ValueError(f"release delays must be within [{-duration:g}, {braking.duration:g}] s")
+    start = arm.pose(motion.theta[:, 0, int(motion.first_slot[0])])
+    end = np.array([*release.position[:, 0], release.orientation[0]])
+    end_velocity = np.array([*release.velocity[:, 0], 0.0])
+    early = np.minimum(delays, 0.0)
+    pose, pose_rate, _ = quintic_rest_to_state(start[:, None], end[:, None],
+                                               end_velocity[:, None], duration,
+                                               (duration + early)[None] / duration)
+    theta, theta_dot, _ = braking_path(motion.theta[:, 0, -1], motion.theta_dot[:, 0, -1],
+                                       motion.theta_ddot[:, 0, -1], braking.duration,
+                                       np.maximum(delays, 0.0) / braking.duration)
+    late_position = arm.tip_position(theta)
+    late_velocity = np.einsum("ij...,j...->i...", arm.tip_jacobian(theta), theta_dot)
+    after = delays > 0
+    return (np.where(after, late_position, pose[:2]),
+            np.where(after, late_velocity, pose_rate[:2]))
