@@ -110,6 +110,15 @@ def _friction_response(schur, mass_now, delta_now, mass_next, delta_next, torque
         out[a] = schur[a, 0] * torque[0] + schur[a, 1] * torque[1] + schur[a, 2] * torque[2]
 
 
+@njit(cache=True, inline="always")
+def _buffers():
+    """Per-candidate scratch of the sweeps: linearization work, F1, F2 and M^-1 of two
+    samples, S, U, W, a 3x3 and two 3-vectors."""
+    return (np.empty((6, 3, 3)), np.empty((2, 3, 3)), np.empty((2, 3, 3)), np.empty((2, 3, 3)),
+            np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)),
+            np.empty(3), np.empty(3))
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _adjoint_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot, gradient,
                   coupling, gravity_moment, viscous, gravity):
@@ -123,13 +132,7 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     coulomb = np.empty(count)
     for k in prange(count):
         h = 0.5 * time_step[k]
-        work = np.empty((6, 3, 3))
-        f1 = np.empty((2, 3, 3))
-        f2 = np.empty((2, 3, 3))
-        mass = np.empty((2, 3, 3))
-        schur, coupled, damped, scratch = (np.empty((3, 3)), np.empty((3, 3)),
-                                           np.empty((3, 3)), np.empty((3, 3)))
-        response, mixed = np.empty(3), np.empty(3)
+        work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed = _buffers()
         top = gradient[k, :3].copy()  # lambda_{i+1}, d x_l / d theta part
         bottom = gradient[k, 3:].copy()  # d x_l / d theta_dot part
         total = 0.0
@@ -177,13 +180,7 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     accelerations = np.zeros((count, 4, 3, slots))
     for k in prange(count):
         h = 0.5 * time_step[k]
-        work = np.empty((6, 3, 3))
-        f1 = np.empty((2, 3, 3))
-        f2 = np.empty((2, 3, 3))
-        mass = np.empty((2, 3, 3))
-        schur, coupled, damped, scratch = (np.empty((3, 3)), np.empty((3, 3)),
-                                           np.empty((3, 3)), np.empty((3, 3)))
-        response, mixed = np.empty(3), np.empty(3)
+        work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed = _buffers()
         first = first_slot[k]
         state = np.zeros((4, 6))
         for j in range(3):
