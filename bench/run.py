@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from throw_cell.params import load_config
+from throw_planner.follow_through import follow_through
 from throw_planner.motion import throw_motion
 from throw_planner.planner import plan_throw, sweep_releases
 from throw_planner.second_order import landing_expansion, landing_expansions
@@ -24,6 +25,8 @@ from throw_planner.sensitivity import (
     friction_pattern,
     release_gradient,
 )
+from throw_planner.uncertainty import UncertaintyBudget
+from throw_sim.model_trials import draw_model_perturbations, simulate_model_trials
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, integrate_numpy
 
@@ -104,6 +107,23 @@ def main() -> None:
         print(f"    x_l = {target} m   {elapsed:6.2f} s   (goal <= 0.15 s cold)   refine gain "
               f"{free.search['refine_gain']:.1f}x, "
               f"{free.search['coarse_candidates']} grid throws")
+    started = time.perf_counter()
+    robust = plan_throw(config.arm, config.task, limited, config.uncertainty, "combined")
+    print(f"    x_l = 5.0 m, combined over every source   {time.perf_counter() - started:6.2f} s"
+          f"   budget landing std {robust.budget.landing_std:.4f} m")
+
+    chosen = plan.evaluation
+    budget = best_of(5, lambda: UncertaintyBudget.of(config.arm, chosen, config.uncertainty,
+                                                      plan.follow_through))
+    braking = best_of(5, lambda: follow_through(config.arm, chosen.motion))
+    print(f"\n(d) one plan's uncertainty budget ({len(plan.budget.entries)} sources) "
+          f"{budget * 1e3:.1f} ms, its follow-through {braking * 1e3:.1f} ms")
+    followed = TorqueProgram.from_motion(chosen.motion, 0, plan.follow_through)
+    draws = draw_model_perturbations(config.uncertainty, 200, seed=0)
+    carrying = dataclasses.replace(config.arm, payload_mass=0.02)  # draws stay positive
+    trials = best_of(2, lambda: simulate_model_trials(carrying, followed, draws))
+    print(f"(e) plant trials with every model source drawn: {200 / trials:.0f} trials/s "
+          "(one at a time)")
 
 
 if __name__ == "__main__":

@@ -74,3 +74,11 @@ def test_a_std_interval_covers_the_true_std():
     samples = np.random.default_rng(2).normal(0.0, 3.0, 2000)
     low, high = std_interval(samples)
     assert low < 3.0 < high and high - low < 0.3
+
+
+def test_a_payload_draw_below_zero_is_refused_with_the_reason(shipped):
+    arm, _, uncertainty = shipped
+    draws = draw_model_perturbations(uncertainty, 50, seed=3)
+    program = TorqueProgram(np.zeros((3, 3)), 1e-3, np.zeros(3))
+    with pytest.raises(ValueError, match=r"nominal arm\.payload_mass"):
+        simulate_model_trials(dataclasses.replace(arm, payload_mass=0.0), program, draws)

@@ -40,6 +40,10 @@ def simulate_model_trials(arm: ArmModel, program: TorqueProgram,
                           landing_height: float = 0.0) -> np.ndarray:
     """The landing x of each trial (NaN where it failed)."""
     trials = len(draws["release_delay"])
+    lightest = arm.payload_mass + float(np.min(draws["payload_mass"]))
+    if lightest < 0:
+        raise ValueError(f"a trial's payload would be {lightest:.4g} kg: the payload std needs "
+                         "a nominal arm.payload_mass of about 4 stds or more")
     landings = np.empty(trials)
     for k in range(trials):
         changes = {}
