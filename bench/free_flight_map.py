@@ -18,6 +18,7 @@ import numpy as np
 
 from throw_cell.params import load_config
 from throw_planner.planner import plan_throw
+from throw_planner.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 
@@ -40,8 +41,8 @@ def main(limits: tuple[float, float, float]) -> None:
     for x, y in targets():
         task = dataclasses.replace(config.task, landing_x=x, landing_height=y)
         for objective, friction in CASES:
-            uncertainty = dataclasses.replace(config.uncertainty, initial_angle_std=SIGMA,
-                                              coulomb_friction=float(np.max(friction)))
+            # the paper's two sources only: what this campaign perturbs
+            uncertainty = Uncertainty(SIGMA, float(np.max(friction)))
             plan = plan_throw(config.arm, task, planner, uncertainty, objective)
             program = TorqueProgram.from_motion(plan.evaluation.motion)
             perturbations = draw_perturbations(TRIALS, SIGMA, friction, seed=0)
