@@ -27,10 +27,15 @@ KERNELS = ("throw_sim.kernel", "throw_planner.sensitivity_kernel", "throw_planne
 
 
 def compile_kernels(package_dir: str) -> None:
+    """Compile every kernel of the packages in package_dir, side by side."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         filter(None, [package_dir, os.environ.get("PYTHONPATH")])))
-    for module in KERNELS:
-        subprocess.run([sys.executable, "-m", module], env=env, cwd=package_dir, check=True)
+    compiling = [subprocess.Popen([sys.executable, "-m", module], env=env, cwd=package_dir)
+                 for module in KERNELS]
+    failed = [module for module, process in zip(KERNELS, compiling, strict=True)
+              if process.wait() != 0]
+    if failed:
+        raise RuntimeError(f"compiling the numba kernels of {', '.join(failed)} failed")
 
 
 class CompileKernels(Command):
