@@ -53,6 +53,10 @@ NODE_PARAMETERS = (
                   "that DDS repairs arrive late)", 0.0, 60.0),
     ParameterSpec("max_settle_time", 10.0, "a stop waits at most this long for quiet [s]",
                   0.0, 600.0),
+    ParameterSpec("shutdown_grace", 1.0,
+                  "a recorder shutting down (Ctrl-C, SIGTERM) still writes what arrives for "
+                  "up to this long, until settle_time passes without a message [s]: what was "
+                  "published just before the signal is on its way", 0.0, 60.0),
     ParameterSpec("flush_period", 0.5,
                   "write recorded messages to disk this often [s]: what a recorder killed "
                   "with SIGKILL can lose", 0.01, 60.0),
@@ -194,24 +198,25 @@ class RecorderNode(Node):
     def stop(self, settle: bool = True) -> Recording:
         """Close the bag with what has arrived; the recording.
 
-        A stop request waits until the topics are quiet (samples that DDS repairs come
-        late); a node shutting down writes what has been delivered and closes.
+        Both wait until the topics are quiet for settle_time (samples that DDS repairs,
+        or that were on their way, come late): a stop request at most max_settle_time,
+        then with a warning; a node shutting down at most shutdown_grace, since a live
+        campaign is never quiet.
         """
         recording = self.recording
-        deadline = time.monotonic() + self.parameters["max_settle_time"]
+        limit = "max_settle_time" if settle else "shutdown_grace"
+        deadline = time.monotonic() + self.parameters[limit]
         while True:
-            taken = sum(self.drain(topic, self.streams[topic][0])
-                        for topic in recording.connections)
-            if not settle and not taken:
-                break
-            if settle and (time.monotonic() - recording.last_write
-                           >= self.parameters["settle_time"]):
+            for topic in recording.connections:
+                self.drain(topic, self.streams[topic][0])
+            if time.monotonic() - recording.last_write >= self.parameters["settle_time"]:
                 break
             if time.monotonic() >= deadline:
-                self.get_logger().warning(
-                    f"closing {recording.path} after max_settle_time "
-                    f"({self.parameters['max_settle_time']} s) with messages still arriving: "
-                    "what comes later is not in the bag")
+                if settle:
+                    self.get_logger().warning(
+                        f"closing {recording.path} after max_settle_time "
+                        f"({self.parameters['max_settle_time']} s) with messages still "
+                        "arriving: what comes later is not in the bag")
                 break
             time.sleep(0.01)
         self.recording = None
