@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Issue #9's acceptance: 10 consecutive `make test` runs from a fresh clone (even runs
+# beside a busy-loop process), then the DDS tests alone 10 more times. Results go to
+# WORKDIR/summary.txt, logs and pytest basetemps (node logs) beside it.
+# Usage: tools/acceptance.sh [WORKDIR] (default /tmp/accept); about 2 h 15 min.
+set -u
+repo="$(cd "$(dirname "$0")/.." && pwd)"
+work="${1:-/tmp/accept}"
+mkdir -p "$work" && cd "$work"
+rm -rf clone && git clone -q "$repo" clone && cd clone
+git log --oneline | head -1 > ../commit.txt
+busy_for() {  # a busy core on even runs; its PID (output detached, or $(...) would wait)
+  if [ $(($1 % 2)) -eq 0 ]; then python3 -c 'while True: pass' >/dev/null 2>&1 & echo $!; fi
+}
+for i in $(seq 1 10); do
+  busy=$(busy_for "$i")
+  start=$(date +%s)
+  PYTEST_ADDOPTS="--basetemp=$work/bt_full_$i" make test > "../full_$i.log" 2>&1; rc=$?
+  [ -n "$busy" ] && kill "$busy"
+  echo "full $i busy=${busy:+yes} rc=$rc $(($(date +%s) - start))s" \
+       "$(grep -E 'passed|failed' "../full_$i.log" | tail -1)" >> ../summary.txt
+done
+for i in $(seq 1 10); do
+  busy=$(busy_for "$i")
+  start=$(date +%s)
+  .venv/bin/python -m pytest -q -p no:cacheprovider --basetemp="$work/bt_dds_$i" \
+    test/test_ros_suite.py test/test_reliability.py test/test_bringup.py > "../dds_$i.log" 2>&1
+  rc=$?
+  [ -n "$busy" ] && kill "$busy"
+  echo "dds $i busy=${busy:+yes} rc=$rc $(($(date +%s) - start))s $(tail -1 "../dds_$i.log")" \
+       >> ../summary.txt
+done
+echo done >> ../summary.txt
