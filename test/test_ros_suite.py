@@ -172,8 +172,15 @@ def test_plan_calls_are_introspected(harness, plan_client):
     topic = "/plan_throw/_service_event"
     subscription = harness.node.create_subscription(PlanThrow.Event, topic, events.append, 10)
     wait_until(lambda: subscription.get_publisher_count() > 0, what="service event publisher")
-    harness.call(plan_client, PlanThrow.Request(landing_x=5.0, release_x=[0.3]))
-    wait_until(lambda: len(events) >= 2, what="request and response events")
+
+    def introspected() -> bool:
+        # This reader seeing the planner's event writer does not mean that the writer has
+        # matched this reader yet (a volatile writer drops what it wrote before); the
+        # events of a call made after it has arrive (acceptance run 4 of b18098a).
+        harness.call(plan_client, PlanThrow.Request(landing_x=5.0, release_x=[0.3]))
+        return len(events) >= 2
+
+    wait_until(introspected, what="request and response events")
     assert any(e.request and e.request[0].release_x[0] == 0.3 for e in events)
     assert any(e.response and e.response[0].success for e in events)
     harness.destroy(subscription)
