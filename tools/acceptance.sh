@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Issue #9's acceptance: 10 consecutive `make test` runs from a fresh clone (even runs
-# beside a busy-loop process), then the DDS tests alone 10 more times. Results go to
+# beside a busy-loop process), then the DDS tests alone 20 more times (even runs busy). Results go to
 # WORKDIR/summary.txt, logs and pytest basetemps (node logs) beside it.
-# Usage: tools/acceptance.sh [WORKDIR] (default /tmp/accept); about 2 h 15 min.
+# Usage: tools/acceptance.sh [WORKDIR] (default /tmp/accept); about 1 h 45 min at
+# 5-6 min a full run.
 set -u
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 work="${1:-/tmp/accept}"
@@ -20,11 +21,12 @@ for i in $(seq 1 10); do
   echo "full $i busy=${busy:+yes} rc=$rc $(($(date +%s) - start))s" \
        "$(grep -E 'passed|failed' "../full_$i.log" | tail -1)" >> ../summary.txt
 done
-for i in $(seq 1 10); do
+for i in $(seq 1 20); do
   busy=$(busy_for "$i")
   start=$(date +%s)
   .venv/bin/python -m pytest -q -p no:cacheprovider --basetemp="$work/bt_dds_$i" \
-    test/test_ros_suite.py test/test_reliability.py test/test_bringup.py > "../dds_$i.log" 2>&1
+    test/test_ros_suite.py test/test_reliability.py test/test_bringup.py \
+    test/test_interfaces.py test/test_node_startup.py > "../dds_$i.log" 2>&1
   rc=$?
   [ -n "$busy" ] && kill "$busy"
   echo "dds $i busy=${busy:+yes} rc=$rc $(($(date +%s) - start))s $(tail -1 "../dds_$i.log")" \
