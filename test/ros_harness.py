@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import subprocess
 import sys
 import threading
@@ -144,12 +147,16 @@ def start_suite(params_file: Path, simulators: int = 1, log: Path | None = None,
 
 
 def stop_suite(process: subprocess.Popen, timeout: float = DEADLINE) -> int:
+    """Ctrl-C the suite and its exit status; one that does not stop in time is killed
+    with all its nodes (its own session), so that none answers in a later test."""
     process.send_signal(2)  # SIGINT, as Ctrl-C
     try:
         return process.wait(timeout)
     finally:
         if process.poll() is None:
-            process.kill()
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
         if process.log_stream is not subprocess.DEVNULL:
             process.log_stream.close()
 

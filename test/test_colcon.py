@@ -78,15 +78,18 @@ def test_the_install_space_provides_both_packages(workspace, install_env):
         assert path.startswith(install), path
 
 
-def test_a_planner_node_from_the_install_space_answers(workspace, install_env, harness):
+def test_a_planner_node_from_the_install_space_answers(workspace, install_env, harness,
+                                                      tmp_path):
     executable = workspace / "install" / "throw_cell" / "lib" / "throw_cell" / "planner_node"
     params = workspace / "install" / "throw_cell" / "share" / "throw_cell" / "config" / (
         "throw_cell.yaml")
-    node = subprocess.Popen([str(executable), "--ros-args", "--params-file", str(params),
-                             "-r", "__node:=colcon_planner", "-r",
-                             "plan_throw:=colcon_plan_throw"],
-                            env=install_env, cwd=workspace, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    log = tmp_path / "planner.log"
+    with open(log, "w") as output:  # a file, never a pipe that fills while nobody reads it
+        node = subprocess.Popen([str(executable), "--ros-args", "--params-file", str(params),
+                                 "-r", "__node:=colcon_planner", "-r",
+                                 "plan_throw:=colcon_plan_throw"],
+                                env=install_env, cwd=workspace, stdout=output,
+                                stderr=subprocess.STDOUT)
     try:
         client = harness.node.create_client(PlanThrow, "colcon_plan_throw")
         wait_until(client.service_is_ready, what="the installed planner_node")
@@ -96,7 +99,13 @@ def test_a_planner_node_from_the_install_space_answers(workspace, install_env, h
         assert response.plan.release.position.x == pytest.approx(0.2650, abs=5e-4)
     finally:
         node.send_signal(2)
-        assert node.wait(DEADLINE) == 0, node.stdout.read()[-2000:]
+        try:
+            status = node.wait(DEADLINE)
+        except subprocess.TimeoutExpired:
+            node.kill()  # never left to answer in a later test
+            node.wait()
+            status = "still running"
+        assert status == 0, log.read_text()[-2000:]
 
 
 def launched_nodes(share: Path) -> list[dict]:
