@@ -26,7 +26,6 @@ from throw_planner.sensitivity import (
     release_gradient,
 )
 from throw_planner.uncertainty import UncertaintyBudget
-from throw_sim.model_trials import draw_model_perturbations, simulate_model_trials
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, integrate_numpy
 
@@ -118,10 +117,9 @@ def main() -> None:
     braking = best_of(5, lambda: follow_through(config.arm, chosen.motion))
     print(f"\n(d) one plan's uncertainty budget ({len(plan.budget.entries)} sources) "
           f"{budget * 1e3:.1f} ms, its follow-through {braking * 1e3:.1f} ms")
-    followed = TorqueProgram.from_motion(chosen.motion, 0, plan.follow_through)
-    draws = draw_model_perturbations(config.uncertainty, 200, seed=0)
+    drawn = draw_perturbations(200, 0.005, 0.0, 0, config.uncertainty)
     carrying = dataclasses.replace(config.arm, payload_mass=0.02)  # draws stay positive
-    trials = best_of(2, lambda: simulate_model_trials(carrying, followed, draws))
+    trials = best_of(2, lambda: run_monte_carlo(carrying, TorqueProgram.of_plan(plan), drawn))
     print(f"(e) plant trials with every model source drawn: {200 / trials:.0f} trials/s "
           "(one at a time)")
 

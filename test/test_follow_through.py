@@ -103,7 +103,7 @@ def test_a_release_delay_moves_the_landing_as_the_planned_motion_predicts(arm, p
 def test_the_release_delay_variance_is_the_plants(arm, plans):
     """2000 trials of the plant let go N(0, 1 ms^2) late: the budget's std within 5%."""
     plan, _ = plans["free"]
-    program = TorqueProgram.from_motion(plan.evaluation.motion, 0, plan.follow_through)
+    program = TorqueProgram.of_plan(plan)
     delays = np.random.default_rng(4).normal(0.0, 0.001, 2000)
     landing = simulate_throws(arm, program, np.zeros((2000, 3)), substeps=1,
                               release_delay=delays).landing_x
@@ -131,7 +131,7 @@ def test_a_release_between_samples_is_integrated_to_it(arm, task):
 
 def test_delays_outside_the_program_and_impossible_braking_are_refused(arm, task, plans):
     plan, _ = plans["paper"]
-    program = TorqueProgram.from_motion(plan.evaluation.motion, 0, plan.follow_through)
+    program = TorqueProgram.of_plan(plan)
     with pytest.raises(ValueError, match="release_delay must keep the release within"):
         simulate_throws(arm, program, np.zeros((1, 3)), release_delay=1.0)
     hurried = dataclasses.replace(PlannerConfig(), braking_time_range=(0.01, 0.02),

@@ -8,9 +8,11 @@ from ros_harness import CONFIG
 
 from throw_cell.params import load_config
 from throw_planner.planner import PlannerConfig, plan_throw
-from throw_sim.model_trials import (
-    draw_model_perturbations,
-    simulate_model_trials,
+from throw_sim.model_trials import draw_model_perturbations, perturbed_throw
+from throw_sim.montecarlo import (
+    campaign_summary,
+    draw_perturbations,
+    run_monte_carlo,
     std_interval,
 )
 from throw_sim.plant import TorqueProgram
@@ -31,29 +33,34 @@ def shipped():
 @pytest.fixture(scope="module")
 def campaigns(shipped):
     arm, task, uncertainty = shipped
-    draws = draw_model_perturbations(uncertainty, TRIALS, seed=1)
+    perturbations = draw_perturbations(TRIALS, uncertainty.initial_angle_std, 0.0, 1,
+                                       uncertainty)
     out = {}
     for name, config, objective in (("paper", PlannerConfig(), "initial_angle"),
                                     ("free", FREE, "initial_angle"),
                                     ("free combined", FREE, "combined")):
         plan = plan_throw(arm, task, config, uncertainty, objective)
-        program = TorqueProgram.from_motion(plan.evaluation.motion, 0, plan.follow_through)
-        out[name] = plan, simulate_model_trials(arm, program, draws)
+        result = run_monte_carlo(arm, TorqueProgram.of_plan(plan), perturbations)
+        out[name] = plan, result
     return out
 
 
 @pytest.mark.parametrize("name", ["paper", "free"])
 def test_the_simulated_spread_is_the_budgets(campaigns, name):
-    plan, landings = campaigns[name]
-    assert not np.any(np.isnan(landings))
-    simulated = np.std(landings, ddof=1)
-    assert simulated == pytest.approx(plan.budget.landing_std, rel=0.05)
-    low, high = std_interval(landings)
-    assert low <= plan.budget.landing_std <= high
+    plan, result = campaigns[name]
+    assert not np.any(result.outcome.failed)
+    summary = campaign_summary(plan, result, plan.flight.landing_x)
+    # no Coulomb friction: the campaign's prediction is the budget over every source
+    assert summary["model_sources"]
+    assert summary["predicted_landing_std"] == pytest.approx(plan.budget.landing_std, rel=1e-9)
+    assert result.landing_std == pytest.approx(plan.budget.landing_std, rel=0.05)
+    low, high = std_interval(result.landings)
+    assert (summary["landing_std_low"], summary["landing_std_high"]) == (low, high)
+    assert low <= plan.budget.landing_std <= high and summary["predicted_std_inside"]
 
 
 def test_the_all_source_plan_is_the_most_robust(campaigns):
-    spread = {name: np.std(landings, ddof=1) for name, (_, landings) in campaigns.items()}
+    spread = {name: result.landing_std for name, (_, result) in campaigns.items()}
     assert spread["free combined"] < spread["free"]
     assert spread["free combined"] * 3 < spread["paper"]
 
@@ -66,8 +73,31 @@ def test_draws_are_seeded_and_zero_where_a_std_is(shipped):
     quiet = draw_model_perturbations(dataclasses.replace(uncertainty, torque_gain_std=(
         0.0, 0.0, 0.0)), 10, seed=5)
     assert not np.any(quiet["torque_gain_2"]) and np.any(quiet["torque_offset_2"])
+    # the paper's draws of a campaign do not change when the model's are added
+    paper = draw_perturbations(10, 0.005, (0.0, 1.0), 5)
+    both = draw_perturbations(10, 0.005, (0.0, 1.0), 5, uncertainty)
+    assert np.array_equal(paper.initial_offset, both.initial_offset)
+    assert np.array_equal(paper.coulomb_friction, both.coulomb_friction)
+    assert all(np.array_equal(first[s], v) for s, v in both.model.items())
     with pytest.raises(ValueError, match="trials must be positive"):
         draw_model_perturbations(uncertainty, 0, seed=5)
+
+
+def test_a_trial_applies_its_gain_offset_and_arm_errors(shipped):
+    arm = shipped[0]
+    program = TorqueProgram(np.arange(12.0).reshape(4, 3), 1e-3, np.zeros(3))
+    nominal_arm, nominal, delay = perturbed_throw(arm, program, {})
+    assert nominal_arm == arm and np.array_equal(nominal.torque, program.torque) and delay == 0
+    trial_arm, applied, delay = perturbed_throw(arm, program, {
+        "torque_gain_2": 0.1, "torque_offset_3": -0.5, "link_mass_1": 0.01,
+        "link_length_3": 0.002, "payload_mass": 0.003, "release_delay": 0.001})
+    np.testing.assert_allclose(applied.torque[:, 1], 1.1 * program.torque[:, 1])
+    np.testing.assert_allclose(applied.torque[:, 2], program.torque[:, 2] - 0.5)
+    np.testing.assert_array_equal(applied.torque[:, 0], program.torque[:, 0])
+    assert trial_arm.link_masses[0] == pytest.approx(arm.link_masses[0] + 0.01)
+    assert trial_arm.link_lengths[2] == pytest.approx(arm.link_lengths[2] + 0.002)
+    assert trial_arm.payload_mass == pytest.approx(arm.payload_mass + 0.003)
+    assert delay == 0.001
 
 
 def test_a_std_interval_covers_the_true_std():
@@ -78,7 +108,7 @@ def test_a_std_interval_covers_the_true_std():
 
 def test_a_payload_draw_below_zero_is_refused_with_the_reason(shipped):
     arm, _, uncertainty = shipped
-    draws = draw_model_perturbations(uncertainty, 50, seed=3)
+    perturbations = draw_perturbations(50, 0.0, 0.0, 3, uncertainty)
     program = TorqueProgram(np.zeros((3, 3)), 1e-3, np.zeros(3))
     with pytest.raises(ValueError, match=r"nominal arm\.payload_mass"):
-        simulate_model_trials(dataclasses.replace(arm, payload_mass=0.0), program, draws)
+        run_monte_carlo(dataclasses.replace(arm, payload_mass=0.0), program, perturbations)

@@ -24,7 +24,8 @@ from throw_planner.model_sensitivity import PER_JOINT_SOURCES, SOURCES, paramete
 from throw_planner.sensitivity import ReleaseEvaluation
 
 PAPER_SOURCES = (*(f"initial_angle_{j + 1}" for j in range(JOINT_COUNT)), "coulomb_friction")
-BUDGET_SOURCES = (*PAPER_SOURCES, *SOURCES, "release_delay")
+MODEL_SOURCES = (*SOURCES, "release_delay")  # beyond the paper's two
+BUDGET_SOURCES = (*PAPER_SOURCES, *MODEL_SOURCES)
 DELAY_NODES = 40  # Gauss-Hermite nodes of the release delay's variance
 DELAY_STEP = 1e-6  # [s] central difference of the landing in the release delay
 
@@ -138,6 +139,10 @@ class UncertaintyBudget:
     @property
     def landing_std(self) -> float:
         return float(np.sqrt(self.variance))
+
+    def variance_of(self, sources: tuple[str, ...]) -> float:
+        """The landing variance of these sources alone."""
+        return float(sum(entry.variance for entry in self.entries if entry.source in sources))
 
     def rows(self) -> list[dict]:
         """source, sensitivity, std, variance and share of every entry (plain types)."""

@@ -2,74 +2,78 @@
 
 Each trial is the plant with its own arm (link masses, lengths, viscous friction,
 payload off by normal draws), its own actuators (applied torque (1 + k) tau + o per
-joint), its own start (theta(0) offsets) and its own release moment, run one trial at
-a time (a trial's arm is its own dynamics, which the batch kernel shares). Coulomb
-friction is left out: the budget's term for it is the paper's magnitude mu_c^2
-(d x_l/d mu_c)^2 (eq. 59), not the variance of a random mu_c.
+joint), its own start (theta(0) offsets, eq. 59), its own mu_c and its own release
+moment, run one trial at a time (a trial's arm is its own dynamics, which the batch
+kernel shares). The paper's two sources are drawn as in `montecarlo.draw_perturbations`
+(the budget's Coulomb term is the paper's magnitude mu_c^2 (d x_l/d mu_c)^2, not the
+variance of a random mu_c); the model sources here.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 
 import numpy as np
-from scipy import stats
 
 from throw_planner.arm import JOINT_COUNT, ArmModel
-from throw_planner.uncertainty import BUDGET_SOURCES, Uncertainty
-from throw_sim.plant import TorqueProgram, simulate_throws
+from throw_planner.uncertainty import MODEL_SOURCES, Uncertainty
+from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
 
+MODEL_STREAM = 1  # the model draws come from (seed, MODEL_STREAM), apart from eq. 59's
 ARM_FIELDS = {"link_mass": "link_masses", "link_length": "link_lengths",
               "viscous_friction": "viscous_friction"}
 
 
 def draw_model_perturbations(uncertainty: Uncertainty, trials: int,
                              seed: int) -> dict[str, np.ndarray]:
-    """Normal draws (trials,) of every budget source but Coulomb friction, in the order
-    of BUDGET_SOURCES (zeros where a std is 0), from one seeded generator."""
+    """Normal draws (trials,) of every model source (MODEL_SOURCES; zeros where a std is
+    0) from one generator seeded by (seed, MODEL_STREAM): trial k gets the same draws
+    whatever engine throws it."""
     if trials <= 0:
         raise ValueError(f"trials must be positive, got {trials}")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng([seed, MODEL_STREAM])
     stds = uncertainty.source_stds()
     return {source: rng.normal(0.0, stds[source], trials) if stds[source] > 0 else
-            np.zeros(trials) for source in BUDGET_SOURCES if source != "coulomb_friction"}
+            np.zeros(trials) for source in MODEL_SOURCES}
 
 
-def simulate_model_trials(arm: ArmModel, program: TorqueProgram,
-                          draws: dict[str, np.ndarray], substeps: int = 1,
-                          landing_height: float = 0.0) -> np.ndarray:
-    """The landing x of each trial (NaN where it failed)."""
-    trials = len(draws["release_delay"])
+def check_payload(arm: ArmModel, draws: Mapping[str, np.ndarray]) -> None:
+    """A trial's payload must stay a mass; ValueError names the parameters if not."""
     lightest = arm.payload_mass + float(np.min(draws["payload_mass"]))
     if lightest < 0:
-        raise ValueError(f"a trial's payload would be {lightest:.4g} kg: the payload std needs "
-                         "a nominal arm.payload_mass of about 4 stds or more")
-    landings = np.empty(trials)
-    for k in range(trials):
-        changes = {}
-        for kind, name in ARM_FIELDS.items():
-            nominal = np.asarray(getattr(arm, name), dtype=float)
-            changes[name] = tuple(nominal + [draws[f"{kind}_{j + 1}"][k]
-                                             for j in range(JOINT_COUNT)])
-        changes["payload_mass"] = arm.payload_mass + draws["payload_mass"][k]
-        gains = np.array([draws[f"torque_gain_{j + 1}"][k] for j in range(JOINT_COUNT)])
-        offsets = np.array([draws[f"torque_offset_{j + 1}"][k] for j in range(JOINT_COUNT)])
-        applied = replace(program, torque=program.torque * (1.0 + gains) + offsets)
-        start = np.array([[draws[f"initial_angle_{j + 1}"][k] for j in range(JOINT_COUNT)]])
-        outcome = simulate_throws(replace(arm, **changes), applied, start, 0.0, substeps,
-                                  landing_height=landing_height,
-                                  release_delay=draws["release_delay"][k])
-        landings[k] = outcome.landing_x[0]
-    return landings
+        raise ValueError(f"a trial's payload would be {lightest:.4g} kg: "
+                         "uncertainty.payload_mass_std needs a nominal arm.payload_mass of "
+                         "about 4 stds or more")
 
 
-def std_interval(samples: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
-    """The confidence interval of the std of normal samples (chi-square)."""
-    samples = samples[np.isfinite(samples)]
-    n = len(samples)
-    if n < 2:
-        raise ValueError(f"a std interval needs at least 2 samples, got {n}")
-    scale = (n - 1) * np.var(samples, ddof=1)
-    tail = 0.5 * (1.0 - confidence)
-    return (float(np.sqrt(scale / stats.chi2.ppf(1.0 - tail, n - 1))),
-            float(np.sqrt(scale / stats.chi2.ppf(tail, n - 1))))
+def perturbed_throw(arm: ArmModel, program: TorqueProgram,
+                    values: Mapping[str, float]) -> tuple[ArmModel, TorqueProgram, float]:
+    """One trial's arm, its applied torques (1 + k) tau + o and its release delay, from
+    the trial's value of every model source (missing sources: 0)."""
+    def per_joint(kind: str) -> np.ndarray:
+        return np.array([values.get(f"{kind}_{j + 1}", 0.0) for j in range(JOINT_COUNT)])
+
+    changes = {name: tuple(np.asarray(getattr(arm, name), dtype=float) + per_joint(kind))
+               for kind, name in ARM_FIELDS.items()}
+    changes["payload_mass"] = arm.payload_mass + values.get("payload_mass", 0.0)
+    applied = replace(program, torque=program.torque * (1.0 + per_joint("torque_gain"))
+                      + per_joint("torque_offset"))
+    return replace(arm, **changes), applied, float(values.get("release_delay", 0.0))
+
+
+def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
+                          coulomb_friction: np.ndarray, draws: Mapping[str, np.ndarray],
+                          substeps: int = 1, landing_height: float = 0.0) -> ThrowOutcome:
+    """Every trial with its theta(0) offset (K, 3), its mu_c (K,) and its model draws,
+    one trial at a time (each trial's arm is its own dynamics)."""
+    check_payload(arm, draws)
+    outcomes = []
+    for k in range(len(initial_offset)):
+        trial_arm, applied, delay = perturbed_throw(
+            arm, program, {source: values[k] for source, values in draws.items()})
+        outcomes.append(simulate_throws(trial_arm, applied, initial_offset[k:k + 1],
+                                        coulomb_friction[k], substeps,
+                                        landing_height=landing_height, release_delay=delay))
+    return ThrowOutcome(*(np.concatenate([getattr(o, name) for o in outcomes]) for name in (
+        "release_position", "release_velocity", "landing_x", "flight_time", "failed")))

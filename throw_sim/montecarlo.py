@@ -3,33 +3,46 @@
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from throw_planner.arm import ArmModel
+from throw_planner.uncertainty import MODEL_SOURCES, Uncertainty
+from throw_sim.model_trials import draw_model_perturbations, simulate_model_trials
 from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
 
 
 @dataclass(frozen=True)
 class Perturbations:
-    """What each trial changes: theta(0) offsets (K, 3) and mu_c (K,), and their law."""
+    """What each trial changes: theta(0) offsets (K, 3) and mu_c (K,), and their law;
+    with `model`, every model source's draws (K,) too (empty: the paper's two only)."""
 
     initial_offset: np.ndarray
     coulomb_friction: np.ndarray
     initial_angle_std: float = 0.0
     coulomb_range: tuple[float, float] = (0.0, 0.0)
     seed: int | None = None
+    model: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def trials(self) -> int:
         return len(self.coulomb_friction)
 
+    def subset(self, mask: np.ndarray) -> Perturbations:
+        """The trials that the mask selects, with the same law."""
+        return replace(self, initial_offset=self.initial_offset[mask],
+                       coulomb_friction=self.coulomb_friction[mask],
+                       model={source: values[mask] for source, values in self.model.items()})
+
 
 def draw_perturbations(trials: int, initial_angle_std: float,
-                       coulomb_friction: float | tuple[float, float], seed: int) -> Perturbations:
-    """theta(0) = theta_0 + N(0, sigma^2) per joint (eq. 59); mu_c fixed or uniform in [a, b].
+                       coulomb_friction: float | tuple[float, float], seed: int,
+                       model_uncertainty: Uncertainty | None = None) -> Perturbations:
+    """theta(0) = theta_0 + N(0, sigma^2) per joint (eq. 59); mu_c fixed or uniform in [a, b];
+    with model_uncertainty, normal draws of every model source with its std too.
 
     Trial k gets the same draw whatever engine runs it, so a campaign spread over
     simulator processes equals the in-process batch trial by trial.
@@ -45,8 +58,10 @@ def draw_perturbations(trials: int, initial_angle_std: float,
     rng = np.random.default_rng(seed)
     offsets = rng.normal(0.0, initial_angle_std, size=(trials, 3))
     friction = rng.uniform(low, high, size=trials) if high > low else np.full(trials, low)
+    model = ({} if model_uncertainty is None else
+             draw_model_perturbations(model_uncertainty, trials, seed))
     return Perturbations(offsets, friction, float(initial_angle_std),
-                         (float(low), float(high)), seed)
+                         (float(low), float(high)), seed, model)
 
 
 @dataclass(frozen=True)
@@ -71,6 +86,25 @@ class MonteCarloResult:
         """Sample standard deviation of the landings (ddof = 1)."""
         return float(np.std(self.succeeded, ddof=1)) if self.succeeded.size > 1 else float("nan")
 
+    def subset(self, mask: np.ndarray) -> MonteCarloResult:
+        """The trials that the mask selects."""
+        o = self.outcome
+        return MonteCarloResult(self.perturbations.subset(mask), ThrowOutcome(
+            o.release_position[mask], o.release_velocity[mask], o.landing_x[mask],
+            o.flight_time[mask], o.failed[mask]))
+
+
+def std_interval(samples: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
+    """The confidence interval of the std of normal samples (chi-square)."""
+    samples = samples[np.isfinite(samples)]
+    n = len(samples)
+    if n < 2:
+        raise ValueError(f"a std interval needs at least 2 samples, got {n}")
+    scale = (n - 1) * np.var(samples, ddof=1)
+    tail = 0.5 * (1.0 - confidence)
+    return (float(np.sqrt(scale / stats.chi2.ppf(1.0 - tail, n - 1))),
+            float(np.sqrt(scale / stats.chi2.ppf(tail, n - 1))))
+
 
 def predicted_landing_spread(initial_angle_index: float, coulomb_sensitivity: float,
                              initial_angle_std: float,
@@ -87,7 +121,10 @@ def predicted_landing_spread(initial_angle_index: float, coulomb_sensitivity: fl
 
 
 def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) -> dict:
-    """The numbers of a campaign of a ThrowPlan, in plain Python types (summary.json)."""
+    """The numbers of a campaign of a ThrowPlan, in plain Python types (summary.json).
+
+    With model draws, both predictions add the budget's variance of the model sources
+    (the plan's budget was made with the stds the draws used)."""
     p = result.perturbations
     index = float(plan.evaluation.initial_angle_index[0])
     coulomb = float(plan.evaluation.coulomb_sensitivity[0])
@@ -95,6 +132,11 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
                                              p.coulomb_range)
     low, high = p.coulomb_range
     second_shift, second_variance = plan.expansion.moments(p.initial_angle_std, p.coulomb_range)
+    model_variance = plan.budget.variance_of(MODEL_SOURCES) if p.model else 0.0
+    spread = float(np.sqrt(spread**2 + model_variance))
+    second_spread = float(np.sqrt(second_variance + model_variance))
+    std_low, std_high = (std_interval(result.succeeded) if result.succeeded.size > 1
+                         else (float("nan"), float("nan")))
     return {
         "release_x": plan.release_x,
         "objective": plan.objective,
@@ -107,10 +149,15 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
         "seed": p.seed,
         "landing_mean": result.landing_mean,
         "landing_std": result.landing_std,
+        "landing_std_low": std_low,
+        "landing_std_high": std_high,
+        "model_sources": bool(p.model),
         "predicted_landing_mean": target_landing_x + shift,
         "predicted_landing_std": spread,
+        "predicted_std_inside": bool(std_low <= spread <= std_high),
         "second_order_landing_mean": target_landing_x + second_shift,
-        "second_order_landing_std": float(np.sqrt(second_variance)),
+        "second_order_landing_std": second_spread,
+        "second_order_std_inside": bool(std_low <= second_spread <= std_high),
         "initial_angle_index": index,
         "coulomb_sensitivity": coulomb,
     }
@@ -118,10 +165,16 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
 
 def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Perturbations,
                     substeps: int = 1, landing_height: float = 0.0) -> MonteCarloResult:
-    """Throw every perturbed trial through the nonlinear plant in one batch."""
-    outcome = simulate_throws(arm, program, perturbations.initial_offset,
-                              perturbations.coulomb_friction, substeps,
-                              landing_height=landing_height)
+    """Throw every perturbed trial through the nonlinear plant: in one batch, or one
+    trial at a time when each trial has its own arm (model draws)."""
+    if perturbations.model:
+        outcome = simulate_model_trials(arm, program, perturbations.initial_offset,
+                                        perturbations.coulomb_friction, perturbations.model,
+                                        substeps, landing_height)
+    else:
+        outcome = simulate_throws(arm, program, perturbations.initial_offset,
+                                  perturbations.coulomb_friction, substeps,
+                                  landing_height=landing_height)
     return MonteCarloResult(perturbations, outcome)
 
 
@@ -133,11 +186,12 @@ def write_trials_csv(path: Path, result: MonteCarloResult,
     with open(path, "w", newline="") as stream:
         writer = csv.writer(stream)
         writer.writerow(["trial", "theta1_offset", "theta2_offset", "theta3_offset",
-                         "coulomb_friction", "release_x", "release_y", "release_vx",
-                         "release_vy", "flight_time", "landing_x", "failed"])
+                         "coulomb_friction", *p.model, "release_x", "release_y",
+                         "release_vx", "release_vy", "flight_time", "landing_x", "failed"])
         for k in range(p.trials):
             writer.writerow([int(ids[k]), *p.initial_offset[k].tolist(),
                              float(p.coulomb_friction[k]),
+                             *(float(values[k]) for values in p.model.values()),
                              *o.release_position[k].tolist(), *o.release_velocity[k].tolist(),
                              float(o.flight_time[k]), float(o.landing_x[k]),
                              int(o.failed[k])])

@@ -19,6 +19,7 @@ from throw_planner.ballistics import flight_time as descent_time
 from throw_planner.compiled import threads_for
 from throw_planner.follow_through import FollowThrough
 from throw_planner.motion import ThrowMotion
+from throw_planner.planner import ThrowPlan
 from throw_sim.kernel import integrate
 
 
@@ -62,6 +63,11 @@ class TorqueProgram:
             torque = np.concatenate([torque, follow_through.torque.T])
         return cls(torque, float(motion.time_step[k]), samples["theta"][0],
                    len(samples["torque"]) - 1)
+
+    @classmethod
+    def of_plan(cls, plan: ThrowPlan) -> TorqueProgram:
+        """A plan's torques through its follow-through, released at the plan's release."""
+        return cls.from_motion(plan.evaluation.motion, 0, plan.follow_through)
 
     @property
     def release_time(self) -> float:
