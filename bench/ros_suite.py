@@ -72,7 +72,8 @@ def run(harness: Harness, cell: Cell) -> None:
     concurrent_plans(harness, statistics.median(latencies))
 
     throws = LockedActionClient(node, ExecuteThrow, "/simulator_node/execute_throw")
-    goal = ExecuteThrow.Goal(trajectory=response.plan.trajectory)
+    goal = ExecuteThrow.Goal(trajectory=response.plan.trajectory,
+                             release_time=response.plan.release.time)
     harness.run_action(throws, goal)
     started = time.perf_counter()
     count = 30

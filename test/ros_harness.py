@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import rclpy
 import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -106,6 +107,12 @@ class Harness:
         assert handle.accepted
         response = self.result(handle.get_result_async(), timeout)
         return response.status, response.result
+
+
+def plan_torques(plan) -> np.ndarray:
+    """A core plan's torques as its ThrowPlan message and a simulator carry them: the
+    motion's samples, then the follow-through's (one joint state each)."""
+    return np.vstack([plan.evaluation.motion.candidate(0)["torque"], plan.follow_through.torque.T])
 
 
 def campaign_goal(mode: str, record: bool = False, trials: int = 20) -> RunMonteCarlo.Goal:

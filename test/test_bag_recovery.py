@@ -23,7 +23,12 @@ def landing_bytes(typestore, trial_id: int) -> bytes:
         flight_time=2.3, landing_height=0.0,
         release_position=typestore.types["geometry_msgs/msg/Point"](x=0.264, y=1.0, z=0.0),
         release_velocity=typestore.types["geometry_msgs/msg/Vector3"](x=2.0, y=11.0, z=0.0),
-        initial_offset=np.zeros(3), coulomb_friction=0.0)
+        initial_offset=np.zeros(3), coulomb_friction=0.0,
+        model=typestore.types["throw_interfaces/msg/ModelPerturbation"](
+            **{name: np.zeros(3) for name in ("link_mass_offset", "link_length_offset",
+                                                "viscous_friction_offset", "torque_gain",
+                                                "torque_offset")},
+            payload_mass_offset=0.0, release_delay=0.0))
     return bytes(typestore.serialize_cdr(message, MSGTYPE))
 
 

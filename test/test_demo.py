@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from ros_harness import CONFIG
+from ros_harness import CONFIG, plan_torques
 
 from throw_cell.params import load_config
 from throw_planner.planner import plan_throw
@@ -70,7 +70,7 @@ def test_campaign_bags_hold_every_landing_and_every_state(report):
         campaign = summary["campaigns"][name]
         plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
                           release_x=campaign["release_x"])
-        samples = len(plan.evaluation.motion.candidate(0)["torque"])
+        samples = len(plan_torques(plan))
         landings, moving = 0, 0
         with Reader(campaign["bag_path"]) as reader:
             for connection, _, raw in reader.messages():

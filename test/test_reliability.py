@@ -26,6 +26,7 @@ from ros_harness import (
     SIMULATORS,
     Cell,
     campaign_goal,
+    plan_torques,
     set_parameter,
     string_array,
     suite_params,
@@ -138,7 +139,7 @@ def expected_landings(goal: RunMonteCarlo.Goal) -> np.ndarray:
                       release_x=goal.release_x[0])
     perturbations = draw_perturbations(goal.trials, goal.initial_angle_std,
                                        tuple(goal.coulomb_friction), goal.seed)
-    program = TorqueProgram.from_motion(plan.evaluation.motion)
+    program = TorqueProgram.of_plan(plan)
     return run_monte_carlo(config.arm, program, perturbations, config.substeps).outcome.landing_x
 
 
@@ -304,7 +305,7 @@ def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, 
     config = load_config(CONFIG)
     plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
                       release_x=goal.release_x[0])
-    samples = len(plan.evaluation.motion.candidate(0)["torque"])
+    samples = len(plan_torques(plan))
     bag = Path(result.bag_path)
     moving = sum(any(v != 0.0 for v in state.velocity)
                  for topic in ("/joint_states", "/simulator_node_2/joint_states")
@@ -390,8 +391,7 @@ def test_fifty_concurrent_plan_clients_get_their_own_plans(harness, cell):
         assert response.success, response.message
         core = expected[target]
         efforts = np.array([point.effort for point in response.plan.trajectory.points])
-        np.testing.assert_allclose(efforts, core.evaluation.motion.candidate(0)["torque"],
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(efforts, plan_torques(core), rtol=0, atol=1e-12)
         assert response.plan.release.position.x == pytest.approx(core.release_x, abs=1e-12)
     harness.destroy(*plan_clients)
 

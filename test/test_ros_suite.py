@@ -16,12 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import (
     CONFIG,
     SIMULATORS,
     campaign_goal,
+    plan_torques,
     set_parameter,
     start_suite,
     stop_suite,
@@ -85,6 +87,12 @@ def config():
     return load_config(CONFIG)
 
 
+def throw_goal(plan: ThrowPlan, **fields) -> ExecuteThrow.Goal:
+    """A goal that throws a plan: its trajectory, released at its release time."""
+    return ExecuteThrow.Goal(trajectory=plan.trajectory, release_time=plan.release.time,
+                             **fields)
+
+
 @pytest.fixture(scope="module")
 def paper_plan(harness, plan_client):
     response = harness.call(plan_client, PlanThrow.Request(landing_x=5.0))
@@ -96,8 +104,15 @@ def test_plan_efforts_equal_the_core_torques(paper_plan, config):
     core = plan_throw(config.arm, config.task, config.planner, config.uncertainty)
     torques = core.evaluation.motion.candidate(0)["torque"]
     efforts = np.array([point.effort for point in paper_plan.trajectory.points])
-    assert efforts.shape == torques.shape
-    np.testing.assert_allclose(efforts, torques, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(efforts, plan_torques(core), rtol=0, atol=1e-12)
+    times = [seconds(p.time_from_start) for p in paper_plan.trajectory.points]
+    assert times[len(torques) - 1] == pytest.approx(paper_plan.release.time, abs=1e-9)
+    assert times[-1] - paper_plan.release.time == pytest.approx(paper_plan.braking_time,
+                                                                abs=1e-9)
+    assert paper_plan.braking_time == pytest.approx(core.follow_through.duration, abs=1e-12)
+    assert list(paper_plan.braking_peak_torque) == pytest.approx(
+        core.follow_through.peak_torque, abs=1e-12)
+    assert paper_plan.trajectory.points[-1].velocities == pytest.approx([0, 0, 0], abs=1e-12)
     assert paper_plan.trajectory.joint_names == ["joint1", "joint2", "joint3"]
     assert paper_plan.release.position.x == pytest.approx(core.release_x, abs=1e-12)
     assert len(paper_plan.sweep_release_x) == 184
@@ -193,12 +208,13 @@ def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, 
     subscription = harness.node.create_subscription(JointState, "joint_states", states.append,
                                                     500)
     wait_until(lambda: subscription.get_publisher_count() == 1, what="joint_states publisher")
-    goal = ExecuteThrow.Goal(trajectory=paper_plan.trajectory, initial_offset=offset,
+    goal = throw_goal(paper_plan, initial_offset=offset,
                              coulomb_friction=friction, trial_id=42)
     _, result = harness.run_action(throw_client, goal)
     landing = result.landing
     assert landing.success and landing.trial_id == 42
-    batch = simulate_throws(config.arm, torque_program(paper_plan.trajectory),
+    batch = simulate_throws(config.arm, torque_program(paper_plan.trajectory,
+                                                       paper_plan.release.time),
                             np.array([offset]), friction, config.substeps)
     assert abs(landing.landing_x - batch.landing_x[0]) <= 1e-9
     assert landing.flight_time == pytest.approx(batch.flight_time[0], abs=1e-9)
@@ -217,6 +233,71 @@ def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, 
     np.testing.assert_allclose(np.diff(stamps),
                                seconds(paper_plan.trajectory.points[1].time_from_start),
                                atol=2e-9)
+
+
+def test_the_arm_brakes_while_the_ball_flies(harness, throw_client, paper_plan):
+    """One time-ordered stream: joint states through the follow-through to rest, the
+    ball from the release, the landing stamped when the ball arrives."""
+    states, balls = [], []
+    joints = harness.node.create_subscription(JointState, "joint_states", states.append, 1000)
+    ball = harness.node.create_subscription(PointStamped, "ball", balls.append, 1000)
+    wait_until(lambda: joints.get_publisher_count() == 1 and ball.get_publisher_count() == 1,
+               what="joint_states and ball publishers")
+    _, result = harness.run_action(throw_client, throw_goal(paper_plan, trial_id=43))
+    points = paper_plan.trajectory.points
+    wait_until(lambda: len([s for s in list(states) if any(s.velocity)]) >= len(points) - 1
+               and balls and seconds(balls[-1].header.stamp) >= seconds(
+                   result.landing.header.stamp) - 1e-9, what="the throw's stream")
+    harness.destroy(joints)
+    harness.destroy(ball)
+    step = seconds(points[1].time_from_start)
+    moving = [s for s in list(states) if any(s.velocity)]
+    start = seconds(moving[0].header.stamp) - step  # the throw's time 0
+    last = moving[-1]
+    assert seconds(last.header.stamp) - start == pytest.approx(
+        seconds(points[-1].time_from_start), abs=2e-9)  # through the follow-through
+    assert max(abs(v) for v in last.velocity) < 0.05  # the plant's arm is at rest
+    flight = [seconds(b.header.stamp) - start for b in balls
+              if seconds(b.header.stamp) >= start]
+    assert flight[0] == pytest.approx(paper_plan.release.time, abs=2e-9)
+    assert sum(t < seconds(last.header.stamp) - start for t in flight) >= 2  # while braking
+    assert seconds(result.landing.header.stamp) - start == pytest.approx(
+        paper_plan.release.time + result.landing.flight_time, abs=2e-9)
+
+
+def test_a_late_release_from_a_wrong_arm_lands_where_the_plant_says(
+        harness, throw_client, paper_plan, config):
+    from throw_cell.messages import model_perturbation
+    from throw_sim.model_trials import perturbed_throw
+
+    errors = {"link_mass_3": 0.01, "torque_gain_2": 0.01, "viscous_friction_1": 0.02,
+              "link_length_2": 0.001, "torque_offset_1": 0.05, "release_delay": 0.002}
+    goal = throw_goal(paper_plan, trial_id=44, model=model_perturbation(errors))
+    _, result = harness.run_action(throw_client, goal)
+    assert result.landing.success, result.landing.message
+    assert result.landing.model == goal.model
+    arm, applied, delay = perturbed_throw(
+        config.arm, torque_program(paper_plan.trajectory, paper_plan.release.time), errors)
+    plant = simulate_throws(arm, applied, np.zeros((1, 3)), 0.0, config.substeps,
+                            release_delay=delay)
+    assert abs(result.landing.landing_x - plant.landing_x[0]) <= 1e-9
+    nominal = harness.run_action(throw_client, throw_goal(paper_plan))[1].landing.landing_x
+    assert abs(result.landing.landing_x - nominal) > 0.1  # 10 g on link 3 alone: ~0.47 m
+
+
+@pytest.mark.parametrize(("errors", "fragment"), [
+    ({"release_delay": 5.0}, "release_delay must keep the release within the program"),
+    ({"torque_gain_1": math.nan}, "model perturbation fields must be finite"),
+    ({"link_mass_2": -10.0}, "model perturbation makes an impossible arm: arm.link_masses"),
+])
+def test_an_impossible_model_perturbation_is_refused(harness, throw_client, paper_plan,
+                                                     errors, fragment):
+    from throw_cell.messages import model_perturbation
+
+    goal = throw_goal(paper_plan, model=model_perturbation(errors))
+    _, result = harness.run_action(throw_client, goal)
+    assert not result.landing.success and fragment in result.landing.message
+    assert harness.run_action(throw_client, throw_goal(paper_plan))[1].landing.success
 
 
 def test_up_gives_the_monte_carlo_node_every_simulator(harness, suite):
@@ -243,6 +324,40 @@ def test_monte_carlo_through_two_simulators_equals_batch(harness, campaign_clien
     assert len(rows) == 21
 
 
+def test_a_campaign_with_every_model_source_is_the_same_through_the_simulators(
+        harness, campaign_client):
+    """Trial k draws the same arm in both modes; the statistics give the std's 95%
+    interval and whether the budget's prediction lies in it."""
+    double = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.0)
+    goal = campaign_goal("batch")
+    goal.model_sources = True
+    # the shipped payload std needs a payload; this arm (like the paper's) has none
+    _, refused = harness.run_action(campaign_client, goal)
+    assert "nominal arm.payload_mass" in refused.statistics.message
+    assert set_parameter(harness, "monte_carlo_node", "uncertainty.payload_mass_std",
+                         double).successful
+    try:
+        _, batch = harness.run_action(campaign_client, goal)
+        goal.mode = "simulator"
+        _, simulated = harness.run_action(campaign_client, goal, timeout=120)
+    finally:
+        double.double_value = 0.005
+        set_parameter(harness, "monte_carlo_node", "uncertainty.payload_mass_std", double)
+    assert simulated.statistics.complete, simulated.statistics.message
+    np.testing.assert_allclose(simulated.landings, batch.landings, rtol=0, atol=1e-9)
+    _, paper = harness.run_action(campaign_client, campaign_goal("batch"))
+    assert np.std(batch.landings) > 1.5 * np.std(paper.landings)  # masses, gains, ...
+    statistics = simulated.statistics
+    assert statistics.model_sources and not paper.statistics.model_sources
+    assert statistics.landing_std_low < statistics.landing_std < statistics.landing_std_high
+    assert statistics.predicted_landing_std > paper.statistics.predicted_landing_std
+    assert statistics.predicted_std_inside == (
+        statistics.landing_std_low <= statistics.predicted_landing_std
+        <= statistics.landing_std_high)
+    header = (Path(simulated.output_dir) / "trials.csv").read_text().splitlines()[0]
+    assert "link_mass_3" in header and "release_delay" in header
+
+
 def test_up_records_every_simulators_arm(harness, campaign_client, config):
     """A recorded campaign through both simulators: both arms' motion is in the bag."""
     from rosbags.rosbag2 import Reader
@@ -264,7 +379,7 @@ def test_up_records_every_simulators_arm(harness, campaign_client, config):
     assert {"/ball", "/simulator_node_2/ball"} <= topics
     core = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
                       release_x=0.264)
-    samples = len(core.evaluation.motion.candidate(0)["torque"])
+    samples = len(plan_torques(core))
     assert set(moving) == {"/joint_states", "/simulator_node_2/joint_states"}
     assert min(moving.values()) > 0  # both arms threw
     assert sum(moving.values()) == 20 * (samples - 1)  # all but each throw's first sample
@@ -377,16 +492,17 @@ def broken(trajectory, how: str):
     ("diverge", "the simulation diverged"),
 ])
 def test_bad_throws_get_a_reason(harness, throw_client, paper_plan, how, message):
-    goal = ExecuteThrow.Goal(trajectory=broken(paper_plan.trajectory, how), trial_id=5)
+    goal = ExecuteThrow.Goal(trajectory=broken(paper_plan.trajectory, how), trial_id=5,
+                             release_time=paper_plan.release.time)
     _, result = harness.run_action(throw_client, goal)
     assert not result.landing.success
     assert result.landing.message == message
-    good = ExecuteThrow.Goal(trajectory=paper_plan.trajectory, trial_id=6)
+    good = throw_goal(paper_plan, trial_id=6)
     assert harness.run_action(throw_client, good)[1].landing.success
 
 
 def test_negative_friction_throw_is_refused(harness, throw_client, paper_plan):
-    goal = ExecuteThrow.Goal(trajectory=paper_plan.trajectory, coulomb_friction=-1.0)
+    goal = throw_goal(paper_plan, coulomb_friction=-1.0)
     _, result = harness.run_action(throw_client, goal)
     assert "coulomb_friction must be finite and non-negative" in result.landing.message
 
@@ -451,7 +567,7 @@ def test_a_free_flight_to_a_raised_target_is_planned_and_lands_there(
     assert max(plan.peak_torque[:2]) <= 100.0 and plan.peak_torque[2] <= 20.0
     assert plan.landing_velocity[1] < 0 and plan.release.position.y > 0.5
     assert plan.initial_angle_index < 0.1  # the paper's optimum: 36.2
-    goal = ExecuteThrow.Goal(trajectory=plan.trajectory, trial_id=11, landing_height=0.5)
+    goal = throw_goal(plan, trial_id=11, landing_height=0.5)
     _, result = harness.run_action(throw_client, goal)
     assert result.landing.success and result.landing.landing_height == 0.5
     assert abs(result.landing.landing_x - 4.0) < 5e-3
@@ -495,7 +611,7 @@ def test_clock_and_real_time_factor(harness, throw_client, paper_plan):
         wait_until(lambda: subscription.get_publisher_count() > 0, what="/clock publisher")
         started = time.monotonic()
         _, result = harness.run_action(throw_client,
-                                       ExecuteThrow.Goal(trajectory=paper_plan.trajectory))
+                                       throw_goal(paper_plan))
         elapsed = time.monotonic() - started
     finally:
         set_parameter(harness, "simulator_node", "publish_clock", ParameterValue(

@@ -32,6 +32,10 @@ from throw_sim.plant import TorqueProgram, simulate_throws
 PROG = "throw-cell"
 
 
+MODEL_SOURCES_HELP = ("also perturb every other source with a std (uncertainty.*: masses, "
+                      "lengths, viscous friction, torque gain and offset, payload, release "
+                      "delay)")
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG, description="Robust throw planning for a planar 3-DOF arm "
@@ -76,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default: uncertainty.coulomb_friction)")
     montecarlo.add_argument("--seed", type=int, help="default: montecarlo.seed")
     montecarlo.add_argument("--csv", type=Path, help="write one row per trial to this file")
+    montecarlo.add_argument("--model-sources", action="store_true", help=MODEL_SOURCES_HELP)
     target_options(montecarlo, local=True)
 
     demo = command("demo", "the paper's experiment through the cell, with a report folder")
@@ -126,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     call_mc.add_argument("--seed", type=int, help="default: montecarlo.seed")
     call_mc.add_argument("--mode", choices=("simulator", "batch"), default="simulator")
     call_mc.add_argument("--record", action="store_true", help="record a rosbag2 bag")
+    call_mc.add_argument("--model-sources", action="store_true", help=MODEL_SOURCES_HELP)
     target_options(call_mc, local=False)
     return parser
 
@@ -212,7 +218,8 @@ def run_call_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
                            if args.initial_angle_std is None else args.initial_angle_std),
         coulomb_friction=args.coulomb_friction,
         seed=config.seed if args.seed is None else args.seed, mode=args.mode,
-        record=args.record, landing_x=_optional(args.landing_x),
+        record=args.record, model_sources=args.model_sources,
+        landing_x=_optional(args.landing_x),
         landing_height=_optional(args.landing_height), flight=args.flight or "")
     progress = ProgressBar(trials)
     with SuiteClient(args.timeout) as client:
@@ -267,10 +274,11 @@ def run_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
         raise ValueError("--coulomb-friction takes one value or MIN MAX")
     friction = friction[0] if len(friction) == 1 else tuple(friction)
     seed = config.seed if args.seed is None else args.seed
-    perturbations = draw_perturbations(trials, sigma, friction, seed)
+    perturbations = draw_perturbations(trials, sigma, friction, seed,
+                                       config.uncertainty if args.model_sources else None)
     config = with_target(config, args)
     plan = _plan(config, args.objective, args.release_x, args.flight)
-    program = TorqueProgram.from_motion(plan.evaluation.motion)
+    program = TorqueProgram.of_plan(plan)
     started = time.perf_counter()
     height = plan.flight.landing_height
     result = run_monte_carlo(config.arm, program, perturbations, config.substeps, height)
@@ -367,13 +375,20 @@ def format_montecarlo(r: dict) -> str:
         f"release x            {r['release_x']:.4f} m ({r['objective']})",
         f"trials               {r['trials']} (failed {r['failed_trials']}), sigma = "
         f"{r['initial_angle_std']} rad, mu_c = {r['coulomb_friction']} Nm, seed {r['seed']}",
-        f"landing              mean {r['landing_mean']:.4f} m, std {r['landing_std']:.4f} m",
+        f"model sources        {'every uncertainty.* std' if r['model_sources'] else 'none'}",
+        f"landing              mean {r['landing_mean']:.4f} m, std {r['landing_std']:.4f} m "
+        f"(95%: {r['landing_std_low']:.4f} to {r['landing_std_high']:.4f} m)",
         f"predicted            mean {r['predicted_landing_mean']:.4f} m, std "
-        f"{r['predicted_landing_std']:.4f} m (linearized); second order mean "
-        f"{r['second_order_landing_mean']:.4f} m, std {r['second_order_landing_std']:.4f} m",
+        f"{r['predicted_landing_std']:.4f} m (linearized, {_inside(r['predicted_std_inside'])}); "
+        f"second order mean {r['second_order_landing_mean']:.4f} m, std "
+        f"{r['second_order_landing_std']:.4f} m ({_inside(r['second_order_std_inside'])})",
         f"nominal landing      {r['nominal_landing']:.4f} m (no perturbation)",
         f"simulated in         {r['simulation_time'] * 1e3:.0f} ms",
     ])
+
+
+def _inside(inside: bool) -> str:
+    return "inside the interval" if inside else "outside the interval"
 
 
 def format_fields(result: dict) -> str:

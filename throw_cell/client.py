@@ -157,17 +157,14 @@ def plan_response_summary(response: PlanThrow.Response) -> dict:
     }
 
 
+STATISTICS_FIELDS = (
+    "campaign_id", "mode", "complete", "message", "release_x", "trials_done", "trials_failed",
+    "model_sources", "landing_mean", "landing_std", "landing_std_low", "landing_std_high",
+    "predicted_landing_mean", "predicted_landing_std", "predicted_std_inside",
+    "second_order_landing_mean", "second_order_landing_std", "second_order_std_inside")
+
+
 def monte_carlo_summary(result) -> dict:
     statistics = result.statistics
-    return {
-        "campaign_id": statistics.campaign_id, "mode": statistics.mode,
-        "complete": statistics.complete, "message": statistics.message,
-        "release_x": statistics.release_x, "trials_done": statistics.trials_done,
-        "trials_failed": statistics.trials_failed, "landing_mean": statistics.landing_mean,
-        "landing_std": statistics.landing_std,
-        "predicted_landing_mean": statistics.predicted_landing_mean,
-        "predicted_landing_std": statistics.predicted_landing_std,
-        "second_order_landing_mean": statistics.second_order_landing_mean,
-        "second_order_landing_std": statistics.second_order_landing_std,
-        "output_dir": result.output_dir, "bag_path": result.bag_path,
-    }
+    return {**{name: getattr(statistics, name) for name in STATISTICS_FIELDS},
+            "output_dir": result.output_dir, "bag_path": result.bag_path}

@@ -77,7 +77,10 @@ def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
 
 
 def plan_data(plan) -> dict:
-    points = plan.trajectory.points
+    """A plan's numbers for the report: the motion to the release, then its follow-through."""
+    times = [seconds(p.time_from_start) for p in plan.trajectory.points]
+    release = next(k for k, t in enumerate(times) if t >= plan.release.time - 1e-6) + 1
+    points, braking = plan.trajectory.points[:release], plan.trajectory.points[release:]
     return {
         "objective": plan.objective,
         "release": {"position": [plan.release.position.x, plan.release.position.y],
@@ -89,6 +92,7 @@ def plan_data(plan) -> dict:
         "time": [seconds(p.time_from_start) for p in points],
         "positions": [list(p.positions) for p in points],
         "effort": [list(p.effort) for p in points],
+        "follow_through": {"time": times[release:], "effort": [list(p.effort) for p in braking]},
         "sweep": {"release_x": list(plan.sweep_release_x),
                   "initial_angle_index": list(plan.sweep_initial_angle_index),
                   "coulomb_sensitivity": list(plan.sweep_coulomb_sensitivity)},
@@ -181,12 +185,12 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                 steps.begin("Coulomb friction 0 ... 1 at x_r = 0.284 and 0.330 (22 throws)")
                 friction = {}
                 for name, x in FRICTION_POINTS:
-                    trajectory = client.plan(PlanThrow.Request(landing_x=target,
-                                                               release_x=[x])).plan.trajectory
+                    thrown = client.plan(PlanThrow.Request(landing_x=target, release_x=[x])).plan
                     throws = []
                     for mu in np.linspace(0.0, 1.0, 11):
                         landing = client.throw(ExecuteThrow.Goal(
-                            trajectory=trajectory, coulomb_friction=float(mu))).landing
+                            trajectory=thrown.trajectory, release_time=thrown.release.time,
+                            coulomb_friction=float(mu))).landing
                         throws.append({"coulomb_friction": float(mu),
                                        "landing_x": landing.landing_x,
                                        "release": {"position": [landing.release_position.x,

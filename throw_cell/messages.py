@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -11,14 +12,18 @@ from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from throw_interfaces.msg import ModelPerturbation, UncertaintySource
 from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
-from throw_interfaces.msg import UncertaintySource
+from throw_planner.arm import JOINT_COUNT
 from throw_planner.ballistics import ThrowTask
-from throw_planner.motion import ThrowMotion
 from throw_planner.planner import ThrowPlan
 from throw_sim.plant import TorqueProgram, flight_path
 
 STEP_TOLERANCE = 1e-6  # [s]: time_from_start carries nanoseconds
+# ModelPerturbation's per-joint fields by the budget's source kinds (model_sensitivity)
+PER_JOINT_FIELDS = {"link_mass": "link_mass_offset", "link_length": "link_length_offset",
+                    "viscous_friction": "viscous_friction_offset",
+                    "torque_gain": "torque_gain", "torque_offset": "torque_offset"}
 
 
 def duration(seconds: float) -> Duration:
@@ -38,20 +43,28 @@ def seconds(value: Duration | Time) -> float:
     return value.sec + value.nanosec * 1e-9
 
 
-def joint_trajectory(motion: ThrowMotion, joint_names: list[str]) -> JointTrajectory:
-    """One point per sample of a single-candidate motion; torques in effort."""
-    samples = motion.candidate(0)
+def joint_trajectory(plan: ThrowPlan, joint_names: list[str]) -> JointTrajectory:
+    """One point per sample of a plan's motion and then of its follow-through (the arm
+    brakes to rest at the last point); torques in effort."""
+    samples = plan.evaluation.motion.candidate(0)
+    braking = plan.follow_through
+    release_time = float(samples["time"][-1])
+    times = np.concatenate([samples["time"], release_time + braking.time_step * np.arange(
+        1, braking.theta.shape[1] + 1)])
+    columns = [np.vstack([samples[name], getattr(braking, name).T])
+               for name in ("theta", "theta_dot", "theta_ddot", "torque")]
     trajectory = JointTrajectory(joint_names=list(joint_names))
-    for k, t in enumerate(samples["time"]):
+    for k, t in enumerate(times):
+        theta, theta_dot, theta_ddot, torque = (column[k].tolist() for column in columns)
         trajectory.points.append(JointTrajectoryPoint(
-            positions=samples["theta"][k].tolist(), velocities=samples["theta_dot"][k].tolist(),
-            accelerations=samples["theta_ddot"][k].tolist(),
-            effort=samples["torque"][k].tolist(), time_from_start=duration(float(t))))
+            positions=theta, velocities=theta_dot, accelerations=theta_ddot, effort=torque,
+            time_from_start=duration(float(t))))
     return trajectory
 
 
 def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> TorqueProgram:
-    """The simulator's input from a trajectory message; ValueError says what is wrong."""
+    """The simulator's input from a trajectory message, released at the point of
+    release_time (0: the last point); ValueError says what is wrong."""
     points = trajectory.points
     if len(trajectory.joint_names) not in (0, 3):
         raise ValueError(f"trajectory has {len(trajectory.joint_names)} joint names, "
@@ -80,10 +93,32 @@ def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> To
         raise ValueError("trajectory points must be at equal time steps")
     if not math.isfinite(release_time) or release_time < 0:
         raise ValueError(f"release_time must be 0 (last point) or positive, got {release_time}")
-    if release_time and abs(release_time - times[-1]) > STEP_TOLERANCE:
-        raise ValueError(f"release_time {release_time} s is not the last point's time "
-                         f"{times[-1]} s")
-    return TorqueProgram(torque, float(time_step), start)
+    release_index = len(points) - 1
+    if release_time:
+        release_index = int(np.argmin(np.abs(times - release_time)))
+        if abs(times[release_index] - release_time) > STEP_TOLERANCE or release_index == 0:
+            raise ValueError(f"release_time {release_time} s is not the time of a point after "
+                             f"the first (0 to {times[-1]:.6g} s every {time_step:.6g} s)")
+    return TorqueProgram(torque, float(time_step), start, release_index)
+
+
+def model_perturbation(values: Mapping[str, float]) -> ModelPerturbation:
+    """A trial's model errors (by the budget's source names; missing: 0) as a message."""
+    message = ModelPerturbation(payload_mass_offset=float(values.get("payload_mass", 0.0)),
+                                release_delay=float(values.get("release_delay", 0.0)))
+    for kind, name in PER_JOINT_FIELDS.items():
+        setattr(message, name, [float(values.get(f"{kind}_{j + 1}", 0.0))
+                                for j in range(JOINT_COUNT)])
+    return message
+
+
+def perturbation_values(message: ModelPerturbation) -> dict[str, float]:
+    """The model errors of a message by the budget's source names."""
+    values = {f"{kind}_{j + 1}": float(getattr(message, name)[j])
+              for kind, name in PER_JOINT_FIELDS.items() for j in range(JOINT_COUNT)}
+    values["payload_mass"] = message.payload_mass_offset
+    values["release_delay"] = message.release_delay
+    return values
 
 
 def optional(values) -> float | None:
@@ -111,8 +146,10 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
                        landing_x=summary["landing_x"], landing_height=summary["landing_height"],
                        landing_velocity=summary["landing_velocity"],
                        landing_time=summary["landing_time"], flight_time=summary["flight_time"])
-    msg.trajectory = joint_trajectory(plan.evaluation.motion, joint_names)
+    msg.trajectory = joint_trajectory(plan, joint_names)
     msg.trajectory.header = header
+    msg.braking_time = plan.follow_through.duration
+    msg.braking_peak_torque = plan.follow_through.peak_torque.tolist()
     msg.release.position = Point(x=float(position[0]), y=float(position[1]))
     msg.release.velocity = Vector3(x=float(velocity[0]), y=float(velocity[1]))
     msg.release.time = summary["release_time"]

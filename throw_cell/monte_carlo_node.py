@@ -3,8 +3,10 @@
 Mode `batch` throws every trial in-process with the batch plant; mode `simulator`
 sends every trial to simulator nodes over their `execute_throw` actions, one goal at
 a time per simulator, so a campaign spreads over processes and hosts. Trial k gets
-the same perturbation in both modes. Each campaign writes trials.csv and
-summary.json to its own folder, and is recorded when the goal asks for it.
+the same perturbation in both modes: theta(0) and mu_c as in the paper, and with the
+goal's `model_sources` every other source with a std of the node's `uncertainty.*`.
+Each campaign writes trials.csv and summary.json to its own folder, and is recorded
+when the goal asks for it.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from throw_cell.messages import fill_fields, joint_trajectory, optional
+from throw_cell.messages import fill_fields, joint_trajectory, model_perturbation, optional
 from throw_cell.node_support import (
     ACTION_QOS,
     LATCHED,
@@ -36,16 +38,19 @@ from throw_cell.params import SPECS, ParameterSpec
 from throw_cell.simulator_node import LANDING_QOS
 from throw_cell.trial_dispatch import Simulator, TrialDispatch
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
-from throw_interfaces.msg import Landing, MonteCarloStatistics
+from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
 from throw_planner.planner import FLIGHTS, plan_throw
+from throw_sim.model_trials import check_payload
 from throw_sim.montecarlo import (
     MonteCarloResult,
+    Perturbations,
     campaign_summary,
     draw_perturbations,
+    run_monte_carlo,
     write_trials_csv,
 )
-from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
+from throw_sim.plant import ThrowOutcome, TorqueProgram
 
 MODES = ("simulator", "batch")
 NODE_PARAMETERS = (
@@ -121,7 +126,8 @@ class MonteCarloNode(Node):
             f"_{self.campaigns:03d}")
         result = RunMonteCarlo.Result()
         statistics = MonteCarloStatistics(campaign_id=campaign_id, mode=goal.mode,
-                                          trials_requested=goal.trials)
+                                          trials_requested=goal.trials,
+                                          model_sources=goal.model_sources)
         try:
             mode, friction = self.check_goal(goal)
             config = self.parameters.config
@@ -130,8 +136,11 @@ class MonteCarloNode(Node):
                               objective=goal.objective or None,
                               release_x=optional(goal.release_x),
                               flight=goal.flight or None)
-            perturbations = draw_perturbations(goal.trials, goal.initial_angle_std, friction,
-                                               goal.seed)
+            perturbations = draw_perturbations(
+                goal.trials, goal.initial_angle_std, friction, goal.seed,
+                config.uncertainty if goal.model_sources else None)
+            if goal.model_sources:
+                check_payload(config.arm, perturbations.model)
         except ValueError as error:
             statistics.message = f"refused: {error}"
             self.get_logger().warning(f"{campaign_id}: {statistics.message}")
@@ -147,7 +156,7 @@ class MonteCarloNode(Node):
         try:
             if goal.record:
                 result.bag_path = self.start_recording(folder / "bag")
-            program = TorqueProgram.from_motion(plan.evaluation.motion)
+            program = TorqueProgram.of_plan(plan)
             run_trials = self.run_batch if mode == "batch" else self.run_simulators
             outcome, done, reason, notes = run_trials(goal_handle, plan, program,
                                                       perturbations)
@@ -158,7 +167,7 @@ class MonteCarloNode(Node):
             raise
 
         # The trials that are done (all of them for a complete campaign) and their numbers.
-        finished = subset(MonteCarloResult(perturbations, outcome), done) if outcome else None
+        finished = MonteCarloResult(perturbations, outcome).subset(done) if outcome else None
         summary = (campaign_summary(plan, finished, plan.flight.landing_x)
                    if finished else None)
         self.fill_statistics(statistics, plan, finished, summary, done, reason, notes)
@@ -221,10 +230,9 @@ class MonteCarloNode(Node):
             if goal_handle.is_cancel_requested:
                 return outcome, done, "canceled", []
             part = slice(start, min(start + chunk, trials))
-            piece = simulate_throws(arm, program, perturbations.initial_offset[part],
-                                    perturbations.coulomb_friction[part], substeps,
-                                    landing_height=plan.flight.landing_height)
-            store(outcome, part, piece)
+            piece = run_monte_carlo(arm, program, perturbations.subset(part), substeps,
+                                    plan.flight.landing_height)
+            store(outcome, part, piece.outcome)
             done[part] = True
             for k in range(part.start, part.stop):
                 self.landing_publisher.publish(self.landing_message(k, outcome, perturbations,
@@ -241,13 +249,14 @@ class MonteCarloNode(Node):
                  if s.client.wait_for_server(max(0.0, deadline - time.monotonic()))]
         if not ready:
             raise CampaignError("no simulator answered: " + ", ".join(names))
-        trajectory = joint_trajectory(plan.evaluation.motion,
-                                      list(self.parameters.config.arm.joint_names))
+        trajectory = joint_trajectory(plan, list(self.parameters.config.arm.joint_names))
 
         def goal_of(k: int) -> ExecuteThrow.Goal:
             return ExecuteThrow.Goal(trajectory=trajectory, trial_id=k,
+                                     release_time=program.release_time,
                                      initial_offset=perturbations.initial_offset[k].tolist(),
                                      coulomb_friction=float(perturbations.coulomb_friction[k]),
+                                     model=trial_model(perturbations, k),
                                      landing_height=plan.flight.landing_height)
 
         outcome = empty_outcome(perturbations.trials)
@@ -324,8 +333,10 @@ class MonteCarloNode(Node):
             return
         statistics.trials_failed = summary["failed_trials"]
         fill_fields(statistics, summary, (
-            "landing_mean", "landing_std", "predicted_landing_mean", "predicted_landing_std",
-            "second_order_landing_mean", "second_order_landing_std"))
+            "landing_mean", "landing_std", "landing_std_low", "landing_std_high",
+            "predicted_landing_mean", "predicted_landing_std", "predicted_std_inside",
+            "second_order_landing_mean", "second_order_landing_std",
+            "second_order_std_inside"))
         if finished.succeeded.size:
             counts, edges = np.histogram(finished.succeeded, self.parameters["histogram_bins"])
             statistics.histogram_counts = counts.tolist()
@@ -348,7 +359,14 @@ class MonteCarloNode(Node):
             success=not failed, message="the trial failed" if failed else "",
             landing_x=float(outcome.landing_x[k]), flight_time=float(outcome.flight_time[k]),
             initial_offset=perturbations.initial_offset[k].tolist(),
-            coulomb_friction=float(perturbations.coulomb_friction[k]))
+            coulomb_friction=float(perturbations.coulomb_friction[k]),
+            model=trial_model(perturbations, k))
+
+
+def trial_model(perturbations: Perturbations, k: int) -> ModelPerturbation:
+    """Trial k's model errors as a message (zeros for a campaign of the paper's two)."""
+    return model_perturbation({source: values[k]
+                               for source, values in perturbations.model.items()})
 
 
 def empty_outcome(trials: int) -> ThrowOutcome:
@@ -360,16 +378,6 @@ def empty_outcome(trials: int) -> ThrowOutcome:
 def store(outcome: ThrowOutcome, part: slice, piece: ThrowOutcome) -> None:
     for name in ("release_position", "release_velocity", "landing_x", "flight_time", "failed"):
         getattr(outcome, name)[part] = getattr(piece, name)
-
-
-def subset(result: MonteCarloResult, mask: np.ndarray) -> MonteCarloResult:
-    """The trials of a result that the mask selects."""
-    p, o = result.perturbations, result.outcome
-    perturbations = type(p)(p.initial_offset[mask], p.coulomb_friction[mask],
-                            p.initial_angle_std, p.coulomb_range, p.seed)
-    outcome = ThrowOutcome(o.release_position[mask], o.release_velocity[mask],
-                           o.landing_x[mask], o.flight_time[mask], o.failed[mask])
-    return MonteCarloResult(perturbations, outcome)
 
 
 def main(args: list[str] | None = None) -> int:

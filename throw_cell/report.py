@@ -110,10 +110,16 @@ def figure_torques(motion: dict, path: Path) -> None:
     effort = np.array(motion["effort"])
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(6.4, 3.8))
+        braking = motion.get("follow_through", {"time": [], "effort": []})
+        braking_time, braking_effort = np.array(braking["time"]), np.array(braking["effort"])
         for j in range(3):
-            ax.plot(time * 1e3, effort[:, j], label=f"joint {j + 1}")
+            line, = ax.plot(time * 1e3, effort[:, j], label=f"joint {j + 1}")
+            if braking_time.size:
+                ax.plot(braking_time * 1e3, braking_effort[:, j], ":", color=line.get_color())
+        if braking_time.size:
+            ax.axvline(motion["release"]["time"] * 1e3, color="0.5", lw=0.8)
         labels(ax, "time [ms]", "feed-forward torque [Nm]", "Torques of the optimal throw "
-               f"(x_r = {motion['release']['position'][0]:.3f} m)")
+               f"(x_r = {motion['release']['position'][0]:.3f} m; dotted: follow-through)")
         save(fig, path)
 
 

@@ -1,5 +1,9 @@
 """simulator_node: the `execute_throw` action over the nonlinear plant.
 
+A goal's trajectory runs to its last point (the follow-through brakes the arm to rest)
+while the ball, let go at release_time plus the goal's release delay, flies: joint
+states, ball positions and the landing go out in one time-ordered stream.
+
 Simulated time starts at 0 and advances with every throw (as fast as possible, or
 at `real_time_factor` times wall-clock pace) and with wall-clock time while idle,
 so every stamp the node publishes, and /clock when `publish_clock` is set,
@@ -25,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from throw_cell.messages import stamp, torque_program
+from throw_cell.messages import perturbation_values, stamp, torque_program
 from throw_cell.node_support import ACTION_QOS, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_interfaces.action import ExecuteThrow
@@ -33,12 +37,14 @@ from throw_interfaces.msg import Landing
 from throw_planner.ballistics import MAX_LANDING_HEIGHT
 from throw_planner.motion import start_joint_angles
 from throw_sim.kernel import compile_ahead
+from throw_sim.model_trials import perturbed_throw
 from throw_sim.plant import flight_path, simulate_throws
 
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 # Deep enough for a recorder that falls seconds behind two arms' streams on a loaded
 # machine: a reliable keep-last writer drops its oldest unacknowledged samples when full.
 STREAM_QOS = QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE)
+JOINT, BALL, LANDED = range(3)  # the kinds of a throw's published events, in tie order
 MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
 FEEDBACK_PERIOD = 0.5  # [s] of wall-clock time: a paced throw's feedback says it is alive
 NODE_PARAMETERS = (
@@ -119,9 +125,11 @@ class SimulatorNode(Node):
 
     def throw(self, goal_handle) -> ExecuteThrow.Result:
         goal = goal_handle.request
-        landing = Landing(trial_id=goal.trial_id, landing_height=goal.landing_height)
+        landing = Landing(trial_id=goal.trial_id, landing_height=goal.landing_height,
+                          model=goal.model)
         landing.initial_offset = list(goal.initial_offset)
         landing.coulomb_friction = goal.coulomb_friction
+        config = self.parameters.config
         try:
             program = torque_program(goal.trajectory, goal.release_time)
             offset = np.asarray(goal.initial_offset, dtype=float)
@@ -133,39 +141,25 @@ class SimulatorNode(Node):
             if not 0.0 <= goal.landing_height <= MAX_LANDING_HEIGHT:  # NaN included
                 raise ValueError(f"landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, got "
                                  f"{goal.landing_height}")
+            arm, applied, delay = self.perturbed(program, perturbation_values(goal.model))
+            outcome = simulate_throws(arm, applied, offset[None], goal.coulomb_friction,
+                                      config.substeps, record=True,
+                                      landing_height=goal.landing_height, release_delay=delay)
         except ValueError as error:
             landing.success, landing.message = False, f"bad goal: {error}"
             self.get_logger().warning(f"trial {goal.trial_id}: {landing.message}")
             goal_handle.abort()
             return ExecuteThrow.Result(landing=landing)
 
-        config = self.parameters.config
-        outcome = simulate_throws(config.arm, program, offset[None], goal.coulomb_friction,
-                                  config.substeps, record=True,
-                                  landing_height=goal.landing_height)
-        with self.lock:
-            self.busy = True
-            start_time = self.sim_time + program.time_step  # after the last stamp
-        try:  # while busy, only this thread advances sim_time (as it publishes)
-            if self.play_throw(goal_handle, program, outcome, start_time):
-                goal_handle.canceled()
-                landing.success, landing.message = False, "canceled"
-                return ExecuteThrow.Result(landing=landing)
-            if not outcome.failed[0]:
-                self.play_flight(goal_handle, outcome, start_time + program.release_time)
-            end_time = self.sim_time
-        finally:
-            with self.lock:
-                self.busy = False
-        flight_time = 0.0 if outcome.failed[0] else float(outcome.flight_time[0])
-
-        landing.header = Header(stamp=stamp(end_time), frame_id=self.parameters["frame_id"])
+        failed = bool(outcome.failed[0])
+        release_time = program.release_time + delay
+        flight_time = 0.0 if failed else float(outcome.flight_time[0])
         landing.release_position = Point(x=float(outcome.release_position[0, 0]),
                                          y=float(outcome.release_position[0, 1]))
         landing.release_velocity = Vector3(x=float(outcome.release_velocity[0, 0]),
                                            y=float(outcome.release_velocity[0, 1]))
         landing.flight_time = flight_time
-        if outcome.failed[0]:
+        if failed:
             landing.success = False
             landing.landing_x = float("nan")
             landing.message = ("the simulation diverged" if not np.all(np.isfinite(
@@ -173,55 +167,89 @@ class SimulatorNode(Node):
             self.get_logger().warning(f"trial {goal.trial_id} failed: {landing.message}")
         else:
             landing.success, landing.landing_x = True, float(outcome.landing_x[0])
-        self.landing_publisher.publish(landing)
-        self.send_feedback(goal_handle, end_time - start_time, "landed")
+        with self.lock:
+            self.busy = True
+            start_time = self.sim_time + program.time_step  # after the last stamp
+        try:  # while busy, only this thread advances sim_time (as it publishes)
+            if self.play(goal_handle, applied, outcome, start_time, release_time, landing):
+                goal_handle.canceled()
+                landing.success, landing.message = False, "canceled"
+                return ExecuteThrow.Result(landing=landing)
+        finally:
+            with self.lock:
+                self.busy = False
         if landing.success:
             goal_handle.succeed()
         else:
             goal_handle.abort()
         return ExecuteThrow.Result(landing=landing)
 
-    def play_throw(self, goal_handle, program, outcome, start_time: float) -> bool:
-        """Publish the arm's motion sample by sample; True if the goal was canceled."""
+    def perturbed(self, program, values: dict[str, float]):
+        """The simulated arm, its applied torques and its release delay for a goal's model
+        errors; ValueError says which is wrong."""
+        if not all(math.isfinite(v) for v in values.values()):
+            raise ValueError("model perturbation fields must be finite")
+        try:
+            return perturbed_throw(self.parameters.config.arm, program, values)
+        except ValueError as error:
+            raise ValueError(f"model perturbation makes an impossible arm: {error}") from None
+
+    def play(self, goal_handle, program, outcome, start_time: float, release_time: float,
+             landing: Landing) -> bool:
+        """Publish the throw as it happens, one time-ordered stream: the arm's samples
+        through the follow-through, the ball's flight from the release at ball_rate and
+        the landing when the ball arrives; True if the goal was canceled."""
         stride = self.parameters["joint_state_stride"]
         marker_stride = self.parameters["marker_stride"]
         samples = len(program.torque)
+        joints = np.array([i for i in range(samples) if i % stride == 0 or i == samples - 1])
+        path, flight = np.empty((0, 2)), np.empty(0)
+        if landing.success:
+            count = min(max(2, int(landing.flight_time * self.parameters["ball_rate"]) + 1),
+                        MAX_FLIGHT_POINTS)
+            flight = np.linspace(0.0, landing.flight_time, count)
+            path = flight_path(outcome.release_position[0], outcome.release_velocity[0],
+                               self.parameters.config.arm.gravity, flight)
+        # (time, kind, index): at equal times a joint state, then the ball, then the landing
+        events = [(i * program.time_step, JOINT, i) for i in joints]
+        events += [(release_time + t, BALL, k) for k, t in enumerate(flight)]
+        landing_at = release_time + landing.flight_time if landing.success else joints[-1] * (
+            program.time_step)
+        events.append((landing_at, LANDED, 0))
+        events.sort()
+        history = outcome.joint_trajectory
+        theta, trace, phase = history[0, 0, :, 0], None, "throwing"
         wall_start = time.monotonic()
-        for i in range(samples):
+        self.send_feedback(goal_handle, 0.0, phase)
+        for t, kind, index in events:
             if goal_handle.is_cancel_requested:
                 return True
-            if i % stride and i != samples - 1:
-                continue
-            t = i * program.time_step
-            theta, theta_dot = outcome.joint_trajectory[i, 0, :, 0], outcome.joint_trajectory[
-                i, 1, :, 0]
-            self.pace(goal_handle, wall_start, t, "throwing")
-            self.publish_joints(start_time + t, theta, theta_dot, program.torque[i])
-            if i == 0:
-                self.send_feedback(goal_handle, t, "throwing")
-            if i % marker_stride == 0 or i == samples - 1:
-                self.publish_markers(start_time + t, theta, None)
+            self.pace(goal_handle, wall_start, t, phase)
+            if kind == JOINT:
+                theta = history[index, 0, :, 0]
+                self.publish_joints(start_time + t, theta, history[index, 1, :, 0],
+                                    program.torque[index])
+                show = index % marker_stride == 0 or index == samples - 1
+            elif kind == BALL:
+                if index == 0:
+                    phase = "flight"
+                    self.send_feedback(goal_handle, t, phase)
+                x, y = path[index]
+                header = Header(stamp=stamp(start_time + t), frame_id=self.parameters["frame_id"])
+                self.ball_publisher.publish(PointStamped(header=header, point=Point(x=x, y=y)))
+                self.advance(start_time + t)
+                trace = path[: index + 1]
+                show = index % marker_stride == 0 or index == len(flight) - 1
+            else:
+                landing.header = Header(stamp=stamp(start_time + t),
+                                        frame_id=self.parameters["frame_id"])
+                self.landing_publisher.publish(landing)
+                phase = "landed"
+                self.send_feedback(goal_handle, t, phase)
+                show = False
+            if show:
+                self.publish_markers(start_time + t, theta, trace)
         return False
-
-    def play_flight(self, goal_handle, outcome, release_time: float) -> None:
-        """Publish the ball's flight at ball_rate in simulated time."""
-        config = self.parameters.config
-        flight_time = float(outcome.flight_time[0])
-        count = min(max(2, int(flight_time * self.parameters["ball_rate"]) + 1),
-                    MAX_FLIGHT_POINTS)
-        times = np.linspace(0.0, flight_time, count)
-        path = flight_path(outcome.release_position[0], outcome.release_velocity[0],
-                           config.arm.gravity, times)
-        theta = outcome.joint_trajectory[-1, 0, :, 0]
-        wall_start = time.monotonic()
-        self.send_feedback(goal_handle, 0.0, "flight")
-        for k, (t, (x, y)) in enumerate(zip(times, path, strict=True)):
-            self.pace(goal_handle, wall_start, t, "flight")
-            header = Header(stamp=stamp(release_time + t), frame_id=self.parameters["frame_id"])
-            self.ball_publisher.publish(PointStamped(header=header, point=Point(x=x, y=y)))
-            self.advance(release_time + t)
-            if k % self.parameters["marker_stride"] == 0 or k == count - 1:
-                self.publish_markers(release_time + t, theta, path[: k + 1])
 
     def pace(self, goal_handle, wall_start: float, sim_elapsed: float, phase: str) -> None:
         """Wait for the wall clock at real_time_factor, with feedback every FEEDBACK_PERIOD."""

@@ -11,6 +11,7 @@ find_package(trajectory_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Landing.msg"
+  "msg/ModelPerturbation.msg"
   "msg/MonteCarloStatistics.msg"
   "msg/ReleaseState.msg"
   "msg/ThrowPlan.msg"

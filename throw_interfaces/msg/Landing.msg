@@ -11,3 +11,4 @@ geometry_msgs/Point release_position  # [m]
 geometry_msgs/Vector3 release_velocity  # [m/s]
 float64[3] initial_offset             # theta(0) - nominal theta(0) [rad] (eq. 59)
 float64 coulomb_friction              # mu_c applied [Nm] (eq. 50)
+ModelPerturbation model               # the simulated arm's other errors

@@ -13,8 +13,11 @@ float64 flight_time               # from release to landing [s]
 
 # One point per sample (time step planner.sample_time, adjusted so release is a
 # sample): joint positions, velocities, accelerations and the feed-forward torques
-# in effort [Nm], release at the last point.
+# in effort [Nm]. The release is the point at release.time; the points after it are
+# the follow-through, braking the arm to rest at the last point.
 trajectory_msgs/JointTrajectory trajectory
+float64 braking_time                        # follow-through duration T_b [s]
+float64[3] braking_peak_torque              # max |tau| per joint after the release [Nm]
 
 ReleaseState release
 float64[3] start_joint_angles               # theta(0) [rad]
