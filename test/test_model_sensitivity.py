@@ -6,7 +6,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask
 from throw_planner.model_sensitivity import SOURCES, parameter_sensitivities
 from throw_planner.planner import PlannerConfig, plan_throw
@@ -17,50 +16,12 @@ from throw_planner.uncertainty import (
     Uncertainty,
     UncertaintyBudget,
 )
-from throw_sim.plant import TorqueProgram, simulate_throws
+from throw_sim.model_trials import plant_sensitivity
+from throw_sim.plant import TorqueProgram
 
 DT = 1e-3
 RELEASE_POINTS = np.linspace(0.22, 0.40, 5)
-STEPS = {"link_mass": 1e-4, "link_length": 1e-5, "viscous_friction": 1e-4,
-         "torque_gain": 1e-5, "torque_offset": 1e-4, "payload_mass": 1e-4}
-ARM_FIELDS = {"link_mass": "link_masses", "link_length": "link_lengths",
-              "viscous_friction": "viscous_friction"}
 SUBSTEPS = 4  # RK4 steps per sample: the plant's own error far below the differences
-
-
-def simulated_landing(arm: ArmModel, program: TorqueProgram, source: str, delta: float,
-                      landing_height: float) -> float:
-    """The nonlinear plant's landing with one model parameter off by delta."""
-    if source == "payload_mass":
-        arm = dataclasses.replace(arm, payload_mass=arm.payload_mass + delta)
-    else:
-        kind, _, joint = source.rpartition("_")
-        j = int(joint) - 1
-        if kind in ARM_FIELDS:
-            values = list(getattr(arm, ARM_FIELDS[kind]))
-            values[j] += delta
-            arm = dataclasses.replace(arm, **{ARM_FIELDS[kind]: tuple(values)})
-        else:
-            torque = program.torque.copy()
-            torque[:, j] = torque[:, j] * (1 + delta) if kind == "torque_gain" else (
-                torque[:, j] + delta)
-            program = dataclasses.replace(program, torque=torque)
-    outcome = simulate_throws(arm, program, np.zeros((1, 3)), 0.0, SUBSTEPS,
-                              landing_height=landing_height)
-    return float(outcome.landing_x[0])
-
-
-def plant_derivative(arm, program, source, landing_height=0.0) -> float:
-    """Central differences; the payload is zero nominally, so a one-sided second-order
-    difference there."""
-    step = STEPS["payload_mass" if source == "payload_mass" else source.rpartition("_")[0]]
-
-    def at(delta):
-        return simulated_landing(arm, program, source, delta, landing_height)
-
-    if source == "payload_mass":
-        return (-3 * at(0.0) + 4 * at(step) - at(2 * step)) / (2 * step)
-    return (at(step) - at(-step)) / (2 * step)
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +35,7 @@ def test_every_source_matches_the_plant_at_five_release_points(arm, paper_points
     evaluation, sensitivities = paper_points
     for k in range(len(RELEASE_POINTS)):
         program = TorqueProgram.from_motion(evaluation.motion, k)
-        expected = plant_derivative(arm, program, source)
+        expected = plant_sensitivity(arm, program, source, SUBSTEPS)
         assert sensitivities[source][k] == pytest.approx(expected, rel=0.01), k
 
 
@@ -91,7 +52,7 @@ def free_optimum(arm):
 def test_every_source_matches_the_plant_at_the_free_flight_optimum(arm, free_optimum, source):
     task, plan = free_optimum
     program = TorqueProgram.from_motion(plan.evaluation.motion)
-    expected = plant_derivative(arm, program, source, task.landing_height)
+    expected = plant_sensitivity(arm, program, source, SUBSTEPS, task.landing_height)
     budget = {entry.source: entry.sensitivity for entry in plan.budget.entries}
     assert budget[source] == pytest.approx(expected, rel=0.01)
 

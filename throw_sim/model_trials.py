@@ -23,6 +23,10 @@ from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
 MODEL_STREAM = 1  # the model draws come from (seed, MODEL_STREAM), apart from eq. 59's
 ARM_FIELDS = {"link_mass": "link_masses", "link_length": "link_lengths",
               "viscous_friction": "viscous_friction"}
+# Central-difference steps of plant_sensitivity, by source kind
+DIFFERENCE_STEPS = {"link_mass": 1e-4, "link_length": 1e-5, "viscous_friction": 1e-4,
+                    "torque_gain": 1e-5, "torque_offset": 1e-4, "payload_mass": 1e-4,
+                    "release_delay": 1e-5}
 
 
 def draw_model_perturbations(uncertainty: Uncertainty, trials: int,
@@ -77,3 +81,21 @@ def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset:
                                         landing_height=landing_height, release_delay=delay))
     return ThrowOutcome(*(np.concatenate([getattr(o, name) for o in outcomes]) for name in (
         "release_position", "release_velocity", "landing_x", "flight_time", "failed")))
+
+
+def plant_sensitivity(arm: ArmModel, program: TorqueProgram, source: str, substeps: int = 4,
+                      landing_height: float = 0.0) -> float:
+    """d x_l / dp of the nonlinear plant for one model source, by central differences
+    (one-sided, second order, for a payload too light to take the step off)."""
+    kind = source if source in DIFFERENCE_STEPS else source.rpartition("_")[0]
+    step = DIFFERENCE_STEPS[kind]
+
+    def landing(delta: float) -> float:
+        trial_arm, applied, delay = perturbed_throw(arm, program, {source: delta})
+        return float(simulate_throws(trial_arm, applied, np.zeros((1, 3)), 0.0, substeps,
+                                     landing_height=landing_height,
+                                     release_delay=delay).landing_x[0])
+
+    if source == "payload_mass" and arm.payload_mass < step:
+        return (-3 * landing(0.0) + 4 * landing(step) - landing(2 * step)) / (2 * step)
+    return (landing(step) - landing(-step)) / (2 * step)
