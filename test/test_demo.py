@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from ros_harness import CONFIG, plan_torques
 
 from throw_cell.params import load_config
@@ -16,7 +17,7 @@ from throw_planner.planner import plan_throw
 FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
            "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",
            "fig9_flight_loci.png", "fig10_coulomb_loci.png", "torques_optimal.png",
-           "combined_objective.png"]
+           "combined_objective.png", "uncertainty_budgets.png"]
 TRIALS = 40
 
 
@@ -28,7 +29,7 @@ def report(tmp_path_factory) -> Path:
                              "--domain-id", os.environ["ROS_DOMAIN_ID"]],  # this run's
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "[7/7] writing the report" in result.stderr
+    assert "[9/9] writing the report" in result.stderr
     return out
 
 
@@ -103,3 +104,31 @@ def test_the_demo_reproduces_the_paper_with_its_two_sources_only(tmp_path):
         shipped.initial_angle_std, shipped.coulomb_friction)
     assert all(std == 0.0 for source, std in demo.source_stds().items()
                if not source.startswith(("initial_angle", "coulomb")))
+    # ... while the Monte-Carlo node keeps them, for the all-source campaign (last: it wins)
+    document = yaml.safe_load((tmp_path / "params.yaml").read_text())
+    assert list(document).index("monte_carlo_node") > list(document).index("/**")
+    model = document["monte_carlo_node"]["ros__parameters"]["uncertainty"]
+    assert model["link_mass_std"] == list(shipped.link_mass_std)
+    assert model["payload_mass_std"] == 0.0  # the paper's ball is massless
+
+
+def test_every_model_source_is_checked_and_budgeted(report):
+    model = json.loads((report / "summary.json").read_text())["model"]
+    # the linearized sensitivities against the plant's own central differences (eq. 53);
+    # the release delay's within 0.93%: the plant's end-effector acceleration at the
+    # release is not exactly the plan's
+    for difference in model["differences"]:
+        assert difference["linearized"] == pytest.approx(difference["plant"], rel=0.01), (
+            difference)
+    budgets = model["budgets"]
+    stds = [b["landing_std"] for b in budgets.values()]
+    assert stds[2] < stds[1] < stds[0]  # combined over every source is the most robust
+    assert budgets["paper optimum"]["variance_by_kind"]["link_mass"] > 0
+    for name, campaign in model["campaigns"].items():
+        assert campaign["landing_std_low"] < campaign["landing_std"] < (
+            campaign["landing_std_high"]), name
+        assert campaign["landing_std"] == pytest.approx(campaign["predicted_landing_std"],
+                                                        rel=0.5), name
+    report_text = (report / "report.md").read_text()
+    assert "## Every model uncertainty (beyond the paper)" in report_text
+    assert "paper optimum (through the simulators)" in report_text

@@ -8,6 +8,7 @@ down (also on Ctrl-C), and writes a report folder that never overwrites an earli
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import sys
 import time
@@ -26,16 +27,23 @@ from throw_cell.bringup import (
 )
 from throw_cell.client import ProgressBar, SuiteClient, monte_carlo_summary
 from throw_cell.messages import seconds
-from throw_cell.params import load_config
+from throw_cell.params import CellConfig, load_config
 from throw_cell.report import write_report
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
 from throw_planner.model_sensitivity import PER_JOINT_SOURCES
+from throw_planner.planner import plan_throw
+from throw_planner.uncertainty import MODEL_SOURCES, Uncertainty
+from throw_sim.model_trials import plant_sensitivity
+from throw_sim.montecarlo import campaign_summary, draw_perturbations, run_monte_carlo
+from throw_sim.plant import TorqueProgram
 
 FIXED_RELEASES = ("0.264", "0.180", "0.284", "0.330", "0.20", "0.40")
 FRICTION_POINTS = (("optimal (x_r = 0.284)", 0.284), ("non-optimal (x_r = 0.330)", 0.330))
 SIGMA = 0.005
 DEMO_BALL_RATE = 20.0  # [Hz]
+PAPER_OPTIMUM = 0.264  # [m], Table II
+FREE_TORQUE_LIMITS = (100.0, 100.0, 20.0)  # [Nm] of the free flights when none are set
 
 
 def run_folder(out: Path | None) -> Path:
@@ -57,13 +65,24 @@ def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
         section = document.setdefault(node, {}).setdefault("ros__parameters", {})
         section["output_dir"] = str(folder / output)
     # The paper's reproduction weighs its two sources only: the other model sources'
-    # stds are 0 here (they would move the combined objective's optimum).
+    # stds are 0 here (they would move the combined objective's optimum). The
+    # Monte-Carlo node keeps them for the all-source campaign (its other campaigns throw
+    # fixed release points and draw the paper's two only); its section comes last,
+    # after "/**", so that it wins.
     shared = document.setdefault("/**", {}).setdefault("ros__parameters", {})
     uncertainty = shared.setdefault("uncertainty", {})
     for kind in PER_JOINT_SOURCES:
         uncertainty[f"{kind}_std"] = [0.0, 0.0, 0.0]
     uncertainty["payload_mass_std"] = 0.0
     uncertainty["release_delay_std"] = 0.0
+    model = demo_uncertainty(load_config(params_file))
+    monte_carlo = document.pop("monte_carlo_node", {})
+    section = monte_carlo.setdefault("ros__parameters", {})
+    section.setdefault("uncertainty", {}).update(
+        {name: list(value) if isinstance(value, tuple) else value
+         for name, value in dataclasses.asdict(model).items()
+         if name not in ("initial_angle_std", "coulomb_friction")})
+    document["monte_carlo_node"] = monte_carlo
     # The report draws flights from release states; 20 ball positions per simulated
     # second keep the recorded flights smooth for a viewer at half the traffic. Extra
     # simulators read a section under their own name.
@@ -74,6 +93,53 @@ def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
     path = folder / "params.yaml"
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path
+
+
+def demo_uncertainty(config: CellConfig) -> Uncertainty:
+    """The user's stds of every source; a massless ball has no payload to be off."""
+    if config.arm.payload_mass > 0:
+        return config.uncertainty
+    return dataclasses.replace(config.uncertainty, payload_mass_std=0.0)
+
+
+def model_uncertainty_data(config: CellConfig, trials: int) -> dict:
+    """Every model source, in-process: the budgets of the paper's optimum and of two
+    free-flight optima, the paper optimum's sensitivities against the plant's central
+    differences, and all-source batch campaigns of the free-flight optima."""
+    uncertainty = demo_uncertainty(config)
+    limits = (config.planner.torque_limits if any(config.planner.torque_limits)
+              else FREE_TORQUE_LIMITS)
+    fixed = dataclasses.replace(config.planner, flight="fixed", torque_limits=(0.0,) * 3)
+    free = dataclasses.replace(config.planner, flight="free", torque_limits=limits)
+    plans = {
+        "paper optimum": plan_throw(config.arm, config.task, fixed, uncertainty,
+                                    release_x=PAPER_OPTIMUM),
+        "free flight, initial_angle": plan_throw(config.arm, config.task, free, uncertainty,
+                                                 "initial_angle"),
+        "free flight, combined (every source)": plan_throw(config.arm, config.task, free,
+                                                           uncertainty, "combined"),
+    }
+    paper = plans["paper optimum"]
+    program = TorqueProgram.of_plan(paper)
+    budget = {row["source"]: row for row in paper.budget.rows()}
+    differences = [{"source": source, "linearized": budget[source]["sensitivity"],
+                    "plant": plant_sensitivity(config.arm, program, source)}
+                   for source in MODEL_SOURCES]
+    perturbations = draw_perturbations(trials, uncertainty.initial_angle_std, 0.0,
+                                       config.seed, uncertainty)
+    campaigns = {}
+    for name in list(plans)[1:]:
+        plan = plans[name]
+        result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
+                                 config.substeps, plan.flight.landing_height)
+        campaigns[name] = campaign_summary(plan, result, plan.flight.landing_x)
+    return {"stds": uncertainty.source_stds(), "torque_limits": list(limits),
+            "budgets": {name: {"rows": plan.budget.rows(),
+                               "landing_std": plan.budget.landing_std,
+                               "release_x": plan.release_x,
+                               "peak_torque": plan.summary()["peak_torque"]}
+                        for name, plan in plans.items()},
+            "differences": differences, "campaigns": campaigns}
 
 
 def plan_data(plan) -> dict:
@@ -137,7 +203,7 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
     config = load_config(params_file)
     folder = run_folder(out)
     nodes = suite_commands(suite_params(params_file, folder, simulators), simulators)
-    steps = Steps(7, stream)
+    steps = Steps(9, stream)
     stream.write(f"throw-cell demo: {folder} (ROS domain {os.environ['ROS_DOMAIN_ID']})\n")
     steps.begin(f"bringing the suite up ({len(nodes)} nodes, log in suite.log)")
     with open(folder / "suite.log", "w") as log:
@@ -178,9 +244,16 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                                         initial_angle_std=SIGMA),
                     "non_optimal": campaign("non-optimal x_r = 0.180", True,
                                             release_x=[0.180], initial_angle_std=SIGMA),
+                    # the planner's combined optimum (the paper's two sources): the
+                    # Monte-Carlo node's own would weigh every model source
                     "combined": campaign("combined objective, mu_c uniform in [0, 1]", False,
-                                         objective="combined", initial_angle_std=SIGMA,
+                                         release_x=[plans["combined"]["release"]["position"][0]],
+                                         initial_angle_std=SIGMA,
                                          coulomb_friction=[0.0, 1.0]),
+                    "every_source": campaign(
+                        f"every model source at x_r = {PAPER_OPTIMUM}", False,
+                        release_x=[PAPER_OPTIMUM], initial_angle_std=SIGMA,
+                        model_sources=True),
                 }
                 steps.begin("Coulomb friction 0 ... 1 at x_r = 0.284 and 0.330 (22 throws)")
                 friction = {}
@@ -201,10 +274,15 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                 steps.end()
         finally:
             stop(nodes)
+    steps.begin(f"every model source in-process: budgets, finite differences, {trials} "
+                "trials of two free-flight optima")
+    model = model_uncertainty_data(config, trials)
+    steps.end()
     steps.begin("writing the report: figures, summary.json, report.md")
     write_report(folder, {"gravity": config.arm.gravity, "target": target,
                           "link_lengths": list(config.arm.link_lengths), "plans": plans,
-                          "campaigns": campaigns, "friction": friction, "trials": trials})
+                          "campaigns": campaigns, "friction": friction, "trials": trials,
+                          "model": model})
     steps.end()
     stream.write(f"report: {folder / 'report.md'}\n")
     return folder

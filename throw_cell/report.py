@@ -195,6 +195,43 @@ def figure_combined(campaign: dict, path: Path) -> None:
         save(fig, path)
 
 
+def source_kind(source: str) -> str:
+    """initial_angle_2 -> initial_angle; payload_mass -> payload_mass."""
+    kind, _, joint = source.rpartition("_")
+    return kind if joint.isdigit() else source
+
+
+def budget_by_kind(rows: list[dict]) -> dict[str, float]:
+    """The landing variance of each kind of source (joints summed) [m^2]."""
+    variances: dict[str, float] = {}
+    for r in rows:
+        variances[source_kind(r["source"])] = variances.get(source_kind(r["source"]),
+                                                            0.0) + r["variance"]
+    return variances
+
+
+def figure_budgets(budgets: dict, path: Path) -> None:
+    """Stacked bars: each plan's predicted landing variance by kind of source."""
+    kinds = list(budget_by_kind(next(iter(budgets.values()))["rows"]))
+    colors = plt.get_cmap("tab10")(np.arange(len(kinds)))
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(7.6, 4.8))
+        for k, budget in enumerate(budgets.values()):
+            variances = budget_by_kind(budget["rows"])
+            left = 0.0
+            for kind, color in zip(kinds, colors, strict=True):
+                share = variances[kind] / max(budget["landing_std"] ** 2, 1e-300)
+                ax.barh(k, share, left=left, color=color, label=kind if k == 0 else None)
+                left += share
+            ax.text(1.01, k, f"std {budget['landing_std']:.3f} m", va="center", fontsize=8)
+        ax.set_yticks(range(len(budgets)), list(budgets), fontsize=8)
+        ax.set_xlim(0, 1.25)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=5)
+        labels(ax, "share of the predicted landing variance", "",
+               "Uncertainty budgets: every model source")
+        save(fig, path)
+
+
 def row(name: str, paper: float, ours: float, digits: int = 3) -> str:
     diff = ours - paper
     relative = f" ({diff / paper:+.1%})" if paper else ""
@@ -227,6 +264,7 @@ def write_report(out: Path, data: dict) -> list[str]:
         "fig10_coulomb_loci.png": lambda p: figure_friction(data["friction"], gravity, p),
         "torques_optimal.png": lambda p: figure_torques(plans["fixed_0.264"], p),
         "combined_objective.png": lambda p: figure_combined(data["campaigns"]["combined"], p),
+        "uncertainty_budgets.png": lambda p: figure_budgets(data["model"]["budgets"], p),
     }
     for name, draw in figures.items():
         draw(out / name)
@@ -270,7 +308,59 @@ def summarize(data: dict) -> dict:
                   "non_optimal_shift": shifts["non-optimal (x_r = 0.330)"]},
         "campaigns": {name: campaign_numbers(c) for name, c in campaigns.items()},
         "trials": data["trials"],
+        "model": model_summary(data["model"], campaigns["every_source"]),
     }
+
+
+def model_summary(model: dict, through_simulators: dict) -> dict:
+    """The model-uncertainty section: budgets, differences, campaigns with intervals."""
+    keys = ("release_x", "landing_std", "landing_std_low", "landing_std_high",
+            "predicted_landing_std", "predicted_std_inside")
+    campaigns = {"paper optimum (through the simulators)":
+                 {key: through_simulators[key] for key in keys}}
+    campaigns.update({f"{name} (in-process)": {key: c[key] for key in keys}
+                      for name, c in model["campaigns"].items()})
+    return {"stds": model["stds"], "torque_limits": model["torque_limits"],
+            "budgets": {name: {"release_x": b["release_x"], "landing_std": b["landing_std"],
+                               "peak_torque": b["peak_torque"],
+                               "variance_by_kind": budget_by_kind(b["rows"])}
+                        for name, b in model["budgets"].items()},
+            "differences": model["differences"], "campaigns": campaigns}
+
+
+def model_lines(m: dict, trials: int) -> list[str]:
+    """Beyond the paper: every model source, its budget, its check against the plant."""
+    stds = ", ".join(f"{source} {std:g}" for source, std in m["stds"].items() if std > 0)
+    lines = ["## Every model uncertainty (beyond the paper)", "",
+             f"Stds of the user's `uncertainty.*` parameters: {stds} (SI units; mu_c is the "
+             "Coulomb term's magnitude, eq. 59). Free flights within "
+             f"{m['torque_limits']} Nm.", "",
+             "| plan | x_r [m] | predicted std [m] | largest sources | peak torques [Nm] |",
+             "| --- | --- | --- | --- | --- |"]
+    for name, b in m["budgets"].items():
+        total = sum(b["variance_by_kind"].values()) or 1.0
+        largest = sorted(b["variance_by_kind"].items(), key=lambda item: -item[1])[:3]
+        lines.append(f"| {name} | {b['release_x']:.3f} | {b['landing_std']:.4f} | "
+                     + ", ".join(f"{kind} {v / total:.0%}" for kind, v in largest)
+                     + f" | {', '.join(f'{t:.0f}' for t in b['peak_torque'])} |")
+    lines += ["", "Sensitivities at the paper's optimum: the linearized model (adjoint sweep) "
+              "against central differences of the nonlinear plant:", "",
+              "| source | linearized d x_l/dp | plant | relative difference |",
+              "| --- | --- | --- | --- |"]
+    for d in m["differences"]:
+        relative = (d["linearized"] - d["plant"]) / d["plant"] if d["plant"] else 0.0
+        lines.append(f"| {d['source']} | {d['linearized']:+.4g} | {d['plant']:+.4g} | "
+                     f"{relative:+.2%} |")
+    lines += ["", f"Campaigns of {trials} trials with every source with a std perturbed "
+              "(Coulomb friction 0; 95% interval of the simulated std, chi-square):", "",
+              "| campaign | x_r [m] | simulated std [m] | 95% interval [m] | predicted [m] "
+              "| inside |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, c in m["campaigns"].items():
+        lines.append(f"| {name} | {c['release_x']:.3f} | {c['landing_std']:.4f} | "
+                     f"{c['landing_std_low']:.4f} - {c['landing_std_high']:.4f} | "
+                     f"{c['predicted_landing_std']:.4f} | "
+                     f"{'yes' if c['predicted_std_inside'] else 'no'} |")
+    return [*lines, ""]
 
 
 def motion_rows(paper: dict, ours: dict, index_label: str, index_digits: int) -> list[str]:
@@ -326,7 +416,9 @@ def markdown(s: dict, figures: list[str]) -> str:
     lines += [f"Release x {combined['release_x']:.4f} m; simulated mean "
               f"{combined['landing_mean']:.4f} m, std {combined['landing_std']:.4f} m; "
               f"linearized prediction mean {combined['predicted_landing_mean']:.4f} m, std "
-              f"{combined['predicted_landing_std']:.4f} m.", "", "## Figures", ""]
+              f"{combined['predicted_landing_std']:.4f} m.", ""]
+    lines += model_lines(s["model"], s["trials"])
+    lines += ["## Figures", ""]
     lines += [f"![{name}]({name})" for name in figures]
     lines += ["", "## Files", "", "- `summary.json`: every number above",
               "- `campaigns/<id>/trials.csv`, `summary.json`, `bag/` of each campaign", ""]

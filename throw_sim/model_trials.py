@@ -23,10 +23,12 @@ from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
 MODEL_STREAM = 1  # the model draws come from (seed, MODEL_STREAM), apart from eq. 59's
 ARM_FIELDS = {"link_mass": "link_masses", "link_length": "link_lengths",
               "viscous_friction": "viscous_friction"}
-# Central-difference steps of plant_sensitivity, by source kind
+# Central-difference steps of plant_sensitivity, by source kind. The landing is far from
+# linear in the release delay (the end-effector's jerk jumps at the release: a 10 us
+# step is 0.5% off the slope), hence its small step.
 DIFFERENCE_STEPS = {"link_mass": 1e-4, "link_length": 1e-5, "viscous_friction": 1e-4,
                     "torque_gain": 1e-5, "torque_offset": 1e-4, "payload_mass": 1e-4,
-                    "release_delay": 1e-5}
+                    "release_delay": 1e-7}
 
 
 def draw_model_perturbations(uncertainty: Uncertainty, trials: int,
