@@ -14,6 +14,7 @@ from throw_planner.follow_through import (
 )
 from throw_planner.planner import PlannerConfig, PlanningError, plan_throw
 from throw_planner.uncertainty import Uncertainty
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 
 LIMITS = (100.0, 100.0, 20.0)
@@ -140,3 +141,10 @@ def test_delays_outside_the_program_and_impossible_braking_are_refused(arm, task
         plan_throw(arm, task, hurried, Uncertainty())
     with pytest.raises(ValueError, match=r"planner\.braking_time_range"):
         PlannerConfig(braking_time_range=(0.5, 0.1))
+    # a release delay std whose 4-std delays would let go after the braking (0.1 s)
+    with pytest.raises(PlanningError, match=r"uncertainty\.release_delay_std 0\.03 s is too "):
+        plan_throw(arm, task, PlannerConfig(), Uncertainty(release_delay_std=0.03))
+    # and a campaign's draws that would
+    draws = draw_perturbations(20, 0.0, 0.0, 1, Uncertainty(release_delay_std=0.2))
+    with pytest.raises(ValueError, match=r"uncertainty\.release_delay_std is too long"):
+        run_monte_carlo(arm, program, draws)

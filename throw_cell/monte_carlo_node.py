@@ -41,7 +41,7 @@ from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
 from throw_planner.planner import FLIGHTS, plan_throw
-from throw_sim.model_trials import check_payload
+from throw_sim.model_trials import check_model_draws
 from throw_sim.montecarlo import (
     MonteCarloResult,
     Perturbations,
@@ -139,8 +139,9 @@ class MonteCarloNode(Node):
             perturbations = draw_perturbations(
                 goal.trials, goal.initial_angle_std, friction, goal.seed,
                 config.uncertainty if goal.model_sources else None)
+            program = TorqueProgram.of_plan(plan)
             if goal.model_sources:
-                check_payload(config.arm, perturbations.model)
+                check_model_draws(config.arm, program, perturbations.model)
         except ValueError as error:
             statistics.message = f"refused: {error}"
             self.get_logger().warning(f"{campaign_id}: {statistics.message}")
@@ -156,7 +157,6 @@ class MonteCarloNode(Node):
         try:
             if goal.record:
                 result.bag_path = self.start_recording(folder / "bag")
-            program = TorqueProgram.of_plan(plan)
             run_trials = self.run_batch if mode == "batch" else self.run_simulators
             outcome, done, reason, notes = run_trials(goal_handle, plan, program,
                                                       perturbations)

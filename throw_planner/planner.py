@@ -33,6 +33,9 @@ FLIGHTS = ("fixed", "free")
 REFINE_POINTS = 17
 
 
+DELAY_STDS_IN_REACH = 4  # release delays this many stds early or late stay within the motion
+
+
 class PlanningError(ValueError):
     """No plan can be made for the request; the message says why."""
 
@@ -319,6 +322,13 @@ def _plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str, obje
     except FollowThroughError as error:
         raise PlanningError(f"release x = {float(chosen.motion.release_x[0]):.4f}: "
                             f"{error}") from None
+    reach = min(float(chosen.motion.release.time[0]), braking.duration)
+    if DELAY_STDS_IN_REACH * uncertainty.release_delay_std > reach:
+        raise PlanningError(
+            f"uncertainty.release_delay_std {uncertainty.release_delay_std:g} s is too long "
+            f"for this throw: {DELAY_STDS_IN_REACH} stds must fit between the start and the "
+            f"release ({float(chosen.motion.release.time[0]):.3f} s) and in the "
+            f"follow-through ({braking.duration:.3f} s; planner.braking_time_range)")
     expansion = landing_expansion(arm, chosen, task.landing_height)
     budget = UncertaintyBudget.of(arm, chosen, uncertainty, braking, task.landing_height)
     return ThrowPlan(objective, chosen, sweep, uncertainty, time.perf_counter() - started,

@@ -44,13 +44,22 @@ def draw_model_perturbations(uncertainty: Uncertainty, trials: int,
             np.zeros(trials) for source in MODEL_SOURCES}
 
 
-def check_payload(arm: ArmModel, draws: Mapping[str, np.ndarray]) -> None:
-    """A trial's payload must stay a mass; ValueError names the parameters if not."""
+def check_model_draws(arm: ArmModel, program: TorqueProgram,
+                      draws: Mapping[str, np.ndarray]) -> None:
+    """Every trial's payload must stay a mass and its release within the program;
+    ValueError names the parameters if not."""
     lightest = arm.payload_mass + float(np.min(draws["payload_mass"]))
     if lightest < 0:
         raise ValueError(f"a trial's payload would be {lightest:.4g} kg: "
                          "uncertainty.payload_mass_std needs a nominal arm.payload_mass of "
                          "about 4 stds or more")
+    delays = draws["release_delay"]
+    early, late = -program.release_time, program.end_time - program.release_time
+    if np.any((delays < early) | (delays > late)):
+        raise ValueError(f"a trial's release delay would be {float(np.max(np.abs(delays))):.4g}"
+                         f" s, outside the throw's [{early:.4g}, {late:.4g}] s: "
+                         "uncertainty.release_delay_std is too long for the follow-through "
+                         "(planner.braking_time_range)")
 
 
 def perturbed_throw(arm: ArmModel, program: TorqueProgram,
@@ -73,7 +82,7 @@ def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset:
                           substeps: int = 1, landing_height: float = 0.0) -> ThrowOutcome:
     """Every trial with its theta(0) offset (K, 3), its mu_c (K,) and its model draws,
     one trial at a time (each trial's arm is its own dynamics)."""
-    check_payload(arm, draws)
+    check_model_draws(arm, program, draws)
     outcomes = []
     for k in range(len(initial_offset)):
         trial_arm, applied, delay = perturbed_throw(
