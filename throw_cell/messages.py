@@ -34,6 +34,11 @@ def stamp(seconds: float) -> Time:
     return Time(**_sec_nanosec(seconds))
 
 
+def set_stamp(time: Time, seconds: float) -> None:
+    """Set a Time message in place (cheaper than a new one per sample)."""
+    time.sec, time.nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
+
+
 def _sec_nanosec(seconds: float) -> dict[str, int]:
     sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
     return {"sec": sec, "nanosec": nanosec}

@@ -16,6 +16,7 @@ import math
 import sys
 import threading
 import time
+from array import array
 
 import numpy as np
 from geometry_msgs.msg import Point, PointStamped, Vector3
@@ -29,7 +30,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from throw_cell.messages import perturbation_values, stamp, torque_program
+from throw_cell.messages import perturbation_values, set_stamp, stamp, torque_program
 from throw_cell.node_support import ACTION_QOS, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_interfaces.action import ExecuteThrow
@@ -79,6 +80,7 @@ class SimulatorNode(Node):
         self.last_feedback = 0.0  # wall clock of the running throw's last feedback
         # Deep enough for a whole throw and flight, so that no reader misses a sample.
         self.joint_publisher = self.create_publisher(JointState, "joint_states", STREAM_QOS)
+        self.joint_state, self.ball = JointState(), PointStamped()  # refilled per sample
         self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
         self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
@@ -234,9 +236,11 @@ class SimulatorNode(Node):
                 if index == 0:
                     phase = "flight"
                     self.send_feedback(goal_handle, t, phase)
-                x, y = path[index]
-                header = Header(stamp=stamp(start_time + t), frame_id=self.parameters["frame_id"])
-                self.ball_publisher.publish(PointStamped(header=header, point=Point(x=x, y=y)))
+                ball = self.ball
+                set_stamp(ball.header.stamp, start_time + t)
+                ball.header.frame_id = self.parameters["frame_id"]
+                ball.point.x, ball.point.y = float(path[index, 0]), float(path[index, 1])
+                self.ball_publisher.publish(ball)
                 self.advance(start_time + t)
                 trace = path[: index + 1]
                 show = index % marker_stride == 0 or index == len(flight) - 1
@@ -268,10 +272,16 @@ class SimulatorNode(Node):
 
     # --------------------------------------------------------------- publish
     def publish_joints(self, sim_time: float, theta, theta_dot, torque) -> None:
-        header = Header(stamp=stamp(sim_time), frame_id=self.parameters["frame_id"])
-        self.joint_publisher.publish(JointState(
-            header=header, name=list(self.parameters.config.arm.joint_names),
-            position=theta.tolist(), velocity=theta_dot.tolist(), effort=torque.tolist()))
+        # One message refilled per sample: publish serializes it at once, and building a
+        # JointState with its Header and Time each time was half of a throw's cost.
+        state = self.joint_state
+        set_stamp(state.header.stamp, sim_time)
+        state.header.frame_id = self.parameters["frame_id"]
+        state.name = self.parameters.config.arm.joint_names
+        state.position = array("d", theta.tobytes())
+        state.velocity = array("d", theta_dot.tobytes())
+        state.effort = array("d", torque.tobytes())
+        self.joint_publisher.publish(state)
         self.advance(sim_time)
 
     def advance(self, sim_time: float) -> None:
