@@ -114,11 +114,12 @@ def test_the_demo_reproduces_the_paper_with_its_two_sources_only(tmp_path):
 
 def test_every_model_source_is_checked_and_budgeted(report):
     model = json.loads((report / "summary.json").read_text())["model"]
-    # the linearized sensitivities against the plant's own central differences (eq. 53);
-    # the release delay's within 0.93%: the plant's end-effector acceleration at the
-    # release is not exactly the plan's
+    # the linearized sensitivities against the plant's own central differences (eq. 53),
+    # within 1%; the release delay's slope within 2% (0.99%: the plant's end-effector
+    # is not exactly where the plan's is at the release; the bound for delays)
     for difference in model["differences"]:
-        assert difference["linearized"] == pytest.approx(difference["plant"], rel=0.01), (
+        bound = 0.02 if difference["source"] == "release_delay" else 0.01
+        assert difference["linearized"] == pytest.approx(difference["plant"], rel=bound), (
             difference)
     budgets = model["budgets"]
     stds = [b["landing_std"] for b in budgets.values()]

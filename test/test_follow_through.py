@@ -13,7 +13,7 @@ from throw_planner.follow_through import (
     nominal_release_state,
 )
 from throw_planner.planner import PlannerConfig, PlanningError, plan_throw
-from throw_planner.uncertainty import Uncertainty
+from throw_planner.uncertainty import Uncertainty, release_delay_slope
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 
@@ -148,3 +148,34 @@ def test_delays_outside_the_program_and_impossible_braking_are_refused(arm, task
     draws = draw_perturbations(20, 0.0, 0.0, 1, Uncertainty(release_delay_std=0.2))
     with pytest.raises(ValueError, match=r"uncertainty\.release_delay_std is too long"):
         run_monte_carlo(arm, program, draws)
+
+
+@pytest.mark.parametrize("name", ["paper", "free"])
+def test_the_delay_slope_is_the_planned_landings(arm, plans, name):
+    """d x_l/d delay at 0, d x_l/d x_r . x_r_dot, against the planned end-effector's own
+    central differences (steps small enough for the jump of its jerk at the release)."""
+    plan, _ = plans[name]
+    step = 1e-8
+    position, velocity = nominal_release_state(arm, plan.evaluation.motion, plan.follow_through,
+                                               np.array([-step, step]))
+    landings = landing_x(position, velocity, arm.gravity, plan.flight.landing_height)
+    delay = next(e for e in plan.budget.entries if e.source == "release_delay")
+    assert delay.sensitivity == pytest.approx((landings[1] - landings[0]) / (2 * step),
+                                              rel=1e-4)
+
+
+def test_combined_weighs_the_release_delay(arm, task):
+    """The objective's delay term is (std d x_l/d delay)^2; with the delay the only
+    source, the fixed-flight combined optimum is where the landing moves least with it."""
+    late = Uncertainty(0.0, 0.0, release_delay_std=0.02)
+    plan = plan_throw(arm, task, PlannerConfig(), late, "combined")
+    delay = next(e for e in plan.budget.entries if e.source == "release_delay")
+    assert late.model_variance(arm, plan.evaluation)[0] == pytest.approx(
+        (0.02 * delay.sensitivity) ** 2, rel=1e-12)
+    assert np.isfinite(plan.budget.landing_std)
+    sweep = plan.sweep
+    slopes = np.abs(release_delay_slope(arm, sweep))[sweep.feasible]
+    assert abs(delay.sensitivity) == pytest.approx(np.min(slopes), rel=1e-3)
+    paper = plan_throw(arm, task, PlannerConfig(), late, "initial_angle")
+    assert abs(delay.sensitivity) < abs(next(e for e in paper.budget.entries
+                                             if e.source == "release_delay").sensitivity)

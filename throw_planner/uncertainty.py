@@ -18,7 +18,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from throw_planner.arm import JOINT_COUNT, ArmModel
-from throw_planner.ballistics import landing_x
+from throw_planner.ballistics import landing_gradient, landing_x
 from throw_planner.follow_through import FollowThrough, nominal_release_state
 from throw_planner.model_sensitivity import PER_JOINT_SOURCES, SOURCES, parameter_sensitivities
 from throw_planner.sensitivity import ReleaseEvaluation
@@ -27,7 +27,6 @@ PAPER_SOURCES = (*(f"initial_angle_{j + 1}" for j in range(JOINT_COUNT)), "coulo
 MODEL_SOURCES = (*SOURCES, "release_delay")  # beyond the paper's two
 BUDGET_SOURCES = (*PAPER_SOURCES, *MODEL_SOURCES)
 DELAY_NODES = 40  # Gauss-Hermite nodes of the release delay's variance
-DELAY_STEP = 1e-6  # [s] central difference of the landing in the release delay
 
 
 @dataclass(frozen=True)
@@ -62,10 +61,12 @@ class Uncertainty:
 
     def model_variance(self, arm: ArmModel, evaluation: ReleaseEvaluation,
                        landing_height: float = 0.0) -> np.ndarray:
-        """The linear landing variance (K,) of the model sources beyond the paper's two."""
+        """The linear landing variance (K,) of the model sources beyond the paper's two,
+        the release delay's by the landing's slope at 0."""
         stds = {source: std for source, std in self.source_stds().items()
                 if source in SOURCES and std > 0}
-        variance = np.zeros(len(evaluation.landing_x))
+        variance = (self.release_delay_std * release_delay_slope(
+            arm, evaluation, landing_height)) ** 2
         for source, values in parameter_sensitivities(arm, evaluation, landing_height,
                                                       sources=tuple(stds)).items():
             variance = variance + (values * stds[source]) ** 2
@@ -152,6 +153,16 @@ class UncertaintyBudget:
                 for e in self.entries]
 
 
+def release_delay_slope(arm: ArmModel, evaluation: ReleaseEvaluation,
+                        landing_height: float = 0.0) -> np.ndarray:
+    """d x_l / d delay at 0 (K,): the ball leaves later from where the end-effector moves
+    on to, d x_l/d x_r . x_r_dot (its acceleration at the release is the quintic's 0)."""
+    release = evaluation.motion.release
+    by_position, _ = landing_gradient(release.position, release.velocity, arm.gravity,
+                                      landing_height)
+    return np.sum(by_position * release.velocity, axis=0)
+
+
 def release_delay_entry(arm: ArmModel, evaluation: ReleaseEvaluation, braking: FollowThrough,
                         std: float, landing_height: float = 0.0) -> BudgetEntry:
     """d x_l / d delay at 0 and the variance of x_l for delay ~ N(0, std^2)."""
@@ -159,12 +170,14 @@ def release_delay_entry(arm: ArmModel, evaluation: ReleaseEvaluation, braking: F
         position, velocity = nominal_release_state(arm, evaluation.motion, braking, delays)
         return landing_x(position, velocity, arm.gravity, landing_height)
 
-    slope = np.diff(landing(np.array([-DELAY_STEP, DELAY_STEP])))[0] / (2 * DELAY_STEP)
+    slope = release_delay_slope(arm, evaluation, landing_height)[0]
     variance = 0.0
     if std > 0:
         nodes, weights = np.polynomial.hermite_e.hermegauss(DELAY_NODES)
-        weights = weights / weights.sum()
-        reach = (-float(evaluation.motion.release.time[0]), braking.duration)
-        values = landing(np.clip(std * nodes, *reach))
+        # only delays within the motion (the planner asks for 4 stds of room)
+        within = (std * nodes >= -float(evaluation.motion.release.time[0])) & (
+            std * nodes <= braking.duration)
+        weights = weights[within] / weights[within].sum()
+        values = landing(std * nodes[within])
         variance = float(weights @ (values - weights @ values) ** 2)
     return BudgetEntry("release_delay", float(slope), std, variance)
