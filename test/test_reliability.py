@@ -34,7 +34,7 @@ from ros_harness import (
 )
 
 from throw_cell.bag import cell_typestore, recorded_messages, recover
-from throw_cell.messages import seconds
+from throw_cell.messages import joint_trajectory, seconds
 from throw_cell.node_support import LockedActionClient
 from throw_cell.params import load_config
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
@@ -254,13 +254,35 @@ def bag_landings(bag: Path) -> list:
     return bag_messages(bag, "/landing")
 
 
+PROBE_TRIAL = 10**9  # trial ids of landing_log's probe throws
+
+
+@pytest.fixture(scope="module")
+def probe_goal() -> ExecuteThrow.Goal:
+    """A throw of the paper's optimum, planned in-process."""
+    config = load_config(CONFIG)
+    plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
+                      release_x=0.264)
+    return ExecuteThrow.Goal(trajectory=joint_trajectory(plan, list(config.arm.joint_names)),
+                             release_time=float(plan.evaluation.motion.release.time[0]))
+
+
 @pytest.fixture
-def landing_log(harness, cell):
-    """Every landing the simulators publish, in the order they arrive here."""
+def landing_log(harness, cell, clients, probe_goal):
+    """Every landing the simulators publish, in the order they arrive here, from the
+    first. That this reader sees a simulator's writer does not mean that the writer
+    sees it yet (a volatile writer drops what it published before): one probe throw
+    per simulator, heard here, proves both ends matched."""
     log: list[Landing] = []
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     subscription = harness.node.create_subscription(Landing, "landing", log.append, qos)
     wait_until(lambda: subscription.get_publisher_count() >= 2, what="landing publishers")
+    for k, name in enumerate(SIMULATORS):
+        probe_goal.trial_id = PROBE_TRIAL + k
+        harness.run_action(clients[name], probe_goal)
+        wait_until(lambda k=k: any(m.trial_id == PROBE_TRIAL + k for m in log),
+                   what=f"the probe landing of {name}")
+    log.clear()
     yield log
     harness.destroy(subscription)
 
