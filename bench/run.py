@@ -55,7 +55,10 @@ def per_point_sweep(config, candidates: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
-    config = load_config()
+    shipped = load_config()
+    # the paper's mode (fixed flight, no torque limits): its sweep and plan are the figures
+    config = dataclasses.replace(shipped, planner=dataclasses.replace(
+        shipped.planner, flight="fixed", torque_limits=(0.0, 0.0, 0.0)))
     print("throw_cell benchmarks (best of several runs; 2-core machine)\n")
 
     sweep = sweep_releases(config.arm, config.task, config.planner)

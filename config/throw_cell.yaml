@@ -1,5 +1,8 @@
 # throw_cell parameters: the paper's arm (Table I), task (eqs 55, 56) and search
 # range (Sec. V-B). Read by the `throw-cell` CLI and by every node of the suite.
+# A plan chooses its whole flight (planner.flight: free) within planner.torque_limits;
+# the paper's mode is `flight: fixed` with `torque_limits: [0.0, 0.0, 0.0]` (its
+# parabola, no limits), which `throw-cell demo` sets for the paper's reproduction.
 # Doubles need a decimal point (ROS 2 parameter types are strict).
 /**:
   ros__parameters:
@@ -25,8 +28,8 @@
       sweep_step: 0.002                    # [m]
       refine_tolerance: 1.0e-06            # [m]
       objective: initial_angle             # initial_angle | coulomb | combined
-      torque_limits: [0.0, 0.0, 0.0]       # [Nm], 0 = no limit; free flight needs them
-      flight: fixed                        # fixed (the paper's parabola) | free
+      torque_limits: [100.0, 100.0, 20.0]  # [Nm], 0 = no limit; free flight needs them
+      flight: free                         # free (the planner chooses) | fixed (the paper's)
       braking_time_range: [0.1, 1.5]       # follow-through to rest after the release [s]
       free:                                # the free-flight search's bounds
         motion_time_range: [0.08, 0.6]     # t_r [s]
@@ -37,8 +40,8 @@
     uncertainty:
       initial_angle_std: 0.005             # sigma [rad]
       coulomb_friction: 1.0                # mu_c [Nm]
-      # The arm's other model errors, in every plan's uncertainty budget (the paper's
-      # two above are what the objectives weigh and the Monte-Carlo perturbs):
+      # The arm's other model errors, in every plan's uncertainty budget and in the
+      # combined objective; a campaign perturbs them with model_sources:
       link_mass_std: [0.01, 0.01, 0.008]   # [kg], 2% of Table I
       link_length_std: [0.001, 0.001, 0.001]  # [m]
       viscous_friction_std: [0.1, 0.1, 0.1]   # [Nms/rad], 10%

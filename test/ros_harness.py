@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import signal
 import subprocess
@@ -23,6 +24,7 @@ from rclpy.subscription import Subscription
 
 from throw_cell.bringup import start, stop, suite_commands
 from throw_cell.node_support import LockedActionClient
+from throw_cell.params import CellConfig, load_config
 from throw_interfaces.action import RunMonteCarlo
 
 DEADLINE = 20.0  # [s] for anything a test waits on
@@ -30,9 +32,23 @@ CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
 SIMULATORS = ["simulator_node", "simulator_node_2"]  # of a suite started with two
 
 
-def suite_params(workdir: Path, **nodes: dict) -> Path:
-    """The shipped parameter file with outputs in workdir and these node parameters."""
+# The paper's mode: its parabola, no torque limits (the shipped default is free flight)
+PAPER_PLANNER = {"flight": "fixed", "torque_limits": [0.0, 0.0, 0.0]}
+
+
+def paper_config() -> CellConfig:
+    """The shipped parameters in the paper's mode."""
+    config = load_config(CONFIG)
+    return dataclasses.replace(config, planner=dataclasses.replace(
+        config.planner, flight="fixed", torque_limits=(0.0, 0.0, 0.0)))
+
+
+def suite_params(workdir: Path, paper: bool = True, **nodes: dict) -> Path:
+    """The shipped parameter file with outputs in workdir, in the paper's mode unless
+    told otherwise, and these node parameters."""
     document = yaml.safe_load(CONFIG.read_text())
+    if paper:
+        document["/**"]["ros__parameters"]["planner"].update(PAPER_PLANNER)
     document["monte_carlo_node"]["ros__parameters"]["output_dir"] = str(workdir / "mc")
     document["recorder_node"]["ros__parameters"]["output_dir"] = str(workdir / "bags")
     for node, parameters in nodes.items():

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 THROW_CELL = Path(sys.executable).parent / "throw-cell"
+PAPER = ("--flight", "fixed", "--torque-limits", "0", "0", "0")  # the paper's mode
 
 
 def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -20,7 +21,7 @@ def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 def test_plan_json_has_every_key():
-    plan = json.loads(run("plan", "--json").stdout)
+    plan = json.loads(run("plan", *PAPER, "--json").stdout)
     assert set(plan) >= {"release_x", "release_y", "release_time", "release_velocity",
                          "release_orientation", "initial_angle_sensitivity",
                          "initial_angle_index", "coulomb_sensitivity", "coulomb_index",
@@ -42,19 +43,38 @@ def test_plan_json_has_every_key():
 
 
 def test_plan_text_prints_the_budget_largest_share_first():
-    out = run("plan").stdout
+    out = run("plan", *PAPER).stdout
     table = out[out.index("uncertainty budget"):].splitlines()[2:]
     shares = [float(line.split()[-1].rstrip("%")) for line in table]
     assert len(table) == 21 and shares == sorted(shares, reverse=True)  # every source
 
 
 def test_plan_fixed_release_text():
-    out = run("plan", "--release-x", "0.18").stdout
+    out = run("plan", "--release-x", "0.18", *PAPER).stdout
     assert "x_r = 0.1800 m" in out and "I_init (eq. 57)      137." in out
 
 
-def test_sweep_json():
-    candidates = json.loads(run("sweep", "--step", "0.05", "--json").stdout)["candidates"]
+def test_the_shipped_default_throws_anywhere():
+    """A target the paper's parabola cannot reach: the planner chooses the flight."""
+    plan = json.loads(run("plan", "--landing-x", "4.0", "--json").stdout)
+    assert plan["flight"] == "free" and plan["landing_x"] == 4.0
+    assert max(plan["peak_torque"][:2]) <= 100 and plan["peak_torque"][2] <= 20
+    assert plan["initial_angle_index"] < 1.0  # the paper's optimum at 5 m: 36.2
+    paper = run("plan", "--landing-x", "4.0", *PAPER, check=False)
+    assert paper.returncode == 2 and "no feasible release" in paper.stderr
+
+
+def paper_params(tmp_path, **planner) -> Path:
+    path = tmp_path / "paper.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    planner:\n      flight: fixed\n"
+                    "      torque_limits: [0.0, 0.0, 0.0]\n"
+                    + "".join(f"      {key}: {value}\n" for key, value in planner.items()))
+    return path
+
+
+def test_sweep_json(tmp_path):
+    candidates = json.loads(run("sweep", "--step", "0.05", "--params-file",
+                                str(paper_params(tmp_path)), "--json").stdout)["candidates"]
     assert [round(c["release_x"], 3) for c in candidates] == [0.104, 0.154, 0.204, 0.254,
                                                              0.304, 0.354, 0.404, 0.454]
     assert candidates[0]["feasible"] is False and candidates[0]["initial_angle_index"] is None
@@ -65,7 +85,8 @@ def test_montecarlo_json_and_csv(tmp_path):
     trials_csv = tmp_path / "trials.csv"
     result = json.loads(run("montecarlo", "--release-x", "0.264", "--trials", "300",
                             "--initial-angle-std", "0.005", "--coulomb-friction", "0",
-                            "--seed", "3", "--csv", str(trials_csv), "--json").stdout)
+                            "--seed", "3", "--csv", str(trials_csv), *PAPER,
+                            "--json").stdout)
     assert result["trials"] == 300 and result["release_x"] == 0.264
     assert result["landing_std"] == pytest.approx(result["predicted_landing_std"], rel=0.15)
     with open(trials_csv) as stream:
@@ -76,17 +97,16 @@ def test_montecarlo_json_and_csv(tmp_path):
 
 
 def test_params_file_option(tmp_path):
-    params = tmp_path / "p.yaml"
-    params.write_text("/**:\n  ros__parameters:\n    planner:\n      objective: coulomb\n")
+    params = paper_params(tmp_path, objective="coulomb")
     plan = json.loads(run("plan", "--params-file", str(params), "--json").stdout)
-    assert plan["objective"] == "coulomb"
+    assert (plan["objective"], plan["flight"]) == ("coulomb", "fixed")
 
 
 @pytest.mark.parametrize(("args", "fragment"), [
     (("montecarlo", "--release-x", "0.264", "--trials", "0"), "trials must be positive"),
     (("montecarlo", "--release-x", "0.264", "--initial-angle-std", "-1"),
      "initial_angle_std must be non-negative"),
-    (("plan", "--release-x", "0.9"), "release x = 0.9 is infeasible"),
+    (("plan", "--release-x", "0.9", *PAPER), "release x = 0.9 is infeasible"),
     (("plan", "--objective", "fast"), "invalid choice: 'fast'"),
     (("plan", "--params-file", "/nonexistent.yaml"), "does not exist"),
 ])
@@ -132,6 +152,6 @@ def test_free_flight_plan_and_campaign_for_a_raised_target():
 
 
 def test_free_flight_without_torque_limits_names_the_parameter():
-    result = run("plan", "--flight", "free", check=False)
+    result = run("plan", "--flight", "free", "--torque-limits", "0", "0", "0", check=False)
     assert result.returncode == 2
     assert "free flight needs planner.torque_limits" in result.stderr

@@ -93,10 +93,12 @@ def test_a_planner_node_from_the_install_space_answers(workspace, install_env, h
     try:
         client = harness.node.create_client(PlanThrow, "colcon_plan_throw")
         wait_until(client.service_is_ready, what="the installed planner_node")
-        response = harness.call(client, PlanThrow.Request(landing_x=5.0))
+        # the shipped default: free flight within [100, 100, 20] Nm
+        response = harness.call(client, PlanThrow.Request(landing_x=4.0), 60)
         harness.destroy(client)
         assert response.success, response.message
-        assert response.plan.release.position.x == pytest.approx(0.2650, abs=5e-4)
+        assert (response.plan.flight, response.plan.landing_x) == ("free", 4.0)
+        assert max(response.plan.peak_torque[:2]) <= 100.0
     finally:
         node.send_signal(2)
         try:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ros_harness import CONFIG, plan_torques
+from ros_harness import CONFIG, paper_config, plan_torques
 
 from throw_cell.params import load_config
 from throw_planner.planner import plan_throw
@@ -65,7 +65,7 @@ def test_campaign_bags_hold_every_landing_and_every_state(report):
     from throw_cell.bag import cell_typestore
 
     typestore = cell_typestore()
-    config = load_config(CONFIG)
+    config = paper_config()
     summary = json.loads((report / "summary.json").read_text())
     for name in ("optimal", "non_optimal"):
         campaign = summary["campaigns"][name]

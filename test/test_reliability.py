@@ -21,11 +21,11 @@ import yaml
 from action_msgs.msg import GoalStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import (
-    CONFIG,
     DEADLINE,
     SIMULATORS,
     Cell,
     campaign_goal,
+    paper_config,
     plan_torques,
     set_parameter,
     string_array,
@@ -36,7 +36,6 @@ from ros_harness import (
 from throw_cell.bag import cell_typestore, recorded_messages, recover
 from throw_cell.messages import joint_trajectory, seconds
 from throw_cell.node_support import LockedActionClient
-from throw_cell.params import load_config
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing
 from throw_interfaces.srv import PlanThrow, StartRecording
@@ -134,7 +133,7 @@ class Campaign:
 
 def expected_landings(goal: RunMonteCarlo.Goal) -> np.ndarray:
     """The campaign's landings from the core alone (same plan, same draws)."""
-    config = load_config(CONFIG)
+    config = paper_config()
     plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
                       release_x=goal.release_x[0])
     perturbations = draw_perturbations(goal.trials, goal.initial_angle_std,
@@ -260,7 +259,7 @@ PROBE_TRIAL = 10**9  # trial ids of landing_log's probe throws
 @pytest.fixture(scope="module")
 def probe_goal() -> ExecuteThrow.Goal:
     """A throw of the paper's optimum, planned in-process."""
-    config = load_config(CONFIG)
+    config = paper_config()
     plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
                       release_x=0.264)
     return ExecuteThrow.Goal(trajectory=joint_trajectory(plan, list(config.arm.joint_names)),
@@ -324,7 +323,7 @@ def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, 
     goal = campaign_goal("simulator", record=True, trials=400)
     status, result = Campaign(harness, clients, goal).result()
     assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
-    config = load_config(CONFIG)
+    config = paper_config()
     plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
                       release_x=goal.release_x[0])
     samples = len(plan_torques(plan))
@@ -395,7 +394,7 @@ def test_killed_recorder_leaves_messages_that_recover_into_a_bag(harness, cell, 
 def test_fifty_concurrent_plan_clients_get_their_own_plans(harness, cell):
     """50 clients, each with its own target, call plan_throw at once."""
     targets = [4.8 + 0.04 * (k % 10) for k in range(50)]  # ten targets the arm reaches
-    config = load_config(CONFIG)
+    config = paper_config()
     expected = {target: plan_throw(config.arm, dataclasses.replace(config.task,
                                                                    landing_x=target),
                                    config.planner, config.uncertainty)

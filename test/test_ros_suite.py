@@ -20,9 +20,9 @@ from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import (
-    CONFIG,
     SIMULATORS,
     campaign_goal,
+    paper_config,
     plan_torques,
     set_parameter,
     start_suite,
@@ -36,7 +36,6 @@ from visualization_msgs.msg import MarkerArray
 
 from throw_cell.messages import seconds, torque_program
 from throw_cell.node_support import LockedActionClient
-from throw_cell.params import load_config
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
@@ -84,7 +83,7 @@ def throw_client(harness, suite):
 
 @pytest.fixture(scope="module")
 def config():
-    return load_config(CONFIG)
+    return paper_config()
 
 
 def throw_goal(plan: ThrowPlan, **fields) -> ExecuteThrow.Goal:

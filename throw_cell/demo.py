@@ -58,8 +58,9 @@ def run_folder(out: Path | None) -> Path:
 
 
 def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
-    """The user's parameter file, with the campaign and bag folders inside the run and
-    the paper's two uncertainty sources only."""
+    """The user's parameter file, with the campaign and bag folders inside the run, in
+    the paper's mode (fixed flight, no torque limits) and with its two uncertainty
+    sources only."""
     document = yaml.safe_load(params_file.read_text())
     for node, output in (("monte_carlo_node", "campaigns"), ("recorder_node", "bags")):
         section = document.setdefault(node, {}).setdefault("ros__parameters", {})
@@ -70,6 +71,8 @@ def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
     # fixed release points and draw the paper's two only); its section comes last,
     # after "/**", so that it wins.
     shared = document.setdefault("/**", {}).setdefault("ros__parameters", {})
+    # and in its own mode: the task's parabola, no torque limits (as the paper)
+    shared.setdefault("planner", {}).update(flight="fixed", torque_limits=[0.0, 0.0, 0.0])
     uncertainty = shared.setdefault("uncertainty", {})
     for kind in PER_JOINT_SOURCES:
         uncertainty[f"{kind}_std"] = [0.0, 0.0, 0.0]

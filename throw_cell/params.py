@@ -80,12 +80,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "initial_angle: min I_init; coulomb: min |dx_l/dmu_c|; combined: min "
                   "predicted landing variance over every source with a std "
                   "(uncertainty.*)", choices=OBJECTIVES),
-    ParameterSpec("planner.torque_limits", [0.0, 0.0, 0.0],
+    ParameterSpec("planner.torque_limits", [100.0, 100.0, 20.0],
                   "per-joint |tau| limits [Nm]; 0 = no limit (the paper has none); free "
                   "flight needs them"),
-    ParameterSpec("planner.flight", "fixed",
-                  "fixed: release on the task's parabola (the paper); free: the planner "
-                  "chooses release point, flight and motion time", choices=FLIGHTS),
+    ParameterSpec("planner.flight", "free",
+                  "free: the planner chooses release point, flight and motion time; fixed: "
+                  "release on the task's parabola (the paper's mode, with torque_limits 0)",
+                  choices=FLIGHTS),
     ParameterSpec("planner.braking_time_range", [0.1, 1.5],
                   "follow-through: the arm brakes to rest after the release in the shortest "
                   "time of this range [s] within planner.torque_limits (without limits: "
