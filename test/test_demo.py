@@ -17,7 +17,7 @@ from throw_planner.planner import plan_throw
 FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
            "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",
            "fig9_flight_loci.png", "fig10_coulomb_loci.png", "torques_optimal.png",
-           "combined_objective.png", "uncertainty_budgets.png"]
+           "combined_objective.png", "uncertainty_budgets.png", "beyond_the_paper.png"]
 TRIALS = 40
 
 
@@ -29,7 +29,7 @@ def report(tmp_path_factory) -> Path:
                              "--domain-id", os.environ["ROS_DOMAIN_ID"]],  # this run's
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "[9/9] writing the report" in result.stderr
+    assert "[11/11] writing the report" in result.stderr
     return out
 
 
@@ -110,6 +110,21 @@ def test_the_demo_reproduces_the_paper_with_its_two_sources_only(tmp_path):
     model = document["monte_carlo_node"]["ros__parameters"]["uncertainty"]
     assert model["link_mass_std"] == list(shipped.link_mass_std)
     assert model["payload_mass_std"] == 0.0  # the paper's ball is massless
+
+
+def test_beyond_the_paper_the_free_flight_lands_far_tighter(report):
+    """The same target and sigma through the simulators, the flight chosen by the planner
+    within the default torque limits."""
+    beyond = json.loads((report / "summary.json").read_text())["beyond"]
+    paper, free = beyond["paper_optimum"], beyond["free_flight"]
+    assert free["flight"] == "free" and paper["flight"] == "fixed"
+    assert max(free["peak_torque"][:2]) <= 100.0 and free["peak_torque"][2] <= 20.0
+    assert paper["landing_std"] > 20 * free["landing_std"]
+    assert abs(free["landing_mean"] - 5.0) < 2e-3
+    # the free flight's spread is second order (its first-order terms almost vanish)
+    assert free["landing_std"] == pytest.approx(free["second_order_landing_std"], rel=0.5)
+    assert "## Beyond the paper: the planner chooses the flight" in (
+        report / "report.md").read_text()
 
 
 def test_every_model_source_is_checked_and_budgeted(report):

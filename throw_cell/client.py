@@ -58,6 +58,22 @@ class SuiteClient:
             raise SuiteUnavailableError("no plan_throw service (is `throw-cell up` running?)")
         return self._wait(client.call_async(request))
 
+    def set_parameters(self, node_name: str, values: dict) -> None:
+        """Set parameters of one of the suite's nodes; RuntimeError says why it refused."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+        self.endpoints.append(client)
+        if not client.wait_for_service(self.timeout):
+            raise SuiteUnavailableError(f"no {node_name}/set_parameters service")
+        request = SetParameters.Request(parameters=[
+            Parameter(name, value=value).to_parameter_msg() for name, value in values.items()])
+        for name, result in zip(values, self._wait(client.call_async(request)).results,
+                                strict=True):
+            if not result.successful:
+                raise RuntimeError(f"{node_name} refused {name}: {result.reason}")
+
     def throw(self, goal: ExecuteThrow.Goal,
               simulator: str = "simulator_node") -> ExecuteThrow.Result:
         """One throw through a simulator's execute_throw action."""

@@ -105,13 +105,18 @@ def demo_uncertainty(config: CellConfig) -> Uncertainty:
     return dataclasses.replace(config.uncertainty, payload_mass_std=0.0)
 
 
+def free_limits(config: CellConfig) -> tuple[float, float, float]:
+    """The user's torque limits for the free flights, or FREE_TORQUE_LIMITS without any."""
+    limits = config.planner.torque_limits
+    return tuple(limits) if any(limits) else FREE_TORQUE_LIMITS
+
+
 def model_uncertainty_data(config: CellConfig, trials: int) -> dict:
     """Every model source, in-process: the budgets of the paper's optimum and of two
     free-flight optima, the paper optimum's sensitivities against the plant's central
     differences, and all-source batch campaigns of the free-flight optima."""
     uncertainty = demo_uncertainty(config)
-    limits = (config.planner.torque_limits if any(config.planner.torque_limits)
-              else FREE_TORQUE_LIMITS)
+    limits = free_limits(config)
     fixed = dataclasses.replace(config.planner, flight="fixed", torque_limits=(0.0,) * 3)
     free = dataclasses.replace(config.planner, flight="free", torque_limits=limits)
     plans = {
@@ -158,6 +163,8 @@ def plan_data(plan) -> dict:
         "initial_angle_index": plan.initial_angle_index,
         "coulomb_sensitivity": plan.coulomb_sensitivity, "coulomb_index": plan.coulomb_index,
         "predicted_landing_std": plan.predicted_landing_std,
+        "peak_torque": list(plan.peak_torque), "flight": plan.flight,
+        "planning_time": seconds(plan.planning_time),
         "time": [seconds(p.time_from_start) for p in points],
         "positions": [list(p.positions) for p in points],
         "effort": [list(p.effort) for p in points],
@@ -206,7 +213,7 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
     config = load_config(params_file)
     folder = run_folder(out)
     nodes = suite_commands(suite_params(params_file, folder, simulators), simulators)
-    steps = Steps(9, stream)
+    steps = Steps(11, stream)
     stream.write(f"throw-cell demo: {folder} (ROS domain {os.environ['ROS_DOMAIN_ID']})\n")
     steps.begin(f"bringing the suite up ({len(nodes)} nodes, log in suite.log)")
     with open(folder / "suite.log", "w") as log:
@@ -275,6 +282,18 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                                                                 landing.release_velocity.y]}})
                     friction[name] = throws
                 steps.end()
+                steps.begin("beyond the paper: the planner chooses the flight "
+                            f"(initial_angle within {list(free_limits(config))} Nm)")
+                # the paper's part is over: the free flight needs torque limits
+                limits = {"planner.torque_limits": [float(t) for t in free_limits(config)]}
+                for node in ("planner_node", "monte_carlo_node"):
+                    client.set_parameters(node, limits)
+                free = plan(flight="free", objective="initial_angle")
+                steps.end(f"(planned in {free['planning_time']:.2f} s)")
+                campaigns["free_flight"] = campaign(
+                    "free flight, initial_angle", False, flight="free",
+                    objective="initial_angle", initial_angle_std=SIGMA)
+                plans["free_flight"] = free
         finally:
             stop(nodes)
     steps.begin(f"every model source in-process: budgets, finite differences, {trials} "

@@ -195,6 +195,26 @@ def figure_combined(campaign: dict, path: Path) -> None:
         save(fig, path)
 
 
+def figure_beyond(paper: dict, free: dict, target: float, path: Path) -> None:
+    """The paper's optimum and the free-flight plan at the same target and perturbation:
+    both on the paper's scale, then the free flight's own."""
+    misses = {name: (np.array(c["landings"]) - target) * 1e3 for name, c in
+              (("paper's optimum", paper), ("free flight", free))}
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.8))
+        for ax, names in zip(axes, (list(misses), ["free flight"]), strict=True):
+            for name, color in zip(misses, ("tab:red", "tab:blue"), strict=True):
+                if name in names:
+                    values = misses[name][np.isfinite(misses[name])]
+                    ax.hist(values, bins=60, alpha=0.6, color=color,
+                            label=f"{name}: std {np.std(values, ddof=1):.2f} mm")
+            labels(ax, "landing - target [mm]", "trials", "" if len(names) == 1 else
+                   "Same target, same sigma: the planner chooses the flight")
+            ax.legend(fontsize=8)
+        axes[1].set_title("the free flight alone", fontsize=10)
+        save(fig, path)
+
+
 def source_kind(source: str) -> str:
     """initial_angle_2 -> initial_angle; payload_mass -> payload_mass."""
     kind, _, joint = source.rpartition("_")
@@ -265,6 +285,8 @@ def write_report(out: Path, data: dict) -> list[str]:
         "torques_optimal.png": lambda p: figure_torques(plans["fixed_0.264"], p),
         "combined_objective.png": lambda p: figure_combined(data["campaigns"]["combined"], p),
         "uncertainty_budgets.png": lambda p: figure_budgets(data["model"]["budgets"], p),
+        "beyond_the_paper.png": lambda p: figure_beyond(
+            data["campaigns"]["optimal"], data["campaigns"]["free_flight"], target, p),
     }
     for name, draw in figures.items():
         draw(out / name)
@@ -309,7 +331,25 @@ def summarize(data: dict) -> dict:
         "campaigns": {name: campaign_numbers(c) for name, c in campaigns.items()},
         "trials": data["trials"],
         "model": model_summary(data["model"], campaigns["every_source"]),
+        "beyond": beyond_summary(plans["fixed_0.264"], plans["free_flight"],
+                                 campaigns["optimal"], campaigns["free_flight"]),
     }
+
+
+def beyond_summary(paper_plan: dict, free_plan: dict, paper: dict, free: dict) -> dict:
+    """The paper's optimum against the free-flight plan, as planned and as thrown."""
+    def numbers(plan: dict, campaign: dict) -> dict:
+        return {"release": plan["release"], "flight": plan["flight"],
+                "peak_torque": plan["peak_torque"], "planning_time": plan["planning_time"],
+                "initial_angle_index": plan["initial_angle_index"],
+                **{key: campaign[key] for key in (
+                    "trials_done", "landing_mean", "landing_std", "landing_std_low",
+                    "landing_std_high", "predicted_landing_std", "second_order_landing_std")}}
+
+    result = {"paper_optimum": numbers(paper_plan, paper),
+              "free_flight": numbers(free_plan, free)}
+    result["std_ratio"] = paper["landing_std"] / free["landing_std"]
+    return result
 
 
 def model_summary(model: dict, through_simulators: dict) -> dict:
@@ -326,6 +366,27 @@ def model_summary(model: dict, through_simulators: dict) -> dict:
                                "variance_by_kind": budget_by_kind(b["rows"])}
                         for name, b in model["budgets"].items()},
             "differences": model["differences"], "campaigns": campaigns}
+
+
+def beyond_lines(b: dict) -> list[str]:
+    """Beyond the paper: the same target and perturbation, the flight chosen by the planner."""
+    lines = ["## Beyond the paper: the planner chooses the flight", "",
+             "The paper's optimum (its parabola, no torque limits) against the free-flight "
+             "`initial_angle` plan within the torque limits, both thrown through the "
+             "simulators with sigma = 0.005 rad:", "",
+             "| plan | release (x, y) [m] | t_r [s] | peak torques [Nm] | planned in [s] "
+             "| predicted std [mm] (second order) | simulated std [mm] (95%) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, n in (("paper's optimum", b["paper_optimum"]), ("free flight", b["free_flight"])):
+        position = n["release"]["position"]
+        lines.append(
+            f"| {name} | ({position[0]:.3f}, {position[1]:.3f}) | {n['release']['time']:.3f} | "
+            f"{', '.join(f'{t:.0f}' for t in n['peak_torque'])} | {n['planning_time']:.2f} | "
+            f"{n['predicted_landing_std'] * 1e3:.2f} ({n['second_order_landing_std'] * 1e3:.2f})"
+            f" | {n['landing_std'] * 1e3:.2f} ({n['landing_std_low'] * 1e3:.2f} - "
+            f"{n['landing_std_high'] * 1e3:.2f}) |")
+    return [*lines, "", f"The free flight lands {b['std_ratio']:.0f} times more tightly "
+            "(Figure `beyond_the_paper.png`).", ""]
 
 
 def model_lines(m: dict, trials: int) -> list[str]:
@@ -417,6 +478,7 @@ def markdown(s: dict, figures: list[str]) -> str:
               f"{combined['landing_mean']:.4f} m, std {combined['landing_std']:.4f} m; "
               f"linearized prediction mean {combined['predicted_landing_mean']:.4f} m, std "
               f"{combined['predicted_landing_std']:.4f} m.", ""]
+    lines += beyond_lines(s["beyond"])
     lines += model_lines(s["model"], s["trials"])
     lines += ["## Figures", ""]
     lines += [f"![{name}]({name})" for name in figures]
