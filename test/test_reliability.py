@@ -266,6 +266,12 @@ def probe_goal() -> ExecuteThrow.Goal:
                              release_time=float(plan.evaluation.motion.release.time[0]))
 
 
+def campaign_landings(bag: Path) -> list[int]:
+    """The trial ids of a bag's landings, without landing_log's probes (one that DDS
+    repaired late can arrive after the recording started)."""
+    return [m.trial_id for m in bag_landings(bag) if m.trial_id < PROBE_TRIAL]
+
+
 @pytest.fixture
 def landing_log(harness, cell, clients, probe_goal):
     """Every landing the simulators publish, in the order they arrive here, from the
@@ -273,15 +279,21 @@ def landing_log(harness, cell, clients, probe_goal):
     sees it yet (a volatile writer drops what it published before): one probe throw
     per simulator, heard here, proves both ends matched."""
     log: list[Landing] = []
+    probes: set[int] = set()
+
+    def heard(landing: Landing) -> None:  # a probe's landing may come twice (a resent goal)
+        if landing.trial_id >= PROBE_TRIAL:
+            probes.add(landing.trial_id)
+        else:
+            log.append(landing)
+
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    subscription = harness.node.create_subscription(Landing, "landing", log.append, qos)
+    subscription = harness.node.create_subscription(Landing, "landing", heard, qos)
     wait_until(lambda: subscription.get_publisher_count() >= 2, what="landing publishers")
     for k, name in enumerate(SIMULATORS):
         probe_goal.trial_id = PROBE_TRIAL + k
         harness.run_action(clients[name], probe_goal)
-        wait_until(lambda k=k: any(m.trial_id == PROBE_TRIAL + k for m in log),
-                   what=f"the probe landing of {name}")
-    log.clear()
+        wait_until(lambda k=k: PROBE_TRIAL + k in probes, what=f"the probe landing of {name}")
     yield log
     harness.destroy(subscription)
 
@@ -349,7 +361,7 @@ def test_recorder_stopped_by_a_signal_keeps_every_landing(harness, cell, clients
     finally:
         restart(cell, clients, "recorder_node")
     assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
-    in_bag = [m.trial_id for m in bag_landings(Path(result.bag_path))]
+    in_bag = campaign_landings(Path(result.bag_path))
     published = [m.trial_id for m in landing_log]
     # closed cleanly: exactly the first landings published, none missing, none extra
     assert in_bag == published[:len(in_bag)]
@@ -379,8 +391,8 @@ def test_killed_recorder_leaves_messages_that_recover_into_a_bag(harness, cell, 
     assert not (bag / "metadata.yaml").exists()  # what SIGKILL leaves: no summary either
 
     recovered = recover(bag)
-    in_bag = [m.trial_id for m in bag_landings(bag)]
-    assert recovered.counts["/landing"] == len(in_bag) == readable >= 40
+    in_bag = campaign_landings(bag)
+    assert recovered.counts["/landing"] == len(bag_landings(bag)) == readable >= 40
     assert in_bag == [m.trial_id for m in landing_log][:len(in_bag)]
     # the state stream too, as far as the recorder had taken it from DDS (a killed
     # process loses what it had not taken yet)

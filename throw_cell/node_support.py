@@ -10,6 +10,7 @@ from __future__ import annotations
 import difflib
 import itertools
 import os
+import signal
 import sys
 import threading
 import time
@@ -29,6 +30,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from throw_cell.params import (
     PARAMETERS,
@@ -211,15 +213,18 @@ class CellParameters:
 
 SHUTDOWN_GRACE = 2.0
 """How long a stopping node waits for the callbacks still running [s]."""
+WAKE_PERIOD = 0.1
+"""The executor's longest wait [s]: how soon a stopping node sees SIGINT or SIGTERM."""
 
 
 class NodeExecutor(MultiThreadedExecutor):
     """A MultiThreadedExecutor whose running callbacks can be waited for at shutdown.
 
-    Ctrl-C ends spin() in the main thread while worker threads may still be in callbacks;
-    destroying the node under them invalidates their entities mid-call (InvalidHandle,
-    printed as "exception was never retrieved") and lets the recorder's final stop race
-    its own writes. rclpy's Executor.shutdown(timeout) does not wait for them (jazzy).
+    Ctrl-C ends the spin in the main thread while worker threads may still be in
+    callbacks; destroying the node under them invalidates their entities mid-call
+    (InvalidHandle, printed as "exception was never retrieved") and lets the recorder's
+    final stop race its own writes. rclpy's Executor.shutdown(timeout) does not wait for
+    them (jazzy).
     """
 
     def wait_for_callbacks(self, timeout: float) -> bool:
@@ -234,12 +239,32 @@ class NodeExecutor(MultiThreadedExecutor):
         finished = all(task.done() for task in self._futures)
         for task in self._futures:
             error = task.exception() if task.done() else None
-            # rclpy shuts the context down on SIGINT/SIGTERM by itself, so a callback
-            # running then can fail on its node; that is the shutdown, not a fault.
-            if error is not None and rclpy.ok():
+            if error is not None:
                 print(f"callback failed while stopping: {error!r}", file=sys.stderr)
         self.shutdown()
         return finished
+
+
+class StopSignals:
+    """SIGINT and SIGTERM ask the node to stop; the main thread stops it, in order.
+
+    rclpy's own handlers shut the context down from a thread of theirs at once, under
+    callbacks still running in the executor's workers: a planner node that got SIGINT
+    just after answering a plan then sometimes crashed (SIGSEGV) or never stopped.
+    Here the signal only sets a flag (a flag: setting an Event from a signal handler
+    can deadlock with the thread that waits on it), and the spin loop, which wakes
+    every WAKE_PERIOD, sees it; then the callbacks finish, the node is destroyed and
+    the context shut down, in that order.
+    """
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self.previous = {sig: signal.signal(sig, lambda signum, _: self.received.append(signum))
+                         for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
 
 
 def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = None,
@@ -252,35 +277,31 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                           str(default_params_file().parent / "fastdds.xml"))
     node = executor = None
+    signals = StopSignals()
     try:
         check_params_files(sys.argv if args is None else args)
         try:
-            rclpy.init(args=args)
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         except RuntimeError as error:  # rcl's RCLError: arguments it cannot parse
             raise StartupError(str(error).split(", at /")[0]) from None
         node = node_factory()
         executor = NodeExecutor(num_threads=threads)
         executor.add_node(node)
-        executor.spin()
+        while not signals.received and rclpy.ok():
+            executor.spin_once(timeout_sec=WAKE_PERIOD)
     except StartupError as error:
         print(f"[{name}] cannot start: {error}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:  # RCLError: SIGTERM's shutdown raced the executor's wait set
-        if rclpy.ok():
-            raise
     finally:
         if executor is not None and not executor.wait_for_callbacks(SHUTDOWN_GRACE):
             print(f"[{name}] stopping with callbacks still running after {SHUTDOWN_GRACE} s",
                   file=sys.stderr)
         if node is not None:
             node.destroy_node()
-        try:
-            rclpy.try_shutdown()
-        except RuntimeError:  # RCLError: rclpy's signal handler thread shut it down first
-            if rclpy.ok():
-                raise
+        rclpy.try_shutdown()
+        signals.restore()
     return 0
 
 
