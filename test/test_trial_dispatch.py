@@ -129,10 +129,15 @@ def test_cancel_stops_dispatching_and_waits_for_the_trials_in_flight():
     assert slow.sent == [0, 1]
 
 
+SILENCE = 0.5  # [s] the dispatcher's silence limit where a test counts the requests sent
+
+
 def test_goal_requests_a_new_simulator_leaves_unanswered_are_sent_again():
     """The restarted simulator's case: its first answers are lost; it is not lost."""
     fresh = FakeClient(dropped=2)
-    campaign = dispatch({"fresh": fresh}, trials=10, silence=0.05)
+    # silence: far above a loaded machine's scheduling delays (at 0.05 s, a busy core once
+    # held an answered goal's callback that long and its trial was sent again)
+    campaign = dispatch({"fresh": fresh}, trials=10, silence=SILENCE)
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
     assert campaign.notes == []
     np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(10) / 1000)
@@ -144,7 +149,7 @@ def test_goal_requests_a_new_simulator_leaves_unanswered_are_sent_again():
 
 def test_a_simulator_that_answers_no_goal_request_is_lost_after_the_attempts():
     good, mute = FakeClient(), FakeClient(answers="none")
-    campaign = dispatch({"mute": mute, "good": good}, trials=20, silence=0.05)
+    campaign = dispatch({"mute": mute, "good": good}, trials=20, silence=SILENCE)
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
     assert campaign.done.all() and not campaign.outcome.failed.any()
     np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(20) / 1000)

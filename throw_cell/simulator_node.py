@@ -59,6 +59,9 @@ NODE_PARAMETERS = (
     ParameterSpec("publish_clock", False, "publish simulated time on /clock"),
     ParameterSpec("result_timeout", 10,
                   "how long a finished throw's result is kept for clients [s]", 1, 3600),
+    ParameterSpec("match_timeout", 1.0,
+                  "before a throw, how long to wait for this node's writers to match "
+                  "readers new in the graph (a recorder just started) [s]", 0.0, 60.0),
     ParameterSpec("real_time_factor", 0.0,
                   "0: as fast as possible; 1: wall-clock pace (for RViz)", 0.0, 100.0),
 )
@@ -93,6 +96,8 @@ class SimulatorNode(Node):
             # Finished goals stay in every status message until this expires; a campaign
             # of thousands of throws makes that O(N) per message with the default 900 s.
             result_timeout=int(self.parameters["result_timeout"]))
+        self.streams = (self.joint_publisher, self.ball_publisher, self.landing_publisher)
+        self.readers_waited_for = {publisher.topic_name: 0 for publisher in self.streams}
         self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.idle_timer = self.create_timer(1.0 / self.parameters["idle_rate"], self.idle,
                                             ReentrantCallbackGroup(), clock=self.wall_clock)
@@ -169,6 +174,7 @@ class SimulatorNode(Node):
             self.get_logger().warning(f"trial {goal.trial_id} failed: {landing.message}")
         else:
             landing.success, landing.landing_x = True, float(outcome.landing_x[0])
+        self.wait_for_new_readers()
         with self.lock:
             self.busy = True
             start_time = self.sim_time + program.time_step  # after the last stamp
@@ -185,6 +191,30 @@ class SimulatorNode(Node):
         else:
             goal_handle.abort()
         return ExecuteThrow.Result(landing=landing)
+
+    def wait_for_new_readers(self) -> None:
+        """Until each stream's writer has matched as many readers as the graph shows.
+
+        A reader that this node's graph knows of is not matched by the writer at once,
+        and a volatile writer drops what it publishes before: a recorder started just
+        now (its start waits for its readers' side only) would miss the first landings.
+        Waits only when a topic has more readers than at the last wait, at most
+        match_timeout (an incompatible reader, e.g. transient-local, never matches).
+        """
+        deadline = time.monotonic() + self.parameters["match_timeout"]
+        for publisher in self.streams:
+            topic = publisher.topic_name
+            readers = self.count_subscribers(topic)
+            if readers <= self.readers_waited_for[topic]:
+                continue
+            while publisher.get_subscription_count() < readers:
+                if time.monotonic() >= deadline:
+                    self.get_logger().warning(
+                        f"{topic}: {publisher.get_subscription_count()} of {readers} readers "
+                        f"matched after match_timeout ({self.parameters['match_timeout']} s)")
+                    break
+                time.sleep(0.002)
+            self.readers_waited_for[topic] = readers
 
     def perturbed(self, program, values: dict[str, float]):
         """The simulated arm, its applied torques and its release delay for a goal's model
