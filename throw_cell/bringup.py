@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TextIO
 
 from throw_cell.params import read_params_sections
+from throw_cell.stop_signals import StopSignals
 
 STOP_TIMEOUT = 10.0  # [s] from SIGINT to SIGKILL
 PR_SET_PDEATHSIG = 1
@@ -133,16 +134,12 @@ def supervise(nodes: list[NodeProcess], out: TextIO = sys.stdout,
     With a respawn_delay, a node that dies is started again that many seconds later
     (launch's respawn=True); the delay lets its old endpoints leave the ROS graph.
     """
-    # A flag, not an Event: setting an Event from a signal handler can deadlock with
-    # the main thread waiting on it.
-    stopping = []
-    previous = {sig: signal.signal(sig, lambda *_: stopping.append(True))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    signals = StopSignals()
     status = 0
     try:
         start(nodes, out)
         respawn_at: dict[str, float] = {}
-        while not stopping:
+        while not signals.received:
             time.sleep(0.1)
             dead = [n for n in nodes if n.process.poll() is not None]
             if dead and respawn_delay is None:
@@ -162,6 +159,5 @@ def supervise(nodes: list[NodeProcess], out: TextIO = sys.stdout,
     finally:
         out.write("[throw-cell up] stopping\n")
         stop(nodes)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        signals.restore()
     return status

@@ -27,21 +27,22 @@ PER_JOINT_FIELDS = {"link_mass": "link_mass_offset", "link_length": "link_length
 
 
 def duration(seconds: float) -> Duration:
-    return Duration(**_sec_nanosec(seconds))
+    sec, nanosec = _sec_nanosec(seconds)
+    return Duration(sec=sec, nanosec=nanosec)
 
 
 def stamp(seconds: float) -> Time:
-    return Time(**_sec_nanosec(seconds))
+    sec, nanosec = _sec_nanosec(seconds)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def set_stamp(time: Time, seconds: float) -> None:
     """Set a Time message in place (cheaper than a new one per sample)."""
-    time.sec, time.nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
+    time.sec, time.nanosec = _sec_nanosec(seconds)
 
 
-def _sec_nanosec(seconds: float) -> dict[str, int]:
-    sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
-    return {"sec": sec, "nanosec": nanosec}
+def _sec_nanosec(seconds: float) -> tuple[int, int]:
+    return divmod(round(seconds * 1e9), 1_000_000_000)
 
 
 def seconds(value: Duration | Time) -> float:

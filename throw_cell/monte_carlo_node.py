@@ -50,7 +50,7 @@ from throw_sim.montecarlo import (
     run_monte_carlo,
     write_trials_csv,
 )
-from throw_sim.plant import ThrowOutcome, TorqueProgram
+from throw_sim.plant import TRIAL_FIELDS, ThrowOutcome, TorqueProgram
 
 MODES = ("simulator", "batch")
 NODE_PARAMETERS = (
@@ -376,7 +376,7 @@ def empty_outcome(trials: int) -> ThrowOutcome:
 
 
 def store(outcome: ThrowOutcome, part: slice, piece: ThrowOutcome) -> None:
-    for name in ("release_position", "release_velocity", "landing_x", "flight_time", "failed"):
+    for name in TRIAL_FIELDS:
         getattr(outcome, name)[part] = getattr(piece, name)
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import difflib
 import itertools
 import os
-import signal
 import sys
 import threading
 import time
@@ -41,6 +40,7 @@ from throw_cell.params import (
     default_params_file,
     read_params_sections,
 )
+from throw_cell.stop_signals import StopSignals
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -245,31 +245,16 @@ class NodeExecutor(MultiThreadedExecutor):
         return finished
 
 
-class StopSignals:
-    """SIGINT and SIGTERM ask the node to stop; the main thread stops it, in order.
-
-    rclpy's own handlers shut the context down from a thread of theirs at once, under
-    callbacks still running in the executor's workers: a planner node that got SIGINT
-    just after answering a plan then sometimes crashed (SIGSEGV) or never stopped.
-    Here the signal only sets a flag (a flag: setting an Event from a signal handler
-    can deadlock with the thread that waits on it), and the spin loop, which wakes
-    every WAKE_PERIOD, sees it; then the callbacks finish, the node is destroyed and
-    the context shut down, in that order.
-    """
-
-    def __init__(self) -> None:
-        self.received: list[int] = []
-        self.previous = {sig: signal.signal(sig, lambda signum, _: self.received.append(signum))
-                         for sig in (signal.SIGINT, signal.SIGTERM)}
-
-    def restore(self) -> None:
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
-
-
 def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = None,
         threads: int = 2) -> int:
     """init, build the node, spin until Ctrl-C or SIGTERM, shut down cleanly.
+
+    rclpy's own signal handlers shut the context down from a thread of theirs at once,
+    under callbacks still running in the executor's workers: a planner node that got
+    SIGINT just after answering a plan then sometimes crashed (SIGSEGV) or never
+    stopped. Here the signals only set a flag (StopSignals) that the spin loop, waking
+    every WAKE_PERIOD, sees; then the callbacks finish, the node is destroyed and the
+    context shut down, in that order.
 
     Returns the process exit status: 2 when the node cannot start.
     """

@@ -90,8 +90,7 @@ def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset:
         outcomes.append(simulate_throws(trial_arm, applied, initial_offset[k:k + 1],
                                         coulomb_friction[k], substeps,
                                         landing_height=landing_height, release_delay=delay))
-    return ThrowOutcome(*(np.concatenate([getattr(o, name) for o in outcomes]) for name in (
-        "release_position", "release_velocity", "landing_x", "flight_time", "failed")))
+    return ThrowOutcome.concatenate(outcomes)
 
 
 def plant_sensitivity(arm: ArmModel, program: TorqueProgram, source: str, substeps: int = 4,

@@ -88,10 +88,7 @@ class MonteCarloResult:
 
     def subset(self, mask: np.ndarray) -> MonteCarloResult:
         """The trials that the mask selects."""
-        o = self.outcome
-        return MonteCarloResult(self.perturbations.subset(mask), ThrowOutcome(
-            o.release_position[mask], o.release_velocity[mask], o.landing_x[mask],
-            o.flight_time[mask], o.failed[mask]))
+        return MonteCarloResult(self.perturbations.subset(mask), self.outcome.select(mask))
 
 
 def std_interval(samples: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:

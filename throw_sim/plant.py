@@ -89,6 +89,20 @@ class ThrowOutcome:
     failed: np.ndarray  # bool: diverged, or released below the ground
     joint_trajectory: np.ndarray | None = None  # (N, 2, 3, K): theta, theta_dot per sample
 
+    def select(self, trials: np.ndarray | slice) -> ThrowOutcome:
+        """The per-trial results of these trials (a mask, indices or a slice)."""
+        return ThrowOutcome(*(getattr(self, name)[trials] for name in TRIAL_FIELDS))
+
+    @classmethod
+    def concatenate(cls, outcomes: list[ThrowOutcome]) -> ThrowOutcome:
+        """The per-trial results of several batches, in order."""
+        return cls(*(np.concatenate([getattr(o, name) for o in outcomes])
+                     for name in TRIAL_FIELDS))
+
+
+TRIAL_FIELDS = ("release_position", "release_velocity", "landing_x", "flight_time", "failed")
+"""ThrowOutcome's arrays over trials."""
+
 
 def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
                     coulomb_friction: np.ndarray | float = 0.0, substeps: int = 1,
