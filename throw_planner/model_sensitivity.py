@@ -9,7 +9,8 @@ theta_ddot = M^-1 (tau_applied(p) - h(q, p)) move as if a torque
     pattern_i dp,   pattern_i = d tau_applied / dp - d ID / dp  at (q_i, theta_ddot_i)
 
 were added, with ID the inverse dynamics (eq. 17). So d x_l / dp is the Coulomb sweep
-of `sensitivity.evaluate_motion` with delta_i replaced by pattern_i:
+of `sensitivity.evaluate_motion` with delta_i replaced by pattern_i
+(`sensitivity.pattern_sensitivities`):
 
     torque gain k_j (tau_applied = (1 + k) tau):  tau_j,i e_j
     torque offset o_j:                            e_j
@@ -30,7 +31,7 @@ import numpy as np
 
 from throw_planner.arm import JOINT_COUNT, ArmModel, cumulative
 from throw_planner.ballistics import landing_gradient
-from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
+from throw_planner.sensitivity import ReleaseEvaluation, pattern_sensitivities
 
 PER_JOINT_SOURCES = ("link_mass", "link_length", "viscous_friction", "torque_gain",
                      "torque_offset")
@@ -46,10 +47,8 @@ def parameter_sensitivities(arm: ArmModel, evaluation: ReleaseEvaluation,
                             landing_height: float = 0.0, compiled: bool = True,
                             sources: tuple[str, ...] = SOURCES) -> dict[str, np.ndarray]:
     """d x_l / d p (K,) of each candidate for the sources (of SOURCES), NaN if infeasible."""
-    motion = evaluation.motion
-    out = {source: evaluate_motion(arm, motion, landing_height, pattern,
-                                   compiled).coulomb_sensitivity
-           for source, pattern in torque_patterns(arm, evaluation, sources).items()}
+    out = pattern_sensitivities(arm, evaluation.motion, torque_patterns(arm, evaluation, sources),
+                                landing_height, compiled)
     if any(source.startswith("link_length") for source in sources):
         release = _release_length_terms(arm, evaluation, landing_height)
         for j in range(JOINT_COUNT):

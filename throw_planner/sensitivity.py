@@ -205,14 +205,32 @@ def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 
     """
     predicted_landing, gradient = release_gradient(arm, motion, landing_height)
     delta = -np.sign(motion.theta_dot) if friction is None else friction  # eqs 51-52
-    if compiled:
-        initial, coulomb = sensitivity_kernel.adjoint_sweep(arm, motion, delta, gradient)
-    else:
-        initial, coulomb = adjoint_sensitivities(arm, motion, gradient, delta)
+    initial, coulomb = _sweep(arm, motion, gradient, delta, compiled)
     infeasible = ~motion.feasible
     for values in (predicted_landing, gradient, initial, coulomb):
         values[infeasible] = np.nan
     return ReleaseEvaluation(motion, predicted_landing, gradient, initial, coulomb)
+
+
+def pattern_sensitivities(arm: ArmModel, motion: ThrowMotion, patterns: dict[str, np.ndarray],
+                          landing_height: float = 0.0,
+                          compiled: bool = True) -> dict[str, np.ndarray]:
+    """d x_l / d p (K,) for torque patterns (3, K, Nmax) in place of delta_i (eqs 53, 54),
+    sharing one release gradient; NaN if infeasible."""
+    _, gradient = release_gradient(arm, motion, landing_height)
+    out = {}
+    for name, pattern in patterns.items():
+        coulomb = _sweep(arm, motion, gradient, pattern, compiled)[1]
+        coulomb[~motion.feasible] = np.nan
+        out[name] = coulomb
+    return out
+
+
+def _sweep(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray, delta: np.ndarray,
+           compiled: bool) -> tuple[np.ndarray, np.ndarray]:
+    if compiled:
+        return sensitivity_kernel.adjoint_sweep(arm, motion, delta, gradient)
+    return adjoint_sensitivities(arm, motion, gradient, delta)
 
 
 def adjoint_sensitivities(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray,
