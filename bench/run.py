@@ -1,5 +1,5 @@
-"""Benchmarks of the core (not tests): the paper's sweep, a 2000-trial Monte-Carlo and
-free-flight plans.
+"""Benchmarks of the core (not tests): the paper's sweep, a 2000-trial Monte-Carlo,
+free-flight plans and plans from a plan table.
 
 Each is timed side by side with a straightforward implementation (the sweep one
 candidate at a time with the eq. 31-33 products formed literally; the Monte-Carlo as
@@ -16,6 +16,7 @@ import numpy as np
 from throw_cell.params import load_config
 from throw_planner.follow_through import follow_through
 from throw_planner.motion import throw_motion
+from throw_planner.plan_table import TableRange, build_plan_table, plan_from_table
 from throw_planner.planner import plan_throw, sweep_releases
 from throw_planner.second_order import landing_expansion, landing_expansions
 from throw_planner.sensitivity import (
@@ -125,6 +126,26 @@ def main() -> None:
     trials = best_of(2, lambda: run_monte_carlo(carrying, TorqueProgram.of_plan(plan), drawn))
     print(f"(e) plant trials with every model source drawn: {200 / trials:.0f} trials/s "
           "(one at a time)")
+
+    table_range = TableRange((4.5, 5.5), 0.25)
+    started = time.perf_counter()
+    table = build_plan_table(config.arm, config.task, limited, config.uncertainty, table_range)
+    built = time.perf_counter() - started
+    print(f"\n(f) plan table over x_l in {table_range.landing_x_range} every "
+          f"{table_range.step} m: built in {built:.1f} s ({built / len(table.landing_x):.2f} s "
+          "a target)")
+    for target in (4.6, 5.1, 5.4):
+        task = dataclasses.replace(config.task, landing_x=target)
+        from_table = best_of(5, lambda task=task: plan_from_table(
+            table, config.arm, task, limited, config.uncertainty))
+        started = time.perf_counter()
+        cold = plan_throw(config.arm, task, limited, config.uncertainty)
+        cold_time = time.perf_counter() - started
+        plan = plan_from_table(table, config.arm, task, limited, config.uncertainty)
+        print(f"    x_l = {target} m   table {from_table * 1e3:6.1f} ms (goal <= 2 ms)   cold "
+              f"{cold_time:5.2f} s   ratio {cold_time / from_table:5.0f}x   objective "
+              f"table / cold {plan.search['refined'] / cold.search['refined']:.4f}"
+              f"{' (refined)' if plan.search['table_refine'] else ''}")
 
 
 if __name__ == "__main__":

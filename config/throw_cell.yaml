@@ -37,6 +37,9 @@
         max_release_speed: 15.0            # [m/s]
         singularity_margin: 0.1            # smallest |sin theta_2| on the way
         refine_starts: 3                   # grid throws refined with SLSQP
+      table:                               # planner_node's plan table (plan_table: true)
+        landing_x_range: [3.0, 7.0]        # targets x_l [m] at task.landing_height
+        step: 0.25                         # [m]
     uncertainty:
       initial_angle_std: 0.005             # sigma [rad]
       coulomb_friction: 1.0                # mu_c [Nm]
@@ -60,6 +63,8 @@ planner_node:
   ros__parameters:
     frame_id: base_link
     service_introspection: contents     # off | metadata | contents
+    plan_table: false                   # plan targets in planner.table.* from a table
+    table_cache_dir: ""                 # "": $ROS_HOME/throw_cell/plan_tables (~/.ros/...)
 simulator_node:
   ros__parameters:
     frame_id: base_link

@@ -20,6 +20,8 @@ from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import (
+    CONFIG,
+    DEADLINE,
     SIMULATORS,
     campaign_goal,
     paper_config,
@@ -36,9 +38,12 @@ from visualization_msgs.msg import MarkerArray
 
 from throw_cell.messages import seconds, torque_program
 from throw_cell.node_support import LockedActionClient
+from throw_cell.params import load_config
+from throw_cell.plan_tables import config_key, table_file
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
+from throw_planner.plan_table import build_plan_table, plan_from_table
 from throw_planner.planner import plan_throw
 from throw_sim.plant import simulate_throws
 
@@ -632,3 +637,48 @@ def test_clock_and_real_time_factor(harness, throw_client, paper_plan):
     assert len([t for t in received if t <= landed]) > len(paper_plan.trajectory.points)
     steps = np.diff(received)
     assert np.all(steps > 0), [received[k - 1:k + 3] for k in np.flatnonzero(steps <= 0)]
+
+
+def test_a_planner_with_a_cached_table_plans_its_targets_from_it(harness, tmp_path):
+    """A planner node started with plan_table and a cache file for its parameters loads the
+    file and answers a covered target from it, another one by a cold search."""
+    document = yaml.safe_load(CONFIG.read_text())
+    document["/**"]["ros__parameters"]["planner"]["table"] = {"landing_x_range": [4.5, 5.0],
+                                                              "step": 0.5}
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump(document))
+    config = load_config(params)
+    table = build_plan_table(config.arm, config.task, config.planner, config.uncertainty,
+                             config.table)
+    table.save(table_file(tmp_path / "tables", config_key(config)))
+    log = tmp_path / "planner.log"
+    with open(log, "w") as out:
+        node = subprocess.Popen(
+            [sys.executable, "-m", "throw_cell.planner_node", "--ros-args", "-r", "__ns:=/table",
+             "--params-file", str(params), "-p", "plan_table:=true",
+             "-p", f"table_cache_dir:={tmp_path / 'tables'}"], stdout=out,
+            stderr=subprocess.STDOUT, start_new_session=True)
+    client = harness.node.create_client(PlanThrow, "/table/plan_throw")
+    try:
+        covered = harness.call(client, PlanThrow.Request(landing_x=4.75), timeout=60.0)
+        outside = harness.call(client, PlanThrow.Request(landing_x=5.5), timeout=60.0)
+    finally:
+        harness.destroy(client)
+        node.send_signal(2)
+        try:
+            status = node.wait(DEADLINE)
+        finally:
+            if node.poll() is None:  # not stopped in time: none of it may outlive the test
+                node.kill()
+                node.wait()
+    assert status == 0, log.read_text()
+    assert covered.success and outside.success, (covered.message, outside.message)
+    assert (covered.plan.source, covered.plan.flight, covered.plan.landing_x) == (
+        "table", "free", 4.75)
+    expected = plan_from_table(table, config.arm, config.task.aimed_at(4.75), config.planner,
+                               config.uncertainty)
+    assert covered.plan.release.position.x == pytest.approx(expected.release_x, abs=1e-12)
+    assert covered.plan.predicted_landing_std == pytest.approx(
+        expected.predicted_landing_std, rel=1e-9)
+    assert outside.plan.source == "search" and outside.plan.landing_x == 5.5
+    assert "plan table loaded from" in log.read_text()

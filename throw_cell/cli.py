@@ -2,7 +2,7 @@
 
 plan, sweep and montecarlo use the core without ROS; up starts the ROS 2 suite and
 call talks to a running one (both import ROS only when used); recover mends a bag
-whose recorder was killed.
+whose recorder was killed; table builds or inspects the planner node's plan table.
 """
 
 from __future__ import annotations
@@ -91,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--simulators", type=int, default=2, help="simulator nodes to start")
     demo.add_argument("--domain-id", type=int, help="ROS domain of the demo's suite "
                       "(default: a private one)")
+
+    table = command("table", "build the planner node's plan table for the parameters "
+                    "(planner.table.*), or inspect a table file")
+    table.add_argument("action", choices=("build", "inspect"))
+    table.add_argument("--cache-dir", type=Path, help="where the planner node looks for it "
+                       "(default: $ROS_HOME/throw_cell/plan_tables)")
+    table.add_argument("--file", type=Path, help="inspect this file instead of the cache's "
+                       "table for the parameters")
 
     recover = command("recover", "make a complete bag of one whose recorder was killed "
                       "(metadata.yaml and an indexed MCAP file, as `ros2 bag reindex`)")
@@ -235,6 +243,35 @@ def run_recover(config: CellConfig, args: argparse.Namespace) -> dict:
     return {"bag": str(recovered.path), "messages": sum(recovered.counts.values()),
             **{f"topic {topic}": count for topic, count in recovered.counts.items()},
             "damaged_file_kept_as": str(recovered.damaged_file)}
+
+
+def run_table(config: CellConfig, args: argparse.Namespace) -> dict:
+    from throw_cell.plan_tables import config_key, default_cache_dir, table_file
+    from throw_planner.plan_table import CorruptTableError, PlanTable, build_plan_table
+
+    key = config_key(config)
+    cache_dir = args.cache_dir or default_cache_dir()
+    if args.action == "build":
+        def progress(done: int, total: int) -> None:
+            print(f"{PROG}: planned {done} of {total} targets", file=sys.stderr)
+
+        table = build_plan_table(config.arm, config.task, config.planner, config.uncertainty,
+                                 config.table, progress=progress)
+        path = args.file or table_file(cache_dir, key)
+        table.save(path)
+    else:
+        path = args.file or table_file(cache_dir, key)
+        if not path.exists():
+            return {"file": str(path), "valid": False,
+                    "reason": "no table file (build one: throw-cell table build)"}
+        try:
+            table = PlanTable.load(path, None)
+        except CorruptTableError as error:
+            return {"file": str(path), "valid": False, "reason": str(error)}
+    return {"file": str(path), "valid": True, "matches_parameters": table.key == key,
+            "key": table.key, "objective": table.objective,
+            "landing_height": table.landing_height, "build_time": table.build_time,
+            "targets": table.rows()}
 
 
 def run_plan(config: CellConfig, args: argparse.Namespace) -> dict:
@@ -391,6 +428,26 @@ def _inside(inside: bool) -> str:
     return "inside the interval" if inside else "outside the interval"
 
 
+def format_table(r: dict) -> str:
+    lines = [f"file                 {r['file']}"]
+    if not r["valid"]:
+        return "\n".join([*lines, f"not usable           {r['reason']}"])
+    lines += [f"parameters           {'these' if r['matches_parameters'] else 'other'} "
+              f"parameters (key {r['key'][:16]})",
+              f"objective            {r['objective']} at y_l = {r['landing_height']} m, "
+              f"built in {r['build_time']:.1f} s",
+              f"  {'x_l [m]':>8} {'x_r [m]':>8} {'y_r [m]':>8} {'T [s]':>7} {'t_r [s]':>8} "
+              f"{'objective [m]':>14}"]
+    for row in r["targets"]:
+        if "reason" in row:
+            lines.append(f"  {row['landing_x']:8.3f}  no plan: {row['reason']}")
+        else:
+            lines.append(f"  {row['landing_x']:8.3f} {row['release_x']:8.4f} "
+                         f"{row['release_y']:8.4f} {row['flight_time']:7.4f} "
+                         f"{row['release_time']:8.4f} {row['objective']:14.6f}")
+    return "\n".join(lines)
+
+
 def format_fields(result: dict) -> str:
     return "\n".join(f"{key:<24} {value}" for key, value in result.items())
 
@@ -399,14 +456,17 @@ REFUSAL = {
     "call plan": lambda r: None if r["success"] else f"plan_throw refused: {r['message']}",
     "call montecarlo": lambda r: None if r["complete"] else (
         f"run_monte_carlo did not complete: {r['message'] or 'no reason given'}"),
+    "table": lambda r: (f"plan table not usable: {r['reason']}" if not r["valid"] else None
+                        if r["matches_parameters"] else
+                        "the plan table was built for other parameters"),
 }
 """What a call's answer says went wrong (None: it succeeded)."""
 COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo,
             "call plan": run_call_plan, "call montecarlo": run_call_montecarlo,
-            "recover": run_recover}
+            "recover": run_recover, "table": run_table}
 TEXT = {"plan": format_plan, "sweep": format_sweep, "montecarlo": format_montecarlo,
         "call plan": format_call_plan, "call montecarlo": format_fields,
-        "recover": format_fields}
+        "recover": format_fields, "table": format_table}
 
 
 if __name__ == "__main__":

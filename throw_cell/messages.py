@@ -151,7 +151,8 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
     msg = ThrowPlanMsg(header=header, objective=plan.objective, flight=summary["flight"],
                        landing_x=summary["landing_x"], landing_height=summary["landing_height"],
                        landing_velocity=summary["landing_velocity"],
-                       landing_time=summary["landing_time"], flight_time=summary["flight_time"])
+                       landing_time=summary["landing_time"], flight_time=summary["flight_time"],
+                       source=plan.source)
     msg.trajectory = joint_trajectory(plan, joint_names)
     msg.trajectory.header = header
     msg.braking_time = plan.follow_through.duration

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +20,7 @@ from throw_planner.arm import MASS_MODELS, ArmModel
 from throw_planner.ballistics import ThrowTask
 from throw_planner.free_flight import FreeFlightConfig
 from throw_planner.model_sensitivity import PER_JOINT_SOURCES
+from throw_planner.plan_table import TableRange
 from throw_planner.planner import FLIGHTS, OBJECTIVES, PlannerConfig, Uncertainty
 
 PACKAGE = "throw_cell"
@@ -101,6 +102,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "free flight: smallest |sin theta_2| along the motion", 0.0, 0.99),
     ParameterSpec("planner.free.refine_starts", 3,
                   "free flight: best grid throws refined with SLSQP", 1, 20),
+    ParameterSpec("planner.table.landing_x_range", [3.0, 7.0],
+                  "targets x_l [m] of the planner node's plan table (node parameter "
+                  "plan_table), at task.landing_height"),
+    ParameterSpec("planner.table.step", 0.25, "spacing of the plan table's targets [m]",
+                  0.01, 10.0),
     ParameterSpec("uncertainty.initial_angle_std", 0.005,
                   "sigma of the initial joint angles [rad] (eq. 59)", 0.0, 1.0),
     ParameterSpec("uncertainty.coulomb_friction", 1.0,
@@ -140,6 +146,7 @@ class CellConfig:
     substeps: int
     trials: int
     seed: int
+    table: TableRange = field(default_factory=TableRange)
 
 
 def default_params_file() -> Path:
@@ -262,8 +269,9 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
         v["uncertainty.initial_angle_std"], v["uncertainty.coulomb_friction"],
         *(tuple(v[f"uncertainty.{kind}_std"]) for kind in PER_JOINT_SOURCES),
         v["uncertainty.payload_mass_std"], v["uncertainty.release_delay_std"])
+    table = TableRange(tuple(v["planner.table.landing_x_range"]), v["planner.table.step"])
     return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],
-                      v["montecarlo.trials"], v["montecarlo.seed"])
+                      v["montecarlo.trials"], v["montecarlo.seed"], table)
 
 
 def load_config(path: Path | str | None = None) -> CellConfig:

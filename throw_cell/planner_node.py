@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+from pathlib import Path
 
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
@@ -16,6 +17,7 @@ from visualization_msgs.msg import MarkerArray
 from throw_cell.messages import optional, plan_markers, plan_message
 from throw_cell.node_support import LATCHED, SERVICE_QOS, CellParameters, run
 from throw_cell.params import ParameterSpec
+from throw_cell.plan_tables import PlanTableStore, default_cache_dir
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
 from throw_planner.planner import FLIGHTS, PlanningError, plan_throw
@@ -28,6 +30,12 @@ NODE_PARAMETERS = (
     ParameterSpec("service_introspection", "contents",
                   "plan_throw/_service_event: off, metadata or contents (for recording)",
                   choices=tuple(INTROSPECTION)),
+    ParameterSpec("plan_table", False,
+                  "hold a plan table over planner.table.* (built in the background at "
+                  "start-up, cached by a hash of the parameters) and plan its targets from it"),
+    ParameterSpec("table_cache_dir", "",
+                  "folder of the plan table's cache files; empty: $ROS_HOME/throw_cell/"
+                  "plan_tables (ROS_HOME defaults to ~/.ros)"),
 )
 
 
@@ -46,14 +54,27 @@ class PlannerNode(Node):
         self.service.configure_introspection(
             self.get_clock(), qos_profile_services_default,
             INTROSPECTION[self.parameters["service_introspection"]])
+        self.plan_table = None
+        if self.parameters["plan_table"]:
+            logger = self.get_logger()
+            self.plan_table = PlanTableStore(
+                Path(self.parameters["table_cache_dir"] or default_cache_dir()).expanduser(),
+                logger.info, logger.warning)
+            self.plan_table.prepare(self.parameters.config)
         self.get_logger().info("ready: service plan_throw, topics throw_plan, throw_markers")
+
+    def destroy_node(self) -> None:
+        if self.plan_table is not None:
+            self.plan_table.close()
+        super().destroy_node()
 
     def plan_callback(self, request: PlanThrow.Request,
                       response: PlanThrow.Response) -> PlanThrow.Response:
         config = self.parameters.config
         try:
             task, options = self.task_of(request, config.task)
-            plan = plan_throw(config.arm, task, config.planner, config.uncertainty, **options)
+            plan = self.table_plan(config, task, options) or plan_throw(
+                config.arm, task, config.planner, config.uncertainty, **options)
         except ValueError as error:  # PlanningError included
             kind = "no plan" if isinstance(error, PlanningError) else "bad request"
             response.success, response.message = False, f"{kind}: {error}"
@@ -68,9 +89,17 @@ class PlannerNode(Node):
                             f"{response.plan.coulomb_sensitivity:.4f}")
         self.plan_publisher.publish(response.plan)
         self.marker_publisher.publish(plan_markers(plan, task, config.arm.gravity, header))
-        self.get_logger().info(f"planned ({plan.objective}): {response.message} in "
-                               f"{plan.planning_time * 1e3:.0f} ms")
+        self.get_logger().info(f"planned ({plan.objective}, {plan.source}): {response.message} "
+                               f"in {plan.planning_time * 1e3:.0f} ms")
         return response
+
+    def table_plan(self, config, task, options: dict):
+        """The plan table's plan for a free-flight target it covers, else None."""
+        if (self.plan_table is None or options["release_x"] is not None
+                or "release_x_range" in options):
+            return None
+        return self.plan_table.plan(config, task, options["objective"],
+                                    options["flight"] or config.planner.flight)
 
     @staticmethod
     def task_of(request: PlanThrow.Request, default) -> tuple:

@@ -198,6 +198,16 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
                             coarse_best, float(value))
 
 
+def refine_throw(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: float,
+                 torque_limits, config: FreeFlightConfig,
+                 objective: Objective) -> tuple[float, np.ndarray, ReleaseEvaluation]:
+    """One local refine from a throw z (4,): (objective, z, evaluation) of the better
+    feasible of the result and the start (objective inf if neither is)."""
+    value, z, evaluation, _ = _refine(arm, task, start, sample_time, torque_limits, config,
+                                      objective, search_box(arm, task, config))
+    return value, z, evaluation
+
+
 def _on_grid(arm: ArmModel, task: ThrowTask, z: np.ndarray,
              sample_time: float) -> ReleaseEvaluation:
     return evaluate_flights(arm, task, z[None], sample_time, None)[0]

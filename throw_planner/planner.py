@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -164,6 +165,7 @@ class ThrowPlan:
     budget: UncertaintyBudget  # every model source's share of the landing variance
     follow_through: FollowThrough  # the braking after the release
     search: dict | None = None  # the free flight's search figures
+    source: str = "search"  # search: planned for this request | table: from the plan table
 
     @property
     def release_x(self) -> float:
@@ -215,6 +217,7 @@ class ThrowPlan:
             "budget_landing_std": self.budget.landing_std,
             "braking_time": self.follow_through.duration,
             "braking_peak_torque": self.follow_through.peak_torque.tolist(),
+            "source": self.source,
             **({"search": self.search} if self.search else {}),
         }
 
@@ -257,7 +260,8 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         chosen = evaluate(arm, task, [release_x], config.sample_time, config.torque_limits)
         if not chosen.feasible[0]:
             raise PlanningError(f"release x = {release_x} is infeasible: {chosen.motion.reason[0]}")
-        return _plan(arm, task, config, "fixed", "fixed", chosen, None, uncertainty, started)
+        return finish_plan(arm, task, config, "fixed", "fixed", chosen, None, uncertainty,
+                           started)
     if flight == "free":
         return _plan_free_flight(arm, task, config, uncertainty, objective, started)
 
@@ -284,14 +288,15 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         index = int(np.argmin(refined_values))
         if refined_values[index] <= value_of(chosen)[0]:
             chosen, center = refined.take(index), float(bracket[index])
-    return _plan(arm, task, config, "fixed", objective, chosen, sweep, uncertainty, started)
+    return finish_plan(arm, task, config, "fixed", objective, chosen, sweep, uncertainty,
+                       started)
 
 
-def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
-                      uncertainty: Uncertainty, objective: str, started: float) -> ThrowPlan:
-    """The grid and a first refine rank by the paper's objective; the last refine minimizes
-    its second order, for `combined` with the model sources' linear variance added."""
-    def refine_objective(evaluation: ReleaseEvaluation) -> np.ndarray:
+def free_flight_objective(arm: ArmModel, task: ThrowTask, uncertainty: Uncertainty,
+                          objective: str) -> Callable[[ReleaseEvaluation], np.ndarray]:
+    """What a free throw minimizes in the end: the objective's second order, for
+    `combined` with the model sources' linear variance added [m]; inf if infeasible."""
+    def values_of(evaluation: ReleaseEvaluation) -> np.ndarray:
         values = second_order_error(landing_expansions(arm, evaluation, task.landing_height),
                                     objective, uncertainty)
         if objective == "combined":
@@ -299,23 +304,32 @@ def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
                                                                     task.landing_height))
         return np.where(evaluation.feasible, values, np.inf)
 
+    return values_of
+
+
+def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
+                      uncertainty: Uncertainty, objective: str, started: float) -> ThrowPlan:
+    """The grid and a first refine rank by the paper's objective; the last refine minimizes
+    `free_flight_objective`."""
     try:
         search = search_free_flight(arm, task, config.sample_time, config.torque_limits,
                                     config.free, lambda e: objective_value(e, objective,
                                                                            uncertainty),
-                                    refine_objective)
+                                    free_flight_objective(arm, task, uncertainty, objective))
     except FreeFlightError as error:
         raise PlanningError(str(error)) from None
     figures = {"coarse_candidates": search.coarse_candidates,
                "coarse_feasible": search.coarse_feasible, "coarse_best": search.coarse_best,
                "refined": search.refined, "refine_gain": search.refine_gain}
-    return _plan(arm, task, config, "free", objective, search.evaluation, None, uncertainty,
-                 started, figures)
+    return finish_plan(arm, task, config, "free", objective, search.evaluation, None,
+                       uncertainty, started, figures)
 
 
-def _plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str, objective: str,
-          chosen: ReleaseEvaluation, sweep: ReleaseEvaluation | None, uncertainty: Uncertainty,
-          started: float, search: dict | None = None) -> ThrowPlan:
+def finish_plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str,
+                objective: str, chosen: ReleaseEvaluation, sweep: ReleaseEvaluation | None,
+                uncertainty: Uncertainty, started: float, search: dict | None = None,
+                source: str = "search") -> ThrowPlan:
+    """The plan of a chosen throw: its follow-through, second order and uncertainty budget."""
     try:
         braking = follow_through(arm, chosen.motion, config.torque_limits,
                                  config.braking_time_range)
@@ -333,4 +347,4 @@ def _plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str, obje
     budget = UncertaintyBudget.of(arm, chosen, uncertainty, braking, task.landing_height)
     return ThrowPlan(objective, chosen, sweep, uncertainty, time.perf_counter() - started,
                      Flight.of(mode, chosen, task, arm.gravity), expansion, budget, braking,
-                     search)
+                     search, source)

@@ -10,6 +10,8 @@ float64 landing_height            # target landing height y_l [m]
 float64[2] landing_velocity       # [vx, vy] of the ball at landing [m/s]
 float64 landing_time              # t_l from the start of the throw [s]
 float64 flight_time               # from release to landing [s]
+string source                     # search: planned for this request | table: from the
+                                  # planner node's plan table (its neighbours' throws)
 
 # One point per sample (time step planner.sample_time, adjusted so release is a
 # sample): joint positions, velocities, accelerations and the feed-forward torques

@@ -1,0 +1,294 @@
+"""The plan table: robust free throws over a range of targets, for plans in milliseconds.
+
+A cold free-flight plan searches a grid and refines (about a second). Its throw
+z = (x_r, y_r, T, t_r) changes smoothly with the target, so a table of cold plans at
+targets a step apart holds good starts for any target between them: the two neighbours'
+throws and their interpolation are evaluated at the new target, and the best of them is
+the plan unless it falls short of what the neighbours promise (the interpolation of
+their objectives) by more than `REFINE_SHORTFALL`; then one local refine starts from it.
+
+A table is valid for one set of parameters: `table_key` hashes every one that changes a
+plan (arm, task but its landing x, planner, uncertainty, the table's range) and the
+method's source code. A table file carries its key and a checksum of its entries, and
+`PlanTable.load` trusts neither a file of other parameters nor a damaged one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from throw_planner.arm import ArmModel
+from throw_planner.ballistics import ThrowTask
+from throw_planner.free_flight import evaluate_flights, refine_throw
+from throw_planner.planner import (
+    PlannerConfig,
+    PlanningError,
+    ThrowPlan,
+    finish_plan,
+    free_flight_objective,
+    plan_throw,
+)
+from throw_planner.uncertainty import Uncertainty
+
+FORMAT = 1  # of the table file; a new format is a new key
+REFINE_SHORTFALL = 0.002  # relative: a start this much worse than the neighbours' promise
+# is refined (the neighbours' interpolated throw was within 1e-4 of a cold plan between
+# entries 0.5 m apart at 5 m, so a shortfall means the optimum changed branch between them)
+
+
+THROW_FIELDS = ("release_x", "release_y", "flight_time", "release_time")  # z [m, m, s, s]
+
+
+class CorruptTableError(ValueError):
+    """A table file that cannot be trusted: unreadable, damaged or of other parameters."""
+
+
+@dataclass(frozen=True)
+class TableRange:
+    """The targets of a plan table (parameters planner.table.*): x_l from low to high."""
+
+    landing_x_range: tuple[float, float] = (3.0, 7.0)  # [m]
+    step: float = 0.25  # [m]
+
+    def __post_init__(self) -> None:
+        low, high = self.landing_x_range
+        if not (np.isfinite(low) and np.isfinite(high) and low <= high):
+            raise ValueError("planner.table.landing_x_range must be [min, max] with "
+                             f"min <= max, got [{low}, {high}]")
+        if not (np.isfinite(self.step) and self.step > 0):
+            raise ValueError(f"planner.table.step must be positive, got {self.step}")
+
+    @property
+    def targets(self) -> np.ndarray:
+        """The table's landing x, low first, high included when the step divides the range."""
+        low, high = self.landing_x_range
+        count = int(np.floor((high - low) / self.step + 1e-9)) + 1
+        return low + self.step * np.arange(count)
+
+
+@cache
+def method_digest() -> str:
+    """A hash of the method's source (throw_planner): a changed planner changes plans."""
+    digest = hashlib.sha256()
+    for source in sorted(Path(__file__).parent.glob("*.py")):
+        digest.update(source.name.encode() + b"\0" + source.read_bytes())
+    return digest.hexdigest()
+
+
+def _plain(value):
+    """Dataclasses, tuples and arrays as JSON values, floats exact (repr round-trips)."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if f.init}
+    if isinstance(value, (tuple, list, np.ndarray)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return repr(float(value))
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def table_key(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
+              uncertainty: Uncertainty, table_range: TableRange) -> str:
+    """The hash of everything that changes the table's plans (not the task's landing x)."""
+    parameters = {"format": FORMAT, "method": method_digest(), "arm": _plain(arm),
+                  "task": _plain(dataclasses.replace(task, landing_x=0.0)),
+                  "planner": _plain(planner), "uncertainty": _plain(uncertainty),
+                  "table": _plain(table_range)}
+    text = json.dumps(parameters, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def throw_of(plan: ThrowPlan) -> np.ndarray:
+    """A free plan's throw z = (x_r, y_r, T, t_r)."""
+    release = plan.evaluation.motion.release
+    return np.array([release.position[0, 0], release.position[1, 0], plan.flight.flight_time,
+                     release.time[0]])
+
+
+@dataclass(frozen=True)
+class PlanTable:
+    """Cold free-flight plans at the targets of a range, as their throws and objectives."""
+
+    key: str
+    objective: str
+    landing_height: float  # y_l of every target [m]
+    landing_x: np.ndarray  # (N,) targets [m]
+    throws: np.ndarray  # (N, 4) z of each target's plan; NaN where there is none
+    values: np.ndarray  # (N,) the plans' objective [m]; inf where there is none
+    reasons: tuple[str, ...]  # why a target has no plan ('' where it has one)
+    build_time: float  # [s]
+
+    def covers(self, landing_x: float) -> bool:
+        return bool(self.landing_x[0] <= landing_x <= self.landing_x[-1])
+
+    def starts(self, landing_x: float) -> tuple[np.ndarray, float]:
+        """Throws to start from (M, 4) for a covered target, and the objective their
+        entries promise there (interpolated; inf if an entry has no plan)."""
+        same = np.flatnonzero(np.isclose(self.landing_x, landing_x, rtol=0.0, atol=1e-12))
+        if len(same):
+            return self.throws[same[:1]], float(self.values[same[0]])
+        high = int(np.searchsorted(self.landing_x, landing_x))
+        low = high - 1
+        weight = (landing_x - self.landing_x[low]) / (self.landing_x[high] - self.landing_x[low])
+        between = (1 - weight) * self.throws[low] + weight * self.throws[high]
+        promise = (1 - weight) * self.values[low] + weight * self.values[high]
+        starts = np.vstack([between, self.throws[low], self.throws[high]])
+        return starts[np.all(np.isfinite(starts), axis=1)], float(promise)
+
+    def rows(self) -> list[dict]:
+        """One row per target (the CLI's JSON)."""
+        rows = []
+        for x, z, value, why in zip(self.landing_x, self.throws, self.values, self.reasons,
+                                    strict=True):
+            row = {"landing_x": float(x)}
+            if why:
+                row["reason"] = why
+            else:
+                row.update(zip(THROW_FIELDS, z.tolist(), strict=True), objective=float(value))
+            rows.append(row)
+        return rows
+
+    def to_json(self) -> str:
+        entries = {"landing_x": self.landing_x.tolist(),
+                   "throws": np.where(np.isfinite(self.throws), self.throws, 0.0).tolist(),
+                   "values": np.where(np.isfinite(self.values), self.values, -1.0).tolist(),
+                   "reasons": list(self.reasons)}
+        return json.dumps({"format": FORMAT, "key": self.key, "objective": self.objective,
+                           "landing_height": self.landing_height, "build_time": self.build_time,
+                           "entries": entries, "checksum": _checksum(entries)}, indent=1)
+
+    @classmethod
+    def from_json(cls, text: str, key: str | None) -> PlanTable:
+        """The table in text if it is whole and of the parameters `key` (None: of any);
+        else CorruptTableError."""
+        try:
+            data = json.loads(text)
+            entries = data["entries"]
+            if data["format"] != FORMAT:
+                raise CorruptTableError(f"format {data['format']}, this planner reads {FORMAT}")
+            if key is not None and data["key"] != key:
+                raise CorruptTableError("built for other parameters (key "
+                                        f"{str(data['key'])[:16]}, these are {key[:16]})")
+            if data["checksum"] != _checksum(entries):
+                raise CorruptTableError("its entries do not match their checksum")
+            landing_x = np.array(entries["landing_x"], dtype=float)
+            throws = np.array(entries["throws"], dtype=float).reshape(len(landing_x), 4)
+            values = np.array(entries["values"], dtype=float).reshape(len(landing_x))
+            reasons = tuple(str(why) for why in entries["reasons"])
+            planned = np.array([not why for why in reasons], dtype=bool)
+            table = cls(str(data["key"]), str(data["objective"]),
+                        float(data["landing_height"]), landing_x,
+                        np.where(planned[:, None], throws, np.nan),
+                        np.where(planned, values, np.inf), reasons, float(data["build_time"]))
+        except CorruptTableError:
+            raise
+        except (ValueError, KeyError, TypeError, IndexError, AttributeError) as error:
+            raise CorruptTableError(f"unreadable ({type(error).__name__}: {error})") from None
+        if len(reasons) != len(landing_x) or len(landing_x) == 0 or np.any(
+                np.diff(landing_x) <= 0):
+            raise CorruptTableError("its targets are not a range")
+        return table
+
+    def save(self, path: Path) -> None:
+        """Write the file whole or not at all (a temporary file renamed over it)."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        try:
+            with os.fdopen(handle, "w") as stream:
+                stream.write(self.to_json())
+            os.replace(temporary, path)
+        except BaseException:
+            Path(temporary).unlink(missing_ok=True)
+            raise
+
+    @classmethod
+    def load(cls, path: Path, key: str | None) -> PlanTable:
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as error:
+            raise CorruptTableError(f"unreadable ({error})") from None
+        return cls.from_json(text, key)
+
+
+def _checksum(entries: dict) -> str:
+    return hashlib.sha256(json.dumps(entries, sort_keys=True).encode()).hexdigest()
+
+
+class BuildStoppedError(RuntimeError):
+    """The build was asked to stop before its last target."""
+
+
+def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
+                     uncertainty: Uncertainty, table_range: TableRange,
+                     stop: Callable[[], bool] = lambda: False,
+                     progress: Callable[[int, int], None] = lambda done, total: None
+                     ) -> PlanTable:
+    """Cold free-flight plans at the range's targets (task's landing height, planner's
+    objective); `stop` is asked before each target (BuildStoppedError)."""
+    started = time.perf_counter()
+    targets = table_range.targets
+    throws, values = np.full((len(targets), 4), np.nan), np.full(len(targets), np.inf)
+    reasons = []
+    for k, landing_x in enumerate(targets):
+        if stop():
+            raise BuildStoppedError(f"stopped after {k} of {len(targets)} targets")
+        try:
+            plan = plan_throw(arm, task.aimed_at(float(landing_x)), planner, uncertainty,
+                              flight="free")
+            throws[k], values[k] = throw_of(plan), plan.search["refined"]
+            reasons.append("")
+        except PlanningError as error:
+            reasons.append(str(error))
+        progress(k + 1, len(targets))
+    return PlanTable(table_key(arm, task, planner, uncertainty, table_range),
+                     planner.objective, task.landing_height, targets, throws, values,
+                     tuple(reasons), time.perf_counter() - started)
+
+
+@np.errstate(over="ignore", invalid="ignore", divide="ignore")
+def plan_from_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
+                    uncertainty: Uncertainty) -> ThrowPlan:
+    """The robust free throw to a covered target from the table's neighbours (the caller
+    checks the table's key); PlanningError if no start leads to a feasible throw."""
+    started = time.perf_counter()
+    if task.landing_height != table.landing_height or not table.covers(task.landing_x):
+        raise ValueError(f"the table covers x_l in [{table.landing_x[0]:g}, "
+                         f"{table.landing_x[-1]:g}] at y_l = {table.landing_height:g}, "
+                         f"not ({task.landing_x:g}, {task.landing_height:g})")
+    starts, promise = table.starts(task.landing_x)
+    if len(starts) == 0:
+        raise PlanningError(f"the plan table has no plan next to x_l = {task.landing_x:g}")
+    objective = free_flight_objective(arm, task, uncertainty, table.objective)
+    intervals = np.maximum(2, np.rint(starts[:, 3] / planner.sample_time)).astype(int)
+    evaluation, reasons = evaluate_flights(arm, task, starts, planner.sample_time,
+                                           planner.free, planner.torque_limits, intervals)
+    values = np.where(reasons == "", objective(evaluation), np.inf)
+    best = int(np.argmin(values))
+    value, chosen, refined = float(values[best]), evaluation.take(best), False
+    if not value <= promise * (1 + REFINE_SHORTFALL):
+        start = starts[best] if np.isfinite(value) else starts[0]
+        refined_value, _, refined_evaluation = refine_throw(
+            arm, task, start, planner.sample_time, planner.torque_limits, planner.free,
+            objective)
+        refined = True
+        if refined_value < value:
+            value, chosen = refined_value, refined_evaluation
+    if not np.isfinite(value):
+        raise PlanningError(f"no throw from the plan table's neighbours of x_l = "
+                            f"{task.landing_x:g} is feasible: {', '.join(set(reasons))}")
+    figures = {"table_promise": promise, "refined": value, "table_refine": refined}
+    return finish_plan(arm, task, planner, "free", table.objective, chosen, None, uncertainty,
+                       started, figures, source="table")
