@@ -17,19 +17,22 @@ from throw_planner.planner import plan_throw
 FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
            "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",
            "fig9_flight_loci.png", "fig10_coulomb_loci.png", "torques_optimal.png",
-           "combined_objective.png", "uncertainty_budgets.png", "beyond_the_paper.png"]
+           "combined_objective.png", "uncertainty_budgets.png", "beyond_the_paper.png",
+           "robustness_map.png"]
 TRIALS = 40
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("demo") / "run"
+    folder = tmp_path_factory.mktemp("demo")
+    out = folder / "run"
     result = subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "demo",
                              "--quick", "--trials", str(TRIALS), "--out", str(out),
                              "--domain-id", os.environ["ROS_DOMAIN_ID"]],  # this run's
-                            capture_output=True, text=True, timeout=300)
+                            capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "ROS_HOME": str(folder / "ros_home")})
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "[11/11] writing the report" in result.stderr
+    assert "[12/12] writing the report" in result.stderr
     return out
 
 
@@ -125,6 +128,24 @@ def test_beyond_the_paper_the_free_flight_lands_far_tighter(report):
     assert free["landing_std"] == pytest.approx(free["second_order_landing_std"], rel=0.5)
     assert "## Beyond the paper: the planner chooses the flight" in (
         report / "report.md").read_text()
+
+
+def test_the_robustness_map_plans_every_target_and_beats_the_paper(report):
+    """--quick: 100 Nm, targets 2, 5, 8 m on the floor and 3, 6 m at 0.5 m."""
+    robustness = json.loads((report / "summary.json").read_text())["robustness_map"]
+    points = robustness["points"]
+    assert [(p["landing_x"], p["landing_height"]) for p in points] == [
+        (2.0, 0.0), (5.0, 0.0), (8.0, 0.0), (3.0, 0.5), (6.0, 0.5)]
+    for p in points:
+        assert "reason" not in p, p
+        assert p["std_low"] <= p["simulated_std"] <= p["std_high"]
+        assert max(p["peak_torque"][:2]) <= 100.0 and p["peak_torque"][2] <= 20.0
+        assert p["planning_time"] > 0 and p["trials"] == TRIALS
+    at_target = next(p for p in points if p["landing_x"] == 5.0)
+    paper = robustness["paper"]
+    assert paper["landing_x"] == 5.0 and paper["simulated_std"] > 3 * at_target["simulated_std"]
+    report_text = (report / "report.md").read_text()
+    assert "### The robustness map" in report_text and "| 100, 100, 20 | (6, 0.5) |" in report_text
 
 
 def test_every_model_source_is_checked_and_budgeted(report):

@@ -16,6 +16,7 @@ from ros_harness import CONFIG
 from throw_cell.cli import main
 from throw_cell.params import load_config
 from throw_cell.plan_tables import PlanTableStore, config_key, table_file
+from throw_cell.robustness_map import MapLayout, robustness_map
 from throw_planner.ballistics import landing_x
 from throw_planner.plan_table import (
     CorruptTableError,
@@ -27,6 +28,8 @@ from throw_planner.plan_table import (
     throw_of,
 )
 from throw_planner.planner import free_flight_objective, plan_throw
+from throw_planner.uncertainty import Uncertainty
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 
 RANGE = TableRange((4.5, 5.5), 0.5)
@@ -119,7 +122,7 @@ def test_a_saved_table_loads_back_equal(table, tmp_path):
     path = tmp_path / "table.json"
     table.save(path)
     loaded = PlanTable.load(path, table.key)
-    for name in ("landing_x", "throws", "values"):
+    for name in ("landing_x", "throws", "values", "planning_times"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(table, name))
     assert (loaded.key, loaded.objective, loaded.reasons) == (table.key, table.objective,
                                                                table.reasons)
@@ -254,3 +257,26 @@ def test_the_cli_builds_and_inspects_a_table(tmp_path, capsys):
     path.write_text(path.read_text()[:-40])
     assert main(["table", "inspect", *cache]) == 1
     assert "plan table not usable: unreadable" in capsys.readouterr().err
+
+
+def test_the_robustness_map_is_the_cold_plans_thrown_and_cached(config, tmp_path):
+    """A one-point map: its prediction is the cold plan's, its std a batch Monte-Carlo's,
+    and a second map reads the table from the cache."""
+    layout = MapLayout((100.0,), ((0.0, (5.0, 5.0)),), 1.0)
+    warnings: list[str] = []
+    first = robustness_map(config, layout, 200, tmp_path, warnings.append)
+    files = list(tmp_path.glob("plan_table_*.json"))
+    assert len(files) == 1
+    stamp = files[0].stat().st_mtime_ns
+    second = robustness_map(config, layout, 200, tmp_path, warnings.append)
+    assert files[0].stat().st_mtime_ns == stamp and not warnings
+    assert second["points"] == first["points"]
+    (point,) = first["points"]
+    planner = dataclasses.replace(config.planner, objective="combined", flight="free",
+                                  torque_limits=(100.0, 100.0, 20.0))
+    uncertainty = Uncertainty(0.005, 1.0)
+    cold = plan_throw(config.arm, config.task.aimed_at(5.0), planner, uncertainty)
+    assert point["predicted_std"] == pytest.approx(cold.second_order_landing_std, rel=1e-6)
+    thrown = run_monte_carlo(config.arm, TorqueProgram.of_plan(cold),
+                             draw_perturbations(200, 0.005, (0.0, 1.0), config.seed))
+    assert point["simulated_std"] == pytest.approx(thrown.landing_std, rel=1e-6)

@@ -186,6 +186,7 @@ def run_up(config: CellConfig, args: argparse.Namespace) -> int:
 
 def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
     from throw_cell.demo import run_demo
+    from throw_cell.robustness_map import FULL, QUICK
 
     trials = args.trials or (200 if args.quick else config.trials)
     if trials <= 0 or args.simulators < 1:
@@ -194,7 +195,8 @@ def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
                                       else 100 + os.getpid() % 100)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     params_file = (args.params_file or default_params_file()).resolve()
-    run_demo(args.out, trials, params_file, args.simulators)
+    run_demo(args.out, trials, params_file, args.simulators,
+             layout=QUICK if args.quick else FULL)
     return 0
 
 
@@ -437,14 +439,15 @@ def format_table(r: dict) -> str:
               f"objective            {r['objective']} at y_l = {r['landing_height']} m, "
               f"built in {r['build_time']:.1f} s",
               f"  {'x_l [m]':>8} {'x_r [m]':>8} {'y_r [m]':>8} {'T [s]':>7} {'t_r [s]':>8} "
-              f"{'objective [m]':>14}"]
+              f"{'objective [m]':>14} {'plan [s]':>9}"]
     for row in r["targets"]:
         if "reason" in row:
             lines.append(f"  {row['landing_x']:8.3f}  no plan: {row['reason']}")
         else:
             lines.append(f"  {row['landing_x']:8.3f} {row['release_x']:8.4f} "
                          f"{row['release_y']:8.4f} {row['flight_time']:7.4f} "
-                         f"{row['release_time']:8.4f} {row['objective']:14.6f}")
+                         f"{row['release_time']:8.4f} {row['objective']:14.6f} "
+                         f"{row['planning_time']:9.2f}")
     return "\n".join(lines)
 
 

@@ -28,10 +28,13 @@ from throw_cell.bringup import (
 from throw_cell.client import ProgressBar, SuiteClient, monte_carlo_summary
 from throw_cell.messages import seconds
 from throw_cell.params import CellConfig, load_config
+from throw_cell.plan_tables import default_cache_dir
 from throw_cell.report import write_report
+from throw_cell.robustness_map import FULL, MapLayout, robustness_map
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
 from throw_planner.model_sensitivity import PER_JOINT_SOURCES
+from throw_planner.plan_table import TableRange
 from throw_planner.planner import plan_throw
 from throw_planner.uncertainty import MODEL_SOURCES, Uncertainty
 from throw_sim.model_trials import plant_sensitivity
@@ -208,12 +211,13 @@ class Steps:
 
 
 def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int = 2,
-             stream: TextIO = sys.stderr) -> Path:
-    """Run the experiment through a fresh suite; the folder of the report."""
+             stream: TextIO = sys.stderr, layout: MapLayout = FULL) -> Path:
+    """Run the experiment through a fresh suite; the folder of the report (its
+    robustness map over `layout`'s targets)."""
     config = load_config(params_file)
     folder = run_folder(out)
     nodes = suite_commands(suite_params(params_file, folder, simulators), simulators)
-    steps = Steps(11, stream)
+    steps = Steps(12, stream)
     stream.write(f"throw-cell demo: {folder} (ROS domain {os.environ['ROS_DOMAIN_ID']})\n")
     steps.begin(f"bringing the suite up ({len(nodes)} nodes, log in suite.log)")
     with open(folder / "suite.log", "w") as log:
@@ -300,11 +304,18 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                 "trials of two free-flight optima")
     model = model_uncertainty_data(config, trials)
     steps.end()
+    cache_dir = default_cache_dir()
+    points = sum(len(TableRange(row, layout.step).targets) for _, row in layout.rows)
+    steps.begin(f"robustness map: {points * len(layout.limits)} free-flight plans (combined; "
+                f"plan tables in {cache_dir}), {trials} batch trials each")
+    robustness = robustness_map(config, layout, trials, cache_dir,
+                                lambda line: stream.write(f"      {line}\n"))
+    steps.end()
     steps.begin("writing the report: figures, summary.json, report.md")
     write_report(folder, {"gravity": config.arm.gravity, "target": target,
                           "link_lengths": list(config.arm.link_lengths), "plans": plans,
                           "campaigns": campaigns, "friction": friction, "trials": trials,
-                          "model": model})
+                          "model": model, "robustness": robustness})
     steps.end()
     stream.write(f"report: {folder / 'report.md'}\n")
     return folder

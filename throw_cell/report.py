@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from throw_cell.robustness_map import check_points
 from throw_sim.plant import ballistic_landing, flight_path
 
 PAPER = {
@@ -215,6 +216,41 @@ def figure_beyond(paper: dict, free: dict, target: float, path: Path) -> None:
         save(fig, path)
 
 
+def figure_robustness_map(robustness: dict, path: Path) -> None:
+    """Predicted landing std over the targets per torque limit and row, the batch
+    Monte-Carlo as markers, the paper's fixed flight as a reference; plan times beside."""
+    points = [p for p in robustness["points"] if "predicted_std" in p]
+    colors = dict(zip(sorted({p["torque_limit"] for p in points}),
+                      ("tab:orange", "tab:blue", "tab:green", "tab:purple"), strict=False))
+    with plt.rc_context(STYLE):
+        fig, (ax, times) = plt.subplots(1, 2, figsize=(11.0, 4.0),
+                                        gridspec_kw={"width_ratios": [3, 2]})
+        for limit, color in colors.items():
+            for height, style, marker in ((0.0, "-", "o"), (0.5, "--", "s")):
+                row = sorted((p for p in points if p["torque_limit"] == limit
+                              and p["landing_height"] == height), key=lambda p: p["landing_x"])
+                if not row:
+                    continue
+                x = [p["landing_x"] for p in row]
+                name = f"{limit:g} Nm, y_l = {height:g} m"
+                ax.plot(x, [p["predicted_std"] * 1e3 for p in row], style, color=color,
+                        label=f"{name}: predicted")
+                ax.plot(x, [p["simulated_std"] * 1e3 for p in row], marker, color=color,
+                        fillstyle="none", label=f"{name}: simulated")
+                times.plot(x, [p["planning_time"] for p in row], style + marker, color=color,
+                           label=name)
+        paper = robustness["paper"]
+        ax.plot([paper["landing_x"]], [paper["simulated_std"] * 1e3], "*", color="tab:red",
+                markersize=12, label="paper's fixed flight (simulated)")
+        ax.set_yscale("log")
+        labels(ax, "target x_l [m]", "landing std [mm]",
+               f"Free flight, combined: sigma {robustness['sigma']} rad, mu_c in [0, 1] Nm")
+        ax.legend(fontsize=6, ncol=2)
+        labels(times, "target x_l [m]", "cold plan time [s]", "Planning time of each point")
+        times.legend(fontsize=6)
+        save(fig, path)
+
+
 def source_kind(source: str) -> str:
     """initial_angle_2 -> initial_angle; payload_mass -> payload_mass."""
     kind, _, joint = source.rpartition("_")
@@ -287,6 +323,7 @@ def write_report(out: Path, data: dict) -> list[str]:
         "uncertainty_budgets.png": lambda p: figure_budgets(data["model"]["budgets"], p),
         "beyond_the_paper.png": lambda p: figure_beyond(
             data["campaigns"]["optimal"], data["campaigns"]["free_flight"], target, p),
+        "robustness_map.png": lambda p: figure_robustness_map(data["robustness"], p),
     }
     for name, draw in figures.items():
         draw(out / name)
@@ -333,7 +370,14 @@ def summarize(data: dict) -> dict:
         "model": model_summary(data["model"], campaigns["every_source"]),
         "beyond": beyond_summary(plans["fixed_0.264"], plans["free_flight"],
                                  campaigns["optimal"], campaigns["free_flight"]),
+        "robustness_map": {**data["robustness"],
+                           "simulated_over_predicted": _range(check_points(
+                               data["robustness"]["points"]))},
     }
+
+
+def _range(values: np.ndarray) -> list[float]:
+    return [float(np.min(values)), float(np.max(values))] if len(values) else []
 
 
 def beyond_summary(paper_plan: dict, free_plan: dict, paper: dict, free: dict) -> dict:
@@ -387,6 +431,36 @@ def beyond_lines(b: dict) -> list[str]:
             f"{n['landing_std_high'] * 1e3:.2f}) |")
     return [*lines, "", f"The free flight lands {b['std_ratio']:.0f} times more tightly "
             "(Figure `beyond_the_paper.png`).", ""]
+
+
+def robustness_lines(r: dict) -> list[str]:
+    """The robustness map: every target, torque limit and row, planned and thrown."""
+    paper = r["paper"]
+    ratios = r["simulated_over_predicted"]
+    lines = ["### The robustness map", "",
+             f"Free-flight `combined` plans (sigma = {r['sigma']} rad, mu_c uniform in "
+             f"[0, 1] Nm) per torque limit (joints 1, 2; joint 3 at a fifth), each thrown "
+             f"{r['trials']} times in a batch Monte-Carlo (Figure `robustness_map.png`). "
+             f"The paper's fixed flight at {paper['landing_x']:g} m under the same "
+             f"perturbation: predicted {paper['predicted_std'] * 1e3:.1f} mm, simulated "
+             f"{paper['simulated_std'] * 1e3:.1f} mm.", ""]
+    if ratios:
+        lines += [f"Simulated over predicted std: {ratios[0]:.3f} to {ratios[1]:.3f}.", ""]
+    lines += ["| torque limits [Nm] | target (x_l, y_l) [m] | planned in [s] | predicted std "
+              "[mm] | simulated std [mm] (95%) | peak torques [Nm] |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for p in r["points"]:
+        limits = ", ".join(f"{t:g}" for t in p["torque_limits"])
+        target = f"({p['landing_x']:g}, {p['landing_height']:g})"
+        if "reason" in p:
+            lines.append(f"| {limits} | {target} | {p['planning_time']:.2f} | no plan: "
+                         f"{p['reason']} | | |")
+            continue
+        lines.append(
+            f"| {limits} | {target} | {p['planning_time']:.2f} | {p['predicted_std'] * 1e3:.2f} "
+            f"| {p['simulated_std'] * 1e3:.2f} ({p['std_low'] * 1e3:.2f} - "
+            f"{p['std_high'] * 1e3:.2f}) | {', '.join(f'{t:.0f}' for t in p['peak_torque'])} |")
+    return [*lines, ""]
 
 
 def model_lines(m: dict, trials: int) -> list[str]:
@@ -479,6 +553,7 @@ def markdown(s: dict, figures: list[str]) -> str:
               f"linearized prediction mean {combined['predicted_landing_mean']:.4f} m, std "
               f"{combined['predicted_landing_std']:.4f} m.", ""]
     lines += beyond_lines(s["beyond"])
+    lines += robustness_lines(s["robustness_map"])
     lines += model_lines(s["model"], s["trials"])
     lines += ["## Figures", ""]
     lines += [f"![{name}]({name})" for name in figures]

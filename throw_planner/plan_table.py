@@ -127,45 +127,57 @@ class PlanTable:
     landing_height: float  # y_l of every target [m]
     landing_x: np.ndarray  # (N,) targets [m]
     throws: np.ndarray  # (N, 4) z of each target's plan; NaN where there is none
+    intervals: np.ndarray  # (N,) its time steps to the release (0 where there is none)
     values: np.ndarray  # (N,) the plans' objective [m]; inf where there is none
     reasons: tuple[str, ...]  # why a target has no plan ('' where it has one)
+    planning_times: np.ndarray  # (N,) of each cold plan [s]
     build_time: float  # [s]
 
     def covers(self, landing_x: float) -> bool:
         return bool(self.landing_x[0] <= landing_x <= self.landing_x[-1])
 
-    def starts(self, landing_x: float) -> tuple[np.ndarray, float]:
-        """Throws to start from (M, 4) for a covered target, and the objective their
-        entries promise there (interpolated; inf if an entry has no plan)."""
+    def starts(self, landing_x: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Throws to start from (M, 4) for a covered target with their time steps to the
+        release (M,), and the objective their entries promise there (interpolated; inf if
+        an entry has no plan). At an entry: its own throw."""
         same = np.flatnonzero(np.isclose(self.landing_x, landing_x, rtol=0.0, atol=1e-12))
         if len(same):
-            return self.throws[same[:1]], float(self.values[same[0]])
+            k = same[0]
+            return self.throws[[k]], self.intervals[[k]], float(self.values[k])
         high = int(np.searchsorted(self.landing_x, landing_x))
         low = high - 1
         weight = (landing_x - self.landing_x[low]) / (self.landing_x[high] - self.landing_x[low])
-        between = (1 - weight) * self.throws[low] + weight * self.throws[high]
-        promise = (1 - weight) * self.values[low] + weight * self.values[high]
-        starts = np.vstack([between, self.throws[low], self.throws[high]])
-        return starts[np.all(np.isfinite(starts), axis=1)], float(promise)
+
+        def between(values: np.ndarray) -> np.ndarray:
+            return (1 - weight) * values[low] + weight * values[high]
+
+        starts = np.vstack([between(self.throws), self.throws[low], self.throws[high]])
+        intervals = np.array([np.rint(between(self.intervals)), self.intervals[low],
+                              self.intervals[high]], dtype=int)
+        usable = np.all(np.isfinite(starts), axis=1)
+        return starts[usable], intervals[usable], float(between(self.values))
 
     def rows(self) -> list[dict]:
         """One row per target (the CLI's JSON)."""
         rows = []
-        for x, z, value, why in zip(self.landing_x, self.throws, self.values, self.reasons,
-                                    strict=True):
+        for x, z, value, why, seconds in zip(self.landing_x, self.throws, self.values,
+                                             self.reasons, self.planning_times, strict=True):
             row = {"landing_x": float(x)}
             if why:
                 row["reason"] = why
             else:
                 row.update(zip(THROW_FIELDS, z.tolist(), strict=True), objective=float(value))
+            row["planning_time"] = float(seconds)
             rows.append(row)
         return rows
 
     def to_json(self) -> str:
         entries = {"landing_x": self.landing_x.tolist(),
                    "throws": np.where(np.isfinite(self.throws), self.throws, 0.0).tolist(),
+                   "intervals": self.intervals.tolist(),
                    "values": np.where(np.isfinite(self.values), self.values, -1.0).tolist(),
-                   "reasons": list(self.reasons)}
+                   "reasons": list(self.reasons),
+                   "planning_times": self.planning_times.tolist()}
         return json.dumps({"format": FORMAT, "key": self.key, "objective": self.objective,
                            "landing_height": self.landing_height, "build_time": self.build_time,
                            "entries": entries, "checksum": _checksum(entries)}, indent=1)
@@ -186,13 +198,16 @@ class PlanTable:
                 raise CorruptTableError("its entries do not match their checksum")
             landing_x = np.array(entries["landing_x"], dtype=float)
             throws = np.array(entries["throws"], dtype=float).reshape(len(landing_x), 4)
+            intervals = np.array(entries["intervals"], dtype=int).reshape(len(landing_x))
             values = np.array(entries["values"], dtype=float).reshape(len(landing_x))
             reasons = tuple(str(why) for why in entries["reasons"])
+            times = np.array(entries["planning_times"], dtype=float).reshape(len(landing_x))
             planned = np.array([not why for why in reasons], dtype=bool)
             table = cls(str(data["key"]), str(data["objective"]),
                         float(data["landing_height"]), landing_x,
-                        np.where(planned[:, None], throws, np.nan),
-                        np.where(planned, values, np.inf), reasons, float(data["build_time"]))
+                        np.where(planned[:, None], throws, np.nan), intervals,
+                        np.where(planned, values, np.inf), reasons, times,
+                        float(data["build_time"]))
         except CorruptTableError:
             raise
         except (ValueError, KeyError, TypeError, IndexError, AttributeError) as error:
@@ -241,7 +256,8 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
     started = time.perf_counter()
     targets = table_range.targets
     throws, values = np.full((len(targets), 4), np.nan), np.full(len(targets), np.inf)
-    reasons = []
+    intervals = np.zeros(len(targets), dtype=int)
+    reasons, times = [], np.zeros(len(targets))
     for k, landing_x in enumerate(targets):
         if stop():
             raise BuildStoppedError(f"stopped after {k} of {len(targets)} targets")
@@ -249,13 +265,16 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
             plan = plan_throw(arm, task.aimed_at(float(landing_x)), planner, uncertainty,
                               flight="free")
             throws[k], values[k] = throw_of(plan), plan.search["refined"]
+            motion = plan.evaluation.motion
+            intervals[k] = int(np.rint(motion.release.time[0] / motion.time_step[0]))
+            times[k] = plan.planning_time
             reasons.append("")
         except PlanningError as error:
             reasons.append(str(error))
         progress(k + 1, len(targets))
     return PlanTable(table_key(arm, task, planner, uncertainty, table_range),
-                     planner.objective, task.landing_height, targets, throws, values,
-                     tuple(reasons), time.perf_counter() - started)
+                     planner.objective, task.landing_height, targets, throws, intervals, values,
+                     tuple(reasons), times, time.perf_counter() - started)
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")
@@ -268,11 +287,10 @@ def plan_from_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: P
         raise ValueError(f"the table covers x_l in [{table.landing_x[0]:g}, "
                          f"{table.landing_x[-1]:g}] at y_l = {table.landing_height:g}, "
                          f"not ({task.landing_x:g}, {task.landing_height:g})")
-    starts, promise = table.starts(task.landing_x)
+    starts, intervals, promise = table.starts(task.landing_x)
     if len(starts) == 0:
         raise PlanningError(f"the plan table has no plan next to x_l = {task.landing_x:g}")
     objective = free_flight_objective(arm, task, uncertainty, table.objective)
-    intervals = np.maximum(2, np.rint(starts[:, 3] / planner.sample_time)).astype(int)
     evaluation, reasons = evaluate_flights(arm, task, starts, planner.sample_time,
                                            planner.free, planner.torque_limits, intervals)
     values = np.where(reasons == "", objective(evaluation), np.inf)

@@ -1,0 +1,107 @@
+"""The free flight's robustness map (the report's "Beyond the paper"), without ROS.
+
+For each torque limit and row of targets (the floor, a raised bin) a plan table of
+`combined` free-flight plans (sigma, mu_c uniform in [0, 1]); each entry's plan is
+thrown in a batch Monte-Carlo and its std set against the second-order prediction.
+The tables are cached like the planner node's (`throw_cell.plan_tables`), so a second
+report with the same parameters only runs the Monte-Carlo.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from throw_cell.params import CellConfig
+from throw_cell.plan_tables import load_cached, table_file
+from throw_planner.plan_table import TableRange, build_plan_table, plan_from_table, table_key
+from throw_planner.planner import ThrowPlan, plan_throw
+from throw_planner.uncertainty import Uncertainty
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
+from throw_sim.plant import TorqueProgram
+
+SIGMA = 0.005  # [rad]
+FRICTION = (0.0, 1.0)  # mu_c uniform [Nm]
+WRIST_SHARE = 0.2  # joint 3's limit against joints 1 and 2's, as in [100, 100, 20]
+
+
+@dataclass(frozen=True)
+class MapLayout:
+    """The map's torque limits (joints 1, 2; joint 3 at WRIST_SHARE of it) and rows."""
+
+    limits: tuple[float, ...]  # [Nm]
+    rows: tuple[tuple[float, tuple[float, float]], ...]  # (y_l, (x_l min, x_l max)) [m]
+    step: float  # [m]
+
+
+FULL = MapLayout((50.0, 100.0, 150.0), ((0.0, (1.5, 8.0)), (0.5, (2.0, 6.0))), 0.5)
+QUICK = MapLayout((100.0,), ((0.0, (2.0, 8.0)), (0.5, (3.0, 6.0))), 3.0)  # --quick
+
+
+def torque_limits(limit: float) -> tuple[float, float, float]:
+    return (limit, limit, WRIST_SHARE * limit)
+
+
+def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir: Path,
+                   warn: Callable[[str], None]) -> dict:
+    """Every map point (plan, prediction, Monte-Carlo) and the paper's fixed flight at its
+    target under the same perturbation, in plain Python types."""
+    uncertainty = Uncertainty(SIGMA, FRICTION[1])
+    perturbations = draw_perturbations(trials, SIGMA, FRICTION, config.seed)
+
+    def thrown(plan: ThrowPlan) -> dict:
+        height = plan.flight.landing_height
+        result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
+                                 config.substeps, height)
+        low, high = std_interval(result.succeeded)
+        return {"landing_x": plan.flight.landing_x, "landing_height": height,
+                "predicted_std": plan.second_order_landing_std,
+                "simulated_std": result.landing_std, "std_low": low, "std_high": high,
+                "landing_mean": result.landing_mean, "trials": trials,
+                "peak_torque": plan.evaluation.motion.peak_torque[0].tolist(),
+                "release": plan.evaluation.motion.release.position[:, 0].tolist()}
+
+    points, tables = [], []
+    for limit in layout.limits:
+        planner = dataclasses.replace(config.planner, flight="free", objective="combined",
+                                      torque_limits=torque_limits(limit))
+        for height, landing_x_range in layout.rows:
+            task = config.task.aimed_at(landing_height=height)
+            table_range = TableRange(landing_x_range, layout.step)
+            key = table_key(config.arm, task, planner, uncertainty, table_range)
+            path = table_file(cache_dir, key)
+            table = load_cached(path, key, warn)
+            if table is None:
+                table = build_plan_table(config.arm, task, planner, uncertainty, table_range)
+                table.save(path)
+            tables.append(str(path))
+            for x, reason, seconds in zip(table.landing_x, table.reasons,
+                                          table.planning_times, strict=True):
+                point = {"torque_limit": limit, "torque_limits": list(planner.torque_limits),
+                         "landing_x": float(x),
+                         "landing_height": height, "planning_time": float(seconds)}
+                if not reason:
+                    plan = plan_from_table(table, config.arm, task.aimed_at(float(x)), planner,
+                                           uncertainty)
+                    point.update(thrown(plan))
+                else:
+                    point["reason"] = reason
+                points.append(point)
+    fixed = dataclasses.replace(config.planner, flight="fixed", objective="combined",
+                                torque_limits=(0.0, 0.0, 0.0))
+    paper = plan_throw(config.arm, config.task, fixed, uncertainty)
+    return {"sigma": SIGMA, "coulomb_friction": list(FRICTION), "trials": trials,
+            "limits": [list(torque_limits(limit)) for limit in layout.limits],
+            "points": points, "tables": tables,
+            "paper": {**thrown(paper), "planning_time": paper.planning_time,
+                      "release_x": paper.release_x}}
+
+
+def check_points(points: list[dict]) -> np.ndarray:
+    """simulated / predicted std of every planned point."""
+    return np.array([p["simulated_std"] / p["predicted_std"] for p in points
+                     if "predicted_std" in p])
