@@ -36,7 +36,7 @@ from ros_harness import (
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from throw_cell.messages import seconds, torque_program
+from throw_cell.messages import compact_torques, seconds, torque_program
 from throw_cell.node_support import LockedActionClient
 from throw_cell.params import load_config
 from throw_cell.plan_tables import config_key, table_file
@@ -205,15 +205,23 @@ def test_plan_calls_are_introspected(harness, plan_client):
     harness.destroy(subscription)
 
 
+def compact_goal(plan: ThrowPlan, **fields) -> ExecuteThrow.Goal:
+    """A plan's throw without its trajectory: flat torques (what run_monte_carlo sends)."""
+    program = torque_program(plan.trajectory, plan.release.time)
+    return ExecuteThrow.Goal(**compact_torques(program), **fields)
+
+
+@pytest.mark.parametrize("form", ["trajectory", "compact"])
 def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, paper_plan,
-                                                         config):
+                                                         config, form):
     offset, friction = [0.004, -0.003, 0.002], 0.6
     states = []
     subscription = harness.node.create_subscription(JointState, "joint_states", states.append,
                                                     500)
     wait_until(lambda: subscription.get_publisher_count() == 1, what="joint_states publisher")
-    goal = throw_goal(paper_plan, initial_offset=offset,
-                             coulomb_friction=friction, trial_id=42)
+    goal = (throw_goal if form == "trajectory" else compact_goal)(
+        paper_plan, initial_offset=offset, coulomb_friction=friction, trial_id=42)
+    assert bool(goal.trajectory.points) == (form == "trajectory")
     _, result = harness.run_action(throw_client, goal)
     landing = result.landing
     assert landing.success and landing.trial_id == 42
@@ -503,6 +511,22 @@ def test_bad_throws_get_a_reason(harness, throw_client, paper_plan, how, message
     assert result.landing.message == message
     good = throw_goal(paper_plan, trial_id=6)
     assert harness.run_action(throw_client, good)[1].landing.success
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"efforts": [0.0] * 10}, "bad goal: a goal without trajectory needs efforts for 3 or "
+     "more samples of 3 joints, got 10 values"),
+    ({"time_step": 0.0}, "bad goal: time_step must be positive, got 0.0"),
+    ({"start_positions": [0.0, math.nan, 0.0]}, "bad goal: start_positions must be finite"),
+    ({"release_time": 1e3}, "bad goal: release_time 1000.0 s is not the time of a point"),
+])
+def test_bad_compact_throws_get_a_reason(harness, throw_client, paper_plan, changes, message):
+    goal = compact_goal(paper_plan, trial_id=7)
+    for name, value in changes.items():
+        setattr(goal, name, value)
+    _, result = harness.run_action(throw_client, goal)
+    assert not result.landing.success
+    assert result.landing.message.startswith(message), result.landing.message
 
 
 def test_negative_friction_throw_is_refused(harness, throw_client, paper_plan):

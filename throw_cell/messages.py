@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Mapping
 
 import numpy as np
@@ -84,12 +85,6 @@ def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> To
     if len(points[0].positions) != 3:
         raise ValueError("trajectory point 0 needs the 3 start joint positions")
     torque = np.array([point.effort for point in points], dtype=float)
-    start = np.array(points[0].positions, dtype=float)
-    if not np.all(np.isfinite(torque)):
-        bad = int(np.argwhere(~np.isfinite(torque))[0, 0])
-        raise ValueError(f"trajectory point {bad} has a non-finite torque")
-    if not np.all(np.isfinite(start)):
-        raise ValueError("trajectory start positions must be finite")
     times = np.array([seconds(point.time_from_start) for point in points])
     steps = np.diff(times)
     if times[0] != 0.0 or np.any(steps <= 0):
@@ -97,14 +92,50 @@ def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> To
     time_step = (times[-1] - times[0]) / (len(times) - 1)
     if np.max(np.abs(steps - time_step)) > STEP_TOLERANCE:
         raise ValueError("trajectory points must be at equal time steps")
+    return _program(torque, float(time_step), np.array(points[0].positions, dtype=float),
+                    release_time, "trajectory point", "trajectory start positions")
+
+
+def goal_program(goal) -> TorqueProgram:
+    """The simulator's input from an ExecuteThrow goal: its trajectory, or with an empty
+    one its compact torques; ValueError says what is wrong."""
+    if goal.trajectory.points:
+        return torque_program(goal.trajectory, goal.release_time)
+    efforts = np.asarray(goal.efforts, dtype=float)
+    if len(efforts) % 3 or len(efforts) < 9:
+        raise ValueError(f"a goal without trajectory needs efforts for 3 or more samples of "
+                         f"3 joints, got {len(efforts)} values")
+    if not math.isfinite(goal.time_step) or goal.time_step <= 0:
+        raise ValueError(f"time_step must be positive, got {goal.time_step}")
+    return _program(efforts.reshape(-1, 3), goal.time_step,
+                    np.asarray(goal.start_positions, dtype=float), goal.release_time,
+                    "sample", "start_positions")
+
+
+def compact_torques(program: TorqueProgram) -> dict:
+    """ExecuteThrow goal fields that carry a program without a trajectory."""
+    return {"efforts": array("d", program.torque.tobytes()), "time_step": program.time_step,
+            "start_positions": program.start_theta.tolist(),
+            "release_time": program.release_time}
+
+
+def _program(torque: np.ndarray, time_step: float, start: np.ndarray, release_time: float,
+             sample: str, start_name: str) -> TorqueProgram:
+    if not np.all(np.isfinite(torque)):
+        bad = int(np.argwhere(~np.isfinite(torque))[0, 0])
+        raise ValueError(f"{sample} {bad} has a non-finite torque")
+    if not np.all(np.isfinite(start)):
+        raise ValueError(f"{start_name} must be finite")
     if not math.isfinite(release_time) or release_time < 0:
         raise ValueError(f"release_time must be 0 (last point) or positive, got {release_time}")
-    release_index = len(points) - 1
+    last = len(torque) - 1
+    release_index = last
     if release_time:
-        release_index = int(np.argmin(np.abs(times - release_time)))
-        if abs(times[release_index] - release_time) > STEP_TOLERANCE or release_index == 0:
+        release_index = round(release_time / time_step)
+        if (abs(release_index * time_step - release_time) > STEP_TOLERANCE
+                or not 1 <= release_index <= last):
             raise ValueError(f"release_time {release_time} s is not the time of a point after "
-                             f"the first (0 to {times[-1]:.6g} s every {time_step:.6g} s)")
+                             f"the first (0 to {last * time_step:.6g} s every {time_step:.6g} s)")
     return TorqueProgram(torque, float(time_step), start, release_index)
 
 

@@ -26,7 +26,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from throw_cell.messages import fill_fields, joint_trajectory, model_perturbation, optional
+from throw_cell.messages import compact_torques, fill_fields, model_perturbation, optional
 from throw_cell.node_support import (
     ACTION_QOS,
     LATCHED,
@@ -249,11 +249,10 @@ class MonteCarloNode(Node):
                  if s.client.wait_for_server(max(0.0, deadline - time.monotonic()))]
         if not ready:
             raise CampaignError("no simulator answered: " + ", ".join(names))
-        trajectory = joint_trajectory(plan, list(self.parameters.config.arm.joint_names))
+        torques = compact_torques(program)
 
         def goal_of(k: int) -> ExecuteThrow.Goal:
-            return ExecuteThrow.Goal(trajectory=trajectory, trial_id=k,
-                                     release_time=program.release_time,
+            return ExecuteThrow.Goal(**torques, trial_id=k,
                                      initial_offset=perturbations.initial_offset[k].tolist(),
                                      coulomb_friction=float(perturbations.coulomb_friction[k]),
                                      model=trial_model(perturbations, k),

@@ -30,7 +30,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from throw_cell.messages import perturbation_values, set_stamp, stamp, torque_program
+from throw_cell.messages import goal_program, perturbation_values, set_stamp, stamp
 from throw_cell.node_support import ACTION_QOS, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_interfaces.action import ExecuteThrow
@@ -138,7 +138,7 @@ class SimulatorNode(Node):
         landing.coulomb_friction = goal.coulomb_friction
         config = self.parameters.config
         try:
-            program = torque_program(goal.trajectory, goal.release_time)
+            program = goal_program(goal)
             offset = np.asarray(goal.initial_offset, dtype=float)
             if not np.all(np.isfinite(offset)):
                 raise ValueError("initial_offset must be finite")
