@@ -18,12 +18,14 @@ from throw_cell.params import load_config
 from throw_cell.plan_tables import PlanTableStore, config_key, table_file
 from throw_cell.robustness_map import MapLayout, robustness_map
 from throw_planner.ballistics import landing_x
+from throw_planner.free_flight import evaluate_flights
 from throw_planner.plan_table import (
     CorruptTableError,
     PlanTable,
     TableRange,
     build_plan_table,
     plan_from_table,
+    polish_table,
     table_key,
     throw_of,
 )
@@ -59,11 +61,45 @@ def test_the_range_includes_both_ends_when_the_step_divides_it():
         TableRange((7.0, 3.0), 0.5)
 
 
-def test_an_entry_is_its_targets_cold_plan(config, table):
+def test_an_entry_is_its_cold_plan_or_better(config, table):
+    """A polished entry is only ever better than its target's cold plan, and its stored
+    objective is its stored throw's, evaluated anew."""
     cold = cold_plan(config, 5.0)
-    np.testing.assert_allclose(table.throws[1], throw_of(cold), rtol=1e-12)
-    assert table.values[1] == pytest.approx(cold.search["refined"], rel=1e-12)
+    assert table.values[1] <= cold.search["refined"] * (1 + 1e-12)
+    if table.values[1] == cold.search["refined"]:  # not improved: the cold plan itself
+        np.testing.assert_allclose(table.throws[1], throw_of(cold), rtol=1e-12)
     assert all(reason == "" for reason in table.reasons)
+    for k, x in enumerate(table.landing_x):
+        task = config.task.aimed_at(float(x))
+        evaluation, why = evaluate_flights(config.arm, task, table.throws[[k]],
+                                           config.planner.sample_time, config.planner.free,
+                                           config.planner.torque_limits, table.intervals[[k]])
+        assert why[0] == ""
+        value = free_flight_objective(config.arm, task, config.uncertainty,
+                                      config.planner.objective)(evaluation)[0]
+        assert value == pytest.approx(table.values[k], rel=1e-9)
+
+
+def test_polishing_replaces_a_bad_entry_from_its_neighbours(config, table):
+    """An entry with a far worse throw (the neighbour's, unrefined) is refined from its
+    neighbours' throws back to at most its polished objective."""
+    bad_throws, bad_values = table.throws.copy(), table.values.copy()
+    bad_throws[1] = table.throws[0]
+    task = config.task.aimed_at(5.0)
+    evaluation, _ = evaluate_flights(config.arm, task, bad_throws[[1]],
+                                     config.planner.sample_time, config.planner.free,
+                                     config.planner.torque_limits, table.intervals[[0]])
+    bad_values[1] = free_flight_objective(config.arm, task, config.uncertainty,
+                                          config.planner.objective)(evaluation)[0]
+    assert bad_values[1] > 1.5 * table.values[1]
+    bad = dataclasses.replace(table, throws=bad_throws, values=bad_values,
+                              intervals=np.where(np.arange(3) == 1, table.intervals[0],
+                                                 table.intervals))
+    polished = polish_table(bad, config.arm, config.task, config.planner, config.uncertainty,
+                       lambda: False)
+    assert polished.values[1] <= table.values[1] * (1 + 1e-3)
+    assert polished.planning_times[1] > table.planning_times[1]
+    np.testing.assert_array_equal(polished.values[[0, 2]], table.values[[0, 2]])
 
 
 def test_a_plan_between_entries_is_as_good_as_the_cold_plan_and_lands_on_target(config, table):
@@ -122,7 +158,7 @@ def test_a_saved_table_loads_back_equal(table, tmp_path):
     path = tmp_path / "table.json"
     table.save(path)
     loaded = PlanTable.load(path, table.key)
-    for name in ("landing_x", "throws", "values", "planning_times"):
+    for name in ("landing_x", "throws", "intervals", "values", "planning_times"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(table, name))
     assert (loaded.key, loaded.objective, loaded.reasons) == (table.key, table.objective,
                                                                table.reasons)

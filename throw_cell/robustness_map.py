@@ -10,7 +10,10 @@ report with the same parameters only runs the Monte-Carlo.
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
+import os
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,14 +21,22 @@ import numpy as np
 
 from throw_cell.params import CellConfig
 from throw_cell.plan_tables import load_cached, table_file
-from throw_planner.plan_table import TableRange, build_plan_table, plan_from_table, table_key
-from throw_planner.planner import ThrowPlan, plan_throw
+from throw_planner.ballistics import ThrowTask
+from throw_planner.plan_table import (
+    PlanTable,
+    TableRange,
+    build_plan_table,
+    plan_from_table,
+    table_key,
+)
+from throw_planner.planner import PlannerConfig, ThrowPlan, plan_throw
 from throw_planner.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
 from throw_sim.plant import TorqueProgram
 
 SIGMA = 0.005  # [rad]
 FRICTION = (0.0, 1.0)  # mu_c uniform [Nm]
+UNCERTAINTY = Uncertainty(SIGMA, FRICTION[1])  # the paper's two sources only
 WRIST_SHARE = 0.2  # joint 3's limit against joints 1 and 2's, as in [100, 100, 20]
 
 
@@ -42,6 +53,41 @@ FULL = MapLayout((50.0, 100.0, 150.0), ((0.0, (1.5, 8.0)), (0.5, (2.0, 6.0))), 0
 QUICK = MapLayout((100.0,), ((0.0, (2.0, 8.0)), (0.5, (3.0, 6.0))), 3.0)  # --quick
 
 
+@dataclass(frozen=True)
+class _TableSpec:
+    """One table of the map: a torque limit and a row."""
+
+    config: CellConfig
+    limit: float
+    height: float
+    table_range: TableRange
+
+    @property
+    def planner(self) -> PlannerConfig:
+        return dataclasses.replace(self.config.planner, flight="free", objective="combined",
+                                   torque_limits=torque_limits(self.limit))
+
+    @property
+    def task(self) -> ThrowTask:
+        return self.config.task.aimed_at(landing_height=self.height)
+
+    @property
+    def key(self) -> str:
+        return table_key(self.config.arm, self.task, self.planner, UNCERTAINTY,
+                         self.table_range)
+
+    def path(self, cache_dir: Path) -> Path:
+        return table_file(cache_dir, self.key)
+
+
+def _build(spec: _TableSpec, cache_dir: Path) -> PlanTable:
+    """Build a table of the map and write it to the cache (in a worker process)."""
+    table = build_plan_table(spec.config.arm, spec.task, spec.planner, UNCERTAINTY,
+                             spec.table_range)
+    table.save(spec.path(cache_dir))
+    return table
+
+
 def torque_limits(limit: float) -> tuple[float, float, float]:
     return (limit, limit, WRIST_SHARE * limit)
 
@@ -50,7 +96,6 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
                    warn: Callable[[str], None]) -> dict:
     """Every map point (plan, prediction, Monte-Carlo) and the paper's fixed flight at its
     target under the same perturbation, in plain Python types."""
-    uncertainty = Uncertainty(SIGMA, FRICTION[1])
     perturbations = draw_perturbations(trials, SIGMA, FRICTION, config.seed)
 
     def thrown(plan: ThrowPlan) -> dict:
@@ -65,38 +110,37 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
                 "peak_torque": plan.evaluation.motion.peak_torque[0].tolist(),
                 "release": plan.evaluation.motion.release.position[:, 0].tolist()}
 
-    points, tables = [], []
-    for limit in layout.limits:
-        planner = dataclasses.replace(config.planner, flight="free", objective="combined",
-                                      torque_limits=torque_limits(limit))
-        for height, landing_x_range in layout.rows:
-            task = config.task.aimed_at(landing_height=height)
-            table_range = TableRange(landing_x_range, layout.step)
-            key = table_key(config.arm, task, planner, uncertainty, table_range)
-            path = table_file(cache_dir, key)
-            table = load_cached(path, key, warn)
-            if table is None:
-                table = build_plan_table(config.arm, task, planner, uncertainty, table_range)
-                table.save(path)
-            tables.append(str(path))
-            for x, reason, seconds in zip(table.landing_x, table.reasons,
-                                          table.planning_times, strict=True):
-                point = {"torque_limit": limit, "torque_limits": list(planner.torque_limits),
-                         "landing_x": float(x),
-                         "landing_height": height, "planning_time": float(seconds)}
-                if not reason:
-                    plan = plan_from_table(table, config.arm, task.aimed_at(float(x)), planner,
-                                           uncertainty)
-                    point.update(thrown(plan))
-                else:
-                    point["reason"] = reason
-                points.append(point)
+    specs = [_TableSpec(config, limit, height, TableRange(landing_x_range, layout.step))
+             for limit in layout.limits for height, landing_x_range in layout.rows]
+    tables = {spec: load_cached(spec.path(cache_dir), spec.key, warn) for spec in specs}
+    missing = [spec for spec, table in tables.items() if table is None]
+    if missing:  # independent: one process per core (spawned: no copy of a ROS context)
+        with ProcessPoolExecutor(min(len(missing), os.cpu_count() or 1),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            for spec, table in zip(missing, pool.map(_build, missing, [cache_dir] * len(
+                    missing)), strict=True):
+                tables[spec] = table
+    points = []
+    for spec in specs:
+        table = tables[spec]
+        for x, reason, seconds in zip(table.landing_x, table.reasons, table.planning_times,
+                                      strict=True):
+            point = {"torque_limit": spec.limit, "torque_limits": list(torque_limits(spec.limit)),
+                     "landing_x": float(x), "landing_height": spec.height,
+                     "planning_time": float(seconds)}
+            if not reason:
+                plan = plan_from_table(table, config.arm, spec.task.aimed_at(float(x)),
+                                       spec.planner, UNCERTAINTY)
+                point.update(thrown(plan))
+            else:
+                point["reason"] = reason
+            points.append(point)
     fixed = dataclasses.replace(config.planner, flight="fixed", objective="combined",
                                 torque_limits=(0.0, 0.0, 0.0))
-    paper = plan_throw(config.arm, config.task, fixed, uncertainty)
+    paper = plan_throw(config.arm, config.task, fixed, UNCERTAINTY)
     return {"sigma": SIGMA, "coulomb_friction": list(FRICTION), "trials": trials,
             "limits": [list(torque_limits(limit)) for limit in layout.limits],
-            "points": points, "tables": tables,
+            "points": points, "tables": [str(spec.path(cache_dir)) for spec in specs],
             "paper": {**thrown(paper), "planning_time": paper.planning_time,
                       "release_x": paper.release_x}}
 
