@@ -46,6 +46,13 @@ def _sec_nanosec(seconds: float) -> tuple[int, int]:
     return divmod(round(seconds * 1e9), 1_000_000_000)
 
 
+def stamp_fields(seconds: np.ndarray) -> dict[str, np.ndarray]:
+    """header.stamp.sec and .nanosec of many stamps, as `set_stamp` rounds them."""
+    sec, nanosec = np.divmod(np.rint(np.asarray(seconds) * 1e9).astype(np.int64),
+                             1_000_000_000)
+    return {"header.stamp.sec": sec, "header.stamp.nanosec": nanosec}
+
+
 def seconds(value: Duration | Time) -> float:
     return value.sec + value.nanosec * 1e-9
 

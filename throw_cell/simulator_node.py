@@ -30,9 +30,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from throw_cell.messages import goal_program, perturbation_values, set_stamp, stamp
+from throw_cell.messages import (
+    goal_program,
+    perturbation_values,
+    set_stamp,
+    stamp,
+    stamp_fields,
+)
 from throw_cell.node_support import ACTION_QOS, CellParameters, run
 from throw_cell.params import ParameterSpec
+from throw_cell.serialized import MessageBatch
 from throw_interfaces.action import ExecuteThrow
 from throw_interfaces.msg import Landing
 from throw_planner.ballistics import MAX_LANDING_HEIGHT
@@ -47,6 +54,8 @@ LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 STREAM_QOS = QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE)
 JOINT, BALL, LANDED = range(3)  # the kinds of a throw's published events, in tie order
 MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
+CANCEL_CHECK_EVENTS = 20  # a throw's published events between looks for a cancel request
+STAMP_FIELDS = {"header.stamp.sec": ("int32", 1), "header.stamp.nanosec": ("uint32", 1)}
 FEEDBACK_PERIOD = 0.5  # [s] of wall-clock time: a paced throw's feedback says it is alive
 NODE_PARAMETERS = (
     ParameterSpec("frame_id", "base_link", "frame of joint states, ball and markers"),
@@ -83,7 +92,8 @@ class SimulatorNode(Node):
         self.last_feedback = 0.0  # wall clock of the running throw's last feedback
         # Deep enough for a whole throw and flight, so that no reader misses a sample.
         self.joint_publisher = self.create_publisher(JointState, "joint_states", STREAM_QOS)
-        self.joint_state, self.ball = JointState(), PointStamped()  # refilled per sample
+        self.joint_state = JointState()  # refilled per idle sample
+        self.batches_for = None  # (frame_id, joint names) of the serialized batches
         self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
         self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
@@ -242,38 +252,38 @@ class SimulatorNode(Node):
             flight = np.linspace(0.0, landing.flight_time, count)
             path = flight_path(outcome.release_position[0], outcome.release_velocity[0],
                                self.parameters.config.arm.gravity, flight)
-        # (time, kind, index): at equal times a joint state, then the ball, then the landing
-        events = [(i * program.time_step, JOINT, i) for i in joints]
-        events += [(release_time + t, BALL, k) for k, t in enumerate(flight)]
-        landing_at = release_time + landing.flight_time if landing.success else joints[-1] * (
-            program.time_step)
+        # (time, kind, row): at equal times a joint state, then the ball, then the landing
+        joint_times = joints * program.time_step
+        ball_times = release_time + flight
+        events = [(t, JOINT, row) for row, t in enumerate(joint_times.tolist())]
+        events += [(t, BALL, row) for row, t in enumerate(ball_times.tolist())]
+        landing_at = release_time + landing.flight_time if landing.success else float(
+            joint_times[-1])
         events.append((landing_at, LANDED, 0))
         events.sort()
         history = outcome.joint_trajectory
+        joint_messages, ball_messages = self.serialized_streams(
+            start_time + joint_times, history[joints], program.torque[joints],
+            start_time + ball_times, path)
         theta, trace, phase = history[0, 0, :, 0], None, "throwing"
         wall_start = time.monotonic()
         self.send_feedback(goal_handle, 0.0, phase)
-        for t, kind, index in events:
-            if goal_handle.is_cancel_requested:
+        for n, (t, kind, row) in enumerate(events):
+            if n % CANCEL_CHECK_EVENTS == 0 and goal_handle.is_cancel_requested:
                 return True
             self.pace(goal_handle, wall_start, t, phase)
             if kind == JOINT:
+                self.joint_publisher.publish(joint_messages[row])
+                index = joints[row]
                 theta = history[index, 0, :, 0]
-                self.publish_joints(start_time + t, theta, history[index, 1, :, 0],
-                                    program.torque[index])
                 show = index % marker_stride == 0 or index == samples - 1
             elif kind == BALL:
-                if index == 0:
+                if row == 0:
                     phase = "flight"
                     self.send_feedback(goal_handle, t, phase)
-                ball = self.ball
-                set_stamp(ball.header.stamp, start_time + t)
-                ball.header.frame_id = self.parameters["frame_id"]
-                ball.point.x, ball.point.y = float(path[index, 0]), float(path[index, 1])
-                self.ball_publisher.publish(ball)
-                self.advance(start_time + t)
-                trace = path[: index + 1]
-                show = index % marker_stride == 0 or index == len(flight) - 1
+                self.ball_publisher.publish(ball_messages[row])
+                trace = path[: row + 1]
+                show = row % marker_stride == 0 or row == len(flight) - 1
             else:
                 landing.header = Header(stamp=stamp(start_time + t),
                                         frame_id=self.parameters["frame_id"])
@@ -281,9 +291,35 @@ class SimulatorNode(Node):
                 phase = "landed"
                 self.send_feedback(goal_handle, t, phase)
                 show = False
+            self.advance(start_time + t)
             if show:
                 self.publish_markers(start_time + t, theta, trace)
         return False
+
+    def serialized_streams(self, joint_times: np.ndarray, joints: np.ndarray,
+                           torque: np.ndarray, ball_times: np.ndarray,
+                           path: np.ndarray) -> tuple[list[bytes], list[bytes]]:
+        """A throw's JointState and ball messages, serialized in two batches."""
+        frame_id, names = self.parameters["frame_id"], self.parameters.config.arm.joint_names
+        if self.batches_for != (frame_id, names):
+            state = JointState(name=list(names), position=[0.0] * 3, velocity=[0.0] * 3,
+                               effort=[0.0] * 3)
+            state.header.frame_id = frame_id
+            ball = PointStamped()
+            ball.header.frame_id = frame_id
+            self.joint_batch = MessageBatch(state, {**STAMP_FIELDS, "position": ("float64", 3),
+                                                    "velocity": ("float64", 3),
+                                                    "effort": ("float64", 3)})
+            self.ball_batch = MessageBatch(ball, {**STAMP_FIELDS, "point.x": ("float64", 1),
+                                                  "point.y": ("float64", 1)})
+            self.batches_for = (frame_id, names)
+        joint_messages = self.joint_batch.serialize({
+            **stamp_fields(joint_times), "position": joints[:, 0, :, 0],
+            "velocity": joints[:, 1, :, 0], "effort": torque})
+        ball_messages = self.ball_batch.serialize({
+            **stamp_fields(ball_times), "point.x": path[:, 0], "point.y": path[:, 1]}
+        ) if len(ball_times) else []
+        return joint_messages, ball_messages
 
     def pace(self, goal_handle, wall_start: float, sim_elapsed: float, phase: str) -> None:
         """Wait for the wall clock at real_time_factor, with feedback every FEEDBACK_PERIOD."""
