@@ -10,7 +10,9 @@ campaign takes to notice a simulator killed under it.
 from __future__ import annotations
 
 import os
+import signal
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -27,11 +29,14 @@ from ros_harness import (  # noqa: E402
     Cell,
     Harness,
     set_parameter,
+    start_table_planner,
     string_array,
     suite_params,
     wait_until,
 )
+from std_srvs.srv import Trigger  # noqa: E402
 
+from throw_cell.messages import compact_torques, seconds, torque_program  # noqa: E402
 from throw_cell.node_support import LockedActionClient  # noqa: E402
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo  # noqa: E402
 from throw_interfaces.srv import PlanThrow  # noqa: E402
@@ -66,23 +71,31 @@ def run(harness: Harness, cell: Cell) -> None:
     print("throw_cell ROS benchmarks (2-core machine, Fast DDS on localhost)\n")
     print(f"plan_throw round trip, paper's range (sweep 184 + refine): median "
           f"{statistics.median(latencies) * 1e3:.1f} ms, max {max(latencies) * 1e3:.1f} ms "
-          f"(goal <= 50 ms); planning alone "
+          f"(goal <= 15 ms); planning alone "
           f"{response.plan.planning_time.nanosec * 1e-6:.1f} ms")
+
+    floor = empty_service_round_trip(harness)
+    print(f"    an empty std_srvs/Trigger round trip (the floor): median {floor * 1e3:.1f} ms")
+    table_round_trip(harness)
 
     concurrent_plans(harness, statistics.median(latencies))
 
     throws = LockedActionClient(node, ExecuteThrow, "/simulator_node/execute_throw")
-    goal = ExecuteThrow.Goal(trajectory=response.plan.trajectory,
-                             release_time=response.plan.release.time)
-    harness.run_action(throws, goal)
-    started = time.perf_counter()
-    count = 30
-    for k in range(count):
-        goal.trial_id = k
+    program = torque_program(response.plan.trajectory, response.plan.release.time)
+    goals = {"trajectory": ExecuteThrow.Goal(trajectory=response.plan.trajectory,
+                                             release_time=response.plan.release.time),
+             "compact efforts": ExecuteThrow.Goal(**compact_torques(program))}
+    for form, goal in goals.items():
         harness.run_action(throws, goal)
-    elapsed = time.perf_counter() - started
-    print(f"execute_throw, one simulator, {len(goal.trajectory.points)} joint states + ball "
-          f"per throw: {count / elapsed:.1f} throws/s ({elapsed / count * 1e3:.1f} ms each)")
+        started = time.perf_counter()
+        count = 60
+        for k in range(count):
+            goal.trial_id = k
+            harness.run_action(throws, goal)
+        elapsed = time.perf_counter() - started
+        print(f"execute_throw, one simulator, goal as {form}, {len(program.torque)} joint "
+              f"states + ball per throw, one goal at a time: {count / elapsed:.1f} throws/s "
+              f"({elapsed / count * 1e3:.1f} ms each; goal >= 100/s)")
 
     campaigns = LockedActionClient(node, RunMonteCarlo, "run_monte_carlo")
 
@@ -107,6 +120,69 @@ def run(harness: Harness, cell: Cell) -> None:
 def campaign_goal(mode: str, trials: int) -> RunMonteCarlo.Goal:
     return RunMonteCarlo.Goal(release_x=[0.264], trials=trials, initial_angle_std=0.005,
                               seed=1, mode=mode)
+
+
+TRIGGER_SERVER = """
+import rclpy, sys
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+rclpy.init()
+node = Node("bench_trigger")
+node.create_service(Trigger, "bench_trigger", lambda request, response: response)
+try:
+    rclpy.spin(node)
+except KeyboardInterrupt:
+    pass
+"""
+
+
+def empty_service_round_trip(harness: Harness) -> float:
+    """Median round trip of an empty service in another process: what DDS costs alone."""
+    server = subprocess.Popen([sys.executable, "-c", TRIGGER_SERVER])
+    try:
+        client = harness.node.create_client(Trigger, "bench_trigger")
+        harness.call(client, Trigger.Request())
+        latencies = []
+        for _ in range(50):
+            started = time.perf_counter()
+            harness.call(client, Trigger.Request())
+            latencies.append(time.perf_counter() - started)
+        harness.destroy(client)
+        return statistics.median(latencies)
+    finally:
+        server.send_signal(signal.SIGINT)
+        server.wait(10)
+
+
+def table_round_trip(harness: Harness) -> None:
+    """plan_throw of a planner node with a plan table, for targets between its entries."""
+    workdir = Path(tempfile.mkdtemp(prefix="throw_cell_table_"))
+    started = time.perf_counter()
+    node, _, table = start_table_planner(workdir, [4.5, 5.5], 0.5, subprocess.DEVNULL)
+    built = time.perf_counter() - started
+    try:
+        client = harness.node.create_client(PlanThrow, "/table/plan_throw")
+        harness.call(client, PlanThrow.Request(landing_x=4.9), timeout=60.0)
+        latencies, planning = [], []
+        for k in range(20):
+            started = time.perf_counter()
+            response = harness.call(client, PlanThrow.Request(landing_x=4.6 + 0.04 * k))
+            latencies.append(time.perf_counter() - started)
+            assert response.plan.source == "table", response.message
+            planning.append(seconds(response.plan.planning_time))
+        harness.destroy(client)
+        started = time.perf_counter()
+        response = harness.call(harness.node.create_client(PlanThrow, "/table/plan_throw"),
+                                PlanThrow.Request(landing_x=5.8), timeout=60.0)
+        cold = time.perf_counter() - started
+    finally:
+        node.send_signal(signal.SIGINT)
+        node.wait(20)
+    print(f"plan_throw from a plan table (free flight, {len(table.landing_x)} entries built "
+          f"and polished in {built:.1f} s), targets between entries: median "
+          f"{statistics.median(latencies) * 1e3:.1f} ms (planning "
+          f"{statistics.median(planning) * 1e3:.1f} ms; goal <= 20 ms); a target outside it, "
+          f"planned cold: {cold:.2f} s")
 
 
 def concurrent_plans(harness: Harness, alone: float) -> None:

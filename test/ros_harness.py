@@ -25,7 +25,9 @@ from rclpy.subscription import Subscription
 from throw_cell.bringup import start, stop, suite_commands
 from throw_cell.node_support import LockedActionClient
 from throw_cell.params import CellConfig, load_config
+from throw_cell.plan_tables import config_key, table_file
 from throw_interfaces.action import RunMonteCarlo
+from throw_planner.plan_table import PlanTable, build_plan_table
 
 DEADLINE = 20.0  # [s] for anything a test waits on
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
@@ -56,6 +58,27 @@ def suite_params(workdir: Path, paper: bool = True, **nodes: dict) -> Path:
     path = workdir / "params.yaml"
     path.write_text(yaml.safe_dump(document))
     return path
+
+
+def start_table_planner(workdir: Path, landing_x_range: list[float], step: float, out
+                        ) -> tuple[subprocess.Popen, CellConfig, PlanTable]:
+    """A planner node in namespace /table with plan_table on (free flight, the shipped
+    parameters but the table's range) and its table already in its cache folder."""
+    document = yaml.safe_load(CONFIG.read_text())
+    document["/**"]["ros__parameters"]["planner"]["table"] = {
+        "landing_x_range": landing_x_range, "step": step}
+    params = workdir / "params.yaml"
+    params.write_text(yaml.safe_dump(document))
+    config = load_config(params)
+    table = build_plan_table(config.arm, config.task, config.planner, config.uncertainty,
+                             config.table)
+    table.save(table_file(workdir / "tables", config_key(config)))
+    node = subprocess.Popen(
+        [sys.executable, "-m", "throw_cell.planner_node", "--ros-args", "-r", "__ns:=/table",
+         "--params-file", str(params), "-p", "plan_table:=true",
+         "-p", f"table_cache_dir:={workdir / 'tables'}"], stdout=out,
+        stderr=subprocess.STDOUT, start_new_session=True)
+    return node, config, table
 
 
 def action_client(harness: Harness, action_type, name: str) -> LockedActionClient:

@@ -20,7 +20,6 @@ from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import (
-    CONFIG,
     DEADLINE,
     SIMULATORS,
     campaign_goal,
@@ -28,6 +27,7 @@ from ros_harness import (
     plan_torques,
     set_parameter,
     start_suite,
+    start_table_planner,
     stop_suite,
     string_array,
     suite_params,
@@ -38,12 +38,10 @@ from visualization_msgs.msg import MarkerArray
 
 from throw_cell.messages import compact_torques, seconds, torque_program
 from throw_cell.node_support import LockedActionClient
-from throw_cell.params import load_config
-from throw_cell.plan_tables import config_key, table_file
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner.plan_table import build_plan_table, plan_from_table
+from throw_planner.plan_table import plan_from_table
 from throw_planner.planner import plan_throw
 from throw_sim.plant import simulate_throws
 
@@ -666,22 +664,9 @@ def test_clock_and_real_time_factor(harness, throw_client, paper_plan):
 def test_a_planner_with_a_cached_table_plans_its_targets_from_it(harness, tmp_path):
     """A planner node started with plan_table and a cache file for its parameters loads the
     file and answers a covered target from it, another one by a cold search."""
-    document = yaml.safe_load(CONFIG.read_text())
-    document["/**"]["ros__parameters"]["planner"]["table"] = {"landing_x_range": [4.5, 5.0],
-                                                              "step": 0.5}
-    params = tmp_path / "params.yaml"
-    params.write_text(yaml.safe_dump(document))
-    config = load_config(params)
-    table = build_plan_table(config.arm, config.task, config.planner, config.uncertainty,
-                             config.table)
-    table.save(table_file(tmp_path / "tables", config_key(config)))
     log = tmp_path / "planner.log"
     with open(log, "w") as out:
-        node = subprocess.Popen(
-            [sys.executable, "-m", "throw_cell.planner_node", "--ros-args", "-r", "__ns:=/table",
-             "--params-file", str(params), "-p", "plan_table:=true",
-             "-p", f"table_cache_dir:={tmp_path / 'tables'}"], stdout=out,
-            stderr=subprocess.STDOUT, start_new_session=True)
+        node, config, table = start_table_planner(tmp_path, [4.5, 5.0], 0.5, out)
     client = harness.node.create_client(PlanThrow, "/table/plan_throw")
     try:
         covered = harness.call(client, PlanThrow.Request(landing_x=4.75), timeout=60.0)
