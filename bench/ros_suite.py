@@ -158,7 +158,7 @@ def table_round_trip(harness: Harness) -> None:
     """plan_throw of a planner node with a plan table, for targets between its entries."""
     workdir = Path(tempfile.mkdtemp(prefix="throw_cell_table_"))
     started = time.perf_counter()
-    node, _, table = start_table_planner(workdir, [4.5, 5.5], 0.5, subprocess.DEVNULL)
+    node, _, table = start_table_planner(workdir, [4.5, 5.5], 0.25, subprocess.DEVNULL)
     built = time.perf_counter() - started
     try:
         client = harness.node.create_client(PlanThrow, "/table/plan_throw")

@@ -48,9 +48,10 @@ from throw_planner.sensitivity import ReleaseEvaluation
 from throw_planner.uncertainty import Uncertainty
 
 FORMAT = 1  # of the table file; a new format is a new key
-REFINE_SHORTFALL = 0.002  # relative: a start this much worse than the neighbours' promise
+REFINE_SHORTFALL = 0.01  # relative: a start this much worse than the neighbours' promise
 # is refined (the neighbours' interpolated throw was within 1e-4 of a cold plan between
-# entries 0.5 m apart at 5 m, so a shortfall means the optimum changed branch between them)
+# entries 0.5 m apart at 5 m; a larger shortfall means the optimum changed branch between
+# them, or a torque limit cut the interpolated throw). 1%: the table's promise to a request
 
 
 THROW_FIELDS = ("release_x", "release_y", "flight_time", "release_time")  # z [m, m, s, s]
