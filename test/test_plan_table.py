@@ -29,7 +29,7 @@ from throw_planner.plan_table import (
     table_key,
     throw_of,
 )
-from throw_planner.planner import free_flight_objective, plan_throw
+from throw_planner.planner import PlanningError, free_flight_objective, plan_throw
 from throw_planner.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
@@ -316,3 +316,12 @@ def test_the_robustness_map_is_the_cold_plans_thrown_and_cached(config, tmp_path
     thrown = run_monte_carlo(config.arm, TorqueProgram.of_plan(cold),
                              draw_perturbations(200, 0.005, (0.0, 1.0), config.seed))
     assert point["simulated_std"] == pytest.approx(thrown.landing_std, rel=1e-6)
+
+
+def test_a_table_throw_that_cannot_brake_is_refused_with_the_reason(config, table):
+    """The search's constraints do not cover the follow-through: with a braking range too
+    short for every start, the table says so instead of returning an unstoppable arm."""
+    planner = dataclasses.replace(config.planner, braking_time_range=(0.02, 0.03))
+    with pytest.raises(PlanningError, match=r"cannot brake to rest within 0\.03 s"):
+        plan_from_table(table, config.arm, config.task.aimed_at(4.75), planner,
+                        config.uncertainty)

@@ -29,7 +29,7 @@ from throw_planner.plan_table import (
     plan_from_table,
     table_key,
 )
-from throw_planner.planner import PlannerConfig, ThrowPlan, plan_throw
+from throw_planner.planner import PlannerConfig, PlanningError, ThrowPlan, plan_throw
 from throw_planner.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
 from throw_sim.plant import TorqueProgram
@@ -128,12 +128,14 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
             point = {"torque_limit": spec.limit, "torque_limits": list(torque_limits(spec.limit)),
                      "landing_x": float(x), "landing_height": spec.height,
                      "planning_time": float(seconds)}
-            if not reason:
+            try:
+                if reason:
+                    raise PlanningError(reason)
                 plan = plan_from_table(table, config.arm, spec.task.aimed_at(float(x)),
                                        spec.planner, UNCERTAINTY)
                 point.update(thrown(plan))
-            else:
-                point["reason"] = reason
+            except PlanningError as error:
+                point["reason"] = str(error)
             points.append(point)
     fixed = dataclasses.replace(config.planner, flight="fixed", objective="combined",
                                 torque_limits=(0.0, 0.0, 0.0))

@@ -35,6 +35,7 @@ import numpy as np
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask
+from throw_planner.follow_through import FollowThroughError, follow_through
 from throw_planner.free_flight import evaluate_flights, refine_throw
 from throw_planner.planner import (
     PlannerConfig,
@@ -289,6 +290,17 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
     return dataclasses.replace(table, build_time=time.perf_counter() - started)
 
 
+def brakes(arm: ArmModel, evaluation: ReleaseEvaluation, planner: PlannerConfig) -> bool:
+    """Whether the throw's follow-through brakes the arm to rest within the limits (the
+    search's constraints do not cover it; `finish_plan` refuses a throw that cannot)."""
+    try:
+        follow_through(arm, evaluation.motion, planner.torque_limits,
+                       planner.braking_time_range)
+    except FollowThroughError:
+        return False
+    return True
+
+
 def _intervals(evaluation: ReleaseEvaluation) -> int:
     motion = evaluation.motion
     return int(np.rint(motion.release.time[0] / motion.time_step[0]))
@@ -320,7 +332,7 @@ def polish_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: Plan
                                                     planner.torque_limits, planner.free,
                                                     objective)
                 times[k] += time.perf_counter() - started
-                if value < values[k] * (1 - POLISH_GAIN):
+                if value < values[k] * (1 - POLISH_GAIN) and brakes(arm, evaluation, planner):
                     throws[k], values[k], intervals[k] = z, value, _intervals(evaluation)
                     reasons[k], versions[k], improved = "", versions[k] + 1, True
         if not improved:
@@ -346,19 +358,23 @@ def plan_from_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: P
     evaluation, reasons = evaluate_flights(arm, task, starts, planner.sample_time,
                                            planner.free, planner.torque_limits, intervals)
     values = np.where(reasons == "", objective(evaluation), np.inf)
+    candidates = [(float(values[k]), evaluation.take(k)) for k in range(len(starts))]
     best = int(np.argmin(values))
-    value, chosen, refined = float(values[best]), evaluation.take(best), False
-    if not value <= promise * (1 + REFINE_SHORTFALL):
-        start = starts[best] if np.isfinite(value) else starts[0]
-        refined_value, _, refined_evaluation = refine_throw(
-            arm, task, start, planner.sample_time, planner.torque_limits, planner.free,
-            objective)
-        refined = True
-        if refined_value < value:
-            value, chosen = refined_value, refined_evaluation
-    if not np.isfinite(value):
-        raise PlanningError(f"no throw from the plan table's neighbours of x_l = "
-                            f"{task.landing_x:g} is feasible: {', '.join(set(reasons))}")
-    figures = {"table_promise": promise, "refined": value, "table_refine": refined}
-    return finish_plan(arm, task, planner, "free", table.objective, chosen, None, uncertainty,
-                       started, figures, source="table")
+    refined = not values[best] <= promise * (1 + REFINE_SHORTFALL)
+    if refined:
+        start = starts[best] if np.isfinite(values[best]) else starts[0]
+        value, _, refined_evaluation = refine_throw(arm, task, start, planner.sample_time,
+                                                    planner.torque_limits, planner.free,
+                                                    objective)
+        candidates.append((value, refined_evaluation))
+    failures = [why for why in reasons if why]
+    for value, chosen in sorted((c for c in candidates if np.isfinite(c[0])),
+                                key=lambda c: c[0]):
+        figures = {"table_promise": promise, "refined": value, "table_refine": refined}
+        try:  # the best throw whose follow-through brakes within the limits
+            return finish_plan(arm, task, planner, "free", table.objective, chosen, None,
+                               uncertainty, started, figures, source="table")
+        except PlanningError as error:
+            failures.append(str(error))
+    raise PlanningError(f"no throw from the plan table's neighbours of x_l = "
+                        f"{task.landing_x:g} is feasible: {'; '.join(sorted(set(failures)))}")
