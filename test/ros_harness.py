@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import faulthandler
 import os
 import signal
 import subprocess
@@ -129,10 +130,16 @@ class Harness:
         assert done.wait(DEADLINE), "the executor did not destroy the entities"
 
     def result(self, future, timeout: float = DEADLINE):
-        """The future's result, or a test failure at the deadline."""
+        """The future's result, or a test failure at the deadline that says whether the
+        answer came (future done) and whether the harness still spins, with every
+        thread's stack on stderr (a harness gone deaf was seen once and not explained)."""
         event = threading.Event()
         future.add_done_callback(lambda _: event.set())
-        assert event.wait(timeout), f"no answer within {timeout} s"
+        if not event.wait(timeout):
+            faulthandler.dump_traceback(all_threads=True)
+            raise AssertionError(f"no answer within {timeout} s (future done: "
+                                 f"{future.done()}, spin thread alive: "
+                                 f"{self.thread.is_alive()})")
         return future.result()
 
     def call(self, client, request, timeout: float = DEADLINE):

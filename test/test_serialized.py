@@ -8,10 +8,8 @@ from geometry_msgs.msg import PointStamped
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from throw_cell.messages import stamp_fields
+from throw_cell.messages import STAMP_FIELDS, stamp_fields
 from throw_cell.serialized import MessageBatch
-
-STAMP = {"header.stamp.sec": ("int32", 1), "header.stamp.nanosec": ("uint32", 1)}
 
 
 def joint_template(names=("joint1", "joint2", "joint3"), frame_id="base_link") -> JointState:
@@ -34,7 +32,7 @@ def test_every_message_deserializes_to_its_values(names, frame_id):
               "velocity": rng.normal(size=(count, 3)) * 1e3,
               "effort": rng.normal(size=(count, 3)) * 1e-3}
     batch = MessageBatch(joint_template(names, frame_id), {
-        **STAMP, "position": ("float64", 3), "velocity": ("float64", 3),
+        **STAMP_FIELDS, "position": ("float64", 3), "velocity": ("float64", 3),
         "effort": ("float64", 3)})
     messages = batch.serialize(values)
     assert len(messages) == count
@@ -51,7 +49,8 @@ def test_every_message_deserializes_to_its_values(names, frame_id):
 def test_scalar_fields_of_a_point():
     ball = PointStamped()
     ball.header.frame_id = "base_link"
-    batch = MessageBatch(ball, {**STAMP, "point.x": ("float64", 1), "point.y": ("float64", 1)})
+    batch = MessageBatch(ball, {**STAMP_FIELDS, "point.x": ("float64", 1),
+                                "point.y": ("float64", 1)})
     x, y = np.linspace(0.0, 5.0, 7), np.linspace(1.0, -1.0, 7)
     messages = batch.serialize({**stamp_fields(np.arange(7) * 0.02), "point.x": x,
                                 "point.y": y})

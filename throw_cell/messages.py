@@ -46,6 +46,10 @@ def _sec_nanosec(seconds: float) -> tuple[int, int]:
     return divmod(round(seconds * 1e9), 1_000_000_000)
 
 
+STAMP_FIELDS = {"header.stamp.sec": ("int32", 1), "header.stamp.nanosec": ("uint32", 1)}
+"""A header's stamp for `serialized.MessageBatch` (kind, length), as `stamp_fields` fills."""
+
+
 def stamp_fields(seconds: np.ndarray) -> dict[str, np.ndarray]:
     """header.stamp.sec and .nanosec of many stamps, as `set_stamp` rounds them."""
     sec, nanosec = np.divmod(np.rint(np.asarray(seconds) * 1e9).astype(np.int64),

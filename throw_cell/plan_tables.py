@@ -100,8 +100,9 @@ class PlanTableStore:
             table.save(path)
         except BuildStoppedError:
             return
-        except (OSError, ValueError) as error:  # a full disk, or a bad parameter set
-            self._warn(f"plan table not built: {error}")
+        except Exception as error:  # a full disk, a bad parameter set, a bug: say so
+            self._warn(f"plan table not built ({type(error).__name__}): {error}; requests "
+                       "are planned cold")
             return
         with self._lock:
             if self._wanted == key:

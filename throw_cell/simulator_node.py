@@ -31,6 +31,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from throw_cell.messages import (
+    STAMP_FIELDS,
     goal_program,
     perturbation_values,
     set_stamp,
@@ -55,7 +56,6 @@ STREAM_QOS = QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE)
 JOINT, BALL, LANDED = range(3)  # the kinds of a throw's published events, in tie order
 MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
 CANCEL_CHECK_EVENTS = 20  # a throw's published events between looks for a cancel request
-STAMP_FIELDS = {"header.stamp.sec": ("int32", 1), "header.stamp.nanosec": ("uint32", 1)}
 FEEDBACK_PERIOD = 0.5  # [s] of wall-clock time: a paced throw's feedback says it is alive
 NODE_PARAMETERS = (
     ParameterSpec("frame_id", "base_link", "frame of joint states, ball and markers"),
