@@ -252,17 +252,15 @@ def run_table(config: CellConfig, args: argparse.Namespace) -> dict:
     from throw_planner.plan_table import CorruptTableError, PlanTable, build_plan_table
 
     key = config_key(config)
-    cache_dir = args.cache_dir or default_cache_dir()
+    path = args.file or table_file(args.cache_dir or default_cache_dir(), key)
     if args.action == "build":
         def progress(done: int, total: int) -> None:
             print(f"{PROG}: planned {done} of {total} targets", file=sys.stderr)
 
         table = build_plan_table(config.arm, config.task, config.planner, config.uncertainty,
                                  config.table, progress=progress)
-        path = args.file or table_file(cache_dir, key)
         table.save(path)
     else:
-        path = args.file or table_file(cache_dir, key)
         if not path.exists():
             return {"file": str(path), "valid": False,
                     "reason": "no table file (build one: throw-cell table build)"}

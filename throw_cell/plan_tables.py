@@ -82,11 +82,13 @@ class PlanTableStore:
                            f"x_l in {config.table.landing_x_range}")
                 return
             previous = self._builder
-            self._builder = threading.Thread(target=self._build, args=(config, key, previous),
+            self._builder = threading.Thread(target=self._build,
+                                             args=(config, key, path, previous),
                                              name="plan_table", daemon=True)
             self._builder.start()
 
-    def _build(self, config: CellConfig, key: str, previous: threading.Thread | None) -> None:
+    def _build(self, config: CellConfig, key: str, path: Path,
+               previous: threading.Thread | None) -> None:
         if previous is not None:  # one build at a time; the previous one stops early
             previous.join()
         targets = len(config.table.targets)
@@ -96,7 +98,6 @@ class PlanTableStore:
         try:
             table = build_plan_table(config.arm, config.task, config.planner,
                                      config.uncertainty, config.table, self._superseded(key))
-            path = table_file(self.cache_dir, key)
             table.save(path)
         except BuildStoppedError:
             return

@@ -128,15 +128,17 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
             point = {"torque_limit": spec.limit, "torque_limits": list(torque_limits(spec.limit)),
                      "landing_x": float(x), "landing_height": spec.height,
                      "planning_time": float(seconds)}
+            points.append(point)
+            if reason:
+                point["reason"] = reason
+                continue
             try:
-                if reason:
-                    raise PlanningError(reason)
                 plan = plan_from_table(table, config.arm, spec.task.aimed_at(float(x)),
                                        spec.planner, UNCERTAINTY)
-                point.update(thrown(plan))
             except PlanningError as error:
                 point["reason"] = str(error)
-            points.append(point)
+                continue
+            point.update(thrown(plan))
     fixed = dataclasses.replace(config.planner, flight="fixed", objective="combined",
                                 torque_limits=(0.0, 0.0, 0.0))
     paper = plan_throw(config.arm, config.task, fixed, UNCERTAINTY)

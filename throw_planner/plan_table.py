@@ -307,7 +307,7 @@ def _intervals(evaluation: ReleaseEvaluation) -> int:
 
 
 def polish_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
-            uncertainty: Uncertainty, stop: Callable[[], bool]) -> PlanTable:
+                 uncertainty: Uncertainty, stop: Callable[[], bool]) -> PlanTable:
     """Each entry refined from its neighbours' throws where that lowers its objective (a
     cold search is local: the neighbours' optima are often better starts), until no
     entry improves or after POLISH_SWEEPS sweeps; the time goes to the entry's plan."""
