@@ -454,6 +454,79 @@ def test_recorded_bag_reads_back_with_mcap(recorded_campaign):
     assert hashes["/landing"].startswith("RIHS01_")
 
 
+
+BACKLOG_SOURCE = """
+import sys
+import time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from throw_interfaces.msg import Landing
+
+rclpy.init()
+node = rclpy.create_node("backlog_source")
+publisher = node.create_publisher(Landing, sys.argv[1], QoSProfile(
+    depth=100_000, reliability=ReliabilityPolicy.RELIABLE))
+deadline = time.monotonic() + float(sys.argv[2])
+while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
+    time.sleep(0.01)  # the recorder's reader, matched from this side too
+print(publisher.get_subscription_count(), flush=True)
+for line in sys.stdin:  # "first count": publish trial ids first.., then say so
+    first, count = map(int, line.split())
+    if first < 0:
+        break
+    for k in range(first, first + count):
+        publisher.publish(Landing(trial_id=k))
+    print("published", flush=True)
+"""
+
+
+def test_a_recording_holds_only_what_was_published_after_its_start(tmp_path):
+    """A backlog the recorder has not taken when a recording starts stays out of its bag.
+
+    The recorder is built here in a context of its own and never spun, as if it had
+    fallen behind a campaign that has just ended: more than one drain (DRAIN_LIMIT) is
+    published before the recording starts.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rosbags.rosbag2 import Reader
+
+    from throw_cell.bag import cell_typestore
+    from throw_cell.recorder_node import DRAIN_LIMIT, RecorderNode
+
+    topic, backlog, first_recorded = "/backlog_probe/landing", DRAIN_LIMIT + 1000, 10**6
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    source = subprocess.Popen([sys.executable, "-c", BACKLOG_SOURCE, topic, str(DEADLINE)],
+                              text=True, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+
+    def publish(first: int, count: int) -> None:
+        source.stdin.write(f"{first} {count}\n")
+        source.stdin.flush()
+        assert source.stdout.readline().strip() == "published"
+
+    try:
+        recorder = RecorderNode(namespace="/backlog_probe", context=context,
+                                parameter_overrides=[Parameter("topics", value=[topic]),
+                                                     Parameter("settle_time", value=0.5)])
+        wait_until(lambda: topic in recorder.streams or bool(recorder.discover()),
+                   what="the recorder's subscription")
+        assert source.stdout.readline().strip() == "1"  # matched both ways
+        publish(0, backlog)
+        recorder.start(tmp_path / "bag", [topic])
+        publish(first_recorded, 10)
+        recording = recorder.stop()  # takes what comes until settle_time passes quiet
+        recorder.destroy_node()
+    finally:
+        source.communicate("-1 0\n", timeout=DEADLINE)
+        rclpy.try_shutdown(context=context)
+    typestore = cell_typestore()
+    with Reader(recording.path) as reader:
+        recorded = [typestore.deserialize_cdr(raw, connection.msgtype).trial_id
+                    for connection, _, raw in reader.messages()]
+    assert recorded == list(range(first_recorded, first_recorded + 10))
+    assert recording.left_out == backlog  # taken while recording, and left out
+
 # ------------------------------------------------------------------ bad input
 @pytest.mark.parametrize(("request_fields", "fragment"), [
     ({"landing_x": math.nan}, "must be finite"),

@@ -2,10 +2,12 @@
 
 Subscriptions are raw: the CDR bytes DDS delivers are written unchanged, with the
 type's RIHS01 hash and the publishers' QoS in metadata.yaml, as `ros2 bag record`
-does. Topics that appear later are picked up while recording. The bag is closed on
-stop, on SIGINT/SIGTERM and when the node is destroyed; while recording, what has
-arrived is put on disk every `flush_period`, so that a recorder killed outright leaves
-a file `throw-cell recover` turns into a complete bag.
+does. A bag holds what is published after its start (a backlog the recorder has not
+taken by then is left out); topics that appear later are picked up while recording
+and written whole. The bag is closed on stop, on SIGINT/SIGTERM and when the node is
+destroyed; while recording, what has arrived is put on disk every `flush_period`, so
+that a recorder killed outright leaves a file `throw-cell recover` turns into a
+complete bag.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import importlib
 import sys
 import threading
 import time
+from collections.abc import Iterable
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -66,13 +69,20 @@ NODE_PARAMETERS = (
 class Recording:
     """One open bag: its writer, connections and counts (ROS-free apart from QoS)."""
 
-    def __init__(self, path: Path, topics: list[str]) -> None:
+    def __init__(self, path: Path, topics: list[str], subscribed: Iterable[str] = ()) -> None:
         self.path, self.topics = path, topics
+        # On the topics subscribed before the start, what was published before it is not
+        # the recording's, however late it comes: a backlog the recorder had not taken
+        # yet (a campaign that has just ended). A topic subscribed later is written whole,
+        # its latched sample too.
+        start_ns = time.time_ns()  # the clock of source_timestamp, the publisher's
+        self.published_since = dict.fromkeys(subscribed, start_ns)
         self.typestore = cell_typestore()
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
         self.connections: dict = {}
         self.counts: dict[str, int] = {}
+        self.left_out = 0  # messages published before the start, not written
         self.last_write = time.monotonic()
         self.lock = threading.Lock()
 
@@ -83,9 +93,12 @@ class Recording:
                 **connection_definition(self.typestore, msgtype))
             self.counts[topic] = 0
 
-    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+    def write(self, topic: str, timestamp_ns: int, data: bytes, published_ns: int) -> None:
         with self.lock:
             if self.writer is None:
+                return
+            if published_ns < self.published_since.get(topic, 0):
+                self.left_out += 1
                 return
             self.writer.write(self.connections[topic], timestamp_ns, data)
             self.counts[topic] += 1
@@ -117,8 +130,8 @@ class Recording:
 class RecorderNode(Node):
     """Start/stop services around a Recording, with topic discovery."""
 
-    def __init__(self) -> None:
-        super().__init__("recorder_node")
+    def __init__(self, **kwargs) -> None:
+        super().__init__("recorder_node", **kwargs)
         self.parameters = declare(self, NODE_PARAMETERS)
         self.recording: Recording | None = None
         self.streams: dict[str, tuple] = {}  # topic: (subscription, type, offered QoS)
@@ -172,9 +185,8 @@ class RecorderNode(Node):
         if path.exists():
             raise RuntimeError(f"bag path {path} already exists")
         path.parent.mkdir(parents=True, exist_ok=True)
-        for topic, (subscription, _, _) in self.streams.items():
-            self.drain(topic, subscription)  # not recording: what came before start goes
-        self.recording = Recording(path, [t if t.startswith("/") else f"/{t}" for t in topics])
+        self.recording = Recording(path, [t if t.startswith("/") else f"/{t}" for t in topics],
+                                   subscribed=self.streams)
         self.discover()
         # Every publisher in the graph, also one that came after a subscription was made
         # (a restarted simulator), is matched before the start is answered: what it
@@ -221,8 +233,11 @@ class RecorderNode(Node):
             time.sleep(0.01)
         self.recording = None
         count = recording.close()
-        self.get_logger().info(f"closed {recording.path}: {count} messages "
-                               f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})")
+        self.get_logger().info(
+            f"closed {recording.path}: {count} messages "
+            f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})"
+            + (f"; {recording.left_out} published before the start left out"
+               if recording.left_out else ""))
         return recording
 
     def flush(self) -> None:
@@ -233,7 +248,8 @@ class RecorderNode(Node):
         """Subscribe to wanted topics that now have publishers; the new subscriptions.
 
         Subscriptions stay for the node's life, so that a recording starts with readers
-        that are already matched; only messages that arrive while recording are written.
+        that are already matched; what they take while not recording, or take during a
+        recording but was published before it, is not written.
         """
         recording = self.recording
         wanted = list(dict.fromkeys(self.parameters["topics"] + (
@@ -248,7 +264,7 @@ class RecorderNode(Node):
                 msgtype = types[topic][0]
                 subscription = self.create_subscription(
                     message_class(msgtype), topic,
-                    lambda data, topic=topic: self.receive_batch(topic, data),
+                    lambda data, info, topic=topic: self.receive_batch(topic, data, info),
                     subscription_qos([info.qos_profile for info in publishers]), raw=True,
                     callback_group=self.group)
                 offered = [offered_qos(info.qos_profile) for info in publishers]
@@ -270,22 +286,24 @@ class RecorderNode(Node):
             taken = subscription.handle.take_message(subscription.msg_type, True)
             if not taken:
                 return count
-            self.receive(topic, taken[0])
+            self.receive(topic, *taken)
         return limit
 
-    def receive_batch(self, topic: str, data: bytes) -> None:
+    def receive_batch(self, topic: str, data: bytes, info: dict) -> None:
         """The executor's callback: this message and all that queued up behind it.
 
         One executor wake-up per message costs more than a throw's state stream
         leaves time for; taking the queue in one go keeps up with it.
         """
-        self.receive(topic, data)
+        self.receive(topic, data, info)
         self.drain(topic, self.streams[topic][0])
 
-    def receive(self, topic: str, data: bytes) -> None:
+    def receive(self, topic: str, data: bytes, info: dict) -> None:
+        """Write a message (its CDR bytes and rmw message info) if it is the recording's."""
         recording = self.recording
         if recording is not None and topic in recording.connections:
-            recording.write(topic, self.get_clock().now().nanoseconds, data)
+            recording.write(topic, self.get_clock().now().nanoseconds, data,
+                            info["source_timestamp"])
 
     def destroy_node(self) -> None:
         if self.recording is not None:
