@@ -35,7 +35,7 @@ from ros_harness import (
 
 from throw_cell.bag import cell_typestore, recorded_messages, recover
 from throw_cell.messages import joint_trajectory, seconds
-from throw_cell.node_support import LockedActionClient
+from throw_cell.node_support import SERVICE_QOS, LockedActionClient
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing
 from throw_interfaces.srv import PlanThrow, StartRecording
@@ -303,35 +303,10 @@ def newest_bag(workdir: Path) -> Path:
     return bags[-1]
 
 
-def wait_for_still_arms(harness, quiet: float = 0.5) -> None:
-    """Until neither arm has streamed a moving sample for `quiet` seconds.
-
-    The previous test's campaign can end while the last samples of its throws are
-    still on their way to the recorder; a recording started then holds them too.
-    """
-    from sensor_msgs.msg import JointState
-
-    last_moving = [time.monotonic()]
-
-    def heard(state: JointState) -> None:
-        if any(v != 0.0 for v in state.velocity):
-            last_moving[0] = time.monotonic()
-
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    subscriptions = [harness.node.create_subscription(JointState, topic, heard, qos)
-                     for topic in ("/joint_states", "/simulator_node_2/joint_states")]
-    try:
-        wait_until(lambda: all(s.get_publisher_count() for s in subscriptions),
-                   what="both arms' joint_states")
-        wait_until(lambda: time.monotonic() - last_moving[0] > quiet, what="still arms")
-    finally:
-        harness.destroy(*subscriptions)
-
-
 def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, cell, workdir,
                                                                       clients):
-    """Both arms stream about 10000 messages a second; the bag must hold them all."""
-    wait_for_still_arms(harness)
+    """Both arms stream about 10000 messages a second; the bag must hold them all, and
+    nothing of the previous test's campaign, which has just ended."""
     goal = campaign_goal("simulator", record=True, trials=400)
     status, result = Campaign(harness, clients, goal).result()
     assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
@@ -411,7 +386,10 @@ def test_fifty_concurrent_plan_clients_get_their_own_plans(harness, cell):
                                                                    landing_x=target),
                                    config.planner, config.uncertainty)
                 for target in set(targets)}
-    plan_clients = [harness.node.create_client(PlanThrow, "plan_throw") for _ in targets]
+    # Each client's reader gets all 50 answers: a default one (keep last 10) drops its own
+    # when ten others arrive before the harness takes it.
+    plan_clients = [harness.node.create_client(PlanThrow, "plan_throw", qos_profile=SERVICE_QOS)
+                    for _ in targets]
     for client in plan_clients:
         assert client.wait_for_service(DEADLINE)
 

@@ -15,7 +15,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from throw_cell.messages import seconds
-from throw_cell.node_support import LockedActionClient
+from throw_cell.node_support import SERVICE_QOS, LockedActionClient
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
 
@@ -52,7 +52,7 @@ class SuiteClient:
         rclpy.try_shutdown()
 
     def plan(self, request: PlanThrow.Request) -> PlanThrow.Response:
-        client = self.node.create_client(PlanThrow, "plan_throw")
+        client = self.node.create_client(PlanThrow, "plan_throw", qos_profile=SERVICE_QOS)
         self.endpoints.append(client)
         if not client.wait_for_service(self.timeout):
             raise SuiteUnavailableError("no plan_throw service (is `throw-cell up` running?)")
@@ -63,7 +63,8 @@ class SuiteClient:
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
 
-        client = self.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+        client = self.node.create_client(SetParameters, f"/{node_name}/set_parameters",
+                                         qos_profile=SERVICE_QOS)
         self.endpoints.append(client)
         if not client.wait_for_service(self.timeout):
             raise SuiteUnavailableError(f"no {node_name}/set_parameters service")

@@ -30,6 +30,7 @@ from throw_cell.messages import compact_torques, fill_fields, model_perturbation
 from throw_cell.node_support import (
     ACTION_QOS,
     LATCHED,
+    SERVICE_QOS,
     CellParameters,
     LockedActionClient,
     run,
@@ -93,9 +94,11 @@ class MonteCarloNode(Node):
         self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
         self.simulator_clients: dict[str, LockedActionClient] = {}
         self.start_client = self.create_client(
-            StartRecording, f"/{self.parameters['recorder']}/start", callback_group=self.group)
+            StartRecording, f"/{self.parameters['recorder']}/start",
+            qos_profile=SERVICE_QOS, callback_group=self.group)
         self.stop_client = self.create_client(
-            StopRecording, f"/{self.parameters['recorder']}/stop", callback_group=self.group)
+            StopRecording, f"/{self.parameters['recorder']}/stop",
+            qos_profile=SERVICE_QOS, callback_group=self.group)
         self.campaigns = 0
         self.action_server = ActionServer(
             self, RunMonteCarlo, "run_monte_carlo", self.execute,

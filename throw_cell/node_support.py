@@ -47,11 +47,17 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 """Last value kept for late subscribers (plans, statistics, markers)."""
 SERVICE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-"""Services queue every request: the default keeps 10 and drops the rest of a flood."""
+"""For services and their clients: every request and every response is kept until taken.
+
+The default keeps 10 and drops the oldest: at a server, the rest of a flood of requests;
+at a client, its own answer, because every client's reader of a service gets the answers
+to all of its clients and drops the others' only as it takes them (50 clients of one
+server in one process lost 38% of their answers so, none with KEEP_ALL).
+"""
 ACTION_QOS = {"goal_service_qos_profile": SERVICE_QOS,
               "result_service_qos_profile": SERVICE_QOS,
               "cancel_service_qos_profile": SERVICE_QOS}
-"""ActionServer keyword arguments: its three services with SERVICE_QOS."""
+"""ActionServer and ActionClient keyword arguments: their three services with SERVICE_QOS."""
 
 _TYPES = {
     "bool": ParameterType.PARAMETER_BOOL,
@@ -71,11 +77,12 @@ class LockedActionClient(ActionClient):
     rclpy's ActionClient registers a request's future only after sending the request;
     a response that an executor thread takes and executes in between is dropped
     ("Ignoring unexpected ... response") and the future never completes. Here sending
-    and executing share a lock, as rclpy's service Client does for its requests.
+    and executing share a lock, as rclpy's service Client does for its requests. Its
+    services use SERVICE_QOS unless told otherwise.
     """
 
     def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+        super().__init__(*args, **{**ACTION_QOS, **kwargs})
         self._request_lock = threading.RLock()
 
     def send_goal_async(self, *args, **kwargs):
