@@ -55,6 +55,7 @@ class FakeClient:
         self.delay = 0.002  # [s] per goal
         self.held: list[tuple[int, Future]] = []
         self.sent: list[int] = []
+        self.canceled: list[int] = []  # trials of the goals the dispatcher canceled
 
     def server_is_ready(self) -> bool:
         return self.in_graph
@@ -75,7 +76,8 @@ class FakeClient:
             landing = Landing(trial_id=k, success=True,
                               landing_x=5.0 + k / 1000 + self.offset, flight_time=2.3)
             result.set_result(SimpleNamespace(result=SimpleNamespace(landing=landing)))
-        return SimpleNamespace(accepted=True, get_result_async=lambda: result)
+        return SimpleNamespace(accepted=True, get_result_async=lambda: result,
+                               cancel_goal_async=lambda: self.canceled.append(k))
 
     def answer_late(self) -> None:
         for k, future in self.held:
@@ -102,6 +104,7 @@ def test_a_silent_simulator_is_lost_and_its_trials_go_to_the_other():
         f"its trials {sorted(silent.sent)} went to good")
     silent.answer_late()  # a late answer of a lost simulator changes nothing
     np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(40) / 1000)
+    assert sorted(silent.canceled) == sorted(silent.sent)  # it must not throw them later
 
 
 def test_a_simulator_that_leaves_the_graph_is_lost_at_once():
@@ -143,8 +146,10 @@ def test_goal_requests_a_new_simulator_leaves_unanswered_are_sent_again():
     np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(10) / 1000)
     assert fresh.sent[:4] == [0, 1, 0, 1]  # both requests again, then on as usual
     assert sorted(fresh.sent) == sorted([0, 1, *range(10)])
-    fresh.answer_late()  # the first requests' answers after all: nothing changes
+    assert fresh.canceled == []
+    fresh.answer_late()  # the first requests' answers after all: nothing changes ...
     np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(10) / 1000)
+    assert fresh.canceled == [0, 1]  # ... but those goals are canceled: thrown once only
 
 
 def test_a_simulator_that_answers_no_goal_request_is_lost_after_the_attempts():

@@ -30,7 +30,7 @@ class Simulator:
     name: str
     client: Any  # an rclpy ActionClient of ExecuteThrow (LockedActionClient)
     in_flight: set[int] = field(default_factory=set)  # trials sent to it
-    accepted: set[int] = field(default_factory=set)  # of those, the goals it accepted
+    accepted: dict[int, Any] = field(default_factory=dict)  # of those, its goal handles
     # The others, whose goal it has not answered yet: (requests sent, when the last went).
     requested: dict[int, tuple[int, float]] = field(default_factory=dict)
     last_heard: float = 0.0
@@ -46,7 +46,9 @@ class TrialDispatch:
     not answered within `silence_limit` is sent again (DDS drops the answers of a node
     that has only just started until discovery completes; the node never runs such a
     goal); only a simulator that answers none of GOAL_ATTEMPTS requests is lost.
-    Late answers of a lost simulator, or to a repeated request, are ignored. The
+    Late answers of a lost simulator, or to a repeated request, are ignored, and a
+    goal they accepted is canceled, as are the goals of a simulator given up: a
+    simulator that was only slow must not throw those trials a second time. The
     campaign ends when every trial is done, when it is canceled (after the trials in
     flight), or when no simulator is left.
     """
@@ -63,6 +65,7 @@ class TrialDispatch:
         self.lock = threading.Lock()
         self.stopping = False
         self.notes: list[str] = []
+        self.superfluous: list[Any] = []  # goal handles to cancel, outside the lock
 
     def run(self, canceled: Callable[[], bool], poll: float = 0.05) -> str:
         """Dispatch until the campaign ends; the reason it is incomplete, or ''."""
@@ -79,7 +82,13 @@ class TrialDispatch:
                             f"{len(self.done)} trials done")
                 if not self.owner and (self.stopping or not self.pending):
                     return ""
+            self.cancel_superfluous()
             for simulator, k in resend:
+                attempts, sent = simulator.requested.get(k, (0, 0.0))
+                self.logger.warning(
+                    f"trial {k}: {simulator.name} has not answered its goal request for "
+                    f"{time.monotonic() - sent:.1f} s; sending it again (request "
+                    f"{attempts + 1} of {GOAL_ATTEMPTS})")
                 self.send(simulator, k)
             self.fill()  # survivors take the trials of the lost
 
@@ -143,11 +152,18 @@ class TrialDispatch:
         handle = future.result()
         with self.lock:
             self.heard(simulator)
-            if self.owner.get(k) is not simulator or k in simulator.accepted:
-                return  # a lost simulator's, or a repeated request's, late answer
-            del simulator.requested[k]
-            if handle.accepted:
-                simulator.accepted.add(k)
+            late = self.owner.get(k) is not simulator or k in simulator.accepted
+            if not late:
+                del simulator.requested[k]
+                if handle.accepted:
+                    simulator.accepted[k] = handle
+            elif handle.accepted:  # a lost simulator's, or a repeated request's
+                self.logger.warning(f"trial {k}: {simulator.name} accepted a goal request "
+                                    "that was sent again or given up; canceling that goal")
+                self.superfluous.append(handle)
+        if late:
+            self.cancel_superfluous()
+            return
         if not handle.accepted:
             self.complete(simulator, k, None)
             return
@@ -160,7 +176,7 @@ class TrialDispatch:
                 return  # a lost simulator's late answer: the trial went elsewhere
             del self.owner[k]
             simulator.in_flight.discard(k)
-            simulator.accepted.discard(k)
+            simulator.accepted.pop(k, None)
             self.heard(simulator)
             if landing is None:
                 self.outcome.failed[k] = True
@@ -170,9 +186,18 @@ class TrialDispatch:
         self.progress()
         self.dispatch(simulator)
 
+    def cancel_superfluous(self) -> None:
+        """Cancel the goals no trial waits for (action clients are not called under the
+        lock: their response callbacks take it)."""
+        with self.lock:
+            handles, self.superfluous = self.superfluous, []
+        for handle in handles:
+            handle.cancel_goal_async()
+
     def lose(self, simulator: Simulator, why: str) -> None:
         """With the lock held: give up on a simulator and queue its trials again."""
         trials = sorted(simulator.in_flight)
+        self.superfluous += simulator.accepted.values()
         simulator.lost = True
         simulator.in_flight.clear()
         simulator.accepted.clear()
