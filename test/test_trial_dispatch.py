@@ -116,11 +116,13 @@ def test_a_simulator_that_leaves_the_graph_is_lost_at_once():
 
 
 def test_with_no_simulator_left_the_campaign_ends_with_the_reason():
-    campaign = dispatch({"only": FakeClient(answers="accept")}, trials=10)
+    only = FakeClient(answers="accept")
+    campaign = dispatch({"only": only}, trials=10)
     reason = campaign.run(canceled=lambda: False, poll=0.01)
     assert reason == "no simulator left; 0 of 10 trials done"
     assert campaign.notes[0].endswith("its trials [0, 1] were not done")
     assert not campaign.done.any()
+    assert sorted(only.canceled) == [0, 1]  # its goals, before the campaign ended
 
 
 def test_cancel_stops_dispatching_and_waits_for_the_trials_in_flight():

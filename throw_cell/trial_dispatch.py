@@ -76,13 +76,16 @@ class TrialDispatch:
                 self.stopping = self.stopping or canceled()
                 resend = [(simulator, k) for simulator in self.alive()
                           for k in self.check(simulator, time.monotonic())]
-                alive = self.alive()
-                if not alive:
-                    return (f"no simulator left; {int(self.done.sum())} of "
-                            f"{len(self.done)} trials done")
-                if not self.owner and (self.stopping or not self.pending):
-                    return ""
+                if not self.alive():
+                    ended = (f"no simulator left; {int(self.done.sum())} of "
+                             f"{len(self.done)} trials done")
+                elif not self.owner and (self.stopping or not self.pending):
+                    ended = ""
+                else:
+                    ended = None
             self.cancel_superfluous()
+            if ended is not None:
+                return ended
             for simulator, k in resend:
                 attempts, sent = simulator.requested.get(k, (0, 0.0))
                 self.logger.warning(
