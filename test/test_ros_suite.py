@@ -527,6 +527,65 @@ def test_a_recording_holds_only_what_was_published_after_its_start(tmp_path):
     assert recorded == list(range(first_recorded, first_recorded + 10))
     assert recording.left_out == backlog  # taken while recording, and left out
 
+
+def test_a_result_request_the_server_never_saw_is_sent_again():
+    """A goal's result comes although the server dropped the first result request.
+
+    A server's reader drops what a client sends before it has matched the client's
+    writer, which the client cannot see: the stand-in server here forgets the first
+    result request the same way.
+    """
+    import threading
+
+    import rclpy
+    from rclpy.action import ActionServer
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from throw_interfaces.msg import Landing
+
+    class ForgetfulServer(ActionServer):
+        dropped = 0
+
+        async def _execute_get_result_request(self, request_header_and_message):
+            if not self.dropped:
+                self.dropped += 1
+                return
+            await super()._execute_get_result_request(request_header_and_message)
+
+    def execute(goal_handle) -> ExecuteThrow.Result:
+        goal_handle.succeed()
+        return ExecuteThrow.Result(landing=Landing(trial_id=goal_handle.request.trial_id))
+
+    def wait(future):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(DEADLINE), "no answer"
+        return future.result()
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("result_probe", context=context)
+    server = ForgetfulServer(node, ExecuteThrow, "/result_probe/execute_throw", execute)
+    client = LockedActionClient(node, ExecuteThrow, "/result_probe/execute_throw")
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        assert client.wait_for_server(DEADLINE)
+        handle = wait(client.send_goal_async(ExecuteThrow.Goal(trial_id=7)))
+        response = wait(handle.get_result_async())
+    finally:
+        executor.shutdown()
+        spinner.join()
+        client.destroy()
+        server.destroy()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert server.dropped == 1
+    assert response.result.landing.trial_id == 7
+
 # ------------------------------------------------------------------ bad input
 @pytest.mark.parametrize(("request_fields", "fragment"), [
     ({"landing_x": math.nan}, "must be finite"),

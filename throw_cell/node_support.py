@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import rclpy
+from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -30,6 +31,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from throw_cell.params import (
     PARAMETERS,
@@ -71,19 +73,35 @@ _TYPES = {
 }
 
 
+RESULT_GRACE = 1.0  # [s] after a goal's end (its status), before its result is asked again
+ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_CANCELED, GoalStatus.STATUS_ABORTED)
+
+
 class LockedActionClient(ActionClient):
-    """An ActionClient that may be called from threads other than the executor's.
+    """An ActionClient that may be called from threads other than the executor's, and
+    that asks again for a result that does not come.
 
     rclpy's ActionClient registers a request's future only after sending the request;
     a response that an executor thread takes and executes in between is dropped
     ("Ignoring unexpected ... response") and the future never completes. Here sending
     and executing share a lock, as rclpy's service Client does for its requests. Its
     services use SERVICE_QOS unless told otherwise.
+
+    A server's request reader drops what a client's writer sends before the reader
+    has matched that writer (discovery is not symmetric: the client may already see the
+    server); a result request sent just after a client started can be lost so, and the
+    goal's result never comes. When a goal's status says it ended and its result has
+    not come RESULT_GRACE later, the result is requested again (results are kept by the
+    server for its result_timeout); the first answer completes the future.
     """
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **{**ACTION_QOS, **kwargs})
+    def __init__(self, node, *args, **kwargs) -> None:
+        super().__init__(node, *args, **{**ACTION_QOS, **kwargs})
         self._request_lock = threading.RLock()
+        # goal uuid: [the caller's future, goal handle, when its result was last asked for]
+        self._results: dict[bytes, list] = {}
+        self._result_check = node.create_timer(RESULT_GRACE / 2, self._ask_again_for_results,
+                                               callback_group=self.callback_group)
 
     def send_goal_async(self, *args, **kwargs):
         with self._request_lock:
@@ -95,7 +113,41 @@ class LockedActionClient(ActionClient):
 
     def _get_result_async(self, goal_handle):
         with self._request_lock:
-            return super()._get_result_async(goal_handle)
+            future = Future()
+            self.add_future(future)  # so that the executor runs its done callbacks
+            self._results[bytes(goal_handle.goal_id.uuid)] = [future, goal_handle, 0.0]
+            self._request_result(goal_handle)
+            return future
+
+    def _request_result(self, goal_handle) -> None:
+        """With the request lock held: one more result request for the goal."""
+        uuid = bytes(goal_handle.goal_id.uuid)
+        entry = self._results[uuid]
+        entry[2] = time.monotonic()
+        request = super()._get_result_async(goal_handle)
+        request.add_done_callback(lambda answer: self._result_came(uuid, answer))
+
+    def _result_came(self, uuid: bytes, answer) -> None:
+        with self._request_lock:
+            entry = self._results.pop(uuid, None)
+        if entry is not None and not entry[0].done():
+            entry[0].set_result(answer.result())
+
+    def _ask_again_for_results(self) -> None:
+        now = time.monotonic()
+        with self._request_lock:
+            for uuid, (future, goal_handle, asked) in list(self._results.items()):
+                if future.done():
+                    del self._results[uuid]
+                elif goal_handle.status in ENDED and now - asked > RESULT_GRACE:
+                    self._node.get_logger().warning(
+                        f"{self._action_name}: goal {uuid.hex()[:8]} ended but its result has "
+                        f"not come; asking for it again")
+                    self._request_result(goal_handle)
+
+    def destroy(self) -> None:
+        self._node.destroy_timer(self._result_check)
+        super().destroy()
 
     async def execute(self, taken_data):
         with self._request_lock:
