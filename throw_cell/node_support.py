@@ -113,8 +113,7 @@ class LockedActionClient(ActionClient):
 
     def _get_result_async(self, goal_handle):
         with self._request_lock:
-            future = Future()
-            self.add_future(future)  # so that the executor runs its done callbacks
+            future = Future()  # completed, with its callbacks, by the first answer
             self._results[bytes(goal_handle.goal_id.uuid)] = [future, goal_handle, 0.0]
             self._request_result(goal_handle)
             return future
