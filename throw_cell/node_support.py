@@ -74,6 +74,7 @@ _TYPES = {
 
 
 RESULT_GRACE = 1.0  # [s] after a goal's end (its status), before its result is asked again
+RESULT_REQUESTS = 3  # a goal's result requests before the client stops asking
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_CANCELED, GoalStatus.STATUS_ABORTED)
 
 
@@ -92,13 +93,15 @@ class LockedActionClient(ActionClient):
     server); a result request sent just after a client started can be lost so, and the
     goal's result never comes. When a goal's status says it ended and its result has
     not come RESULT_GRACE later, the result is requested again (results are kept by the
-    server for its result_timeout); the first answer completes the future.
+    server for its result_timeout), while the server is in the graph and up to
+    RESULT_REQUESTS requests in all; the first answer completes the future.
     """
 
     def __init__(self, node, *args, **kwargs) -> None:
         super().__init__(node, *args, **{**ACTION_QOS, **kwargs})
         self._request_lock = threading.RLock()
-        # goal uuid: [the caller's future, goal handle, when its result was last asked for]
+        # goal uuid: [the caller's future, goal handle, when its result was last asked
+        # for, how many times]
         self._results: dict[bytes, list] = {}
         self._result_check = node.create_timer(RESULT_GRACE / 2, self._ask_again_for_results,
                                                callback_group=self.callback_group)
@@ -114,7 +117,7 @@ class LockedActionClient(ActionClient):
     def _get_result_async(self, goal_handle):
         with self._request_lock:
             future = Future()  # completed, with its callbacks, by the first answer
-            self._results[bytes(goal_handle.goal_id.uuid)] = [future, goal_handle, 0.0]
+            self._results[bytes(goal_handle.goal_id.uuid)] = [future, goal_handle, 0.0, 0]
             self._request_result(goal_handle)
             return future
 
@@ -122,7 +125,7 @@ class LockedActionClient(ActionClient):
         """With the request lock held: one more result request for the goal."""
         uuid = bytes(goal_handle.goal_id.uuid)
         entry = self._results[uuid]
-        entry[2] = time.monotonic()
+        entry[2:] = time.monotonic(), entry[3] + 1
         request = super()._get_result_async(goal_handle)
         request.add_done_callback(lambda answer: self._result_came(uuid, answer))
 
@@ -135,10 +138,11 @@ class LockedActionClient(ActionClient):
     def _ask_again_for_results(self) -> None:
         now = time.monotonic()
         with self._request_lock:
-            for uuid, (future, goal_handle, asked) in list(self._results.items()):
-                if future.done():
-                    del self._results[uuid]
-                elif goal_handle.status in ENDED and now - asked > RESULT_GRACE:
+            for uuid, (future, goal_handle, asked, requests) in list(self._results.items()):
+                if future.done() or requests >= RESULT_REQUESTS:
+                    del self._results[uuid]  # answered, or a server that died at the end
+                elif (goal_handle.status in ENDED and now - asked > RESULT_GRACE
+                      and self.server_is_ready()):
                     self._node.get_logger().warning(
                         f"{self._action_name}: goal {uuid.hex()[:8]} ended but its result has "
                         f"not come; asking for it again")
