@@ -83,7 +83,7 @@ class Recording:
         self.connections: dict = {}
         self.counts: dict[str, int] = {}
         self.left_out = 0  # messages published before the start, not written
-        self.last_write = time.monotonic()
+        self.last_message = time.monotonic()
         self.lock = threading.Lock()
 
     def add(self, topic: str, msgtype: str, offered: list[Qos]) -> None:
@@ -97,12 +97,12 @@ class Recording:
         with self.lock:
             if self.writer is None:
                 return
+            self.last_message = time.monotonic()  # a stop waits for quiet, left out or not
             if published_ns < self.published_since.get(topic, 0):
                 self.left_out += 1
                 return
             self.writer.write(self.connections[topic], timestamp_ns, data)
             self.counts[topic] += 1
-            self.last_write = time.monotonic()
 
     def flush(self) -> None:
         """Put what is written so far on disk as a complete MCAP chunk.
@@ -221,7 +221,7 @@ class RecorderNode(Node):
         while True:
             for topic in recording.connections:
                 self.drain(topic, self.streams[topic][0])
-            if time.monotonic() - recording.last_write >= self.parameters["settle_time"]:
+            if time.monotonic() - recording.last_message >= self.parameters["settle_time"]:
                 break
             if time.monotonic() >= deadline:
                 if settle:
