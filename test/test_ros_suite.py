@@ -454,7 +454,6 @@ def test_recorded_bag_reads_back_with_mcap(recorded_campaign):
     assert hashes["/landing"].startswith("RIHS01_")
 
 
-
 BACKLOG_SOURCE = """
 import sys
 import time
@@ -585,6 +584,7 @@ def test_a_result_request_the_server_never_saw_is_sent_again():
         rclpy.try_shutdown(context=context)
     assert server.dropped == 1
     assert response.result.landing.trial_id == 7
+
 
 # ------------------------------------------------------------------ bad input
 @pytest.mark.parametrize(("request_fields", "fragment"), [

@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
@@ -78,6 +79,16 @@ RESULT_REQUESTS = 3  # a goal's result requests before the client stops asking
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_CANCELED, GoalStatus.STATUS_ABORTED)
 
 
+@dataclass
+class PendingResult:
+    """A goal's result that a caller waits for, and the requests sent for it."""
+
+    future: Future  # the caller's, completed by the first answer
+    goal_handle: Any
+    asked: float = 0.0  # when the last request went
+    requests: int = 0
+
+
 class LockedActionClient(ActionClient):
     """An ActionClient that may be called from threads other than the executor's, and
     that asks again for a result that does not come.
@@ -100,9 +111,7 @@ class LockedActionClient(ActionClient):
     def __init__(self, node, *args, **kwargs) -> None:
         super().__init__(node, *args, **{**ACTION_QOS, **kwargs})
         self._request_lock = threading.RLock()
-        # goal uuid: [the caller's future, goal handle, when its result was last asked
-        # for, how many times]
-        self._results: dict[bytes, list] = {}
+        self._results: dict[bytes, PendingResult] = {}  # by goal uuid
         self._result_check = node.create_timer(RESULT_GRACE / 2, self._ask_again_for_results,
                                                callback_group=self.callback_group)
 
@@ -116,37 +125,37 @@ class LockedActionClient(ActionClient):
 
     def _get_result_async(self, goal_handle):
         with self._request_lock:
-            future = Future()  # completed, with its callbacks, by the first answer
-            self._results[bytes(goal_handle.goal_id.uuid)] = [future, goal_handle, 0.0, 0]
+            future = Future()
+            self._results[bytes(goal_handle.goal_id.uuid)] = PendingResult(future, goal_handle)
             self._request_result(goal_handle)
             return future
 
     def _request_result(self, goal_handle) -> None:
         """With the request lock held: one more result request for the goal."""
         uuid = bytes(goal_handle.goal_id.uuid)
-        entry = self._results[uuid]
-        entry[2:] = time.monotonic(), entry[3] + 1
+        pending = self._results[uuid]
+        pending.asked, pending.requests = time.monotonic(), pending.requests + 1
         request = super()._get_result_async(goal_handle)
         request.add_done_callback(lambda answer: self._result_came(uuid, answer))
 
     def _result_came(self, uuid: bytes, answer) -> None:
         with self._request_lock:
-            entry = self._results.pop(uuid, None)
-        if entry is not None and not entry[0].done():
-            entry[0].set_result(answer.result())
+            pending = self._results.pop(uuid, None)
+        if pending is not None and not pending.future.done():
+            pending.future.set_result(answer.result())
 
     def _ask_again_for_results(self) -> None:
         now = time.monotonic()
         with self._request_lock:
-            for uuid, (future, goal_handle, asked, requests) in list(self._results.items()):
-                if future.done() or requests >= RESULT_REQUESTS:
+            for uuid, pending in list(self._results.items()):
+                if pending.future.done() or pending.requests >= RESULT_REQUESTS:
                     del self._results[uuid]  # answered, or a server that died at the end
-                elif (goal_handle.status in ENDED and now - asked > RESULT_GRACE
+                elif (pending.goal_handle.status in ENDED and now - pending.asked > RESULT_GRACE
                       and self.server_is_ready()):
                     self._node.get_logger().warning(
                         f"{self._action_name}: goal {uuid.hex()[:8]} ended but its result has "
                         f"not come; asking for it again")
-                    self._request_result(goal_handle)
+                    self._request_result(pending.goal_handle)
 
     def destroy(self) -> None:
         self._node.destroy_timer(self._result_check)

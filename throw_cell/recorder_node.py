@@ -75,8 +75,8 @@ class Recording:
         # the recording's, however late it comes: a backlog the recorder had not taken
         # yet (a campaign that has just ended). A topic subscribed later is written whole,
         # its latched sample too.
-        start_ns = time.time_ns()  # the clock of source_timestamp, the publisher's
-        self.published_since = dict.fromkeys(subscribed, start_ns)
+        self.start_ns = time.time_ns()  # the clock of source_timestamp, the publisher's
+        self.subscribed_before = frozenset(subscribed)
         self.typestore = cell_typestore()
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
@@ -98,7 +98,7 @@ class Recording:
             if self.writer is None:
                 return
             self.last_message = time.monotonic()  # a stop waits for quiet, left out or not
-            if published_ns < self.published_since.get(topic, 0):
+            if topic in self.subscribed_before and published_ns < self.start_ns:
                 self.left_out += 1
                 return
             self.writer.write(self.connections[topic], timestamp_ns, data)

@@ -87,11 +87,6 @@ class TrialDispatch:
             if ended is not None:
                 return ended
             for simulator, k in resend:
-                attempts, sent = simulator.requested.get(k, (0, 0.0))
-                self.logger.warning(
-                    f"trial {k}: {simulator.name} has not answered its goal request for "
-                    f"{time.monotonic() - sent:.1f} s; sending it again (request "
-                    f"{attempts + 1} of {GOAL_ATTEMPTS})")
                 self.send(simulator, k)
             self.fill()  # survivors take the trials of the lost
 
@@ -111,6 +106,11 @@ class TrialDispatch:
             self.lose(simulator, f"it answered none of {GOAL_ATTEMPTS} goal requests for "
                                  f"trial {exhausted[0]}")
             return []
+        for k in unanswered:
+            attempts, sent = simulator.requested[k]
+            self.logger.warning(f"trial {k}: {simulator.name} has not answered its goal "
+                                f"request for {now - sent:.1f} s; sending it again (request "
+                                f"{attempts + 1} of {GOAL_ATTEMPTS})")
         return unanswered
 
     def alive(self) -> list[Simulator]:
