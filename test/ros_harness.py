@@ -23,7 +23,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
-from throw_cell.bringup import start, stop, suite_commands
+from throw_cell.bringup import STOP_TIMEOUT, start, stop, suite_commands
 from throw_cell.node_support import LockedActionClient
 from throw_cell.params import CellConfig, load_config
 from throw_cell.plan_tables import config_key, table_file
@@ -240,5 +240,33 @@ class Cell:
         start([self.nodes[name]], self.log)
 
     def stop(self) -> None:
-        stop(list(self.nodes.values()))
+        """Stop every node; the log says which had exited before, with what status, and
+        holds the native stacks of any that did not stop on SIGINT (a hung node)."""
+        for name, node in self.nodes.items():
+            if node.process.poll() is not None:
+                self.note(f"{name} had exited with status {node.process.returncode}")
+        running = [node for node in self.nodes.values() if node.process.poll() is None]
+        for node in running:
+            node.process.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_TIMEOUT
+        for node in running:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                node.process.wait(max(0.0, deadline - time.monotonic()))
+            if node.process.poll() is None:
+                self.note(f"{node.name} did not stop on SIGINT; its threads:")
+                self.log.write(native_stacks(node.process.pid))
+        stop(list(self.nodes.values()))  # SIGKILL what is left
         self.log.close()
+
+    def note(self, line: str) -> None:
+        self.log.write(f"[cell] {line}\n")
+        self.log.flush()
+
+
+def native_stacks(pid: int) -> str:
+    """Every thread's native stack of a process, by gdb if there is one."""
+    try:
+        return subprocess.run(["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt"],
+                              capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.TimeoutExpired) as error:
+        return f"(no stacks: {error})\n"
