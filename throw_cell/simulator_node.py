@@ -23,6 +23,7 @@ from geometry_msgs.msg import Point, PointStamped, Vector3
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -91,11 +92,12 @@ class SimulatorNode(Node):
         self.throw_lock = threading.Lock()
         self.last_feedback = 0.0  # wall clock of the running throw's last feedback
         # Deep enough for a whole throw and flight, so that no reader misses a sample.
+        # joint_states last: a reader's match of it implies that of the others (below).
+        self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
+        self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
         self.joint_publisher = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.joint_state = JointState()  # refilled per idle sample
         self.batches_for = None  # (frame_id, joint names) of the serialized batches
-        self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
-        self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
         self.clock_publisher = self.create_publisher(ClockMsg, "/clock", 10)
         self.action_server = ActionServer(
@@ -203,20 +205,27 @@ class SimulatorNode(Node):
         return ExecuteThrow.Result(landing=landing)
 
     def wait_for_new_readers(self) -> None:
-        """Until each stream's writer has matched as many readers as the graph shows.
+        """Until the streams' readers new in the graph have matched this node's writers,
+        both ways.
 
-        A reader that this node's graph knows of is not matched by the writer at once,
-        and a volatile writer drops what it publishes before: a recorder started just
-        now (its start waits for its readers' side only) would miss the first landings.
-        Waits only when a topic has more readers than at the last wait, at most
-        match_timeout (an incompatible reader, e.g. transient-local, never matches).
+        Discovery is not symmetric, and a volatile writer drops what it publishes before
+        it has matched a reader, a volatile reader what arrives before it has matched the
+        writer: a recorder started just now (its start waits for its readers' side
+        only), or a recorder that has not seen this restarted node yet, would miss the
+        first throws. So, when a topic has more readers than at the last wait: until each
+        writer has matched as many readers as the graph shows, then a resting joint state
+        that every reader acknowledges (a reader acknowledges only a writer it has
+        matched; joint_states is discovered after ball and landing, in creation order).
+        At most match_timeout (an incompatible reader never matches).
         """
         deadline = time.monotonic() + self.parameters["match_timeout"]
+        grown = False
         for publisher in self.streams:
             topic = publisher.topic_name
             readers = self.count_subscribers(topic)
             if readers <= self.readers_waited_for[topic]:
                 continue
+            grown = True
             while publisher.get_subscription_count() < readers:
                 if time.monotonic() >= deadline:
                     self.get_logger().warning(
@@ -225,6 +234,14 @@ class SimulatorNode(Node):
                     break
                 time.sleep(0.002)
             self.readers_waited_for[topic] = readers
+        if grown:
+            self.idle()
+            left = Duration(seconds=max(0.0, deadline - time.monotonic()))
+            if not self.joint_publisher.wait_for_all_acked(left):
+                self.get_logger().warning(
+                    f"{self.joint_publisher.topic_name}: not every reader acknowledged the "
+                    f"resting state within match_timeout ({self.parameters['match_timeout']} "
+                    "s): its first samples may be missing there")
 
     def perturbed(self, program, values: dict[str, float]):
         """The simulated arm, its applied torques and its release delay for a goal's model
