@@ -49,7 +49,8 @@ def test_motion_starts_at_rest_in_the_start_pose(arm, task):
     # torques at rest hold the arm against gravity
     np.testing.assert_allclose(
         sample["torque"][0], arm.inverse_dynamics(sample["theta"][0][:, None],
-                                                  np.zeros((3, 1)), np.zeros((3, 1)))[:, 0])
+                                                  np.zeros((3, 1)), np.zeros((3, 1)))[:, 0],
+        atol=1e-12)  # joint 3's is zero up to rounding (its link points up)
 
 
 def test_grid_puts_release_on_a_sample(arm, task):
@@ -71,7 +72,7 @@ def test_joint_rates_are_consistent_with_angles(arm, task):
                                sample["theta_ddot"][2:-2], atol=2e-2)
     torque = arm.inverse_dynamics(sample["theta"].T, sample["theta_dot"].T,
                                   sample["theta_ddot"].T)
-    np.testing.assert_allclose(torque.T, sample["torque"])
+    np.testing.assert_allclose(torque.T, sample["torque"], atol=1e-12)
 
 
 def test_infeasible_candidates_say_why(arm, task):

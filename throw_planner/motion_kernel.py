@@ -20,14 +20,6 @@ from throw_planner.quintic import quintic_rest_to_state
 _quintic = njit(cache=True, inline="always", error_model="numpy")(quintic_rest_to_state)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _solve3(m, rhs, inverse, out):
-    """out = m^-1 rhs for a 3x3 m, with inverse (3, 3) scratch."""
-    inverse3(m, inverse)
-    for a in range(3):
-        out[a] = inverse[a, 0] * rhs[0] + inverse[a, 1] * rhs[1] + inverse[a, 2] * rhs[2]
-
-
 @njit(cache=True, parallel=True, error_model="numpy")
 def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta,
                    lengths, elbow_up, coupling, gravity_moment, viscous, gravity):
@@ -47,33 +39,51 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
     reached = np.empty(count, dtype=np.bool_)
     l1, l2, l3 = lengths[0], lengths[1], lengths[2]
     for k in prange(count):
-        pose, rate, acceleration = np.empty(3), np.empty(3), np.empty(3)
+        poses, rates, accelerations = np.empty((3, slots)), np.empty((3, slots)), np.empty(
+            (3, slots))
+        acceleration = np.empty(3)
         jacobian, velocity_jacobian, inverse = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
         cos, sin = np.empty(3), np.empty(3)
-        rhs, alpha_dot, alpha_ddot = np.empty(3), np.empty(3), np.empty(3)
+        # cos, sin of the absolute link angles a_j from the inverse kinematics' geometry
+        cosines, sines = np.empty((3, slots)), np.empty((3, slots))
+        alpha_dot, alpha_ddot = np.empty(3), np.empty(3)
         previous, correction = np.empty(3), np.zeros(3)
         lowest = np.inf
         finite = True
-        first = slots - intervals[k] - 1
-        for i in range(slots):
+        # Slots before the first sample repeat it (s clipped to 0): computed once, copied.
+        first = max(slots - intervals[k] - 1, 0)
+        for i in range(first, slots):
             s = min(max((i - first) / intervals[k], 0.0), 1.0)
             for j in range(3):
-                pose[j], rate[j], acceleration[j] = _quintic(
+                poses[j, i], rates[j, i], accelerations[j, i] = _quintic(
                     start_pose[j], end_pose[j, k], end_velocity[j, k], duration[k], s)
+            pose = poses[:, i]
             # inverse kinematics (ArmModel.inverse_kinematics, _wrist)
             alpha3 = pose[2] + 0.5 * np.pi
-            wrist_x = pose[0] - l3 * np.cos(alpha3)
-            wrist_y = pose[1] - l3 * np.sin(alpha3)
+            cos3, sin3 = np.cos(alpha3), np.sin(alpha3)
+            wrist_x = pose[0] - l3 * cos3
+            wrist_y = pose[1] - l3 * sin3
             cos_elbow = (wrist_x**2 + wrist_y**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
             lowest = min(lowest, 1.0 - cos_elbow**2)
             elbow = np.arccos(cos_elbow) if abs(cos_elbow) <= 1.0 else np.nan
+            sin_elbow = np.sqrt(max(1.0 - cos_elbow**2, 0.0))  # sin(elbow), elbow up
             if not elbow_up:
-                elbow = -elbow
-            shoulder = np.arctan2(wrist_y, wrist_x) - np.arctan2(l2 * np.sin(elbow),
-                                                                 l1 + l2 * np.cos(elbow))
+                elbow, sin_elbow = -elbow, -sin_elbow
+            # shoulder = phi - psi, phi the wrist's direction, psi the elbow's offset
+            reach_x, reach_y = l1 + l2 * cos_elbow, l2 * sin_elbow
+            shoulder = np.arctan2(wrist_y, wrist_x) - np.arctan2(reach_y, reach_x)
             angles = (shoulder, elbow, alpha3 - shoulder - elbow)
+            wrist, reach = np.hypot(wrist_x, wrist_y), np.hypot(reach_x, reach_y)
+            cos_phi, sin_phi = wrist_x / wrist, wrist_y / wrist
+            cos_psi, sin_psi = reach_x / reach, reach_y / reach
+            cos1 = cos_phi * cos_psi + sin_phi * sin_psi
+            sin1 = sin_phi * cos_psi - cos_phi * sin_psi
+            cosines[0, i], sines[0, i] = cos1, sin1
+            cosines[1, i] = cos1 * cos_elbow - sin1 * sin_elbow
+            sines[1, i] = sin1 * cos_elbow + cos1 * sin_elbow
+            cosines[2, i], sines[2, i] = cos3, sin3
             for j in range(3):  # np.unwrap along the path
-                if i > 0:
+                if i > first:
                     step = angles[j] - previous[j]
                     wrapped = (step + np.pi) % (2.0 * np.pi) - np.pi
                     if wrapped == -np.pi and step > 0:
@@ -86,28 +96,30 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
         clearance[k] = lowest
         reached[k] = finite
         for j in range(3):
-            turns = np.rint((start_theta[j] - theta[j, k, 0]) / (2.0 * np.pi)) * 2.0 * np.pi
-            for i in range(slots):
+            turns = np.rint((start_theta[j] - theta[j, k, first]) / (2.0 * np.pi)) * 2.0 * np.pi
+            for i in range(first, slots):
                 theta[j, k, i] = theta[j, k, i] + turns if finite else start_theta[j]
-        for i in range(slots):
-            s = min(max((i - first) / intervals[k], 0.0), 1.0)
+        for i in range(first, slots):
             for j in range(3):
-                pose[j], rate[j], acceleration[j] = _quintic(
-                    start_pose[j], end_pose[j, k], end_velocity[j, k], duration[k], s)
+                acceleration[j] = accelerations[j, i]
             total, total_rate = 0.0, 0.0
             for j in range(3):
-                total += theta[j, k, i]
-                cos[j], sin[j] = np.cos(total), np.sin(total)
+                if finite:  # a whole turn added by the unwrap changes neither
+                    cos[j], sin[j] = cosines[j, i], sines[j, i]
+                else:  # the start pose
+                    total += theta[j, k, i]
+                    cos[j], sin[j] = np.cos(total), np.sin(total)
             # pose Jacobian [dF/dtheta; 1 1 1] (tip_jacobian): suffix sums over the links
             x_sum, y_sum = 0.0, 0.0
             for j in range(2, -1, -1):
                 x_sum -= lengths[j] * sin[j]
                 y_sum += lengths[j] * cos[j]
                 jacobian[0, j], jacobian[1, j], jacobian[2, j] = x_sum, y_sum, 1.0
-            _solve3(jacobian, rate, inverse, rhs)
+            inverse3(jacobian, inverse)
             for j in range(3):
-                theta_dot[j, k, i] = rhs[j]
-                total_rate += rhs[j]
+                theta_dot[j, k, i] = (inverse[j, 0] * rates[0, i] + inverse[j, 1] * rates[1, i]
+                                      + inverse[j, 2] * rates[2, i])
+                total_rate += theta_dot[j, k, i]
                 alpha_dot[j] = total_rate
             # curvature d(J theta_dot)/dtheta theta_dot (tip_velocity_jacobian, eq. 36)
             x_sum, y_sum = 0.0, 0.0
@@ -120,11 +132,12 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
                 for j in range(3):
                     curvature += velocity_jacobian[a, j] * theta_dot[j, k, i]
                 acceleration[a] -= curvature
-            _solve3(jacobian, acceleration, inverse, rhs)
             total = 0.0
             for j in range(3):
-                theta_ddot[j, k, i] = rhs[j]
-                total += rhs[j]
+                theta_ddot[j, k, i] = (inverse[j, 0] * acceleration[0]
+                                       + inverse[j, 1] * acceleration[1]
+                                       + inverse[j, 2] * acceleration[2])
+                total += theta_ddot[j, k, i]
                 alpha_ddot[j] = total
             # inverse dynamics (ArmModel.inverse_dynamics): S^T E + b theta_dot, with
             # E_j = sum_k P_jk [cos(a_j - a_k) a''_k + sin(a_j - a_k) a'_k^2] + g w_j cos a_j
@@ -138,6 +151,10 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
                                                + sin_diff * alpha_dot[m] ** 2)
                 suffix += force
                 torque[j, k, i] = suffix + viscous[j] * theta_dot[j, k, i]
+        for series in (theta, theta_dot, theta_ddot, torque):
+            for j in range(3):
+                for i in range(first):
+                    series[j, k, i] = series[j, k, first]
     return theta, theta_dot, theta_ddot, torque, clearance, reached
 
 
