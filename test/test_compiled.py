@@ -5,9 +5,10 @@ import pytest
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, free_release_state, release_state
+from throw_planner.model_sensitivity import SOURCES, torque_patterns
 from throw_planner.motion import release_motion, throw_motion
 from throw_planner.second_order import first_order_responses, landing_expansions
-from throw_planner.sensitivity import evaluate_motion
+from throw_planner.sensitivity import evaluate_motion, pattern_sensitivities
 
 DT = 1e-3
 SECOND_ARM = ArmModel(link_lengths=(0.8, 1.1, 0.3), link_masses=(0.9, 0.35, 0.15),
@@ -111,3 +112,18 @@ def test_a_custom_friction_pattern_is_used(arm, task):
     assert relative_difference(compiled.coulomb_sensitivity,
                                reference.coulomb_sensitivity) < 1e-10
     assert np.all(np.abs(compiled.coulomb_sensitivity - default.coulomb_sensitivity) > 1e-3)
+
+
+def test_one_compiled_sweep_of_many_torque_patterns_equals_numpy(case):
+    """The model sources' patterns go through one compiled sweep; each equals its own numpy
+    sweep (the reference runs one per pattern)."""
+    arm, motion = case
+    evaluation = evaluate_motion(arm, motion)
+    patterns = torque_patterns(arm, evaluation)
+    compiled = pattern_sensitivities(arm, motion, patterns)
+    reference = pattern_sensitivities(arm, motion, patterns, compiled=False)
+    assert list(compiled) == list(SOURCES)
+    for source in SOURCES:
+        assert relative_difference(compiled[source], reference[source]) < 1e-10, source
+    friction = pattern_sensitivities(arm, motion, {"coulomb": -np.sign(motion.theta_dot)})
+    np.testing.assert_array_equal(friction["coulomb"], evaluation.coulomb_sensitivity)

@@ -205,7 +205,8 @@ def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 
     """
     predicted_landing, gradient = release_gradient(arm, motion, landing_height)
     delta = -np.sign(motion.theta_dot) if friction is None else friction  # eqs 51-52
-    initial, coulomb = _sweep(arm, motion, gradient, delta, compiled)
+    initial, coulomb = _sweep(arm, motion, gradient, delta[None], compiled)
+    coulomb = coulomb[:, 0]
     infeasible = ~motion.feasible
     for values in (predicted_landing, gradient, initial, coulomb):
         values[infeasible] = np.nan
@@ -216,21 +217,22 @@ def pattern_sensitivities(arm: ArmModel, motion: ThrowMotion, patterns: dict[str
                           landing_height: float = 0.0,
                           compiled: bool = True) -> dict[str, np.ndarray]:
     """d x_l / d p (K,) for torque patterns (3, K, Nmax) in place of delta_i (eqs 53, 54),
-    sharing one release gradient; NaN if infeasible."""
+    sharing one release gradient and one sweep; NaN if infeasible."""
+    if not patterns:
+        return {}
     _, gradient = release_gradient(arm, motion, landing_height)
-    out = {}
-    for name, pattern in patterns.items():
-        coulomb = _sweep(arm, motion, gradient, pattern, compiled)[1]
-        coulomb[~motion.feasible] = np.nan
-        out[name] = coulomb
-    return out
+    coulomb = _sweep(arm, motion, gradient, np.stack(list(patterns.values())), compiled)[1]
+    coulomb[~motion.feasible] = np.nan
+    return {name: coulomb[:, p] for p, name in enumerate(patterns)}
 
 
-def _sweep(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray, delta: np.ndarray,
+def _sweep(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray, patterns: np.ndarray,
            compiled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) for patterns (P, 3, K, Nmax)."""
     if compiled:
-        return sensitivity_kernel.adjoint_sweep(arm, motion, delta, gradient)
-    return adjoint_sensitivities(arm, motion, gradient, delta)
+        return sensitivity_kernel.adjoint_sweep(arm, motion, patterns, gradient)
+    results = [adjoint_sensitivities(arm, motion, gradient, delta) for delta in patterns]
+    return results[0][0], np.stack([coulomb for _, coulomb in results], axis=-1)
 
 
 def adjoint_sensitivities(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray,

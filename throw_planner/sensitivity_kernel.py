@@ -113,29 +113,32 @@ def _friction_response(schur, mass_now, delta_now, mass_next, delta_next, torque
 @njit(cache=True, inline="always")
 def _buffers():
     """Per-candidate scratch of the sweeps: linearization work, F1, F2 and M^-1 of two
-    samples, S, U, W, a 3x3 and two 3-vectors."""
+    samples, S, U, W, a 3x3 and three 3-vectors."""
     return (np.empty((6, 3, 3)), np.empty((2, 3, 3)), np.empty((2, 3, 3)), np.empty((2, 3, 3)),
             np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)),
-            np.empty(3), np.empty(3))
+            np.empty(3), np.empty(3), np.empty(3))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _adjoint_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot, gradient,
+def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot, gradient,
                   coupling, gravity_moment, viscous, gravity):
-    """d x_l / d theta(0) (K, 3) and d x_l / d mu_c (K,) (eqs 47-54) by the adjoint of eq. 25.
+    """d x_l / d theta(0) (K, 3) and the torque patterns' d x_l / d p (K, P) (eqs 47-54,
+    the Coulomb pattern or any other) by one adjoint sweep of eq. 25.
 
     Motion arrays are (3, K, Nmax) with candidate k's samples from first_slot[k];
-    friction is the pattern delta_i (3, K, Nmax); gradient is d x_l / d q_N (K, 6).
+    patterns are P of them like delta_i (P, 3, K, Nmax); gradient is d x_l / d q_N (K, 6).
     """
     count, slots = theta.shape[1], theta.shape[2]
+    pattern_count = patterns.shape[0]
     initial = np.empty((count, 3))
-    coulomb = np.empty(count)
+    coulomb = np.empty((count, pattern_count))
     for k in prange(count):
         h = 0.5 * time_step[k]
-        work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed = _buffers()
+        work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed, torque = (
+            _buffers())
         top = gradient[k, :3].copy()  # lambda_{i+1}, d x_l / d theta part
         bottom = gradient[k, 3:].copy()  # d x_l / d theta_dot part
-        total = 0.0
+        total = np.zeros(pattern_count)
         last = slots - 1
         linearization(theta[:, k, last], theta_dot[:, k, last], theta_ddot[:, k, last],
                       coupling, gravity_moment, viscous, gravity, f1[last % 2], f2[last % 2],
@@ -146,13 +149,15 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
                           gravity_moment, viscous, gravity, f1[now], f2[now], mass[now], work)
             _step(h, f1[now], f2[now], f1[following], f2[following], schur, coupled, damped,
                   scratch)
-            _friction_response(schur, mass[now], friction[:, k, i], mass[following],
-                               friction[:, k, i + 1], mixed, response)
             # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
             # A_i = [[I + h^2 U, h (I + W)], [h U, W]]
             for a in range(3):
                 mixed[a] = h * top[a] + bottom[a]
-                total += h * mixed[a] * response[a]
+            for p in range(pattern_count):
+                _friction_response(schur, mass[now], patterns[p, :, k, i], mass[following],
+                                   patterns[p, :, k, i + 1], torque, response)
+                for a in range(3):
+                    total[p] += h * mixed[a] * response[a]
             for b in range(3):
                 new_top, new_bottom = top[b], h * top[b]
                 for a in range(3):
@@ -180,7 +185,7 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     accelerations = np.zeros((count, 4, 3, slots))
     for k in prange(count):
         h = 0.5 * time_step[k]
-        work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed = _buffers()
+        work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed, _ = _buffers()
         first = first_slot[k]
         state = np.zeros((4, 6))
         for j in range(3):
@@ -229,12 +234,13 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     return states, accelerations
 
 
-def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, delta: np.ndarray,
+def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
                   gradient: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """d x_l / d theta(0) (K, 3) and d x_l / d mu_c (K,) of each motion, compiled."""
+    """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) of each motion for P torque
+    patterns (P, 3, K, Nmax) like delta_i, compiled."""
     with threads_for(motion.theta[0].size):
-        return _adjoint_sweep(*motion_arguments(motion, delta), np.ascontiguousarray(gradient),
-                              *arm_arguments(arm))
+        return _adjoint_sweep(*motion_arguments(motion, patterns),
+                              np.ascontiguousarray(gradient), *arm_arguments(arm))
 
 
 def forward_sweep(arm: ArmModel, motion: ThrowMotion,
@@ -257,8 +263,8 @@ def compile_ahead() -> None:
     motion = np.zeros((3, 1, 3))
     eye, zeros = np.eye(3), np.zeros(3)
     first, step = np.zeros(1, dtype=np.int64), np.full(1, 1e-3)
-    _adjoint_sweep(motion, motion, motion, motion, step, first, np.zeros((1, 6)), eye, zeros,
-                   zeros, 9.81)
+    _adjoint_sweep(motion, motion, motion, motion[None], step, first, np.zeros((1, 6)), eye,
+                   zeros, zeros, 9.81)
     _forward_sweep(motion, motion, motion, motion, step, first, eye, zeros, zeros, 9.81)
 
 
