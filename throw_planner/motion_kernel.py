@@ -4,8 +4,10 @@ Per candidate and sample: the quintic end-effector path (eqs 11, 12: the functio
 `quintic`, compiled as it is), the inverse kinematics on the arm's elbow branch,
 unwrapped along the path like `np.unwrap`, the joint velocities and accelerations
 through the pose Jacobian (eqs 14-16) and the feed-forward torques of the inverse
-dynamics (eq. 17), in the scalar form of `ArmModel`'s batched functions. The tests
-hold both paths equal to 1e-10.
+dynamics (eq. 17), in the scalar form of `ArmModel`'s batched functions. The cos and
+sin of the link angles come from the inverse kinematics' own triangle (rotations and
+square roots instead of six more transcendentals a sample), and the slots before a
+candidate's first sample are copies of it. The tests hold both paths equal to 1e-10.
 """
 
 from __future__ import annotations
