@@ -69,12 +69,12 @@ def main() -> None:
     check = per_point_sweep(config, candidates)
     agree = np.nanmax(np.abs(check - sweep.initial_angle_index) / check)
     print(f"(a) sweep, {len(candidates)} candidates at dT = {config.planner.sample_time * 1e3} ms")
-    print(f"    batched adjoint   {fast * 1e3:8.1f} ms   (goal <= 30 ms)")
+    print(f"    batched adjoint   {fast * 1e3:8.1f} ms   (goal <= 5 ms)")
     print(f"    per-point literal {slow * 1e3:8.1f} ms   ratio {slow / fast:6.1f}x"
           f"   (max rel. difference of I_init {agree:.1e})")
     plan_time = best_of(5, lambda: plan_throw(config.arm, config.task, config.planner,
                                               config.uncertainty))
-    print(f"    full plan (sweep + refine) {plan_time * 1e3:.1f} ms")
+    print(f"    full plan (sweep + refine + budget) {plan_time * 1e3:.1f} ms   (goal <= 8 ms)")
     motion = sweep.motion
     compiled = best_of(10, lambda: evaluate_motion(config.arm, motion))
     reference = best_of(3, lambda: evaluate_motion(config.arm, motion, compiled=False))
@@ -96,7 +96,7 @@ def main() -> None:
                                                    perturbations.initial_offset,
                                                    perturbations.coulomb_friction))
     print(f"(b) Monte-Carlo, {trials} trials, {len(program.torque)} samples, RK4")
-    print(f"    compiled kernel   {batch * 1e3:8.1f} ms   (goal <= 30 ms)")
+    print(f"    compiled kernel   {batch * 1e3:8.1f} ms   (goal <= 15 ms)")
     print(f"    numpy batch RK4   {reference * 1e3:8.1f} ms   ratio {reference / batch:6.1f}x")
 
     limited = dataclasses.replace(config.planner, flight="free",
