@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from throw_cell.ros_domain import claim_domain
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask
 from throw_planner.planner import PlannerConfig, Uncertainty
@@ -44,7 +45,7 @@ def harness(request):
     h.close()
 
 
-os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 200)
+os.environ["ROS_DOMAIN_ID"] = str(claim_domain(1, 200))  # this run's, free of the others
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # The test clients use the nodes' Fast DDS profile too (the nodes would set it anyway).
 os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(

@@ -20,6 +20,7 @@ import numpy as np
 
 from throw_cell.bringup import suite_commands, supervise
 from throw_cell.params import CellConfig, default_params_file, load_config
+from throw_cell.ros_domain import claim_domain
 from throw_planner.planner import FLIGHTS, OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
 from throw_sim.montecarlo import (
     campaign_summary,
@@ -192,7 +193,7 @@ def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
     if trials <= 0 or args.simulators < 1:
         raise ValueError("--trials and --simulators must be positive")
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id if args.domain_id is not None
-                                      else 100 + os.getpid() % 100)
+                                      else claim_domain(100, 100))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     params_file = (args.params_file or default_params_file()).resolve()
     run_demo(args.out, trials, params_file, args.simulators,

@@ -1,0 +1,28 @@
+"""A run's ROS domain is its own on this machine (throw_cell.ros_domain)."""
+
+import subprocess
+import sys
+
+from throw_cell.ros_domain import claim_domain
+
+CLAIM = ("import sys; from throw_cell.ros_domain import claim_domain; "
+         "print(claim_domain(int(sys.argv[1]), int(sys.argv[2])))")
+
+
+def test_a_domain_held_by_another_process_is_not_claimed():
+    """Another process holds one domain of a range of two: this one gets the other."""
+    holder = subprocess.Popen([sys.executable, "-c", CLAIM + "; sys.stdin.read()", "230", "2"],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        held = int(holder.stdout.readline())
+        assert held in (230, 231)
+        assert claim_domain(230, 2) == 461 - held
+    finally:
+        holder.communicate("")
+
+
+def test_a_domain_comes_free_when_its_holder_exits():
+    ended = subprocess.run([sys.executable, "-c", CLAIM, "233", "1"], capture_output=True,
+                           text=True, check=True)
+    assert int(ended.stdout) == 233
+    assert claim_domain(233, 1) == 233  # the exited process let it go
