@@ -38,7 +38,7 @@ from throw_cell.messages import joint_trajectory, seconds
 from throw_cell.node_support import SERVICE_QOS, LockedActionClient
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing
-from throw_interfaces.srv import PlanThrow, StartRecording
+from throw_interfaces.srv import PlanThrow, StartRecording, StopRecording
 from throw_planner.planner import plan_throw
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
@@ -301,6 +301,31 @@ def landing_log(harness, cell, clients, probe_goal):
 def newest_bag(workdir: Path) -> Path:
     bags = sorted((workdir / "mc").glob("*/bag"), key=lambda p: p.stat().st_mtime)
     return bags[-1]
+
+
+def test_a_recording_started_just_after_a_simulator_restart_holds_its_first_throw(
+        harness, cell, clients, workdir, probe_goal):
+    """Discovery is not symmetric: the recorder may have matched a restarted simulator's
+    writers while the simulator does not know the recorder's readers yet, and sends them
+    nothing. A start that names the simulator answers once its stream has arrived."""
+    cell.process("simulator_node").kill()
+    restart(cell, clients, "simulator_node")
+    stop = harness.node.create_client(StopRecording, "/recorder_node/stop",
+                                      qos_profile=SERVICE_QOS)
+    try:
+        started = harness.call(clients["recorder_node"], StartRecording.Request(
+            bag_path=str(workdir / "after_restart"), publishers=["simulator_node"]))
+        assert started.success and "heard" not in started.message, started.message
+        probe_goal.trial_id = PROBE_TRIAL
+        harness.run_action(clients["simulator_node"], probe_goal)
+        assert harness.call(stop, StopRecording.Request()).success
+    finally:
+        harness.destroy(stop)
+    bag = Path(started.bag_path)
+    assert [m.trial_id for m in bag_landings(bag)] == [PROBE_TRIAL]
+    moving = [state for state in bag_messages(bag, "/joint_states")
+              if any(v != 0.0 for v in state.velocity)]
+    assert len(moving) == len(probe_goal.trajectory.points) - 1  # all but the first
 
 
 def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, cell, workdir,

@@ -159,7 +159,8 @@ class MonteCarloNode(Node):
                                f"{plan.release_x:.4f} m ({plan.objective})")
         try:
             if goal.record:
-                result.bag_path = self.start_recording(folder / "bag")
+                result.bag_path = self.start_recording(
+                    folder / "bag", self.parameters["simulators"] if mode == "simulator" else [])
             run_trials = self.run_batch if mode == "batch" else self.run_simulators
             outcome, done, reason, notes = run_trials(goal_handle, plan, program,
                                                       perturbations)
@@ -282,11 +283,15 @@ class MonteCarloNode(Node):
         return self.simulator_clients[name]
 
     # ------------------------------------------------------------- recording
-    def start_recording(self, bag: Path) -> str:
+    def start_recording(self, bag: Path, simulators: list[str]) -> str:
+        """Start the recorder's bag; it answers once the streams of the simulators in the
+        graph arrive there (those down are not waited for: they get no trials either)."""
         if not self.start_client.wait_for_service(self.parameters["server_timeout"]):
             raise CampaignError(f"record requested but {self.parameters['recorder']} "
                                 "does not answer")
-        response = self.call(self.start_client, StartRecording.Request(bag_path=str(bag)))
+        up = [name for name in simulators if self.simulator_client(name).server_is_ready()]
+        response = self.call(self.start_client,
+                             StartRecording.Request(bag_path=str(bag), publishers=up))
         if not response.success:
             raise CampaignError(f"recorder refused: {response.message}")
         return response.bag_path

@@ -40,6 +40,7 @@ from throw_cell.params import ParameterSpec
 from throw_interfaces.srv import StartRecording, StopRecording
 
 DRAIN_LIMIT = 5000  # messages taken from one subscription in one go
+STATE_TYPE = "sensor_msgs/msg/JointState"  # a stream that flows while its arm rests
 NODE_PARAMETERS = (
     ParameterSpec("topics", RECORDED_TOPICS, "topics recorded when a start request names none "
                   "(throw-cell up adds the streams of simulator_node_2, ...)",
@@ -49,8 +50,8 @@ NODE_PARAMETERS = (
     ParameterSpec("discovery_period", 0.2, "how often to look for topics not yet seen [s]",
                   0.01, 60.0),
     ParameterSpec("match_timeout", 2.0,
-                  "at start, wait this long for subscriptions to match publishers [s]",
-                  0.0, 60.0),
+                  "at start, wait this long for subscriptions to match publishers, and for "
+                  "the streams of the nodes a start request names [s]", 0.0, 60.0),
     ParameterSpec("settle_time", 0.2,
                   "a stop closes the bag once no message came for this long [s] (samples "
                   "that DDS repairs arrive late)", 0.0, 60.0),
@@ -83,6 +84,7 @@ class Recording:
         self.connections: dict = {}
         self.counts: dict[str, int] = {}
         self.left_out = 0  # messages published before the start, not written
+        self.heard: set[str] = set()  # topics with a message published after the start
         self.last_message = time.monotonic()
         self.lock = threading.Lock()
 
@@ -98,7 +100,9 @@ class Recording:
             if self.writer is None:
                 return
             self.last_message = time.monotonic()  # a stop waits for quiet, left out or not
-            if topic in self.subscribed_before and published_ns < self.start_ns:
+            if published_ns >= self.start_ns:
+                self.heard.add(topic)
+            elif topic in self.subscribed_before:
                 self.left_out += 1
                 return
             self.writer.write(self.connections[topic], timestamp_ns, data)
@@ -157,7 +161,8 @@ class RecorderNode(Node):
     def start_callback(self, request, response):
         path = Path(request.bag_path or self.default_path())
         try:
-            self.start(path, list(request.topics) or self.parameters["topics"])
+            unheard = self.start(path, list(request.topics) or self.parameters["topics"],
+                                 list(request.publishers))
         except Exception as error:  # a folder it cannot create, a type rosbags cannot store
             response.success = False
             response.message = (f"cannot create the bag folder {path}: {error.strerror}"
@@ -165,7 +170,8 @@ class RecorderNode(Node):
             self.get_logger().warning(f"start refused: {response.message}")
             return response
         response.success, response.bag_path = True, str(path.resolve())
-        response.message = f"recording {len(self.recording.topics)} topics"
+        response.message = f"recording {len(self.recording.topics)} topics" + (
+            f"; no stream of {', '.join(unheard)} heard yet" if unheard else "")
         return response
 
     def stop_callback(self, request, response):
@@ -179,7 +185,9 @@ class RecorderNode(Node):
         return response
 
     # ------------------------------------------------------------- recording
-    def start(self, path: Path, topics: list[str]) -> None:
+    def start(self, path: Path, topics: list[str], publishers: list[str] = ()) -> list[str]:
+        """Open a bag for the topics; the named publisher nodes whose streams did not
+        arrive within match_timeout."""
         if self.recording is not None:
             raise RuntimeError(f"already recording into {self.recording.path}")
         if path.exists():
@@ -200,7 +208,51 @@ class RecorderNode(Node):
                     "their first messages may be missing")
                 break
             time.sleep(0.01)
+        unheard = self.wait_for_streams(publishers, deadline)
+        if unheard:
+            self.get_logger().warning(
+                f"recording starts before a stream of {', '.join(unheard)} arrived within "
+                f"match_timeout ({self.parameters['match_timeout']} s): their first "
+                "messages may be missing")
         self.get_logger().info(f"recording {', '.join(self.recording.topics)} into {path}")
+        return unheard
+
+    def wait_for_streams(self, publishers: list[str], deadline: float) -> list[str]:
+        """Until each node's own recorded streams (topics it alone publishes) have
+        delivered a message published after the start; the nodes whose did not.
+
+        Discovery is not symmetric: a reader that has matched a writer is not yet known
+        to the writer, which sends it nothing until it is (a simulator restarted just
+        before the start lost its first throws here). A message that arrived proves both
+        sides; a simulator's joint_states arrive at idle_rate while it rests, and are
+        discovered after its ball and landing (and read after them: `discover`), so
+        they prove those too.
+        """
+        waiting = {name.strip("/") for name in publishers}
+        while waiting and time.monotonic() < deadline:
+            self.discover()
+            for name in sorted(waiting):
+                streams = self.streams_of(name)
+                for topic in streams:
+                    self.drain(topic, self.streams[topic][0])
+                if streams and any(topic in self.recording.heard for topic in streams):
+                    waiting.discard(name)
+            if waiting:
+                time.sleep(0.01)
+        return sorted(waiting)
+
+    def streams_of(self, name: str) -> list[str]:
+        """The recorded, subscribed topics whose publishers in the graph are all node name."""
+        topics = []
+        for topic in self.recording.topics:
+            if topic not in self.streams:
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if publishers and all(
+                    f"{info.node_namespace.rstrip('/')}/{info.node_name}".strip("/") == name
+                    for info in publishers):
+                topics.append(topic)
+        return topics
 
     def unmatched_topics(self) -> list[str]:
         """Recorded topics with more publishers in the graph than their subscription has."""
@@ -255,6 +307,9 @@ class RecorderNode(Node):
         wanted = list(dict.fromkeys(self.parameters["topics"] + (
             recording.topics if recording else [])))
         types = dict(self.get_topic_names_and_types())
+        # State streams last: a writer discovers a participant's readers in the order they
+        # were made, so one that sends joint_states here knows the others (wait_for_streams).
+        wanted.sort(key=lambda topic: types.get(topic, [""])[0] == STATE_TYPE)
         fresh = []
         for topic in wanted:
             if topic not in self.streams and topic in types:
