@@ -93,6 +93,8 @@ class MonteCarloNode(Node):
             MonteCarloStatistics, "monte_carlo_statistics", LATCHED)
         self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
         self.simulator_clients: dict[str, LockedActionClient] = {}
+        for name in self.parameters["simulators"]:  # discovered before the first campaign
+            self.simulator_client(name)
         self.start_client = self.create_client(
             StartRecording, f"/{self.parameters['recorder']}/start",
             qos_profile=SERVICE_QOS, callback_group=self.group)
