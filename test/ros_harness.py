@@ -23,7 +23,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
-from throw_cell.bringup import STOP_TIMEOUT, start, stop, suite_commands
+from throw_cell.bringup import start, stop, suite_commands
 from throw_cell.node_support import LockedActionClient
 from throw_cell.params import CellConfig, load_config
 from throw_cell.plan_tables import config_key, table_file
@@ -245,18 +245,12 @@ class Cell:
         for name, node in self.nodes.items():
             if node.process.poll() is not None:
                 self.note(f"{name} had exited with status {node.process.returncode}")
-        running = [node for node in self.nodes.values() if node.process.poll() is None]
-        for node in running:
-            node.process.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + STOP_TIMEOUT
-        for node in running:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                node.process.wait(max(0.0, deadline - time.monotonic()))
-            if node.process.poll() is None:
-                self.note(f"{node.name} did not stop on SIGINT; its threads:")
-                self.log.write(native_stacks(node.process.pid))
-        stop(list(self.nodes.values()))  # SIGKILL what is left
+        stop(list(self.nodes.values()), stuck=self.take_stacks)
         self.log.close()
+
+    def take_stacks(self, node) -> None:
+        self.note(f"{node.name} did not stop on SIGINT; its threads:")
+        self.log.write(native_stacks(node.process.pid))
 
     def note(self, line: str) -> None:
         self.log.write(f"[cell] {line}\n")

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -110,8 +111,10 @@ def start(nodes: list[NodeProcess], out: TextIO = sys.stdout) -> None:
         node.reader.start()
 
 
-def stop(nodes: list[NodeProcess], timeout: float = STOP_TIMEOUT) -> None:
-    """SIGINT to every node still running, then SIGKILL what is left at the deadline."""
+def stop(nodes: list[NodeProcess], timeout: float = STOP_TIMEOUT,
+         stuck: Callable[[NodeProcess], None] | None = None) -> None:
+    """SIGINT to every node still running, then SIGKILL what is left at the deadline
+    (after `stuck` is called with it, e.g. to take its stacks)."""
     running = [n for n in nodes if n.process and n.process.poll() is None]
     for node in running:
         node.process.send_signal(signal.SIGINT)
@@ -120,6 +123,8 @@ def stop(nodes: list[NodeProcess], timeout: float = STOP_TIMEOUT) -> None:
         try:
             node.process.wait(max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
+            if stuck is not None:
+                stuck(node)
             node.process.kill()
             node.process.wait()
     for node in nodes:
