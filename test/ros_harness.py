@@ -256,6 +256,39 @@ class Cell:
         self.log.write(f"[cell] {line}\n")
         self.log.flush()
 
+    def report_unseen(self, name: str, action: str, client_view: list[str]) -> None:
+        """Log why a running node's action server is not seen by a test client: the
+        nodes that client sees, what a fresh process sees, the node's Fast DDS shared
+        memory mappings and its native stacks."""
+        pid = self.process(name).pid
+        self.note(f"{name} (pid {pid}) not seen; the test client sees nodes {client_view}; "
+                  f"a fresh process sees: {fresh_view(action)}")
+        with contextlib.suppress(OSError):
+            maps = Path(f"/proc/{pid}/maps").read_text().splitlines()
+            self.note(f"{name} maps {sorted({m.split()[-1] for m in maps if 'fastrtps' in m})}")
+        self.log.write(native_stacks(pid))
+        self.log.flush()
+
+
+FRESH_VIEW = """
+import sys, rclpy
+from rclpy.action import ActionClient
+from throw_interfaces.action import ExecuteThrow
+rclpy.init()
+node = rclpy.create_node("fresh_view")
+ready = ActionClient(node, ExecuteThrow, sys.argv[1]).wait_for_server(timeout_sec=5.0)
+print(f"server ready {ready}; nodes {sorted(node.get_node_names())}")
+"""
+
+
+def fresh_view(action: str) -> str:
+    """Whether a new process finds an ExecuteThrow server, and the nodes it sees."""
+    try:
+        return subprocess.run([sys.executable, "-c", FRESH_VIEW, action], capture_output=True,
+                              text=True, timeout=30).stdout.strip()
+    except subprocess.TimeoutExpired:
+        return "(no answer in 30 s)"
+
 
 def native_stacks(pid: int) -> str:
     """Every thread's native stack of a process, by gdb if there is one."""

@@ -106,6 +106,9 @@ def restart(cell, clients, name: str) -> None:
     else:
         wait_until(lambda: not client.service_is_ready(), what=f"{name} gone from the graph")
     cell.restart(name)
+    if isinstance(client, LockedActionClient) and not client.wait_for_server(DEADLINE):
+        cell.report_unseen(name, f"/{name}/execute_throw",  # the open flake's diagnostics
+                           sorted(client._node.get_node_names()))
     wait_ready(clients, [name])
 
 
