@@ -11,10 +11,23 @@
      (rmw_fastrtps waits for that up to the writer's max_blocking_time, 100 ms by
      default, and drops the answer after it). A node that has just started, on a busy
      machine, can take longer than that: its first goal responses were lost, and a
-     restarted simulator looked dead. 2 s here. -->
+     restarted simulator looked dead. 2 s here.
+     User data goes over UDP (the default unicast locator), not shared memory. Fast DDS
+     2.14's shared-memory transport checks a port whose listener stopped answering, and a
+     send to a killed (or stopped) process's port can block the sending thread for that
+     check, 1 s at a time (SharedMemTransport::push_discard, open_port, healthy_check).
+     With shared memory, a node that had been sending to a killed process left the
+     others' graph one lease later, and a restarted or resumed node was not seen again
+     for more than 20 s; the blocked sends are the likely cause.
+     Discovery already avoids shared memory for the same reason. This holds for every
+     discovery range: under LOCALHOST rmw_fastrtps adds its own shared-memory transport,
+     but no reader listens on it. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="throw_cell_participant" is_default_profile="true">
     <rtps>
+      <defaultUnicastLocatorList>
+        <locator><udpv4/></locator>
+      </defaultUnicastLocatorList>
       <builtin>
         <discovery_config>
           <leaseDuration><sec>2</sec><nanosec>0</nanosec></leaseDuration>
