@@ -5,6 +5,7 @@ import pytest
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, free_release_state, release_state
+from throw_planner.compiled import balanced
 from throw_planner.model_sensitivity import SOURCES, torque_patterns
 from throw_planner.motion import release_motion, throw_motion
 from throw_planner.second_order import first_order_responses, landing_expansions
@@ -127,3 +128,12 @@ def test_one_compiled_sweep_of_many_torque_patterns_equals_numpy(case):
         assert relative_difference(compiled[source], reference[source]) < 1e-10, source
     friction = pattern_sensitivities(arm, motion, {"coulomb": -np.sign(motion.theta_dot)})
     np.testing.assert_array_equal(friction["coulomb"], evaluation.coulomb_sensitivity)
+
+
+@pytest.mark.parametrize("count", [1, 2, 7, 183, 184])
+def test_balanced_iterations_visit_every_candidate_once_in_even_halves(count):
+    order = np.array([balanced(i, count) for i in range(count)])
+    assert sorted(order) == list(range(count))
+    if count > 100:  # work growing along the batch, split in two as numba does
+        work = np.arange(count) + 1.0
+        assert abs(work[order[:count // 2]].sum() / work.sum() - 0.5) < 0.01

@@ -25,6 +25,20 @@ def threads_for(samples: int):
         numba.set_num_threads(previous)
 
 
+@njit(cache=True, inline="always")
+def balanced(iteration: int, count: int) -> int:
+    """The candidate of a parallel loop's iteration: the first and the last alternate.
+
+    numba hands each thread one contiguous share of the iterations, fixed in advance
+    (its chunk size does not change that under the OpenMP layer), and a batch's motions
+    grow longer along it: the first half of the paper's sweep holds 34% of its samples,
+    and one thread idled a third of the time. Alternating, every share holds short and
+    long motions alike (50% each for that sweep).
+    """
+    half = iteration // 2
+    return half if iteration % 2 == 0 else count - 1 - half
+
+
 def arm_arguments(arm: ArmModel) -> tuple:
     """The arm's dynamic parameters as the kernels take them."""
     return (arm.coupling, arm.gravity_moment, np.asarray(arm.viscous_friction, dtype=float),

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, inverse3, threads_for
+from throw_planner.compiled import arm_arguments, balanced, inverse3, threads_for
 from throw_planner.quintic import quintic_rest_to_state
 
 _quintic = njit(cache=True, inline="always", error_model="numpy")(quintic_rest_to_state)
@@ -40,7 +40,8 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
     clearance = np.empty(count)
     reached = np.empty(count, dtype=np.bool_)
     l1, l2, l3 = lengths[0], lengths[1], lengths[2]
-    for k in prange(count):
+    for iteration in prange(count):
+        k = balanced(iteration, count)
         poses, rates, accelerations = np.empty((3, slots)), np.empty((3, slots)), np.empty(
             (3, slots))
         acceleration = np.empty(3)

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, inverse3, threads_for
+from throw_planner.compiled import arm_arguments, balanced, inverse3, threads_for
 from throw_planner.motion import ThrowMotion
 
 
@@ -132,7 +132,8 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
     pattern_count = patterns.shape[0]
     initial = np.empty((count, 3))
     coulomb = np.empty((count, pattern_count))
-    for k in prange(count):
+    for iteration in prange(count):
+        k = balanced(iteration, count)
         h = 0.5 * time_step[k]
         work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed, torque = (
             _buffers())
@@ -183,7 +184,8 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     count, slots = theta.shape[1], theta.shape[2]
     states = np.zeros((count, 4, 6, slots))
     accelerations = np.zeros((count, 4, 3, slots))
-    for k in prange(count):
+    for iteration in prange(count):
+        k = balanced(iteration, count)
         h = 0.5 * time_step[k]
         work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed, _ = _buffers()
         first = first_slot[k]
