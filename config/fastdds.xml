@@ -17,7 +17,7 @@
      send to a killed (or stopped) process's port can block the sending thread for that
      check, 1 s at a time (SharedMemTransport::push_discard, open_port, healthy_check).
      With shared memory, a node that had been sending to a killed process left the
-     others' graph one lease later, and a restarted or resumed node was not seen again
+     others' graph one lease later, and a restarted node was not seen again
      for more than 20 s; the blocked sends are the likely cause.
      Discovery already avoids shared memory for the same reason. This holds for every
      discovery range: under LOCALHOST rmw_fastrtps adds its own shared-memory transport,

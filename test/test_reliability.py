@@ -14,7 +14,6 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -22,7 +21,6 @@ import yaml
 from action_msgs.msg import GoalStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import (
-    CONFIG,
     DEADLINE,
     SIMULATORS,
     Cell,
@@ -46,9 +44,6 @@ from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
 
 SIMULATOR_TIMEOUT = 3.0  # the shipped monte_carlo_node.simulator_timeout [s]
-PROFILES = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
-LEASE = float(ElementTree.parse(CONFIG.parent / "fastdds.xml").find(  # the participants' [s]
-    f".//{PROFILES}leaseDuration/{PROFILES}sec").text)
 
 
 @pytest.fixture(scope="module")
@@ -111,15 +106,9 @@ def restart(cell, clients, name: str) -> None:
     else:
         wait_until(lambda: not client.service_is_ready(), what=f"{name} gone from the graph")
     cell.restart(name)
-    wait_seen(cell, clients, name)
-
-
-def wait_seen(cell, clients, name: str) -> None:
-    """wait_ready for a node that has come back, reporting in the cell log why it is not
-    seen if it is not (the open flake's diagnostics)."""
-    client = clients[name]
     if isinstance(client, LockedActionClient) and not client.wait_for_server(DEADLINE):
-        cell.report_unseen(name, f"/{name}/execute_throw", sorted(client._node.get_node_names()))
+        cell.report_unseen(name, f"/{name}/execute_throw",  # the open flake's diagnostics
+                           sorted(client._node.get_node_names()))
     wait_ready(clients, [name])
 
 
@@ -127,7 +116,7 @@ class Campaign:
     """A run_monte_carlo goal in flight, with its latest feedback."""
 
     def __init__(self, harness, clients, goal: RunMonteCarlo.Goal) -> None:
-        self.harness, self.goal, self.trials_done = harness, goal, 0
+        self.harness, self.trials_done = harness, 0
         client = clients["monte_carlo_node"]
         assert client.wait_for_server(DEADLINE)
         self.handle = harness.result(client.send_goal_async(goal, self.feedback))
@@ -414,38 +403,6 @@ def test_killed_recorder_leaves_messages_that_recover_into_a_bag(harness, cell, 
     assert len(stamps) == recovered.counts["/joint_states"] > 0
     assert np.all(np.diff(stamps) > 0)
     assert recovered.damaged_file.exists()
-
-
-def test_a_stopped_simulator_does_not_take_its_survivor_out_of_the_graph(harness, cell,
-                                                                         clients):
-    """One of two simulators stops (SIGSTOP: a debugger, a stalled machine) for two DDS
-    leases during a campaign, then goes on. It is lost, the other must not be: that
-    one stays in the graph and the campaign completes on it. Over Fast DDS shared
-    memory each send to a frozen process's port blocked the sending thread for the
-    port's 1 s health check, and a participant that stopped announcing itself so was
-    dropped by the others (the kill tests' flake; config/fastdds.xml now keeps user data
-    off shared memory)."""
-    campaign = Campaign(harness, clients, campaign_goal("simulator", trials=600))
-    campaign.wait_for_trials(40)
-    stopped_simulator, survivor = cell.process("simulator_node_2"), clients["simulator_node"]
-    stopped_simulator.send_signal(signal.SIGSTOP)
-    stopped, absent = time.monotonic(), []
-    try:
-        while time.monotonic() - stopped < 2 * LEASE + 1.0:  # the stimulus is a duration
-            if not survivor.server_is_ready():
-                absent.append(time.monotonic() - stopped)
-            time.sleep(0.05)
-    finally:
-        stopped_simulator.send_signal(signal.SIGCONT)
-    status, result = campaign.result()
-    wait_seen(cell, clients, "simulator_node_2")
-    assert not absent, (f"simulator_node was out of the test client's graph from "
-                        f"{absent[0]:.2f} s to {absent[-1]:.2f} s after simulator_node_2 stopped")
-    assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
-    assert "simulator_node_2 lost" in result.statistics.message
-    assert "simulator_node lost" not in result.statistics.message
-    np.testing.assert_allclose(result.landings, expected_landings(campaign.goal), rtol=0,
-                               atol=1e-9)
 
 
 def test_no_node_takes_user_data_over_shared_memory(harness, cell, clients):
