@@ -4,7 +4,7 @@ Starts the suite's nodes (two simulators) on a domain of its own, then times the
 plan_throw round trip alone, with 50 clients at once and during a campaign, single
 throws through the simulator's action (with all its publishing), Monte-Carlo
 campaigns in mode simulator (1 and 2 simulators) against mode batch, and how long a
-campaign takes to notice a simulator killed under it.
+campaign takes to notice a simulator killed under it; then `throw-cell demo`'s run.
 """
 
 from __future__ import annotations
@@ -60,6 +60,19 @@ def main() -> None:
     finally:
         cell.stop()
         harness.close()
+    demo_run(workdir / "demo")
+
+
+def demo_run(out: Path) -> None:
+    """`throw-cell demo` (the full run, its own suite and domain) and its run time."""
+    started = time.perf_counter()
+    finished = subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "demo",
+                               "--out", str(out)], capture_output=True, text=True)
+    elapsed = time.perf_counter() - started
+    tables = ("building its plan tables" if "plan tables (cached for the next run)" in
+              finished.stderr else "its plan tables cached")
+    status = "" if finished.returncode == 0 else f"; FAILED (exit {finished.returncode})"
+    print(f"throw-cell demo, full run ({tables}): {elapsed:.0f} s (goal <= 90 s){status}")
 
 
 def run(harness: Harness, cell: Cell) -> None:

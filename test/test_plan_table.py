@@ -300,12 +300,14 @@ def test_the_robustness_map_is_the_cold_plans_thrown_and_cached(config, tmp_path
     and a second map reads the table from the cache."""
     layout = MapLayout((100.0,), ((0.0, (5.0, 5.0)),), 1.0)
     warnings: list[str] = []
-    first = robustness_map(config, layout, 200, tmp_path, warnings.append)
+    built: list[str] = []
+    first = robustness_map(config, layout, 200, tmp_path, warnings.append, built.append)
+    assert built == ["building 1 of 1 plan tables (cached for the next run)"]
     files = list(tmp_path.glob("plan_table_*.json"))
     assert len(files) == 1
     stamp = files[0].stat().st_mtime_ns
-    second = robustness_map(config, layout, 200, tmp_path, warnings.append)
-    assert files[0].stat().st_mtime_ns == stamp and not warnings
+    second = robustness_map(config, layout, 200, tmp_path, warnings.append, built.append)
+    assert files[0].stat().st_mtime_ns == stamp and not warnings and len(built) == 1
     assert second["points"] == first["points"]
     (point,) = first["points"]
     planner = dataclasses.replace(config.planner, objective="combined", flight="free",

@@ -197,7 +197,11 @@ class Steps:
 
     def __init__(self, total: int, stream: TextIO) -> None:
         self.total, self.stream, self.done = total, stream, 0
-        self.started = time.monotonic()
+        self.began = self.started = time.monotonic()
+
+    def elapsed(self) -> float:
+        """Seconds since the first step began [s]."""
+        return time.monotonic() - self.began
 
     def begin(self, text: str) -> None:
         self.done += 1
@@ -308,8 +312,10 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
     points = sum(len(TableRange(row, layout.step).targets) for _, row in layout.rows)
     steps.begin(f"robustness map: {points * len(layout.limits)} free-flight plans (combined; "
                 f"plan tables in {cache_dir}), {trials} batch trials each")
-    robustness = robustness_map(config, layout, trials, cache_dir,
-                                lambda line: stream.write(f"      {line}\n"))
+    def say(line: str) -> None:
+        stream.write(f"      {line}\n")
+
+    robustness = robustness_map(config, layout, trials, cache_dir, say, say)
     steps.end()
     steps.begin("writing the report: figures, summary.json, report.md")
     write_report(folder, {"gravity": config.arm.gravity, "target": target,
@@ -317,5 +323,5 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                           "campaigns": campaigns, "friction": friction, "trials": trials,
                           "model": model, "robustness": robustness})
     steps.end()
-    stream.write(f"report: {folder / 'report.md'}\n")
+    stream.write(f"report: {folder / 'report.md'} (the run took {steps.elapsed():.0f} s)\n")
     return folder

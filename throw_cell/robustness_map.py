@@ -93,9 +93,11 @@ def torque_limits(limit: float) -> tuple[float, float, float]:
 
 
 def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir: Path,
-                   warn: Callable[[str], None]) -> dict:
+                   warn: Callable[[str], None],
+                   progress: Callable[[str], None] = lambda _: None) -> dict:
     """Every map point (plan, prediction, Monte-Carlo) and the paper's fixed flight at its
-    target under the same perturbation, in plain Python types."""
+    target under the same perturbation, in plain Python types; `progress` hears which
+    plan tables are built (the cache had none for them)."""
     perturbations = draw_perturbations(trials, SIGMA, FRICTION, config.seed)
 
     def thrown(plan: ThrowPlan) -> dict:
@@ -115,6 +117,8 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
     tables = {spec: load_cached(spec.path(cache_dir), spec.key, warn) for spec in specs}
     missing = [spec for spec, table in tables.items() if table is None]
     if missing:  # independent: one process per core (spawned: no copy of a ROS context)
+        progress(f"building {len(missing)} of {len(specs)} plan tables (cached for the "
+                 "next run)")
         with ProcessPoolExecutor(min(len(missing), os.cpu_count() or 1),
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             for spec, table in zip(missing, pool.map(_build, missing, [cache_dir] * len(
