@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from throw_planner.ballistics import ThrowTask, landing_gradient, landing_x, release_state
+from throw_planner.arm import inverse3, matmul3
+from throw_planner.ballistics import (
+    ThrowTask,
+    landing_gradient,
+    landing_x,
+    parabola_coefficients,
+    release_state,
+)
 from throw_sim.plant import ballistic_landing
 
 G = 9.81
@@ -56,6 +63,49 @@ def test_landing_gradient_matches_differentiated_closed_form():
         # complex step: exact to rounding, no step-size trade-off
         numeric = [closed_form_landing(state + 1e-30j * e).imag / 1e-30 for e in np.eye(4)]
         np.testing.assert_allclose(analytic, numeric, rtol=1e-9)
+
+
+def paper_landing(position, velocity, height=0.0):
+    """x_l by eq. 40, the descending root of the parabola of eqs 37-39."""
+    a, b, c = parabola_coefficients(position[0], velocity[0], position[1] - height,
+                                    velocity[1], G)
+    return (-b - np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+
+
+def paper_landing_gradient(position, velocity, height=0.0):
+    """Eqs 41-46 formed literally: d x_l / d (a, b, c) and d (a, b, c) / d s by
+    dX^-1/ds Y = -X^-1 dX/ds a, with X, Y of eqs 38, 39."""
+    x, y = position[0], position[1] - height
+    x_dot, y_dot = velocity
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    flight = np.stack([np.stack([x * x, x, one]), np.stack([2 * x * x_dot, x_dot, zero]),
+                       np.stack([2 * x_dot**2, zero, zero])])  # eq. 38
+    x_inv = inverse3(flight)
+    coeffs = matmul3(x_inv, np.stack([y, y_dot, np.full_like(y, -G)]))  # eq. 39
+    a, b, c = coeffs
+    disc = np.sqrt(b * b - 4.0 * a * c)  # eq. 43
+    dxl_da = np.stack([(b * b - 2.0 * a * c + b * disc) / (2.0 * a * a * disc),
+                       -(b + disc) / (2.0 * a * disc), 1.0 / disc])  # eq. 42
+    dX_dx = np.stack([np.stack([2 * x, one, zero]), np.stack([2 * x_dot, zero, zero]),
+                      np.stack([zero, zero, zero])])
+    dX_dxdot = np.stack([np.stack([zero, zero, zero]), np.stack([2 * x, one, zero]),
+                         np.stack([4 * x_dot, zero, zero])])
+    da = [-matmul3(x_inv, matmul3(dX_dx, coeffs)), x_inv[:, 0],  # eqs 44-46
+          -matmul3(x_inv, matmul3(dX_dxdot, coeffs)), x_inv[:, 1]]
+    return np.stack([np.sum(dxl_da * d, axis=0) for d in da])  # eq. 41
+
+
+@pytest.mark.parametrize("height", [0.0, 0.6])
+def test_landing_and_its_gradient_equal_eqs_40_to_46_formed_literally(height):
+    rng = np.random.default_rng(2)
+    position = np.stack([rng.uniform(-1, 1, 50), rng.uniform(0.7, 2, 50)])
+    velocity = np.stack([rng.uniform(0.5, 4, 50), rng.uniform(-3, 12, 50)])
+    np.testing.assert_allclose(landing_x(position, velocity, G, height),
+                               paper_landing(position, velocity, height), rtol=1e-12)
+    d_position, d_velocity = landing_gradient(position, velocity, G, height)
+    np.testing.assert_allclose(np.concatenate([d_position, d_velocity]),
+                               paper_landing_gradient(position, velocity, height),
+                               rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [

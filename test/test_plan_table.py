@@ -322,8 +322,9 @@ def test_the_robustness_map_is_the_cold_plans_thrown_and_cached(config, tmp_path
 
 def test_a_table_throw_that_cannot_brake_is_refused_with_the_reason(config, table):
     """The search's constraints do not cover the follow-through: with a braking range too
-    short for every start, the table says so instead of returning an unstoppable arm."""
-    planner = dataclasses.replace(config.planner, braking_time_range=(0.02, 0.03))
-    with pytest.raises(PlanningError, match=r"cannot brake to rest within 0\.03 s"):
+    short for every start (twice the torque the arm has), the table says so instead of
+    returning an unstoppable arm."""
+    planner = dataclasses.replace(config.planner, braking_time_range=(0.01, 0.015))
+    with pytest.raises(PlanningError, match=r"cannot brake to rest within 0\.015 s"):
         plan_from_table(table, config.arm, config.task.aimed_at(4.75), planner,
                         config.uncertainty)

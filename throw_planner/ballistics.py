@@ -125,40 +125,27 @@ def flight_time(position: np.ndarray, velocity: np.ndarray, gravity: float,
 
 def landing_x(position: np.ndarray, velocity: np.ndarray, gravity: float,
               height: float = 0.0) -> np.ndarray:
-    """Landing x_l for a release state (eq. 40) at y = height; NaN where never reached."""
-    a, b, c = parabola_coefficients(position[0], velocity[0], position[1] - height, velocity[1],
-                                    gravity)
-    with np.errstate(invalid="ignore"):
-        return (-b - np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+    """Landing x_l for a release state at y = height; NaN where never reached.
+
+    Eq. 40's root of the parabola (eqs 37-39), written as x_r + x_r_dot T with the
+    flight time T: the same number without forming the parabola's coefficients."""
+    return position[0] + velocity[0] * flight_time(position, velocity, gravity, height)
 
 
 def landing_gradient(position: np.ndarray, velocity: np.ndarray, gravity: float,
                      height: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """d x_l / d x_r and d x_l / d x_r_dot at y = height, each (2, *batch) (eqs 41-46)."""
-    x, y = position[0], position[1] - height  # eq. 40 with the landing at y = 0
+    """d x_l / d x_r and d x_l / d x_r_dot at y = height, each (2, *batch) (eqs 41-46).
+
+    Eqs 41-46 differentiate the parabola's coefficients; with x_l = x_r + x_r_dot T,
+    T = (y_r_dot + D) / g and D = sqrt(y_r_dot^2 + 2 g (y_r - height)) the same
+    derivatives are x_l,x = 1, x_l,y = x_dot / D, x_l,x_dot = T, x_l,y_dot = x_dot T / D
+    (test_ballistics holds them equal to eqs 41-46 formed literally)."""
     x_dot, y_dot = velocity
-    x_inv = inverse3(_flight_matrix(x, x_dot))
-    coeffs = matmul3(x_inv, _flight_vector(y, y_dot, gravity))
-    a, b, c = coeffs
-    disc = np.sqrt(b * b - 4.0 * a * c)  # eq. 43
-    dxl_da = np.stack([(b * b - 2.0 * a * c + b * disc) / (2.0 * a * a * disc),
-                       -(b + disc) / (2.0 * a * disc), 1.0 / disc])  # eq. 42
-    zero, one = np.zeros_like(x), np.ones_like(x)
-    dX_dx = np.stack([np.stack([2 * x, one, zero]), np.stack([2 * x_dot, zero, zero]),
-                      np.stack([zero, zero, zero])])
-    dX_dxdot = np.stack([np.stack([zero, zero, zero]), np.stack([2 * x, one, zero]),
-                         np.stack([4 * x_dot, zero, zero])])
-    # eqs 44-46: dX^-1/ds = -X^-1 dX/ds X^-1, so dX^-1/ds Y = -X^-1 dX/ds a.
-    da_dx = -matmul3(x_inv, matmul3(dX_dx, coeffs))
-    da_dy = x_inv[:, 0]
-    da_dxdot = -matmul3(x_inv, matmul3(dX_dxdot, coeffs))
-    da_dydot = x_inv[:, 1]
-
-    def project(da: np.ndarray) -> np.ndarray:
-        return np.sum(dxl_da * da, axis=0)  # eq. 41
-
-    return (np.stack([project(da_dx), project(da_dy)]),
-            np.stack([project(da_dxdot), project(da_dydot)]))
+    with np.errstate(invalid="ignore"):
+        root = np.sqrt(y_dot**2 + 2.0 * gravity * (position[1] - height))
+    time = (y_dot + root) / gravity
+    return (np.stack([np.ones_like(root), x_dot / root]),
+            np.stack([time, x_dot * time / root]))
 
 
 def _flight_matrix(x: np.ndarray, x_dot: np.ndarray) -> np.ndarray:
