@@ -65,10 +65,17 @@ def test_landing_gradient_matches_differentiated_closed_form():
         np.testing.assert_allclose(analytic, numeric, rtol=1e-9)
 
 
+def paper_parabola(x, x_dot, y, y_dot):
+    """[a, b, c] = X^-1 Y with X, Y of eqs 38, 39 formed literally."""
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    flight = np.stack([np.stack([x * x, x, one]), np.stack([2 * x * x_dot, x_dot, zero]),
+                       np.stack([2 * x_dot**2, zero, zero])])  # eq. 38
+    return matmul3(inverse3(flight), np.stack([y, y_dot, np.full_like(y, -G)]))  # eq. 39
+
+
 def paper_landing(position, velocity, height=0.0):
     """x_l by eq. 40, the descending root of the parabola of eqs 37-39."""
-    a, b, c = parabola_coefficients(position[0], velocity[0], position[1] - height,
-                                    velocity[1], G)
+    a, b, c = paper_parabola(position[0], velocity[0], position[1] - height, velocity[1])
     return (-b - np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
 
 
@@ -96,10 +103,13 @@ def paper_landing_gradient(position, velocity, height=0.0):
 
 
 @pytest.mark.parametrize("height", [0.0, 0.6])
-def test_landing_and_its_gradient_equal_eqs_40_to_46_formed_literally(height):
+def test_parabola_landing_and_gradient_equal_eqs_37_to_46_formed_literally(height):
     rng = np.random.default_rng(2)
     position = np.stack([rng.uniform(-1, 1, 50), rng.uniform(0.7, 2, 50)])
     velocity = np.stack([rng.uniform(0.5, 4, 50), rng.uniform(-3, 12, 50)])
+    np.testing.assert_allclose(
+        parabola_coefficients(position[0], velocity[0], position[1], velocity[1], G),
+        paper_parabola(position[0], velocity[0], position[1], velocity[1]), rtol=1e-10)
     np.testing.assert_allclose(landing_x(position, velocity, G, height),
                                paper_landing(position, velocity, height), rtol=1e-12)
     d_position, d_velocity = landing_gradient(position, velocity, G, height)

@@ -10,8 +10,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from throw_planner.arm import inverse3, matmul3
-
 MAX_LANDING_HEIGHT = 10.0  # [m]: a bin, not the sky
 
 
@@ -77,8 +75,14 @@ class ReleaseState:
 
 def parabola_coefficients(x: np.ndarray, x_dot: np.ndarray, y: np.ndarray, y_dot: np.ndarray,
                           gravity: float) -> np.ndarray:
-    """[a, b, c] of y = a x^2 + b x + c through a point with a velocity (eqs 8, 37-39)."""
-    return matmul3(inverse3(_flight_matrix(x, x_dot)), _flight_vector(y, y_dot, gravity))
+    """[a, b, c] of y = a x^2 + b x + c through a point with a velocity (eqs 8, 37-39).
+
+    X [a, b, c] = Y (eqs 38, 39) is triangular: 2 a x_dot^2 = -g, (2 a x + b) x_dot =
+    y_dot, a x^2 + b x + c = y, solved here in that order (test_ballistics holds it
+    equal to X^-1 Y formed literally)."""
+    a = -gravity / (2.0 * np.asarray(x_dot, dtype=float) ** 2)
+    b = y_dot / x_dot - 2.0 * a * x
+    return np.stack([a, b, y - a * x * x - b * x])
 
 
 def release_state(task: ThrowTask, release_x: np.ndarray, gravity: float) -> ReleaseState:
@@ -146,15 +150,3 @@ def landing_gradient(position: np.ndarray, velocity: np.ndarray, gravity: float,
     time = (y_dot + root) / gravity
     return (np.stack([np.ones_like(root), x_dot / root]),
             np.stack([time, x_dot * time / root]))
-
-
-def _flight_matrix(x: np.ndarray, x_dot: np.ndarray) -> np.ndarray:
-    """X(x, x_dot) of eq. 38, shape (3, 3, *batch)."""
-    zero, one = np.zeros_like(x), np.ones_like(x)
-    return np.stack([np.stack([x * x, x, one]), np.stack([2 * x * x_dot, x_dot, zero]),
-                     np.stack([2 * x_dot**2, zero, zero])])
-
-
-def _flight_vector(y: np.ndarray, y_dot: np.ndarray, gravity: float) -> np.ndarray:
-    """Y(y, y_dot) of eq. 39, shape (3, *batch)."""
-    return np.stack([y, y_dot, np.full_like(y, -gravity)])
