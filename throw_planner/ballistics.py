@@ -148,5 +148,5 @@ def landing_gradient(position: np.ndarray, velocity: np.ndarray, gravity: float,
     with np.errstate(invalid="ignore"):
         root = np.sqrt(y_dot**2 + 2.0 * gravity * (position[1] - height))
     time = (y_dot + root) / gravity
-    return (np.stack([np.ones_like(root), x_dot / root]),
+    return (np.stack([1.0 + 0.0 * root, x_dot / root]),  # all NaN where never reached
             np.stack([time, x_dot * time / root]))
