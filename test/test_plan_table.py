@@ -17,9 +17,11 @@ from throw_cell.cli import main
 from throw_cell.params import load_config
 from throw_cell.plan_tables import PlanTableStore, config_key, table_file
 from throw_cell.robustness_map import MapLayout, robustness_map
+from throw_planner import plan_table as plan_table_module
 from throw_planner.ballistics import landing_x
 from throw_planner.free_flight import evaluate_flights
 from throw_planner.plan_table import (
+    REFINE_SHORTFALL,
     CorruptTableError,
     PlanTable,
     TableRange,
@@ -30,6 +32,7 @@ from throw_planner.plan_table import (
     throw_of,
 )
 from throw_planner.planner import PlanningError, free_flight_objective, plan_throw
+from throw_planner.second_order import landing_expansion
 from throw_planner.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
@@ -120,6 +123,32 @@ def test_a_plan_between_entries_is_as_good_as_the_cold_plan_and_lands_on_target(
         pytest.approx(5.25, abs=1e-9))
     thrown = simulate_throws(config.arm, TorqueProgram.of_plan(plan), np.zeros((1, 3)), 0.0, 1)
     assert thrown.landing_x[0] == pytest.approx(5.25, abs=2e-3)
+
+
+def test_an_interpolated_throw_that_keeps_the_promise_is_the_plan_alone(config, table,
+                                                                        monkeypatch):
+    """Between entries, the interpolation of their throws is evaluated first; when it keeps
+    their promise (within REFINE_SHORTFALL) and brakes, neither the entries' own throws
+    nor a refine are evaluated."""
+    evaluated = []
+
+    def counting(arm, task, z, *args):
+        evaluated.append(len(z))
+        return evaluate_flights(arm, task, z, *args)
+
+    monkeypatch.setattr(plan_table_module, "evaluate_flights", counting)
+    task = config.task.aimed_at(5.25)
+    starts, _, promise = table.starts(5.25)
+    plan = plan_from_table(table, config.arm, task, config.planner, config.uncertainty)
+    assert len(starts) == 3 and evaluated == [1]
+    assert plan.search["table_refine"] is False
+    assert plan.search["refined"] <= promise * (1 + REFINE_SHORTFALL)
+    np.testing.assert_allclose(throw_of(plan), starts[0], rtol=1e-9)
+    # the objective's expansion, from the batch of starts, serves the plan: it is the
+    # throw's own
+    own = landing_expansion(config.arm, plan.evaluation, task.landing_height)
+    np.testing.assert_allclose(plan.expansion.gradient, own.gradient, rtol=1e-12)
+    np.testing.assert_allclose(plan.expansion.hessian, own.hessian, rtol=1e-9, atol=1e-12)
 
 
 def test_a_target_outside_the_table_is_refused(config, table):

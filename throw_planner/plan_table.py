@@ -2,10 +2,11 @@
 
 A cold free-flight plan searches a grid and refines (about a second). Its throw
 z = (x_r, y_r, T, t_r) changes smoothly with the target, so a table of cold plans at
-targets a step apart holds good starts for any target between them: the two neighbours'
-throws and their interpolation are evaluated at the new target, and the best of them is
-the plan unless it falls short of what the neighbours promise (the interpolation of
-their objectives) by more than `REFINE_SHORTFALL`; then one local refine starts from it.
+targets a step apart holds good starts for any target between them: the interpolation of
+the two neighbours' throws is the plan when it keeps what they promise (the
+interpolation of their objectives) within `REFINE_SHORTFALL` and brakes in time; else
+the neighbours' own throws are evaluated at the new target too, and one local refine
+starts from the best of the three when that still falls short.
 
 The cold search is local, and a neighbour's optimum is often a better start than the
 grid: a new table is polished (`polish_table`), each entry refined from its neighbours'
@@ -20,6 +21,7 @@ method's source code. A table file carries its key and a checksum of its entries
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -43,8 +45,10 @@ from throw_planner.planner import (
     ThrowPlan,
     finish_plan,
     free_flight_objective,
+    free_flight_values,
     plan_throw,
 )
+from throw_planner.second_order import landing_expansions
 from throw_planner.sensitivity import ReleaseEvaluation
 from throw_planner.uncertainty import Uncertainty
 
@@ -354,26 +358,44 @@ def plan_from_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: P
     starts, intervals, promise = table.starts(task.landing_x)
     if len(starts) == 0:
         raise PlanningError(f"the plan table has no plan next to x_l = {task.landing_x:g}")
-    objective = free_flight_objective(arm, task, uncertainty, table.objective)
-    evaluation, reasons = evaluate_flights(arm, task, starts, planner.sample_time,
-                                           planner.free, planner.torque_limits, intervals)
-    values = np.where(reasons == "", objective(evaluation), np.inf)
-    candidates = [(float(values[k]), evaluation.take(k)) for k in range(len(starts))]
-    best = int(np.argmin(values))
-    refined = not values[best] <= promise * (1 + REFINE_SHORTFALL)
+    def assessed(rows: slice) -> tuple[list[tuple], np.ndarray]:
+        """(objective, evaluation, expansion) of the starts' throws, and why each is
+        infeasible ('' where it is not)."""
+        evaluation, reasons = evaluate_flights(arm, task, starts[rows], planner.sample_time,
+                                               planner.free, planner.torque_limits,
+                                               intervals[rows])
+        expansions = landing_expansions(arm, evaluation, task.landing_height)
+        values = np.where(reasons == "", free_flight_values(
+            arm, task, uncertainty, table.objective, evaluation, expansions), np.inf)
+        return [(float(values[k]), evaluation.take(k), expansions[k])
+                for k in range(len(values))], reasons
+
+    def plan_of(candidate: tuple, refined: bool) -> ThrowPlan:
+        value, chosen, expansion = candidate
+        return finish_plan(arm, task, planner, "free", table.objective, chosen, None,
+                           uncertainty, started, {"table_promise": promise, "refined": value,
+                                                  "table_refine": refined},
+                           source="table", expansion=expansion)
+
+    # The first start (between the entries) alone when it keeps their promise and brakes:
+    # the entries' own throws and a refine only when it does not.
+    (first,), _ = assessed(slice(0, 1))
+    if first[0] <= promise * (1 + REFINE_SHORTFALL):
+        with contextlib.suppress(PlanningError):  # the full search below says why
+            return plan_of(first, refined=False)
+    candidates, reasons = assessed(slice(None))
+    best = min(candidates, key=lambda candidate: candidate[0])
+    refined = not best[0] <= promise * (1 + REFINE_SHORTFALL)
     if refined:
-        start = starts[best] if np.isfinite(values[best]) else starts[0]
-        value, _, refined_evaluation = refine_throw(arm, task, start, planner.sample_time,
-                                                    planner.torque_limits, planner.free,
-                                                    objective)
-        candidates.append((value, refined_evaluation))
+        start = starts[candidates.index(best)] if np.isfinite(best[0]) else starts[0]
+        value, _, refined_evaluation = refine_throw(
+            arm, task, start, planner.sample_time, planner.torque_limits, planner.free,
+            free_flight_objective(arm, task, uncertainty, table.objective))
+        candidates.append((value, refined_evaluation, None))
     failures = [why for why in reasons if why]
-    for value, chosen in sorted((c for c in candidates if np.isfinite(c[0])),
-                                key=lambda c: c[0]):
-        figures = {"table_promise": promise, "refined": value, "table_refine": refined}
+    for candidate in sorted((c for c in candidates if np.isfinite(c[0])), key=lambda c: c[0]):
         try:  # the best throw whose follow-through brakes within the limits
-            return finish_plan(arm, task, planner, "free", table.objective, chosen, None,
-                               uncertainty, started, figures, source="table")
+            return plan_of(candidate, refined)
         except PlanningError as error:
             failures.append(str(error))
     raise PlanningError(f"no throw from the plan table's neighbours of x_l = "

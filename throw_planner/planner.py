@@ -297,14 +297,21 @@ def free_flight_objective(arm: ArmModel, task: ThrowTask, uncertainty: Uncertain
     """What a free throw minimizes in the end: the objective's second order, for
     `combined` with the model sources' linear variance added [m]; inf if infeasible."""
     def values_of(evaluation: ReleaseEvaluation) -> np.ndarray:
-        values = second_order_error(landing_expansions(arm, evaluation, task.landing_height),
-                                    objective, uncertainty)
-        if objective == "combined":
-            values = np.sqrt(values**2 + uncertainty.model_variance(arm, evaluation,
-                                                                    task.landing_height))
-        return np.where(evaluation.feasible, values, np.inf)
+        return free_flight_values(arm, task, uncertainty, objective, evaluation,
+                                  landing_expansions(arm, evaluation, task.landing_height))
 
     return values_of
+
+
+def free_flight_values(arm: ArmModel, task: ThrowTask, uncertainty: Uncertainty,
+                       objective: str, evaluation: ReleaseEvaluation,
+                       expansions: list[LandingExpansion]) -> np.ndarray:
+    """`free_flight_objective` of evaluated throws whose expansions are known."""
+    values = second_order_error(expansions, objective, uncertainty)
+    if objective == "combined":
+        values = np.sqrt(values**2 + uncertainty.model_variance(arm, evaluation,
+                                                                task.landing_height))
+    return np.where(evaluation.feasible, values, np.inf)
 
 
 def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
@@ -328,8 +335,9 @@ def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
 def finish_plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str,
                 objective: str, chosen: ReleaseEvaluation, sweep: ReleaseEvaluation | None,
                 uncertainty: Uncertainty, started: float, search: dict | None = None,
-                source: str = "search") -> ThrowPlan:
-    """The plan of a chosen throw: its follow-through, second order and uncertainty budget."""
+                source: str = "search", expansion: LandingExpansion | None = None) -> ThrowPlan:
+    """The plan of a chosen throw: its follow-through, second order (given, or computed
+    here) and uncertainty budget."""
     try:
         braking = follow_through(arm, chosen.motion, config.torque_limits,
                                  config.braking_time_range)
@@ -343,7 +351,8 @@ def finish_plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str
             f"for this throw: {DELAY_STDS_IN_REACH} stds must fit between the start and the "
             f"release ({float(chosen.motion.release.time[0]):.3f} s) and in the "
             f"follow-through ({braking.duration:.3f} s; planner.braking_time_range)")
-    expansion = landing_expansion(arm, chosen, task.landing_height)
+    if expansion is None:
+        expansion = landing_expansion(arm, chosen, task.landing_height)
     budget = UncertaintyBudget.of(arm, chosen, uncertainty, braking, task.landing_height)
     return ThrowPlan(objective, chosen, sweep, uncertainty, time.perf_counter() - started,
                      Flight.of(mode, chosen, task, arm.gravity), expansion, budget, braking,

@@ -27,6 +27,8 @@ PAPER_SOURCES = (*(f"initial_angle_{j + 1}" for j in range(JOINT_COUNT)), "coulo
 MODEL_SOURCES = (*SOURCES, "release_delay")  # beyond the paper's two
 BUDGET_SOURCES = (*PAPER_SOURCES, *MODEL_SOURCES)
 DELAY_NODES = 40  # Gauss-Hermite nodes of the release delay's variance
+# (probabilists'; computed once: an eigenvalue problem, more than the rest of the entry)
+DELAY_QUADRATURE = np.polynomial.hermite_e.hermegauss(DELAY_NODES)
 
 
 @dataclass(frozen=True)
@@ -173,7 +175,7 @@ def release_delay_entry(arm: ArmModel, evaluation: ReleaseEvaluation, braking: F
     slope = release_delay_slope(arm, evaluation, landing_height)[0]
     variance = 0.0
     if std > 0:
-        nodes, weights = np.polynomial.hermite_e.hermegauss(DELAY_NODES)
+        nodes, weights = DELAY_QUADRATURE
         # only delays within the motion (the planner asks for 4 stds of room)
         within = (std * nodes >= -float(evaluation.motion.release.time[0])) & (
             std * nodes <= braking.duration)
