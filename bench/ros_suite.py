@@ -4,7 +4,8 @@ Starts the suite's nodes (two simulators) on a domain of its own, then times the
 plan_throw round trip alone, with 50 clients at once and during a campaign, single
 throws through the simulator's action (with all its publishing), Monte-Carlo
 campaigns in mode simulator (1 and 2 simulators) against mode batch, and how long a
-campaign takes to notice a simulator killed under it; then `throw-cell demo`'s run.
+campaign takes to notice a simulator killed under it; then `throw-cell demo`'s run
+(not with --no-demo).
 """
 
 from __future__ import annotations
@@ -60,7 +61,8 @@ def main() -> None:
     finally:
         cell.stop()
         harness.close()
-    demo_run(workdir / "demo")
+    if "--no-demo" not in sys.argv[1:]:
+        demo_run(workdir / "demo")
 
 
 def demo_run(out: Path) -> None:
