@@ -85,14 +85,14 @@ def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
     count = len(motion.release_x)
     responses, accelerations = first_order_responses(arm, motion, compiled)
     steps = np.array([ANGLE_STEP] * 3 + [FRICTION_STEP])
-    moved = [sign * steps[j] * np.moveaxis(np.concatenate(
-        [responses[:, j], accelerations[:, j]], axis=1), 0, 1)  # (9, K, Nmax)
-             for sign in (1.0, -1.0) for j in range(4)]
-    batch = replace(
-        _repeat(motion, 8),
-        theta=np.concatenate([motion.theta + m[:3] for m in moved], axis=1),
-        theta_dot=np.concatenate([motion.theta_dot + m[3:6] for m in moved], axis=1),
-        theta_ddot=np.concatenate([motion.theta_ddot + m[6:] for m in moved], axis=1))
+    # (theta, theta_dot, theta_ddot) moved by +eps_j, then -eps_j, times the response to
+    # p_j: 8 copies along the batch axis, copy m = 4 * sign + j of candidate k at m K + k
+    scaled = steps[None, :, None, None] * np.concatenate([responses, accelerations], axis=2)
+    moved = np.concatenate([scaled, -scaled], axis=1).transpose(2, 1, 0, 3)  # (9, 8, K, N)
+    nominal = np.concatenate([motion.theta, motion.theta_dot, motion.theta_ddot])
+    states = (nominal[:, None] + moved).reshape(9, 8 * count, motion.slot_count)
+    batch = _repeat(motion, 8, theta=states[:3], theta_dot=states[3:6],
+                    theta_ddot=states[6:])
     pattern = -np.sign(motion.theta_dot)  # the nominal one (eqs 51-52)
     moved_evaluation = evaluate_motion(arm, batch, landing_height,
                                        np.concatenate([pattern] * 8, axis=1), compiled)
@@ -136,19 +136,21 @@ def first_order_responses(arm: ArmModel, motion: ThrowMotion,
     return responses, np.moveaxis(accelerations, 2, 0)
 
 
-def _repeat(motion: ThrowMotion, times: int) -> ThrowMotion:
-    """The candidates of a motion repeated `times` times along the batch axis."""
+def _repeat(motion: ThrowMotion, times: int, **joints: np.ndarray) -> ThrowMotion:
+    """The candidates of a motion repeated `times` times along the batch axis; joint
+    arrays given (theta=..., of the repeated shape) are taken instead of repeated."""
     def tile(values: np.ndarray, axis: int) -> np.ndarray:
         return np.concatenate([values] * times, axis=axis)
 
     release = motion.release
+    repeated = {name: joints[name] if name in joints else tile(getattr(motion, name), 1)
+                for name in ("theta", "theta_dot", "theta_ddot", "torque")}
     return replace(
         motion, release_x=tile(motion.release_x, 0),
         release=replace(release, position=tile(release.position, 1),
                         velocity=tile(release.velocity, 1), time=tile(release.time, 0),
                         orientation=tile(release.orientation, 0)),
         sample_count=tile(motion.sample_count, 0), time_step=tile(motion.time_step, 0),
-        time=tile(motion.time, 0), theta=tile(motion.theta, 1),
-        theta_dot=tile(motion.theta_dot, 1), theta_ddot=tile(motion.theta_ddot, 1),
-        torque=tile(motion.torque, 1), feasible=tile(motion.feasible, 0),
-        reason=motion.reason * times, elbow_clearance=tile(motion.elbow_clearance, 0))
+        time=tile(motion.time, 0), feasible=tile(motion.feasible, 0),
+        reason=motion.reason * times, elbow_clearance=tile(motion.elbow_clearance, 0),
+        **repeated)
