@@ -17,13 +17,15 @@ from typing import IO
 _claimed: list[IO] = []  # the lock files held, for the life of the process
 
 
-def claim_domain(first: int, count: int) -> int:
+def claim_domain(first: int, count: int, lock_dir: Path | None = None) -> int:
     """The first domain of [first, first + count), from one the process id picks, that no
-    other process on this machine holds; this process holds it until it exits."""
+    other process on this machine holds; this process holds it until it exits. The lock
+    files are in lock_dir (default: the temporary directory, which every run shares)."""
     start = os.getpid() % count
+    folder = Path(tempfile.gettempdir()) if lock_dir is None else Path(lock_dir)
     for offset in range(count):
         domain = first + (start + offset) % count
-        lock = open(Path(tempfile.gettempdir()) / f"throw_cell_ros_domain_{domain}.lock", "w")  # noqa: SIM115
+        lock = open(folder / f"throw_cell_ros_domain_{domain}.lock", "w")  # noqa: SIM115
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
