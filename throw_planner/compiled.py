@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from contextlib import contextmanager
 
 import numba
@@ -14,15 +15,20 @@ PARALLEL_SAMPLES = 20_000  # a batch with fewer samples runs on one thread: waki
 # others costs more than they save, and on a loaded machine far more
 
 
+_chosen = threading.local()  # the thread count threads_for last set on this thread
+
+
 @contextmanager
 def threads_for(samples: int):
-    """Run the compiled loops inside on one thread for fewer than PARALLEL_SAMPLES samples."""
-    previous = numba.get_num_threads()
-    numba.set_num_threads(1 if samples < PARALLEL_SAMPLES else numba.config.NUMBA_NUM_THREADS)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(previous)
+    """Run the compiled loops inside on one thread for fewer than PARALLEL_SAMPLES samples,
+    else on all. numba's setting is per calling thread; each get or set of it takes a
+    process-wide lock (5% of a free-flight plan, which calls the kernels 660 times), so it
+    is set only when this thread's last choice differs, and left so afterwards."""
+    count = 1 if samples < PARALLEL_SAMPLES else numba.config.NUMBA_NUM_THREADS
+    if getattr(_chosen, "count", None) != count:
+        numba.set_num_threads(count)
+        _chosen.count = count
+    yield
 
 
 @njit(cache=True, inline="always")
