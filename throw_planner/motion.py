@@ -118,7 +118,6 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     intervals = sample_count - 1
     time_step = duration / intervals
     step_index = np.arange(slots)[None, :] - (slots - sample_count)[:, None]
-    s = np.clip(step_index / intervals[:, None], 0.0, 1.0)
 
     start_pose = np.array([*task.start_position, task.start_orientation])
     end_pose = np.concatenate([release.position, release.orientation[None]])
@@ -127,6 +126,7 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
         theta, theta_dot, theta_ddot, torque, clearance, reached = motion_kernel.joint_motions(
             arm, start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta)
     else:
+        s = np.clip(step_index / intervals[:, None], 0.0, 1.0)
         theta, theta_dot, theta_ddot, torque, clearance, reached = _joint_motions(
             arm, start_pose, end_pose, end_velocity, duration, s, start_theta)
     out_of_reach = ~reached | (clearance < 1e-12)
