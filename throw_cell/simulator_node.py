@@ -53,6 +53,8 @@ from throw_sim.plant import flight_path, simulate_throws
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 # Deep enough for a recorder that falls seconds behind two arms' streams on a loaded
 # machine: a reliable keep-last writer drops its oldest unacknowledged samples when full.
+# The price: a killed reader's backlog stalls the writer when it is dropped (README,
+# known gaps).
 STREAM_QOS = QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE)
 JOINT, BALL, LANDED = range(3)  # the kinds of a throw's published events, in tie order
 MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
