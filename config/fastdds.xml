@@ -16,8 +16,9 @@
      2.14's shared-memory transport checks a port whose listener stopped answering, and a
      send to a killed (or stopped) process's port can block the sending thread for that
      check, 1 s at a time (SharedMemTransport::push_discard, open_port, healthy_check).
-     The kill tests' flake that prompted this had another cause (README, known gaps);
-     UDP stays as the transport that a killed node cannot stall that way.
+     The kill tests' flake that prompted this had another cause (a killed reader's
+     backlog, README notes for developers); UDP stays as the transport that a killed
+     node cannot stall that way.
      Discovery already avoids shared memory for the same reason. This holds for every
      discovery range: under LOCALHOST rmw_fastrtps adds its own shared-memory transport,
      but no reader listens on it. -->

@@ -25,7 +25,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
@@ -51,11 +51,14 @@ from throw_sim.model_trials import perturbed_throw
 from throw_sim.plant import flight_path, simulate_throws
 
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-# Deep enough for a recorder that falls seconds behind two arms' streams on a loaded
-# machine: a reliable keep-last writer drops its oldest unacknowledged samples when full.
-# The price: a killed reader's backlog stalls the writer when it is dropped (README,
-# known gaps).
-STREAM_QOS = QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE)
+# Keep-all, so that a writer holds back its next sample rather than drop one a reader
+# has not acknowledged: Fast DDS's default resource limit holds 5000 of them, and a
+# publish waits (max_blocking_time, config/fastdds.xml) for room. A recorder that falls
+# behind slows the simulator down instead of losing samples, and a killed reader leaves
+# at most 5000 behind when it is dropped a lease later (a keep-last history of 100 000
+# held some 30 000: Fast DDS removed them one by one on its event thread, holding the
+# writer, for seconds; the simulator stopped and, announcing nothing, left the graph).
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 JOINT, BALL, LANDED = range(3)  # the kinds of a throw's published events, in tie order
 MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
 CANCEL_CHECK_EVENTS = 20  # a throw's published events between looks for a cancel request
@@ -292,7 +295,7 @@ class SimulatorNode(Node):
                 return True
             self.pace(goal_handle, wall_start, t, phase)
             if kind == JOINT:
-                self.joint_publisher.publish(joint_messages[row])
+                self.publish_stream(self.joint_publisher, joint_messages[row])
                 index = joints[row]
                 theta = history[index, 0, :, 0]
                 show = index % marker_stride == 0 or index == samples - 1
@@ -300,7 +303,7 @@ class SimulatorNode(Node):
                 if row == 0:
                     phase = "flight"
                     self.send_feedback(goal_handle, t, phase)
-                self.ball_publisher.publish(ball_messages[row])
+                self.publish_stream(self.ball_publisher, ball_messages[row])
                 trace = path[: row + 1]
                 show = row % marker_stride == 0 or row == len(flight) - 1
             else:
@@ -366,8 +369,19 @@ class SimulatorNode(Node):
         state.position = array("d", theta.tobytes())
         state.velocity = array("d", theta_dot.tobytes())
         state.effort = array("d", torque.tobytes())
-        self.joint_publisher.publish(state)
+        self.publish_stream(self.joint_publisher, state)
         self.advance(sim_time)
+
+    def publish_stream(self, publisher, message) -> None:
+        """Publish a stream's sample; a warning instead if it found no room (a reader has
+        acknowledged none of the writer's last 5000 for max_blocking_time: one that hangs
+        and has not been dropped yet), and the throw goes on without it."""
+        try:
+            publisher.publish(message)
+        except RuntimeError as error:  # rcl's RCLError: the write timed out
+            self.get_logger().warning(
+                f"{publisher.topic_name}: a sample was not published ({error}); a reader "
+                "has acknowledged none of the last 5000", throttle_duration_sec=1.0)
 
     def advance(self, sim_time: float) -> None:
         """Simulated time is now sim_time: keep it, and publish /clock if configured.
