@@ -358,6 +358,7 @@ def plan_from_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: P
     starts, intervals, promise = table.starts(task.landing_x)
     if len(starts) == 0:
         raise PlanningError(f"the plan table has no plan next to x_l = {task.landing_x:g}")
+
     def assessed(rows: slice) -> tuple[list[tuple], np.ndarray]:
         """(objective, evaluation, expansion) of the starts' throws, and why each is
         infeasible ('' where it is not)."""
@@ -384,10 +385,10 @@ def plan_from_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: P
         with contextlib.suppress(PlanningError):  # the full search below says why
             return plan_of(first, refined=False)
     candidates, reasons = assessed(slice(None))
-    best = min(candidates, key=lambda candidate: candidate[0])
-    refined = not best[0] <= promise * (1 + REFINE_SHORTFALL)
+    best = min(range(len(candidates)), key=lambda k: candidates[k][0])
+    refined = not candidates[best][0] <= promise * (1 + REFINE_SHORTFALL)
     if refined:
-        start = starts[candidates.index(best)] if np.isfinite(best[0]) else starts[0]
+        start = starts[best] if np.isfinite(candidates[best][0]) else starts[0]
         value, _, refined_evaluation = refine_throw(
             arm, task, start, planner.sample_time, planner.torque_limits, planner.free,
             free_flight_objective(arm, task, uncertainty, table.objective))
