@@ -106,10 +106,12 @@ def restart(cell, clients, name: str) -> None:
     else:
         wait_until(lambda: not client.service_is_ready(), what=f"{name} gone from the graph")
     cell.restart(name)
-    if isinstance(client, LockedActionClient) and not client.wait_for_server(DEADLINE):
-        cell.report_unseen(name, f"/{name}/execute_throw",  # the open flake's diagnostics
+    if not isinstance(client, LockedActionClient):
+        wait_ready(clients, [name])
+    elif not client.wait_for_server(DEADLINE):  # one deadline, then why it is not seen
+        cell.report_unseen(name, f"/{name}/execute_throw",
                            sorted(client._node.get_node_names()))
-    wait_ready(clients, [name])
+        raise AssertionError(f"{name} did not come up")
 
 
 class Campaign:
