@@ -234,33 +234,43 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
     intervals = np.array([max(2, int(np.rint(start[3] / sample_time)))])
     limits = np.asarray(torque_limits, dtype=float)
     limited = limits > 0
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
-    def measures(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Objective and constraints (>= 0) at unit and at its forward-difference points."""
+    def measured(units: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Scaled objective (K,) and constraints (K, C; >= 0 where feasible) of units."""
+        evaluation, _ = evaluate_flights(arm, task, box.point(units), sample_time, None, None,
+                                         np.repeat(intervals, len(units)))
+        motion = evaluation.motion
+        value = objective(evaluation)
+        speed = np.linalg.norm(motion.release.velocity, axis=0)
+        constraints = np.column_stack([
+            1.0 - TORQUE_SLACK - motion.peak_torque[:, limited] / limits[limited],
+            motion.elbow_clearance - config.singularity_margin**2,
+            1.0 - speed / config.max_release_speed])
+        bad = ~np.isfinite(value) | ~np.all(np.isfinite(constraints), axis=1)
+        constraints[bad] = -1.0
+        return np.where(bad, 1e6, value / scale) ** 2, constraints
+
+    # SLSQP asks for values at its line search's points and for gradients only where it
+    # steps: a point's forward-difference points are evaluated when its gradient is asked.
+    points: dict[str, tuple[bytes, tuple[np.ndarray, np.ndarray]]] = {}
+
+    def once(kind: str, unit: np.ndarray, of: Callable) -> tuple[np.ndarray, np.ndarray]:
         key = unit.tobytes()
-        if key not in cache:
-            points = np.vstack([unit, unit + FINITE_STEP * np.eye(4)])
-            z = box.point(points)
-            evaluation, _ = evaluate_flights(arm, task, z, sample_time, None, None,
-                                             np.repeat(intervals, 5))
-            motion = evaluation.motion
-            value = objective(evaluation)
-            speed = np.linalg.norm(motion.release.velocity, axis=0)
-            constraints = np.column_stack([
-                1.0 - TORQUE_SLACK - motion.peak_torque[:, limited] / limits[limited],
-                motion.elbow_clearance - config.singularity_margin**2,
+        if kind not in points or points[kind][0] != key:
+            points[kind] = key, of(unit)
+        return points[kind][1]
 
-                1.0 - speed / config.max_release_speed])
-            bad = ~np.isfinite(value) | ~np.all(np.isfinite(constraints), axis=1)
-            value = np.where(bad, 1e6, value / scale) ** 2
-            constraints[bad] = -1.0
-            cache.clear()
-            cache[key] = (value, constraints)
-        return cache[key]
+    def at(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return once("at", unit, lambda u: tuple(m[0] for m in measured(u[None])))
 
-    def gradient(values: np.ndarray) -> np.ndarray:
-        return (values[1:] - values[0]) / FINITE_STEP
+    def slopes(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Forward-difference gradients (4,) of the objective and (C, 4) of the constraints."""
+        def of(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            value, constraints = measured(u + FINITE_STEP * np.eye(4))
+            base_value, base_constraints = at(u)
+            return ((value - base_value) / FINITE_STEP,
+                    ((constraints - base_constraints) / FINITE_STEP).T)
+        return once("slopes", unit, of)
 
     start_evaluation, _ = evaluate_flights(arm, task, start[None], sample_time, None, None,
                                            intervals)
@@ -269,11 +279,10 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
         scale = 1.0
     upper = 1.0 - FINITE_STEP  # room for the forward differences
     result = minimize(
-        lambda u: measures(u)[0][0], np.clip(box.unit(start), 0.0, upper),
-        jac=lambda u: gradient(measures(u)[0]), method="SLSQP",
-        bounds=[(0.0, upper)] * 4,
-        constraints=[{"type": "ineq", "fun": lambda u: measures(u)[1][0],
-                      "jac": lambda u: gradient(measures(u)[1]).T}],
+        lambda u: at(u)[0], np.clip(box.unit(start), 0.0, upper),
+        jac=lambda u: slopes(u)[0], method="SLSQP", bounds=[(0.0, upper)] * 4,
+        constraints=[{"type": "ineq", "fun": lambda u: at(u)[1],
+                      "jac": lambda u: slopes(u)[1]}],
         options={"maxiter": REFINE_ITERATIONS, "ftol": REFINE_TOLERANCE})
     best: tuple = (np.inf, start, start_evaluation)
     for z in (box.point(result.x.copy()), start):
