@@ -20,7 +20,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask, free_release_state
+from throw_planner.ballistics import ReleaseState, ThrowTask, free_release_state
 from throw_planner.motion import release_motion
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
 
@@ -132,10 +132,17 @@ def evaluate_flights(arm: ArmModel, task: ThrowTask, z: np.ndarray, sample_time:
     motion = release_motion(arm, task, release, sample_time, torque_limits, intervals, margin)
     reasons = np.array(motion.reason, dtype=object)
     if config:  # the speed first: it says what a target too far needs
-        too_fast = np.linalg.norm(release.velocity, axis=0) > config.max_release_speed
-        reasons[too_fast] = ("release speed over planner.free.max_release_speed "
-                             f"({config.max_release_speed:g} m/s)")
+        too_fast = speed_reasons(release, config)
+        reasons[too_fast != ""] = too_fast[too_fast != ""]
     return evaluate_motion(arm, motion, task.landing_height), reasons
+
+
+def speed_reasons(release: ReleaseState, config: FreeFlightConfig) -> np.ndarray:
+    """Why each release (K,) is too fast ('' where it is not)."""
+    reasons = np.full(release.time.shape, "", dtype=object)
+    reasons[np.linalg.norm(release.velocity, axis=0) > config.max_release_speed] = (
+        f"release speed over planner.free.max_release_speed ({config.max_release_speed:g} m/s)")
+    return reasons
 
 
 def coarse_grid(box: _Box) -> np.ndarray:
@@ -155,11 +162,14 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
                               "fastest throw is always better, so the search has no optimum")
     box = search_box(arm, task, config)
     grid = coarse_grid(box)
-    values, reasons = np.full(len(grid), np.inf), np.empty(len(grid), dtype=object)
+    values = np.full(len(grid), np.inf)
+    reasons = speed_reasons(free_release_state(task.landing_point, grid[:, :2].T, grid[:, 2],
+                                               grid[:, 3], arm.gravity), config)
     coarse_step = max(sample_time, COARSE_SAMPLE_TIME)
     order = np.argsort(grid[:, 3])  # similar motion times share a batch's slot count
+    order = order[reasons[order] == ""]  # a motion only for a release not too fast
     per_chunk = max(1, COARSE_CHUNK // int(np.ceil(config.motion_time_range[1] / coarse_step)))
-    for chunk in np.array_split(order, int(np.ceil(len(order) / per_chunk))):
+    for chunk in np.array_split(order, int(np.ceil(len(order) / per_chunk))) if len(order) else ():
         evaluation, why = evaluate_flights(arm, task, grid[chunk], coarse_step, config,
                                            torque_limits)
         values[chunk] = np.where(why == "", objective(evaluation), np.inf)

@@ -121,19 +121,20 @@ def _buffers():
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot, gradient,
-                  coupling, gravity_moment, viscous, gravity):
+                  candidates, coupling, gravity_moment, viscous, gravity):
     """d x_l / d theta(0) (K, 3) and the torque patterns' d x_l / d p (K, P) (eqs 47-54,
-    the Coulomb pattern or any other) by one adjoint sweep of eq. 25.
+    the Coulomb pattern or any other) by one adjoint sweep of eq. 25, of the candidates
+    listed (NaN for the others).
 
     Motion arrays are (3, K, Nmax) with candidate k's samples from first_slot[k];
     patterns are P of them like delta_i (P, 3, K, Nmax); gradient is d x_l / d q_N (K, 6).
     """
     count, slots = theta.shape[1], theta.shape[2]
     pattern_count = patterns.shape[0]
-    initial = np.empty((count, 3))
-    coulomb = np.empty((count, pattern_count))
-    for iteration in prange(count):
-        k = balanced(iteration, count)
+    initial = np.full((count, 3), np.nan)
+    coulomb = np.full((count, pattern_count), np.nan)
+    for iteration in prange(len(candidates)):
+        k = candidates[balanced(iteration, len(candidates))]
         h = 0.5 * time_step[k]
         work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed, torque = (
             _buffers())
@@ -238,11 +239,13 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
 
 def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
                   gradient: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) of each motion for P torque
-    patterns (P, 3, K, Nmax) like delta_i, compiled."""
-    with threads_for(motion.theta[0].size):
+    """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) of each feasible motion (NaN for
+    the others: most of a free-flight grid) for P torque patterns (P, 3, K, Nmax) like
+    delta_i, compiled."""
+    candidates = np.flatnonzero(motion.feasible)
+    with threads_for(len(candidates) * motion.slot_count):
         return _adjoint_sweep(*motion_arguments(motion, patterns),
-                              np.ascontiguousarray(gradient), *arm_arguments(arm))
+                              np.ascontiguousarray(gradient), candidates, *arm_arguments(arm))
 
 
 def forward_sweep(arm: ArmModel, motion: ThrowMotion,
@@ -265,8 +268,8 @@ def compile_ahead() -> None:
     motion = np.zeros((3, 1, 3))
     eye, zeros = np.eye(3), np.zeros(3)
     first, step = np.zeros(1, dtype=np.int64), np.full(1, 1e-3)
-    _adjoint_sweep(motion, motion, motion, motion[None], step, first, np.zeros((1, 6)), eye,
-                   zeros, zeros, 9.81)
+    _adjoint_sweep(motion, motion, motion, motion[None], step, first, np.zeros((1, 6)),
+                   np.zeros(1, dtype=np.int64), eye, zeros, zeros, 9.81)
     _forward_sweep(motion, motion, motion, motion, step, first, eye, zeros, zeros, 9.81)
 
 
