@@ -1,9 +1,13 @@
 """The arm model against independent derivations: Newton-Euler, energy, IK round trip."""
 
+import dataclasses
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from throw_planner.arm import ArmModel, inverse3, solve3
+from throw_planner.model_sensitivity import torque_patterns
 from throw_sim.plant import TorqueProgram, simulate_throws
 
 
@@ -69,6 +73,36 @@ def test_dynamics_derivatives_match_central_differences(arm):
                    - arm.inverse_dynamics(theta, theta_dot - e, theta_ddot)) / (2 * step)
         np.testing.assert_allclose(d_theta[:, j], fd_theta, atol=1e-7)
         np.testing.assert_allclose(d_theta_dot[:, j], fd_rate, atol=1e-7)
+
+
+def moved(arm: ArmModel, name: str, joint: int, delta: float) -> ArmModel:
+    values = list(getattr(arm, name))
+    values[joint] += delta
+    return dataclasses.replace(arm, **{name: tuple(values)})
+
+
+@pytest.mark.parametrize("mass_model", ["uniform_rod", "point_mass"])
+def test_mass_and_length_patterns_are_newton_euler_differences(mass_model):
+    """-d tau / dp of the model-source patterns against central differences of the
+    Newton-Euler torque in each link mass and length."""
+    arm = ArmModel(link_lengths=(0.9, 0.7, 0.3), link_masses=(1.2, 0.8, 0.3),
+                   viscous_friction=(0.4, 0.2, 0.1), mass_model=mass_model)
+    states = np.random.default_rng(6).normal(size=(3, 3, 2, 4)) * np.array(
+        [2.0, 3.0, 10.0])[:, None, None, None]
+    motion = SimpleNamespace(theta=states[0], theta_dot=states[1], theta_ddot=states[2],
+                             torque=np.zeros_like(states[0]))
+    sources = [f"{kind}_{j + 1}" for kind in ("link_mass", "link_length") for j in range(3)]
+    patterns = torque_patterns(arm, SimpleNamespace(motion=motion), tuple(sources))
+    step = 1e-6
+    for source in sources:
+        name = "link_masses" if source.startswith("link_mass") else "link_lengths"
+        up, down = (moved(arm, name, int(source[-1]) - 1, delta) for delta in (step, -step))
+        expected = np.empty_like(states[0])
+        for index in np.ndindex(states.shape[2:]):
+            state = states[(slice(None), slice(None), *index)]
+            expected[(slice(None), *index)] = (newton_euler_torque(up, *state)
+                                               - newton_euler_torque(down, *state)) / (2 * step)
+        np.testing.assert_allclose(-patterns[source], expected, atol=1e-7, err_msg=source)
 
 
 def test_forward_dynamics_inverts_inverse_dynamics(arm):

@@ -66,6 +66,27 @@ def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ij...,jk...->ik...", a, b)
 
 
+def dynamic_parameters(link_lengths, link_masses, payload_mass: float,
+                       mass_model: str) -> tuple[np.ndarray, np.ndarray]:
+    """The coupling P (3, 3) and gravity moments w (3,) that the dynamics depend on
+    (eq. 17 in absolute angles): M_jk = P_jk cos(alpha_j - alpha_k), w_j = sum_k m_k r_kj.
+    Linear in the masses, quadratic in the lengths."""
+    lengths = np.asarray(link_lengths, dtype=float)
+    masses = np.asarray(link_masses, dtype=float)
+    if mass_model == "uniform_rod":
+        com, inertia = 0.5 * lengths, masses * lengths**2 / 12.0
+    else:
+        com, inertia = lengths.copy(), np.zeros(JOINT_COUNT)
+    # lever[k, j]: distance along link j that moves the centre of mass of link k.
+    lever = np.where(np.arange(3)[:, None] > np.arange(3)[None, :], lengths[None, :], 0.0)
+    lever[np.diag_indices(3)] = com
+    # Inertia in absolute angles: M_jk = P_jk cos(alpha_j - alpha_k) + delta_jk I_j;
+    # a payload at the end-effector is one more point mass, moved by every link.
+    coupling = (np.einsum("k,kj,kl->jl", masses, lever, lever) + np.diag(inertia)
+                + payload_mass * np.outer(lengths, lengths))
+    return coupling, masses @ lever + payload_mass * lengths
+
+
 @dataclass(frozen=True)
 class ArmModel:
     """Physical parameters of the arm (paper Table I) and the model choices."""
@@ -100,23 +121,11 @@ class ArmModel:
         if self.mass_model not in MASS_MODELS:
             raise ValueError(f"arm.mass_model must be one of {', '.join(MASS_MODELS)}, "
                              f"got {self.mass_model!r}")
-        lengths = np.asarray(self.link_lengths, dtype=float)
-        masses = np.asarray(self.link_masses, dtype=float)
-        if self.mass_model == "uniform_rod":
-            com, inertia = 0.5 * lengths, masses * lengths**2 / 12.0
-        else:
-            com, inertia = lengths.copy(), np.zeros(JOINT_COUNT)
-        # lever[k, j]: distance along link j that moves the centre of mass of link k.
-        lever = np.where(np.arange(3)[:, None] > np.arange(3)[None, :], lengths[None, :], 0.0)
-        lever[np.diag_indices(3)] = com
-        # Inertia in absolute angles: M_jk = P_jk cos(alpha_j - alpha_k) + delta_jk I_j;
-        # a payload at the end-effector is one more point mass, moved by every link.
-        coupling = (np.einsum("k,kj,kl->jl", masses, lever, lever) + np.diag(inertia)
-                    + self.payload_mass * np.outer(lengths, lengths))
-        object.__setattr__(self, "lengths", lengths)
+        coupling, gravity_moment = dynamic_parameters(self.link_lengths, self.link_masses,
+                                                      self.payload_mass, self.mass_model)
+        object.__setattr__(self, "lengths", np.asarray(self.link_lengths, dtype=float))
         object.__setattr__(self, "coupling", coupling)
-        object.__setattr__(self, "gravity_moment",  # w_j = sum_k m_k r_kj
-                           masses @ lever + self.payload_mass * lengths)
+        object.__setattr__(self, "gravity_moment", gravity_moment)
 
     # ----------------------------------------------------------------- kinematics
     def tip_position(self, theta: np.ndarray) -> np.ndarray:
@@ -215,6 +224,18 @@ class ArmModel:
         friction = _diag(self._friction(theta) * np.ones_like(theta))
         return self._to_joint_space(d_alpha), self._to_joint_space(d_alpha_dot) + friction
 
+    def inverse_dynamics_parameter_derivatives(
+            self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
+            d_coupling: np.ndarray, d_gravity_moment: np.ndarray) -> np.ndarray:
+        """d tau / dp of inverse_dynamics for parameters p that move P and w by d_coupling
+        (P, 3, 3) and d_gravity_moment (P, 3), (P, 3, *batch): tau is linear in P and w,
+        and its viscous term depends on neither."""
+        config = _Configuration(theta)
+        return np.stack([reverse_cumsum(self._absolute_force(config, theta_dot, theta_ddot,
+                                                             coupling, moment))
+                         for coupling, moment in zip(d_coupling, d_gravity_moment,
+                                                                 strict=True)])
+
     def energy(self, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
         """Kinetic plus potential energy of the arm."""
         config = _Configuration(theta)
@@ -230,12 +251,15 @@ class ArmModel:
         return self._to_joint_space(self._matrix(self.coupling, config.cos) * config.cos_diff)
 
     def _absolute_force(self, config: _Configuration, theta_dot: np.ndarray,
-                        theta_ddot: np.ndarray | None) -> np.ndarray:
-        """Generalized force in absolute angles E(alpha, alpha', alpha'')."""
+                        theta_ddot: np.ndarray | None, coupling: np.ndarray | None = None,
+                        gravity_moment: np.ndarray | None = None) -> np.ndarray:
+        """Generalized force in absolute angles E(alpha, alpha', alpha''), by default with
+        the arm's P and w."""
         alpha_dot = cumulative(theta_dot)
-        coupling = self._matrix(self.coupling, config.cos)
+        coupling = self._matrix(self.coupling if coupling is None else coupling, config.cos)
+        moment = self.gravity_moment if gravity_moment is None else gravity_moment
         force = np.sum(coupling * config.sin_diff * alpha_dot[None] ** 2, axis=1)
-        force += self.gravity * self._column(self.gravity_moment, config.cos) * config.cos
+        force += self.gravity * self._column(moment, config.cos) * config.cos
         if theta_ddot is not None:
             force += np.sum(coupling * config.cos_diff * cumulative(theta_ddot)[None], axis=1)
         return force

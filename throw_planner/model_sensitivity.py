@@ -15,8 +15,9 @@ of `sensitivity.evaluate_motion` with delta_i replaced by pattern_i
     torque gain k_j (tau_applied = (1 + k) tau):  tau_j,i e_j
     torque offset o_j:                            e_j
     viscous friction b_j:                         -theta_dot_j,i e_j
-    link mass m_j, payload mass, link length l_j: -d ID / dp (ID is linear in the
-                                                  masses; central differences)
+    link mass m_j, payload mass, link length l_j: -d ID / dp (ID is linear in P and
+                                                  w, which central differences
+                                                  give exactly)
 
 A link length also moves the end-effector at the release for the same joint state
 (eq. 34): d x_e / d l_j = (cos a_j, sin a_j), d x_e_dot / d l_j = a_dot_j (-sin a_j,
@@ -25,11 +26,9 @@ cos a_j), which the landing gradient (eqs 41-46) turns into d x_l / d l_j.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
-from throw_planner.arm import JOINT_COUNT, ArmModel, cumulative
+from throw_planner.arm import JOINT_COUNT, ArmModel, cumulative, dynamic_parameters
 from throw_planner.ballistics import landing_gradient
 from throw_planner.sensitivity import ReleaseEvaluation, pattern_sensitivities
 
@@ -39,8 +38,7 @@ SOURCES = (*(f"{kind}_{j + 1}" for kind in PER_JOINT_SOURCES for j in range(JOIN
            "payload_mass")
 """Model parameters beyond the paper's two, by the names of the uncertainty budget."""
 
-LENGTH_STEP = 1e-6  # [m] central differences of the inverse dynamics in a link length
-MASS_STEP = 1e-3  # [kg] of the (linear) inverse dynamics in a mass
+PARAMETER_STEP = 1e-3  # [kg or m] central differences of P and w in a mass or a length
 
 
 def parameter_sensitivities(arm: ArmModel, evaluation: ReleaseEvaluation,
@@ -64,44 +62,45 @@ def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
     if unknown:
         raise ValueError(f"unknown model sources {sorted(unknown)}; known: {', '.join(SOURCES)}")
     motion = evaluation.motion
-    joints = (motion.theta, motion.theta_dot, motion.theta_ddot)
     unit = np.eye(JOINT_COUNT)[:, :, None, None]  # unit[j] is e_j, broadcast over (K, N)
     patterns = {}
+    dynamic = [source for source in sources if source == "payload_mass"
+               or source.startswith(("link_mass", "link_length"))]
+    if dynamic:  # -d ID / dp, all from one configuration of the motions
+        d_coupling, d_moment = zip(*(_dynamic_parameter_derivative(arm, source)
+                                     for source in dynamic), strict=True)
+        derivatives = arm.inverse_dynamics_parameter_derivatives(
+            motion.theta, motion.theta_dot, motion.theta_ddot, d_coupling, d_moment)
+        patterns.update(zip(dynamic, -derivatives, strict=True))
     for source in sources:
-        if source == "payload_mass":
-            pattern = -_inverse_dynamics_derivative(arm, "payload_mass", None, MASS_STEP, joints)
-        else:
+        kind, _, joint = source.rpartition("_")
+        j = int(joint) - 1 if joint.isdigit() else -1
+        if kind == "torque_gain":
+            patterns[source] = unit[j] * motion.torque[j]
+        elif kind == "torque_offset":
+            patterns[source] = np.broadcast_to(unit[j], motion.torque.shape)
+        elif kind == "viscous_friction":
+            patterns[source] = -unit[j] * motion.theta_dot[j]
+    return {source: np.ascontiguousarray(patterns[source]) for source in sources}
+
+
+def _dynamic_parameter_derivative(arm: ArmModel,
+                                  source: str) -> tuple[np.ndarray, np.ndarray]:
+    """dP/dp (3, 3) and dw/dp (3,) of a mass or length source, by central differences:
+    exact for P and w, which are at most quadratic in them."""
+    def shifted(delta: float) -> tuple[np.ndarray, np.ndarray]:
+        lengths, masses = list(arm.link_lengths), list(arm.link_masses)
+        payload = arm.payload_mass + delta if source == "payload_mass" else arm.payload_mass
+        if source != "payload_mass":
             kind, _, joint = source.rpartition("_")
-            j = int(joint) - 1
-            if kind == "torque_gain":
-                pattern = unit[j] * motion.torque[j]
-            elif kind == "torque_offset":
-                pattern = np.broadcast_to(unit[j], motion.torque.shape)
-            elif kind == "viscous_friction":
-                pattern = -unit[j] * motion.theta_dot[j]
-            elif kind == "link_mass":
-                pattern = -_inverse_dynamics_derivative(arm, "link_masses", j, MASS_STEP, joints)
-            else:
-                pattern = -_inverse_dynamics_derivative(arm, "link_lengths", j, LENGTH_STEP,
-                                                        joints)
-        patterns[source] = np.ascontiguousarray(pattern)
-    return patterns
+            values = masses if kind == "link_mass" else lengths
+            values[int(joint) - 1] += delta
+        return dynamic_parameters(lengths, masses, payload, arm.mass_model)
 
-
-def _inverse_dynamics_derivative(arm: ArmModel, name: str, joint: int | None, step: float,
-                                 joints: tuple[np.ndarray, ...]) -> np.ndarray:
-    """d ID / dp by central differences in the arm parameter `name` (entry `joint`)."""
-    def shifted(delta: float) -> ArmModel:
-        if joint is None:
-            return replace(arm, **{name: getattr(arm, name) + delta})
-        values = list(getattr(arm, name))
-        values[joint] += delta
-        return replace(arm, **{name: tuple(values)})
-
-    if joint is None:  # the payload is zero nominally: ID is linear in it, step forward
-        return (shifted(step).inverse_dynamics(*joints) - arm.inverse_dynamics(*joints)) / step
-    return (shifted(step).inverse_dynamics(*joints)
-            - shifted(-step).inverse_dynamics(*joints)) / (2.0 * step)
+    (coupling_up, moment_up), (coupling_down, moment_down) = shifted(PARAMETER_STEP), shifted(
+        -PARAMETER_STEP)
+    return ((coupling_up - coupling_down) / (2 * PARAMETER_STEP),
+            (moment_up - moment_down) / (2 * PARAMETER_STEP))
 
 
 def _release_length_terms(arm: ArmModel, evaluation: ReleaseEvaluation,
