@@ -26,6 +26,8 @@ cos a_j), which the landing gradient (eqs 41-46) turns into d x_l / d l_j.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from throw_planner.arm import JOINT_COUNT, ArmModel, cumulative, dynamic_parameters
@@ -84,6 +86,7 @@ def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
     return {source: np.ascontiguousarray(patterns[source]) for source in sources}
 
 
+@lru_cache(maxsize=64)  # per arm and source; a plan's budget asks for seven
 def _dynamic_parameter_derivative(arm: ArmModel,
                                   source: str) -> tuple[np.ndarray, np.ndarray]:
     """dP/dp (3, 3) and dw/dp (3,) of a mass or length source, by central differences:
@@ -99,8 +102,11 @@ def _dynamic_parameter_derivative(arm: ArmModel,
 
     (coupling_up, moment_up), (coupling_down, moment_down) = shifted(PARAMETER_STEP), shifted(
         -PARAMETER_STEP)
-    return ((coupling_up - coupling_down) / (2 * PARAMETER_STEP),
-            (moment_up - moment_down) / (2 * PARAMETER_STEP))
+    derivatives = ((coupling_up - coupling_down) / (2 * PARAMETER_STEP),
+                   (moment_up - moment_down) / (2 * PARAMETER_STEP))
+    for values in derivatives:  # shared by the cache
+        values.flags.writeable = False
+    return derivatives
 
 
 def _release_length_terms(arm: ArmModel, evaluation: ReleaseEvaluation,
