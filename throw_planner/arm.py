@@ -107,6 +107,7 @@ class ArmModel:
         for name in ("link_lengths", "link_masses", "viscous_friction", "joint_names"):
             if len(getattr(self, name)) != JOINT_COUNT:
                 raise ValueError(f"arm.{name} must have {JOINT_COUNT} entries")
+            object.__setattr__(self, name, tuple(getattr(self, name)))  # hashable: cached
         if any(not np.isfinite(v) or v <= 0 for v in self.link_lengths):
             raise ValueError(f"arm.link_lengths must be positive, got {list(self.link_lengths)}")
         if any(not np.isfinite(v) or v <= 0 for v in self.link_masses):
@@ -131,24 +132,26 @@ class ArmModel:
     def tip_position(self, theta: np.ndarray) -> np.ndarray:
         """End-effector (ball) position x_e = F(theta) (eq. 34), shape (2, *batch)."""
         alpha = cumulative(theta)
-        lengths = self._column(self.lengths, theta)
-        return np.stack([np.sum(lengths * np.cos(alpha), 0), np.sum(lengths * np.sin(alpha), 0)])
+        return _tip_position(self._column(self.lengths, theta), np.cos(alpha), np.sin(alpha))
 
     def tip_jacobian(self, theta: np.ndarray) -> np.ndarray:
         """dF/dtheta, shape (2, 3, *batch)."""
         alpha = cumulative(theta)
-        lengths = self._column(self.lengths, theta)
-        d_alpha = np.stack([-lengths * np.sin(alpha), lengths * np.cos(alpha)])
-        return reverse_cumsum(d_alpha, axis=1)  # d/dtheta = d/dalpha @ S
+        return _tip_jacobian(self._column(self.lengths, theta), np.cos(alpha), np.sin(alpha))
 
     def tip_velocity_jacobian(self, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
         """d(dF/dtheta theta_dot)/dtheta (eq. 36), shape (2, 3, *batch)."""
         alpha = cumulative(theta)
-        alpha_dot = cumulative(theta_dot)
-        lengths = self._column(self.lengths, theta)
-        d_alpha = np.stack([-lengths * np.cos(alpha) * alpha_dot,
-                            -lengths * np.sin(alpha) * alpha_dot])
-        return reverse_cumsum(d_alpha, axis=1)
+        return _tip_velocity_jacobian(self._column(self.lengths, theta), np.cos(alpha),
+                                      np.sin(alpha), cumulative(theta_dot))
+
+    def tip_state(self, theta: np.ndarray,
+                  theta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """tip_position, tip_jacobian and tip_velocity_jacobian from one trigonometry."""
+        alpha = cumulative(theta)
+        lengths, cos, sin = self._column(self.lengths, theta), np.cos(alpha), np.sin(alpha)
+        return (_tip_position(lengths, cos, sin), _tip_jacobian(lengths, cos, sin),
+                _tip_velocity_jacobian(lengths, cos, sin, cumulative(theta_dot)))
 
     def pose(self, theta: np.ndarray) -> np.ndarray:
         """End-effector pose [x_e, y_e, phi_e], shape (3, *batch)."""
@@ -290,6 +293,22 @@ class _Configuration:
         c, s = self.cos, self.sin
         self.cos_diff = c[:, None] * c[None] + s[:, None] * s[None]  # cos(a_j - a_k)
         self.sin_diff = s[:, None] * c[None] - c[:, None] * s[None]  # sin(a_j - a_k)
+
+
+def _tip_position(lengths: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
+    """x_e = sum_j l_j (cos alpha_j, sin alpha_j) (eq. 34)."""
+    return np.stack([np.sum(lengths * cos, 0), np.sum(lengths * sin, 0)])
+
+
+def _tip_jacobian(lengths: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
+    d_alpha = np.stack([-lengths * sin, lengths * cos])
+    return reverse_cumsum(d_alpha, axis=1)  # d/dtheta = d/dalpha @ S
+
+
+def _tip_velocity_jacobian(lengths: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+                           alpha_dot: np.ndarray) -> np.ndarray:
+    d_alpha = np.stack([-lengths * cos * alpha_dot, -lengths * sin * alpha_dot])
+    return reverse_cumsum(d_alpha, axis=1)
 
 
 def _diag(vector: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ before a candidate's first sample repeat its resting start state.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -77,10 +78,16 @@ class ThrowMotion:
 
 def start_joint_angles(arm: ArmModel, task: ThrowTask) -> np.ndarray:
     """theta(0) for the task's start pose (3,); raises if the pose is out of reach."""
-    theta = arm.inverse_kinematics(np.array([*task.start_position, task.start_orientation]))
+    return _start_joint_angles(arm, tuple(task.start_position), task.start_orientation).copy()
+
+
+@lru_cache(maxsize=64)  # per arm and start pose: every evaluation of a search asks
+def _start_joint_angles(arm: ArmModel, position: tuple[float, float],
+                        orientation: float) -> np.ndarray:
+    theta = arm.inverse_kinematics(np.array([*position, orientation]))
     if not np.all(np.isfinite(theta)):
-        raise ValueError(f"task.start_position {list(task.start_position)} with orientation "
-                         f"{task.start_orientation} is out of the arm's reach")
+        raise ValueError(f"task.start_position {list(position)} with orientation "
+                         f"{orientation} is out of the arm's reach")
     return theta
 
 

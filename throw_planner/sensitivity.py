@@ -155,14 +155,12 @@ def release_gradient(arm: ArmModel, motion: ThrowMotion,
                      landing_height: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Predicted landing and d x_l / d q_N (K, 6) from the release state (eqs 34-47)."""
     theta, theta_dot = motion.theta[:, :, -1], motion.theta_dot[:, :, -1]
-    jacobian = arm.tip_jacobian(theta)  # dF/dtheta, (2, 3, K)
-    position = arm.tip_position(theta)
-    velocity = matmul3(jacobian, theta_dot)  # eq. 34
+    position, jacobian, velocity_jacobian = arm.tip_state(theta, theta_dot)  # (2, 3, K)
+    velocity = np.sum(jacobian * theta_dot, axis=1)  # eq. 34
     d_position, d_velocity = landing_gradient(position, velocity, arm.gravity, landing_height)
-    d_theta = (np.einsum("i...,ij...->j...", d_position, jacobian)
-               + np.einsum("i...,ij...->j...", d_velocity,
-                           arm.tip_velocity_jacobian(theta, theta_dot)))  # eqs 35, 47
-    d_theta_dot = np.einsum("i...,ij...->j...", d_velocity, jacobian)
+    d_theta = np.sum(d_position[:, None] * jacobian
+                     + d_velocity[:, None] * velocity_jacobian, axis=0)  # eqs 35, 47
+    d_theta_dot = np.sum(d_velocity[:, None] * jacobian, axis=0)
     gradient = np.concatenate([d_theta, d_theta_dot]).T
     return landing_x(position, velocity, arm.gravity, landing_height), gradient
 
