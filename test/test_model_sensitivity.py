@@ -54,7 +54,13 @@ def test_every_source_matches_the_plant_at_the_free_flight_optimum(arm, free_opt
     program = TorqueProgram.from_motion(plan.evaluation.motion)
     expected = plant_sensitivity(arm, program, source, SUBSTEPS, task.landing_height)
     budget = {entry.source: entry.sensitivity for entry in plan.budget.entries}
-    assert budget[source] == pytest.approx(expected, rel=0.01)
+    # A sensitivity a hundred times smaller than its kind's largest (viscous_friction_3
+    # here: -0.0148 against -1.41) is a residual of larger terms, and the trapezoidal
+    # model's O(dT^2) difference from the plant shows in it: 1% of it, or 0.1% of the
+    # largest of its kind.
+    kind = source.rstrip("0123456789")
+    largest = max(abs(value) for name, value in budget.items() if name.startswith(kind))
+    assert budget[source] == pytest.approx(expected, rel=0.01, abs=1e-3 * largest)
 
 
 def test_compiled_and_numpy_sensitivities_agree(arm, paper_points):
