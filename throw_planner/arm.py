@@ -234,10 +234,11 @@ class ArmModel:
         (P, 3, 3) and d_gravity_moment (P, 3), (P, 3, *batch): tau is linear in P and w,
         and its viscous term depends on neither."""
         config = _Configuration(theta)
-        return np.stack([reverse_cumsum(self._absolute_force(config, theta_dot, theta_ddot,
-                                                             coupling, moment))
-                         for coupling, moment in zip(d_coupling, d_gravity_moment,
-                                                                 strict=True)])
+        force = (np.einsum("pjk,jk...->pj...", np.asarray(d_coupling),
+                           _force_terms(config, theta_dot, theta_ddot))
+                 + self.gravity * np.einsum("pj,j...->pj...", np.asarray(d_gravity_moment),
+                                            config.cos))
+        return reverse_cumsum(force, axis=1)
 
     def energy(self, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
         """Kinetic plus potential energy of the arm."""
@@ -254,18 +255,11 @@ class ArmModel:
         return self._to_joint_space(self._matrix(self.coupling, config.cos) * config.cos_diff)
 
     def _absolute_force(self, config: _Configuration, theta_dot: np.ndarray,
-                        theta_ddot: np.ndarray | None, coupling: np.ndarray | None = None,
-                        gravity_moment: np.ndarray | None = None) -> np.ndarray:
-        """Generalized force in absolute angles E(alpha, alpha', alpha''), by default with
-        the arm's P and w."""
-        alpha_dot = cumulative(theta_dot)
-        coupling = self._matrix(self.coupling if coupling is None else coupling, config.cos)
-        moment = self.gravity_moment if gravity_moment is None else gravity_moment
-        force = np.sum(coupling * config.sin_diff * alpha_dot[None] ** 2, axis=1)
-        force += self.gravity * self._column(moment, config.cos) * config.cos
-        if theta_ddot is not None:
-            force += np.sum(coupling * config.cos_diff * cumulative(theta_ddot)[None], axis=1)
-        return force
+                        theta_ddot: np.ndarray | None) -> np.ndarray:
+        """Generalized force in absolute angles E(alpha, alpha', alpha'')."""
+        coupling = self._matrix(self.coupling, config.cos)
+        return (np.sum(coupling * _force_terms(config, theta_dot, theta_ddot), axis=1)
+                + self.gravity * self._column(self.gravity_moment, config.cos) * config.cos)
 
     def _friction(self, like: np.ndarray) -> np.ndarray:
         return self._column(np.asarray(self.viscous_friction), like)
@@ -293,6 +287,16 @@ class _Configuration:
         c, s = self.cos, self.sin
         self.cos_diff = c[:, None] * c[None] + s[:, None] * s[None]  # cos(a_j - a_k)
         self.sin_diff = s[:, None] * c[None] - c[:, None] * s[None]  # sin(a_j - a_k)
+
+
+def _force_terms(config: _Configuration, theta_dot: np.ndarray,
+                 theta_ddot: np.ndarray | None) -> np.ndarray:
+    """T (3, 3, *batch) with E_j = sum_k P_jk T_jk + g w_j cos(alpha_j):
+    T_jk = sin(a_j - a_k) a'_k^2 + cos(a_j - a_k) a''_k (without a'' if None)."""
+    terms = config.sin_diff * cumulative(theta_dot)[None] ** 2
+    if theta_ddot is not None:
+        terms = terms + config.cos_diff * cumulative(theta_ddot)[None]
+    return terms
 
 
 def _tip_position(lengths: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
