@@ -35,7 +35,7 @@ def _joint_space(x, out):
             out[j, k] = value
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscous, gravity,
                   f1, f2, mass_inverse, work):
     """F1, F2 and M^-1 (eqs 21, 22) at one sample: F = -M^-1 d tau/d(theta, theta_dot).
