@@ -133,7 +133,8 @@ def evaluate_flights(arm: ArmModel, task: ThrowTask, z: np.ndarray, sample_time:
     reasons = np.array(motion.reason, dtype=object)
     if config:  # the speed first: it says what a target too far needs
         too_fast = speed_reasons(release, config)
-        reasons[too_fast != ""] = too_fast[too_fast != ""]
+        fast = too_fast != ""
+        reasons[fast] = too_fast[fast]
     return evaluate_motion(arm, motion, task.landing_height), reasons
 
 

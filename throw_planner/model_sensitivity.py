@@ -65,25 +65,30 @@ def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
         raise ValueError(f"unknown model sources {sorted(unknown)}; known: {', '.join(SOURCES)}")
     motion = evaluation.motion
     unit = np.eye(JOINT_COUNT)[:, :, None, None]  # unit[j] is e_j, broadcast over (K, N)
-    patterns = {}
-    dynamic = [source for source in sources if source == "payload_mass"
-               or source.startswith(("link_mass", "link_length"))]
-    if dynamic:  # -d ID / dp, all from one configuration of the motions
-        d_coupling, d_moment = zip(*(_dynamic_parameter_derivative(arm, source)
-                                     for source in dynamic), strict=True)
-        derivatives = arm.inverse_dynamics_parameter_derivatives(
-            motion.theta, motion.theta_dot, motion.theta_ddot, d_coupling, d_moment)
-        patterns.update(zip(dynamic, -derivatives, strict=True))
+    patterns, dynamic = {}, []
     for source in sources:
-        kind, _, joint = source.rpartition("_")
-        j = int(joint) - 1 if joint.isdigit() else -1
+        kind, j = _kind_and_joint(source)
         if kind == "torque_gain":
             patterns[source] = unit[j] * motion.torque[j]
         elif kind == "torque_offset":
             patterns[source] = np.broadcast_to(unit[j], motion.torque.shape)
         elif kind == "viscous_friction":
             patterns[source] = -unit[j] * motion.theta_dot[j]
+        else:  # a link mass or length, the payload: -d ID / dp
+            dynamic.append(source)
+    if dynamic:  # all from one configuration of the motions
+        d_coupling, d_moment = zip(*(_dynamic_parameter_derivative(arm, source)
+                                     for source in dynamic), strict=True)
+        derivatives = arm.inverse_dynamics_parameter_derivatives(
+            motion.theta, motion.theta_dot, motion.theta_ddot, d_coupling, d_moment)
+        patterns.update(zip(dynamic, -derivatives, strict=True))
     return {source: np.ascontiguousarray(patterns[source]) for source in sources}
+
+
+def _kind_and_joint(source: str) -> tuple[str, int | None]:
+    """("link_mass", 0) for link_mass_1; ("payload_mass", None) for the payload."""
+    kind, _, joint = source.rpartition("_")
+    return (kind, int(joint) - 1) if joint.isdigit() else (source, None)
 
 
 @lru_cache(maxsize=64)  # per arm and source; a plan's budget asks for seven
@@ -91,13 +96,13 @@ def _dynamic_parameter_derivative(arm: ArmModel,
                                   source: str) -> tuple[np.ndarray, np.ndarray]:
     """dP/dp (3, 3) and dw/dp (3,) of a mass or length source, by central differences:
     exact for P and w, which are at most quadratic in them."""
+    kind, joint = _kind_and_joint(source)
+
     def shifted(delta: float) -> tuple[np.ndarray, np.ndarray]:
         lengths, masses = list(arm.link_lengths), list(arm.link_masses)
-        payload = arm.payload_mass + delta if source == "payload_mass" else arm.payload_mass
-        if source != "payload_mass":
-            kind, _, joint = source.rpartition("_")
-            values = masses if kind == "link_mass" else lengths
-            values[int(joint) - 1] += delta
+        payload = arm.payload_mass + delta if kind == "payload_mass" else arm.payload_mass
+        if joint is not None:
+            (masses if kind == "link_mass" else lengths)[joint] += delta
         return dynamic_parameters(lengths, masses, payload, arm.mass_model)
 
     (coupling_up, moment_up), (coupling_down, moment_down) = shifted(PARAMETER_STEP), shifted(
