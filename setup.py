@@ -27,7 +27,13 @@ KERNELS = ("throw_sim.kernel", "throw_planner.sensitivity_kernel", "throw_planne
 
 
 def compile_kernels(package_dir: str) -> None:
-    """Compile every kernel of the packages in package_dir, side by side."""
+    """Compile every kernel of the packages in package_dir, side by side, from scratch:
+    numba checks a cached kernel against its own file only, not against the functions
+    it inlines from throw_planner/compiled.py."""
+    for module in KERNELS:
+        package, name = module.split(".")
+        for cached in Path(package_dir, package, "__pycache__").glob(f"{name}.*.nb[ic]"):
+            cached.unlink()
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         filter(None, [package_dir, os.environ.get("PYTHONPATH")])))
     compiling = [subprocess.Popen([sys.executable, "-m", module], env=env, cwd=package_dir)

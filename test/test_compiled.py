@@ -5,7 +5,7 @@ import pytest
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, free_release_state, release_state
-from throw_planner.compiled import balanced
+from throw_planner.compiled import balanced, sincos
 from throw_planner.model_sensitivity import SOURCES, torque_patterns
 from throw_planner.motion import release_motion, throw_motion
 from throw_planner.second_order import first_order_responses, landing_expansions
@@ -137,3 +137,18 @@ def test_balanced_iterations_visit_every_candidate_once_in_even_halves(count):
     if count > 100:  # work growing along the batch, split in two as numba does
         work = np.arange(count) + 1.0
         assert abs(work[order[:count // 2]].sum() / work.sum() - 0.5) < 0.01
+
+
+def test_sincos_is_within_an_ulp_of_libm():
+    """The kernels' branch-free sine and cosine, at random angles of every quadrant, on both
+    sides of every quadrant boundary and at zero, against libm."""
+    rng = np.random.default_rng(4)
+    boundaries = np.arange(-40, 41) * np.pi / 4
+    angles = np.concatenate([rng.uniform(-50.0, 50.0, 4000), rng.normal(0.0, 1e-3, 200),
+                             boundaries, np.nextafter(boundaries, np.inf),
+                             np.nextafter(boundaries, -np.inf), [0.0, 1e-300, 3e4]])
+    sine, cosine = np.array([sincos(float(angle)) for angle in angles]).T
+    assert np.max(np.abs(sine - np.sin(angles))) <= 2.3e-16
+    assert np.max(np.abs(cosine - np.cos(angles))) <= 2.3e-16
+    small = np.abs(angles) < 1e-2  # relative accuracy where the sine is small
+    np.testing.assert_allclose(sine[small], np.sin(angles[small]), rtol=3e-16, atol=0)

@@ -12,14 +12,18 @@ def test_acceleration_equals_forward_dynamics():
     arm = ArmModel(link_lengths=(0.9, 0.7, 0.3), link_masses=(1.2, 0.8, 0.3),
                    viscous_friction=(0.4, 0.2, 0.1))
     rng = np.random.default_rng(9)
-    out = np.empty(3)
-    for _ in range(50):
-        theta, omega, torque = rng.normal(size=(3, 3)) * [[2.0], [5.0], [20.0]]
-        mu = rng.uniform(0, 2)
+    lanes = 37  # SIMD blocks of 4 and a remainder
+    out = np.empty((3, lanes))
+    for _ in range(5):
+        theta = rng.normal(size=(3, lanes)) * 4.0  # several turns: every sincos quadrant
+        omega = rng.normal(size=(3, lanes)) * 5.0
+        omega[:, :3] = 0.0  # sign(0) = 0: no Coulomb force at rest
+        torque = rng.normal(size=3) * 20.0
+        mu = rng.uniform(0, 2, lanes)
         acceleration(theta, omega, torque, mu, arm.coupling, arm.gravity_moment,
                      np.asarray(arm.viscous_friction), arm.gravity, out)
-        expected = arm_acceleration(arm, theta[:, None], omega[:, None], torque[:, None], mu)
-        np.testing.assert_allclose(out, expected[:, 0], rtol=1e-11, atol=1e-11)
+        expected = arm_acceleration(arm, theta, omega, torque[:, None], mu)
+        np.testing.assert_allclose(out, expected, rtol=1e-11, atol=1e-11)
 
 
 def test_integration_equals_a_numpy_rk4(arm, task):

@@ -3,7 +3,10 @@
 The plant integrates thousands of short trials; per-trial numpy calls would cost
 more than the arithmetic. This kernel evaluates the same equations as
 `ArmModel.forward_dynamics` (absolute-angle coupling P, gravity moments w, viscous
-b) in scalar form, one trial per loop iteration; the tests check both agree.
+b) in scalar form, LANES trials side by side: every trial of a block takes the same
+steps under the same torques, so the loops over a block's lanes have no branches or
+calls (`sincos` instead of libm) and compile to SIMD. The tests check the kernel
+equals the numpy model.
 """
 
 from __future__ import annotations
@@ -11,79 +14,101 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from throw_planner.compiled import sincos
+
+LANES = 64  # trials of one block: 4 AVX2 lanes x 16, the block's state in L1 cache
+
 
 @njit(cache=True, inline="always", error_model="numpy")
 def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscous, gravity,
                  out):
-    """theta_ddot = M^-1 (tau - mu_c sign(theta_dot) - C - K - b theta_dot) into out (3,)."""
-    a1 = theta[0]
-    a2 = a1 + theta[1]
-    a3 = a2 + theta[2]
-    w1 = omega[0]
-    w2 = w1 + omega[1]
-    w3 = w2 + omega[2]
-    c1, s1, c2, s2, c3, s3 = np.cos(a1), np.sin(a1), np.cos(a2), np.sin(a2), np.cos(a3), np.sin(a3)
-    c12, c13, c23 = c1 * c2 + s1 * s2, c1 * c3 + s1 * s3, c2 * c3 + s2 * s3  # cos(a_j - a_k)
-    s12, s13, s23 = s1 * c2 - c1 * s2, s1 * c3 - c1 * s3, s2 * c3 - c2 * s3  # sin(a_j - a_k)
+    """theta_ddot = M^-1 (tau - mu_c sign(theta_dot) - C - K - b theta_dot) into out.
+
+    theta, omega and out are (3, L): one trial per column, all under torque (3,);
+    coulomb (L,) is each trial's mu_c.
+    """
     p = coupling
-    # inertia in absolute angles, symmetric
+    # inertia in absolute angles, symmetric: diagonal, and P_jk cos(a_j - a_k) off it
     m11, m22, m33 = p[0, 0], p[1, 1], p[2, 2]
-    m12, m13, m23 = p[0, 1] * c12, p[0, 2] * c13, p[1, 2] * c23
-    # generalized bias force in absolute angles: centrifugal + gravity
-    e1 = p[0, 1] * s12 * w2 * w2 + p[0, 2] * s13 * w3 * w3 + gravity * gravity_moment[0] * c1
-    e2 = -p[0, 1] * s12 * w1 * w1 + p[1, 2] * s23 * w3 * w3 + gravity * gravity_moment[1] * c2
-    e3 = -p[0, 2] * s13 * w1 * w1 - p[1, 2] * s23 * w2 * w2 + gravity * gravity_moment[2] * c3
-    # joint space: M_theta = S^T M S, bias = S^T E + b theta_dot
-    r3 = (m13, m23, m33)
-    r23 = (m12 + m13, m22 + m23, m23 + m33)
-    r123 = (m11 + m12 + m13, m12 + m22 + m23, m13 + m23 + m33)
-    k33 = r3[2]
-    k23 = r23[2]
-    k22 = r23[1] + r23[2]
-    k13 = r123[2]
-    k12 = r123[1] + r123[2]
-    k11 = r123[0] + r123[1] + r123[2]
-    rhs = np.empty(3)
-    bias = (e1 + e2 + e3, e2 + e3, e3)
-    for j in range(3):
-        rhs[j] = torque[j] - coulomb * np.sign(omega[j]) - bias[j] - viscous[j] * omega[j]
-    # symmetric 3x3 solve by the adjugate
-    d11 = k22 * k33 - k23 * k23
-    d12 = k13 * k23 - k12 * k33
-    d13 = k12 * k23 - k13 * k22
-    d22 = k11 * k33 - k13 * k13
-    d23 = k12 * k13 - k11 * k23
-    d33 = k11 * k22 - k12 * k12
-    det = k11 * d11 + k12 * d12 + k13 * d13
-    out[0] = (d11 * rhs[0] + d12 * rhs[1] + d13 * rhs[2]) / det
-    out[1] = (d12 * rhs[0] + d22 * rhs[1] + d23 * rhs[2]) / det
-    out[2] = (d13 * rhs[0] + d23 * rhs[1] + d33 * rhs[2]) / det
+    p12, p13, p23 = p[0, 1], p[0, 2], p[1, 2]
+    g1, g2, g3 = (gravity * gravity_moment[0], gravity * gravity_moment[1],
+                  gravity * gravity_moment[2])
+    theta1, theta2, theta3 = theta[0], theta[1], theta[2]
+    omega1, omega2, omega3 = omega[0], omega[1], omega[2]
+    out1, out2, out3 = out[0], out[1], out[2]
+    for k in range(theta.shape[1]):
+        a1 = theta1[k]
+        a2 = a1 + theta2[k]
+        a3 = a2 + theta3[k]
+        w1 = omega1[k]
+        w2 = w1 + omega2[k]
+        w3 = w2 + omega3[k]
+        s1, c1 = sincos(a1)
+        s2, c2 = sincos(a2)
+        s3, c3 = sincos(a3)
+        c12, c13, c23 = c1 * c2 + s1 * s2, c1 * c3 + s1 * s3, c2 * c3 + s2 * s3  # cos(a_j - a_k)
+        s12, s13, s23 = s1 * c2 - c1 * s2, s1 * c3 - c1 * s3, s2 * c3 - c2 * s3  # sin(a_j - a_k)
+        m12, m13, m23 = p12 * c12, p13 * c13, p23 * c23
+        # generalized bias force in absolute angles: centrifugal + gravity
+        e1 = p12 * s12 * w2 * w2 + p13 * s13 * w3 * w3 + g1 * c1
+        e2 = -p12 * s12 * w1 * w1 + p23 * s23 * w3 * w3 + g2 * c2
+        e3 = -p13 * s13 * w1 * w1 - p23 * s23 * w2 * w2 + g3 * c3
+        # joint space: M_theta = S^T M S, bias = S^T E + b theta_dot
+        r23 = (m12 + m13, m22 + m23, m23 + m33)
+        r123 = (m11 + m12 + m13, m12 + m22 + m23, m13 + m23 + m33)
+        k33 = m33
+        k23 = r23[2]
+        k22 = r23[1] + r23[2]
+        k13 = r123[2]
+        k12 = r123[1] + r123[2]
+        k11 = r123[0] + r123[1] + r123[2]
+        mu = coulomb[k]
+        v1, v2, v3 = omega1[k], omega2[k], omega3[k]
+        r1 = torque[0] - mu * ((v1 > 0.0) - (v1 < 0.0)) - (e1 + e2 + e3) - viscous[0] * v1
+        r2 = torque[1] - mu * ((v2 > 0.0) - (v2 < 0.0)) - (e2 + e3) - viscous[1] * v2
+        r3 = torque[2] - mu * ((v3 > 0.0) - (v3 < 0.0)) - e3 - viscous[2] * v3
+        # symmetric 3x3 solve by the adjugate
+        d11 = k22 * k33 - k23 * k23
+        d12 = k13 * k23 - k12 * k33
+        d13 = k12 * k23 - k13 * k22
+        d22 = k11 * k33 - k13 * k13
+        d23 = k12 * k13 - k11 * k23
+        d33 = k11 * k22 - k12 * k12
+        det = k11 * d11 + k12 * d12 + k13 * d13
+        out1[k] = (d11 * r1 + d12 * r2 + d13 * r3) / det
+        out2[k] = (d12 * r1 + d22 * r2 + d23 * r3) / det
+        out3[k] = (d13 * r1 + d23 * r2 + d33 * r3) / det
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _rk4_step(theta, omega, h, tau0, tau_half, tau1, mu, coupling, gravity_moment, viscous,
               gravity, scratch):
-    """One classical RK4 step of length h in place; scratch is (8, 3)."""
+    """One classical RK4 step of length h in place, every lane; scratch is (8, 3, L)."""
     k1v, k2v, k3v, k4v = scratch[0], scratch[1], scratch[2], scratch[3]
     k2x, k3x, k4x, stage_theta = scratch[4], scratch[5], scratch[6], scratch[7]
+    lanes = theta.shape[1]
     acceleration(theta, omega, tau0, mu, coupling, gravity_moment, viscous, gravity, k1v)
     for j in range(3):
-        stage_theta[j] = theta[j] + 0.5 * h * omega[j]
-        k2x[j] = omega[j] + 0.5 * h * k1v[j]
+        for k in range(lanes):
+            stage_theta[j, k] = theta[j, k] + 0.5 * h * omega[j, k]
+            k2x[j, k] = omega[j, k] + 0.5 * h * k1v[j, k]
     acceleration(stage_theta, k2x, tau_half, mu, coupling, gravity_moment, viscous, gravity,
                  k2v)
     for j in range(3):
-        stage_theta[j] = theta[j] + 0.5 * h * k2x[j]
-        k3x[j] = omega[j] + 0.5 * h * k2v[j]
+        for k in range(lanes):
+            stage_theta[j, k] = theta[j, k] + 0.5 * h * k2x[j, k]
+            k3x[j, k] = omega[j, k] + 0.5 * h * k2v[j, k]
     acceleration(stage_theta, k3x, tau_half, mu, coupling, gravity_moment, viscous, gravity,
                  k3v)
     for j in range(3):
-        stage_theta[j] = theta[j] + h * k3x[j]
-        k4x[j] = omega[j] + h * k3v[j]
+        for k in range(lanes):
+            stage_theta[j, k] = theta[j, k] + h * k3x[j, k]
+            k4x[j, k] = omega[j, k] + h * k3v[j, k]
     acceleration(stage_theta, k4x, tau1, mu, coupling, gravity_moment, viscous, gravity, k4v)
     for j in range(3):
-        theta[j] += h / 6.0 * (omega[j] + 2 * k2x[j] + 2 * k3x[j] + k4x[j])
-        omega[j] += h / 6.0 * (k1v[j] + 2 * k2v[j] + 2 * k3v[j] + k4v[j])
+        for k in range(lanes):
+            theta[j, k] += h / 6.0 * (omega[j, k] + 2 * k2x[j, k] + 2 * k3x[j, k] + k4x[j, k])
+            omega[j, k] += h / 6.0 * (k1v[j, k] + 2 * k2v[j, k] + 2 * k3v[j, k] + k4v[j, k])
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -102,6 +127,15 @@ def _integrate_interval(theta, omega, torque_now, torque_next, fraction, substep
                   viscous, gravity, scratch)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _release_sample(release_time, time_step, samples):
+    """The sample a release falls after and the fraction of its interval it lies in."""
+    position = release_time / time_step  # in samples
+    base = min(int(np.floor(position + 1e-9)), samples - 1)
+    fraction = max(0.0, min(position - base, 1.0)) if base < samples - 1 else 0.0
+    return base, (0.0 if fraction < 1e-9 else fraction)
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupling,
               gravity_moment, viscous, gravity, history):
@@ -118,38 +152,46 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
     release_theta = np.empty((trials, 3))
     release_omega = np.empty((trials, 3))
     record = history.shape[0] == samples
-    for k in prange(trials):
-        theta = theta0[k].copy()
-        omega = np.zeros(3)
-        scratch, taus = np.empty((8, 3)), np.empty((3, 3))
-        captured_theta, captured_omega = np.empty(3), np.empty(3)
-        mu = coulomb[k]
-        position = release_time[k] / time_step  # in samples
-        base = min(int(np.floor(position + 1e-9)), samples - 1)
-        fraction = max(0.0, min(position - base, 1.0)) if base < samples - 1 else 0.0
-        if fraction < 1e-9:
-            fraction = 0.0
-        for i in range(samples):
+    for block in prange((trials + LANES - 1) // LANES):
+        first = block * LANES
+        lanes = min(LANES, trials - first)
+        theta, omega = np.empty((3, lanes)), np.zeros((3, lanes))
+        mu = coulomb[first:first + lanes].copy()
+        bases, fractions = np.empty(lanes, dtype=np.int64), np.empty(lanes)
+        for k in range(lanes):
+            for j in range(3):
+                theta[j, k] = theta0[first + k, j]
+            bases[k], fractions[k] = _release_sample(release_time[first + k], time_step,
+                                                     samples)
+        last = samples - 1 if record else bases.max()
+        scratch, taus = np.empty((8, 3, lanes)), np.empty((3, 3))
+        # one lane's release within its interval, which the others do not share
+        alone_theta, alone_omega = np.empty((3, 1)), np.empty((3, 1))
+        alone_mu, alone_scratch = np.empty(1), np.empty((8, 3, 1))
+        for i in range(last + 1):
             if record:
                 for j in range(3):
-                    history[i, 0, j, k] = theta[j]
-                    history[i, 1, j, k] = omega[j]
-            if i == base:
+                    for k in range(lanes):
+                        history[i, 0, j, first + k] = theta[j, k]
+                        history[i, 1, j, first + k] = omega[j, k]
+            for k in range(lanes):
+                if bases[k] != i:
+                    continue
                 for j in range(3):
-                    captured_theta[j], captured_omega[j] = theta[j], omega[j]
-                if fraction > 0.0:
-                    _integrate_interval(captured_theta, captured_omega, torque[i], torque[i + 1],
-                                        fraction, substeps, time_step, mu, coupling,
-                                        gravity_moment, viscous, gravity, taus, scratch)
-                if not record:
-                    break
-            if i == samples - 1:
+                    alone_theta[j, 0], alone_omega[j, 0] = theta[j, k], omega[j, k]
+                if fractions[k] > 0.0:
+                    alone_mu[0] = mu[k]
+                    _integrate_interval(alone_theta, alone_omega, torque[i], torque[i + 1],
+                                        fractions[k], substeps, time_step, alone_mu, coupling,
+                                        gravity_moment, viscous, gravity, taus, alone_scratch)
+                for j in range(3):
+                    release_theta[first + k, j] = alone_theta[j, 0]
+                    release_omega[first + k, j] = alone_omega[j, 0]
+            if i == last:
                 break
             _integrate_interval(theta, omega, torque[i], torque[i + 1], 1.0, substeps,
                                 time_step, mu, coupling, gravity_moment, viscous, gravity,
                                 taus, scratch)
-        release_theta[k] = captured_theta
-        release_omega[k] = captured_omega
     return release_theta, release_omega
 
 
