@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, balanced, inverse3, threads_for
+from throw_planner.compiled import arm_arguments, balanced, inverse3, sincos, threads_for
 from throw_planner.quintic import quintic_rest_to_state
 
 _quintic = njit(cache=True, inline="always", error_model="numpy")(quintic_rest_to_state)
@@ -63,7 +63,7 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             pose = poses[:, i]
             # inverse kinematics (ArmModel.inverse_kinematics, _wrist)
             alpha3 = pose[2] + 0.5 * np.pi
-            cos3, sin3 = np.cos(alpha3), np.sin(alpha3)
+            sin3, cos3 = sincos(alpha3)
             wrist_x = pose[0] - l3 * cos3
             wrist_y = pose[1] - l3 * sin3
             cos_elbow = (wrist_x**2 + wrist_y**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
@@ -88,10 +88,10 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             for j in range(3):  # np.unwrap along the path
                 if i > first:
                     step = angles[j] - previous[j]
-                    wrapped = (step + np.pi) % (2.0 * np.pi) - np.pi
-                    if wrapped == -np.pi and step > 0:
-                        wrapped = np.pi
                     if abs(step) >= np.pi:
+                        wrapped = (step + np.pi) % (2.0 * np.pi) - np.pi
+                        if wrapped == -np.pi and step > 0:
+                            wrapped = np.pi
                         correction[j] += wrapped - step
                 previous[j] = angles[j]
                 theta[j, k, i] = angles[j] + correction[j]
@@ -111,7 +111,7 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
                     cos[j], sin[j] = cosines[j, i], sines[j, i]
                 else:  # the start pose
                     total += theta[j, k, i]
-                    cos[j], sin[j] = np.cos(total), np.sin(total)
+                    sin[j], cos[j] = sincos(total)
             # pose Jacobian [dF/dtheta; 1 1 1] (tip_jacobian): suffix sums over the links
             x_sum, y_sum = 0.0, 0.0
             for j in range(2, -1, -1):

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, balanced, inverse3, threads_for
+from throw_planner.compiled import arm_arguments, balanced, inverse3, sincos, threads_for
 from throw_planner.motion import ThrowMotion
 
 
@@ -52,7 +52,7 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
     absolute_mass, d_alpha, d_alpha_dot, joint = work[0], work[1], work[2], work[3]
     cos, sin = work[5, 0], work[5, 1]
     for j in range(3):
-        cos[j], sin[j] = np.cos(alpha[j]), np.sin(alpha[j])
+        sin[j], cos[j] = sincos(alpha[j])
     for j in range(3):
         diagonal = -gravity * gravity_moment[j] * sin[j]
         for k in range(3):
