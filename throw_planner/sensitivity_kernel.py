@@ -80,13 +80,19 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _step(h, f1_now, f2_now, f1_next, f2_next, schur, coupled, damped, work):
-    """S, U, W of the trapezoidal step (see `sensitivity._Transitions`, eqs 26-28)."""
+def _schur(h, f1_next, f2_next, schur, work):
+    """S = (I - h F2_{i+1} - h^2 F1_{i+1})^-1 of the trapezoidal step (eq. 27)."""
     for a in range(3):
         for b in range(3):
             eye = 1.0 if a == b else 0.0
             work[a, b] = eye - h * f2_next[a, b] - h * h * f1_next[a, b]
     inverse3(work, schur)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _step(h, f1_now, f2_now, f1_next, f2_next, schur, coupled, damped, work):
+    """S, U, W of the trapezoidal step (see `sensitivity._Transitions`, eqs 26-28)."""
+    _schur(h, f1_next, f2_next, schur, work)
     for a in range(3):
         for b in range(3):
             coupled[a, b] = 0.0
@@ -99,13 +105,19 @@ def _step(h, f1_now, f2_now, f1_next, f2_next, schur, coupled, damped, work):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _friction_torque(mass_now, delta_now, mass_next, delta_next, out):
+    """M_i^-1 delta_i + M_{i+1}^-1 delta_{i+1} into out (3,)."""
+    for a in range(3):
+        out[a] = 0.0
+        for c in range(3):
+            out[a] += mass_now[a, c] * delta_now[c] + mass_next[a, c] * delta_next[c]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _friction_response(schur, mass_now, delta_now, mass_next, delta_next, torque, out):
     """s = S (M_i^-1 delta_i + M_{i+1}^-1 delta_{i+1}) into out, with torque (3,) scratch;
     then B1_i delta_i + B2_i delta_{i+1} = h [h s; s]."""
-    for a in range(3):
-        torque[a] = 0.0
-        for c in range(3):
-            torque[a] += mass_now[a, c] * delta_now[c] + mass_next[a, c] * delta_next[c]
+    _friction_torque(mass_now, delta_now, mass_next, delta_next, torque)
     for a in range(3):
         out[a] = schur[a, 0] * torque[0] + schur[a, 1] * torque[1] + schur[a, 2] * torque[2]
 
@@ -136,8 +148,7 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
     for iteration in prange(len(candidates)):
         k = candidates[balanced(iteration, len(candidates))]
         h = 0.5 * time_step[k]
-        work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed, torque = (
-            _buffers())
+        work, f1, f2, mass, schur, _, _, scratch, _, mixed, torque = _buffers()
         top = gradient[k, :3].copy()  # lambda_{i+1}, d x_l / d theta part
         bottom = gradient[k, 3:].copy()  # d x_l / d theta_dot part
         total = np.zeros(pattern_count)
@@ -149,22 +160,27 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
             now, following = i % 2, (i + 1) % 2
             linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
                           gravity_moment, viscous, gravity, f1[now], f2[now], mass[now], work)
-            _step(h, f1[now], f2[now], f1[following], f2[following], schur, coupled, damped,
-                  scratch)
+            _schur(h, f1[following], f2[following], schur, scratch)
             # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
-            # A_i = [[I + h^2 U, h (I + W)], [h U, W]]
-            for a in range(3):
-                mixed[a] = h * top[a] + bottom[a]
-            for p in range(pattern_count):
-                _friction_response(schur, mass[now], patterns[p, :, k, i], mass[following],
-                                   patterns[p, :, k, i + 1], torque, response)
+            # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
+            # is m^T S times a matrix (U = S (F1_i + F1_{i+1}), W = S (I + h F2_i +
+            # h^2 F1_{i+1}), s = S torque): v = S^T m once, no 3x3 products.
+            for c in range(3):
+                mixed[c] = 0.0
                 for a in range(3):
-                    total[p] += h * mixed[a] * response[a]
+                    mixed[c] += (h * top[a] + bottom[a]) * schur[a, c]  # v
+            for p in range(pattern_count):
+                _friction_torque(mass[now], patterns[p, :, k, i], mass[following],
+                                 patterns[p, :, k, i + 1], torque)
+                for c in range(3):
+                    total[p] += h * mixed[c] * torque[c]
             for b in range(3):
                 new_top, new_bottom = top[b], h * top[b]
-                for a in range(3):
-                    new_top += h * mixed[a] * coupled[a, b]
-                    new_bottom += mixed[a] * damped[a, b]
+                for c in range(3):
+                    eye = 1.0 if c == b else 0.0
+                    new_top += h * mixed[c] * (f1[now, c, b] + f1[following, c, b])
+                    new_bottom += mixed[c] * (eye + h * f2[now, c, b]
+                                              + h * h * f1[following, c, b])
                 scratch[0, b], scratch[1, b] = new_top, new_bottom
             for b in range(3):
                 top[b], bottom[b] = scratch[0, b], scratch[1, b]
