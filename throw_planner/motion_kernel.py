@@ -72,15 +72,16 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             sin_elbow = np.sqrt(max(1.0 - cos_elbow**2, 0.0))  # sin(elbow), elbow up
             if not elbow_up:
                 elbow, sin_elbow = -elbow, -sin_elbow
-            # shoulder = phi - psi, phi the wrist's direction, psi the elbow's offset
+            # shoulder = phi - psi, phi the wrist's direction, psi the elbow's offset: its
+            # cosine and sine are the dot and cross products of the two over their lengths
             reach_x, reach_y = l1 + l2 * cos_elbow, l2 * sin_elbow
-            shoulder = np.arctan2(wrist_y, wrist_x) - np.arctan2(reach_y, reach_x)
+            dot = wrist_x * reach_x + wrist_y * reach_y
+            cross = wrist_y * reach_x - wrist_x * reach_y
+            shoulder = np.arctan2(cross, dot)
             angles = (shoulder, elbow, alpha3 - shoulder - elbow)
-            wrist, reach = np.hypot(wrist_x, wrist_y), np.hypot(reach_x, reach_y)
-            cos_phi, sin_phi = wrist_x / wrist, wrist_y / wrist
-            cos_psi, sin_psi = reach_x / reach, reach_y / reach
-            cos1 = cos_phi * cos_psi + sin_phi * sin_psi
-            sin1 = sin_phi * cos_psi - cos_phi * sin_psi
+            lengths_inverse = 1.0 / np.sqrt((wrist_x**2 + wrist_y**2)
+                                            * (reach_x**2 + reach_y**2))
+            cos1, sin1 = dot * lengths_inverse, cross * lengths_inverse
             cosines[0, i], sines[0, i] = cos1, sin1
             cosines[1, i] = cos1 * cos_elbow - sin1 * sin_elbow
             sines[1, i] = sin1 * cos_elbow + cos1 * sin_elbow
