@@ -1,9 +1,13 @@
 """throw_interfaces is built, importable and serializes (no DDS needed)."""
 
+import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Header
 
+from throw_cell.messages import plan_message, seconds
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
+from throw_planner.planner import plan_throw
 
 
 def test_plan_request_round_trips():
@@ -23,3 +27,20 @@ def test_plan_message_carries_a_trajectory():
     assert back.trajectory.joint_names == ["joint1", "joint2", "joint3"]
     assert list(back.sweep_release_x) == [0.1, 0.2]
     assert back.initial_angle_index == 36.2
+
+
+def test_plan_message_points_are_the_plans_samples(arm, task, planner_config, uncertainty):
+    plan = plan_throw(arm, task, planner_config, uncertainty)
+    samples = plan.evaluation.motion.candidate(0)
+    braking = plan.follow_through
+    points = plan_message(plan, task, list(arm.joint_names), Header()).trajectory.points
+    for field, name in (("positions", "theta"), ("velocities", "theta_dot"),
+                        ("accelerations", "theta_ddot"), ("effort", "torque")):
+        values = np.array([getattr(point, field) for point in points])
+        np.testing.assert_array_equal(values, np.vstack([samples[name],
+                                                         getattr(braking, name).T]))
+    times = np.array([seconds(point.time_from_start) for point in points])
+    release = len(samples["time"]) - 1
+    np.testing.assert_allclose(times[:release + 1], samples["time"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.diff(times[release:]), braking.time_step, rtol=0, atol=2e-9)
+    assert all(0 <= point.time_from_start.nanosec < 1_000_000_000 for point in points)

@@ -69,14 +69,16 @@ def joint_trajectory(plan: ThrowPlan, joint_names: list[str]) -> JointTrajectory
     release_time = float(samples["time"][-1])
     times = np.concatenate([samples["time"], release_time + braking.time_step * np.arange(
         1, braking.theta.shape[1] + 1)])
-    columns = [np.vstack([samples[name], getattr(braking, name).T])
-               for name in ("theta", "theta_dot", "theta_ddot", "torque")]
+    # one conversion to Python floats for every point (per point, four would cost a third
+    # of building the message), and the stamps rounded as `duration` rounds them
+    rows = np.hstack([np.vstack([samples[name], getattr(braking, name).T])
+                      for name in ("theta", "theta_dot", "theta_ddot", "torque")]).tolist()
+    sec, nanosec = np.divmod(np.rint(times * 1e9).astype(np.int64), 1_000_000_000)
     trajectory = JointTrajectory(joint_names=list(joint_names))
-    for k, t in enumerate(times):
-        theta, theta_dot, theta_ddot, torque = (column[k].tolist() for column in columns)
-        trajectory.points.append(JointTrajectoryPoint(
-            positions=theta, velocities=theta_dot, accelerations=theta_ddot, effort=torque,
-            time_from_start=duration(float(t))))
+    trajectory.points = [
+        JointTrajectoryPoint(positions=row[0:3], velocities=row[3:6], accelerations=row[6:9],
+                             effort=row[9:12], time_from_start=Duration(sec=s, nanosec=n))
+        for row, s, n in zip(rows, sec.tolist(), nanosec.tolist(), strict=True)]
     return trajectory
 
 
