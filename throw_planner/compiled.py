@@ -46,7 +46,8 @@ def balanced(iteration: int, count: int) -> int:
 
 
 # sincos: fdlibm's argument reduction and kernels (__kernel_sin, __kernel_cos), within an
-# ulp of libm's sin and cos for |x| < 1e5 and in straight-line code a third of their cost
+# ulp of libm's sin and cos for |x| < 1e5 (test_compiled); no calls or branches, so a loop
+# using it compiles to SIMD (this machine's numba has no SVML for libm's)
 PIO2_HI = 1.57079632673412561417e00  # pi/2 to 33 bits: n * PIO2_HI is exact for |n| < 2^20
 PIO2_LO = 6.07710050650619224932e-11  # pi/2 - PIO2_HI
 TWO_OVER_PI = 6.36619772367581382433e-01
