@@ -98,7 +98,7 @@ def inverse3(m, out):
     out[2, 0] = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
     out[2, 1] = m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]
     out[2, 2] = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-    det = m[0, 0] * out[0, 0] + m[0, 1] * out[1, 0] + m[0, 2] * out[2, 0]
-    for a in range(3):
+    scale = 1.0 / (m[0, 0] * out[0, 0] + m[0, 1] * out[1, 0] + m[0, 2] * out[2, 0])
+    for a in range(3):  # one division: each costs as much as a dozen multiplications
         for b in range(3):
-            out[a, b] /= det
+            out[a, b] *= scale
