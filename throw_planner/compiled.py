@@ -87,18 +87,22 @@ def arm_arguments(arm: ArmModel) -> tuple:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def inverse9(m: tuple) -> tuple:
+    """The inverse of a 3x3 given as a row-major 9-tuple, by the adjugate, as a 9-tuple."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
+    a00, a01, a02 = m11 * m22 - m12 * m21, m02 * m21 - m01 * m22, m01 * m12 - m02 * m11
+    a10, a11, a12 = m12 * m20 - m10 * m22, m00 * m22 - m02 * m20, m02 * m10 - m00 * m12
+    a20, a21, a22 = m10 * m21 - m11 * m20, m01 * m20 - m00 * m21, m00 * m11 - m01 * m10
+    scale = 1.0 / (m00 * a00 + m01 * a10 + m02 * a20)  # one division: as dear as a dozen
+    return (a00 * scale, a01 * scale, a02 * scale, a10 * scale, a11 * scale, a12 * scale,
+            a20 * scale, a21 * scale, a22 * scale)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def inverse3(m, out):
-    """out = m^-1 for a 3x3 m, by the adjugate."""
-    out[0, 0] = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
-    out[0, 1] = m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]
-    out[0, 2] = m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]
-    out[1, 0] = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
-    out[1, 1] = m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]
-    out[1, 2] = m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]
-    out[2, 0] = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
-    out[2, 1] = m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]
-    out[2, 2] = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-    scale = 1.0 / (m[0, 0] * out[0, 0] + m[0, 1] * out[1, 0] + m[0, 2] * out[2, 0])
-    for a in range(3):  # one division: each costs as much as a dozen multiplications
+    """out = m^-1 for a 3x3 array m (`inverse9`)."""
+    inverse = inverse9((m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1],
+                        m[2, 2]))
+    for a in range(3):
         for b in range(3):
-            out[a, b] *= scale
+            out[a, b] = inverse[3 * a + b]

@@ -16,67 +16,85 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, balanced, inverse3, sincos, threads_for
+from throw_planner.compiled import arm_arguments, balanced, inverse3, inverse9, sincos, threads_for
 from throw_planner.motion import ThrowMotion
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _joint_space(x, out):
-    """out = S^T x S: out[j, k] = sum over a >= j, b >= k of x[a, b]."""
-    for j in range(2, -1, -1):
-        for k in range(2, -1, -1):
-            value = x[j, k]
-            if j < 2:
-                value += out[j + 1, k]
-            if k < 2:
-                value += out[j, k + 1]
-            if j < 2 and k < 2:
-                value -= out[j + 1, k + 1]
-            out[j, k] = value
+def _joint_space(x: tuple) -> tuple:
+    """S^T x S of a row-major 3x3 9-tuple: out[j, k] = sum over a >= j, b >= k of x[a, b]."""
+    x00, x01, x02, x10, x11, x12, x20, x21, x22 = x
+    o22 = x22
+    o21 = x21 + o22
+    o20 = x20 + o21
+    o12 = x12 + o22
+    o11 = x11 + o21 + o12 - o22
+    o10 = x10 + o20 + o11 - o21
+    o02 = x02 + o12
+    o01 = x01 + o11 + o02 - o12
+    o00 = x00 + o10 + o01 - o11
+    return (o00, o01, o02, o10, o11, o12, o20, o21, o22)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _negative_product(a: tuple, b: tuple, out) -> None:
+    """out = -a b for row-major 3x3 9-tuples, into a (3, 3) array."""
+    for row in range(3):
+        for column in range(3):
+            out[row, column] = -(a[3 * row] * b[column] + a[3 * row + 1] * b[3 + column]
+                                 + a[3 * row + 2] * b[6 + column])
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscous, gravity,
-                  f1, f2, mass_inverse, work):
+                  f1, f2, mass_inverse):
     """F1, F2 and M^-1 (eqs 21, 22) at one sample: F = -M^-1 d tau/d(theta, theta_dot).
 
     theta, theta_dot, theta_ddot are (3,); f1, f2, mass_inverse (3, 3) receive the
-    result; work is (6, 3, 3) scratch.
+    result. The 3x3 blocks in between are tuples: registers, not memory.
     """
-    alpha, alpha_dot, alpha_ddot = work[4, 0], work[4, 1], work[4, 2]
-    alpha[0], alpha_dot[0], alpha_ddot[0] = theta[0], theta_dot[0], theta_ddot[0]
-    for j in range(1, 3):
-        alpha[j] = alpha[j - 1] + theta[j]
-        alpha_dot[j] = alpha_dot[j - 1] + theta_dot[j]
-        alpha_ddot[j] = alpha_ddot[j - 1] + theta_ddot[j]
-    absolute_mass, d_alpha, d_alpha_dot, joint = work[0], work[1], work[2], work[3]
-    cos, sin = work[5, 0], work[5, 1]
-    for j in range(3):
-        sin[j], cos[j] = sincos(alpha[j])
-    for j in range(3):
-        diagonal = -gravity * gravity_moment[j] * sin[j]
-        for k in range(3):
-            cos_diff = cos[j] * cos[k] + sin[j] * sin[k]  # cos(a_j - a_k)
-            sin_diff = sin[j] * cos[k] - cos[j] * sin[k]  # sin(a_j - a_k)
-            absolute_mass[j, k] = coupling[j, k] * cos_diff  # M_jk in absolute angles
-            cross = coupling[j, k] * (sin_diff * alpha_ddot[k] - cos_diff * alpha_dot[k] ** 2)
-            d_alpha[j, k] = cross
-            diagonal -= cross
-            d_alpha_dot[j, k] = 2.0 * coupling[j, k] * sin_diff * alpha_dot[k]
-        d_alpha[j, j] += diagonal
-    _joint_space(absolute_mass, joint)
-    inverse3(joint, mass_inverse)
-    _joint_space(d_alpha, absolute_mass)  # d tau / d theta
-    _joint_space(d_alpha_dot, joint)  # d tau / d theta_dot, without the viscous term
-    for j in range(3):
-        joint[j, j] += viscous[j]
+    a1 = theta[0]  # absolute angles a_j, their rates w_j and accelerations e_j
+    a2 = a1 + theta[1]
+    a3 = a2 + theta[2]
+    w1 = theta_dot[0]
+    w2 = w1 + theta_dot[1]
+    w3 = w2 + theta_dot[2]
+    e1 = theta_ddot[0]
+    e2 = e1 + theta_ddot[1]
+    e3 = e2 + theta_ddot[2]
+    s1, c1 = sincos(a1)
+    s2, c2 = sincos(a2)
+    s3, c3 = sincos(a3)
+    c12, c13, c23 = c1 * c2 + s1 * s2, c1 * c3 + s1 * s3, c2 * c3 + s2 * s3  # cos(a_j - a_k)
+    s12, s13, s23 = s1 * c2 - c1 * s2, s1 * c3 - c1 * s3, s2 * c3 - c2 * s3  # sin(a_j - a_k)
+    p11, p22, p33 = coupling[0, 0], coupling[1, 1], coupling[2, 2]
+    p12, p13, p23 = coupling[0, 1], coupling[0, 2], coupling[1, 2]
+    m12, m13, m23 = p12 * c12, p13 * c13, p23 * c23  # M_jk in absolute angles
+    mass = _joint_space((p11, m12, m13, m12, p22, m23, m13, m23, p33))
+    # d tau / d a: P_jk (sin(a_j - a_k) e_k - cos(a_j - a_k) w_k^2) off the diagonal;
+    # on it -g w_j sin a_j minus the row's others
+    x12 = p12 * (s12 * e2 - c12 * w2 * w2)
+    x13 = p13 * (s13 * e3 - c13 * w3 * w3)
+    x21 = p12 * (-s12 * e1 - c12 * w1 * w1)
+    x23 = p23 * (s23 * e3 - c23 * w3 * w3)
+    x31 = p13 * (-s13 * e1 - c13 * w1 * w1)
+    x32 = p23 * (-s23 * e2 - c23 * w2 * w2)
+    x11 = -gravity * gravity_moment[0] * s1 - x12 - x13
+    x22 = -gravity * gravity_moment[1] * s2 - x21 - x23
+    x33 = -gravity * gravity_moment[2] * s3 - x31 - x32
+    by_angle = _joint_space((x11, x12, x13, x21, x22, x23, x31, x32, x33))
+    # d tau / d a_dot: 2 P_jk sin(a_j - a_k) w_k, then the viscous term
+    v12, v13, v23 = 2.0 * p12 * s12 * w2, 2.0 * p13 * s13 * w3, 2.0 * p23 * s23 * w3
+    v21, v31, v32 = -2.0 * p12 * s12 * w1, -2.0 * p13 * s13 * w1, -2.0 * p23 * s23 * w2
+    d = _joint_space((0.0, v12, v13, v21, 0.0, v23, v31, v32, 0.0))
+    by_rate = (d[0] + viscous[0], d[1], d[2], d[3], d[4] + viscous[1], d[5], d[6], d[7],
+               d[8] + viscous[2])
+    inverse = inverse9(mass)
     for a in range(3):
         for b in range(3):
-            f1[a, b] = 0.0
-            f2[a, b] = 0.0
-            for c in range(3):
-                f1[a, b] -= mass_inverse[a, c] * absolute_mass[c, b]
-                f2[a, b] -= mass_inverse[a, c] * joint[c, b]
+            mass_inverse[a, b] = inverse[3 * a + b]
+    _negative_product(inverse, by_angle, f1)
+    _negative_product(inverse, by_rate, f2)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -124,11 +142,11 @@ def _friction_response(schur, mass_now, delta_now, mass_next, delta_next, torque
 
 @njit(cache=True, inline="always")
 def _buffers():
-    """Per-candidate scratch of the sweeps: linearization work, F1, F2 and M^-1 of two
-    samples, S, U, W, a 3x3 and three 3-vectors."""
-    return (np.empty((6, 3, 3)), np.empty((2, 3, 3)), np.empty((2, 3, 3)), np.empty((2, 3, 3)),
-            np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)),
-            np.empty(3), np.empty(3), np.empty(3))
+    """Per-candidate scratch of the sweeps: F1, F2 and M^-1 of two samples, S, U, W, a 3x3
+    and three 3-vectors."""
+    return (np.empty((2, 3, 3)), np.empty((2, 3, 3)), np.empty((2, 3, 3)), np.empty((3, 3)),
+            np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3),
+            np.empty(3))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -148,18 +166,18 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
     for iteration in prange(len(candidates)):
         k = candidates[balanced(iteration, len(candidates))]
         h = 0.5 * time_step[k]
-        work, f1, f2, mass, schur, _, _, scratch, _, mixed, torque = _buffers()
+        f1, f2, mass, schur, _, _, scratch, _, mixed, torque = _buffers()
         top = gradient[k, :3].copy()  # lambda_{i+1}, d x_l / d theta part
         bottom = gradient[k, 3:].copy()  # d x_l / d theta_dot part
         total = np.zeros(pattern_count)
         last = slots - 1
         linearization(theta[:, k, last], theta_dot[:, k, last], theta_ddot[:, k, last],
                       coupling, gravity_moment, viscous, gravity, f1[last % 2], f2[last % 2],
-                      mass[last % 2], work)
+                      mass[last % 2])
         for i in range(last - 1, first_slot[k] - 1, -1):
             now, following = i % 2, (i + 1) % 2
             linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
-                          gravity_moment, viscous, gravity, f1[now], f2[now], mass[now], work)
+                          gravity_moment, viscous, gravity, f1[now], f2[now], mass[now])
             _schur(h, f1[following], f2[following], schur, scratch)
             # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
             # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
@@ -204,21 +222,21 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     for iteration in prange(count):
         k = balanced(iteration, count)
         h = 0.5 * time_step[k]
-        work, f1, f2, mass, schur, coupled, damped, scratch, response, mixed, _ = _buffers()
+        f1, f2, mass, schur, coupled, damped, scratch, response, mixed, _ = _buffers()
         first = first_slot[k]
         state = np.zeros((4, 6))
         for j in range(3):
             state[j, j] = 1.0
         linearization(theta[:, k, first], theta_dot[:, k, first], theta_ddot[:, k, first],
                       coupling, gravity_moment, viscous, gravity, f1[first % 2],
-                      f2[first % 2], mass[first % 2], work)
+                      f2[first % 2], mass[first % 2])
         for i in range(slots):
             now = i % 2
             if i > first:
                 previous = (i - 1) % 2
                 linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i],
                               coupling, gravity_moment, viscous, gravity, f1[now], f2[now],
-                              mass[now], work)
+                              mass[now])
                 _step(h, f1[previous], f2[previous], f1[now], f2[now], schur, coupled,
                       damped, scratch)
                 _friction_response(schur, mass[previous], friction[:, k, i - 1], mass[now],
