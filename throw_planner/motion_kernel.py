@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, balanced, inverse3, sincos, threads_for
+from throw_planner.compiled import arm_arguments, balanced, inverse9, sincos, threads_for
 from throw_planner.quintic import quintic_rest_to_state
 
 _quintic = njit(cache=True, inline="always", error_model="numpy")(quintic_rest_to_state)
@@ -44,12 +44,8 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
         k = balanced(iteration, count)
         poses, rates, accelerations = np.empty((3, slots)), np.empty((3, slots)), np.empty(
             (3, slots))
-        acceleration = np.empty(3)
-        jacobian, velocity_jacobian, inverse = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-        cos, sin = np.empty(3), np.empty(3)
         # cos, sin of the absolute link angles a_j from the inverse kinematics' geometry
         cosines, sines = np.empty((3, slots)), np.empty((3, slots))
-        alpha_dot, alpha_ddot = np.empty(3), np.empty(3)
         previous, correction = np.empty(3), np.zeros(3)
         lowest = np.inf
         finite = True
@@ -104,57 +100,54 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             for i in range(first, slots):
                 theta[j, k, i] = theta[j, k, i] + turns if finite else start_theta[j]
         for i in range(first, slots):
-            for j in range(3):
-                acceleration[j] = accelerations[j, i]
-            total, total_rate = 0.0, 0.0
-            for j in range(3):
-                if finite:  # a whole turn added by the unwrap changes neither
-                    cos[j], sin[j] = cosines[j, i], sines[j, i]
-                else:  # the start pose
-                    total += theta[j, k, i]
-                    sin[j], cos[j] = sincos(total)
+            if finite:  # a whole turn added by the unwrap changes neither
+                c1, c2, c3 = cosines[0, i], cosines[1, i], cosines[2, i]
+                s1, s2, s3 = sines[0, i], sines[1, i], sines[2, i]
+            else:  # the start pose
+                s1, c1 = sincos(theta[0, k, i])
+                s2, c2 = sincos(theta[0, k, i] + theta[1, k, i])
+                s3, c3 = sincos(theta[0, k, i] + theta[1, k, i] + theta[2, k, i])
             # pose Jacobian [dF/dtheta; 1 1 1] (tip_jacobian): suffix sums over the links
-            x_sum, y_sum = 0.0, 0.0
-            for j in range(2, -1, -1):
-                x_sum -= lengths[j] * sin[j]
-                y_sum += lengths[j] * cos[j]
-                jacobian[0, j], jacobian[1, j], jacobian[2, j] = x_sum, y_sum, 1.0
-            inverse3(jacobian, inverse)
-            for j in range(3):
-                theta_dot[j, k, i] = (inverse[j, 0] * rates[0, i] + inverse[j, 1] * rates[1, i]
-                                      + inverse[j, 2] * rates[2, i])
-                total_rate += theta_dot[j, k, i]
-                alpha_dot[j] = total_rate
+            x3, y3 = -l3 * s3, l3 * c3
+            x2, y2 = x3 - l2 * s2, y3 + l2 * c2
+            x1, y1 = x2 - l1 * s1, y2 + l1 * c1
+            inverse = inverse9((x1, x2, x3, y1, y2, y3, 1.0, 1.0, 1.0))
+            rate_x, rate_y, rate_angle = rates[0, i], rates[1, i], rates[2, i]
+            v1 = inverse[0] * rate_x + inverse[1] * rate_y + inverse[2] * rate_angle
+            v2 = inverse[3] * rate_x + inverse[4] * rate_y + inverse[5] * rate_angle
+            v3 = inverse[6] * rate_x + inverse[7] * rate_y + inverse[8] * rate_angle
+            w1 = v1  # absolute rates a'_j
+            w2 = w1 + v2
+            w3 = w2 + v3
             # curvature d(J theta_dot)/dtheta theta_dot (tip_velocity_jacobian, eq. 36)
-            x_sum, y_sum = 0.0, 0.0
-            for j in range(2, -1, -1):
-                x_sum -= lengths[j] * cos[j] * alpha_dot[j]
-                y_sum -= lengths[j] * sin[j] * alpha_dot[j]
-                velocity_jacobian[0, j], velocity_jacobian[1, j] = x_sum, y_sum
-            for a in range(2):
-                curvature = 0.0
-                for j in range(3):
-                    curvature += velocity_jacobian[a, j] * theta_dot[j, k, i]
-                acceleration[a] -= curvature
-            total = 0.0
-            for j in range(3):
-                theta_ddot[j, k, i] = (inverse[j, 0] * acceleration[0]
-                                       + inverse[j, 1] * acceleration[1]
-                                       + inverse[j, 2] * acceleration[2])
-                total += theta_ddot[j, k, i]
-                alpha_ddot[j] = total
+            cx3, cy3 = -l3 * c3 * w3, -l3 * s3 * w3
+            cx2, cy2 = cx3 - l2 * c2 * w2, cy3 - l2 * s2 * w2
+            cx1, cy1 = cx2 - l1 * c1 * w1, cy2 - l1 * s1 * w1
+            ax = accelerations[0, i] - (cx1 * v1 + cx2 * v2 + cx3 * v3)
+            ay = accelerations[1, i] - (cy1 * v1 + cy2 * v2 + cy3 * v3)
+            angular = accelerations[2, i]
+            u1 = inverse[0] * ax + inverse[1] * ay + inverse[2] * angular
+            u2 = inverse[3] * ax + inverse[4] * ay + inverse[5] * angular
+            u3 = inverse[6] * ax + inverse[7] * ay + inverse[8] * angular
+            e1 = u1  # absolute accelerations a''_j
+            e2 = e1 + u2
+            e3 = e2 + u3
             # inverse dynamics (ArmModel.inverse_dynamics): S^T E + b theta_dot, with
             # E_j = sum_k P_jk [cos(a_j - a_k) a''_k + sin(a_j - a_k) a'_k^2] + g w_j cos a_j
-            suffix = 0.0
-            for j in range(2, -1, -1):
-                force = gravity * gravity_moment[j] * cos[j]
-                for m in range(3):
-                    cos_diff = cos[j] * cos[m] + sin[j] * sin[m]  # cos(a_j - a_m)
-                    sin_diff = sin[j] * cos[m] - cos[j] * sin[m]
-                    force += coupling[j, m] * (cos_diff * alpha_ddot[m]
-                                               + sin_diff * alpha_dot[m] ** 2)
-                suffix += force
-                torque[j, k, i] = suffix + viscous[j] * theta_dot[j, k, i]
+            c12, c13, c23 = c1 * c2 + s1 * s2, c1 * c3 + s1 * s3, c2 * c3 + s2 * s3
+            s12, s13, s23 = s1 * c2 - c1 * s2, s1 * c3 - c1 * s3, s2 * c3 - c2 * s3
+            p12, p13, p23 = coupling[0, 1], coupling[0, 2], coupling[1, 2]
+            force3 = (gravity * gravity_moment[2] * c3 + p13 * (c13 * e1 - s13 * w1 * w1)
+                      + p23 * (c23 * e2 - s23 * w2 * w2) + coupling[2, 2] * e3)
+            force2 = (gravity * gravity_moment[1] * c2 + p12 * (c12 * e1 - s12 * w1 * w1)
+                      + coupling[1, 1] * e2 + p23 * (c23 * e3 + s23 * w3 * w3))
+            force1 = (gravity * gravity_moment[0] * c1 + coupling[0, 0] * e1
+                      + p12 * (c12 * e2 + s12 * w2 * w2) + p13 * (c13 * e3 + s13 * w3 * w3))
+            theta_dot[0, k, i], theta_dot[1, k, i], theta_dot[2, k, i] = v1, v2, v3
+            theta_ddot[0, k, i], theta_ddot[1, k, i], theta_ddot[2, k, i] = u1, u2, u3
+            torque[2, k, i] = force3 + viscous[2] * v3
+            torque[1, k, i] = force3 + force2 + viscous[1] * v2
+            torque[0, k, i] = force3 + force2 + force1 + viscous[0] * v1
         for series in (theta, theta_dot, theta_ddot, torque):
             for j in range(3):
                 for i in range(first):
