@@ -22,6 +22,14 @@ from throw_planner.quintic import quintic_rest_to_state
 _quintic = njit(cache=True, inline="always", error_model="numpy")(quintic_rest_to_state)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _solve(inverse: tuple, x: float, y: float, z: float) -> tuple:
+    """inverse (row-major 9-tuple) times (x, y, z)."""
+    return (inverse[0] * x + inverse[1] * y + inverse[2] * z,
+            inverse[3] * x + inverse[4] * y + inverse[5] * z,
+            inverse[6] * x + inverse[7] * y + inverse[8] * z)
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta,
                    lengths, elbow_up, coupling, gravity_moment, viscous, gravity):
@@ -112,10 +120,7 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             x2, y2 = x3 - l2 * s2, y3 + l2 * c2
             x1, y1 = x2 - l1 * s1, y2 + l1 * c1
             inverse = inverse9((x1, x2, x3, y1, y2, y3, 1.0, 1.0, 1.0))
-            rate_x, rate_y, rate_angle = rates[0, i], rates[1, i], rates[2, i]
-            v1 = inverse[0] * rate_x + inverse[1] * rate_y + inverse[2] * rate_angle
-            v2 = inverse[3] * rate_x + inverse[4] * rate_y + inverse[5] * rate_angle
-            v3 = inverse[6] * rate_x + inverse[7] * rate_y + inverse[8] * rate_angle
+            v1, v2, v3 = _solve(inverse, rates[0, i], rates[1, i], rates[2, i])
             w1 = v1  # absolute rates a'_j
             w2 = w1 + v2
             w3 = w2 + v3
@@ -123,12 +128,9 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             cx3, cy3 = -l3 * c3 * w3, -l3 * s3 * w3
             cx2, cy2 = cx3 - l2 * c2 * w2, cy3 - l2 * s2 * w2
             cx1, cy1 = cx2 - l1 * c1 * w1, cy2 - l1 * s1 * w1
-            ax = accelerations[0, i] - (cx1 * v1 + cx2 * v2 + cx3 * v3)
-            ay = accelerations[1, i] - (cy1 * v1 + cy2 * v2 + cy3 * v3)
-            angular = accelerations[2, i]
-            u1 = inverse[0] * ax + inverse[1] * ay + inverse[2] * angular
-            u2 = inverse[3] * ax + inverse[4] * ay + inverse[5] * angular
-            u3 = inverse[6] * ax + inverse[7] * ay + inverse[8] * angular
+            u1, u2, u3 = _solve(inverse, accelerations[0, i] - (cx1 * v1 + cx2 * v2 + cx3 * v3),
+                                accelerations[1, i] - (cy1 * v1 + cy2 * v2 + cy3 * v3),
+                                accelerations[2, i])
             e1 = u1  # absolute accelerations a''_j
             e2 = e1 + u2
             e3 = e2 + u3
