@@ -96,13 +96,3 @@ def inverse9(m: tuple) -> tuple:
     scale = 1.0 / (m00 * a00 + m01 * a10 + m02 * a20)  # one division: as dear as a dozen
     return (a00 * scale, a01 * scale, a02 * scale, a10 * scale, a11 * scale, a12 * scale,
             a20 * scale, a21 * scale, a22 * scale)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def inverse3(m, out):
-    """out = m^-1 for a 3x3 array m (`inverse9`)."""
-    inverse = inverse9((m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1],
-                        m[2, 2]))
-    for a in range(3):
-        for b in range(3):
-            out[a, b] = inverse[3 * a + b]

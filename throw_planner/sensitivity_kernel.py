@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, balanced, inverse3, inverse9, sincos, threads_for
+from throw_planner.compiled import arm_arguments, balanced, inverse9, sincos, threads_for
 from throw_planner.motion import ThrowMotion
 
 
@@ -98,19 +98,27 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _schur(h, f1_next, f2_next, schur, work):
+def _schur(h, f1_next, f2_next, schur):
     """S = (I - h F2_{i+1} - h^2 F1_{i+1})^-1 of the trapezoidal step (eq. 27)."""
+    hh = h * h
+    inverse = inverse9((1.0 - h * f2_next[0, 0] - hh * f1_next[0, 0],
+                        -h * f2_next[0, 1] - hh * f1_next[0, 1],
+                        -h * f2_next[0, 2] - hh * f1_next[0, 2],
+                        -h * f2_next[1, 0] - hh * f1_next[1, 0],
+                        1.0 - h * f2_next[1, 1] - hh * f1_next[1, 1],
+                        -h * f2_next[1, 2] - hh * f1_next[1, 2],
+                        -h * f2_next[2, 0] - hh * f1_next[2, 0],
+                        -h * f2_next[2, 1] - hh * f1_next[2, 1],
+                        1.0 - h * f2_next[2, 2] - hh * f1_next[2, 2]))
     for a in range(3):
         for b in range(3):
-            eye = 1.0 if a == b else 0.0
-            work[a, b] = eye - h * f2_next[a, b] - h * h * f1_next[a, b]
-    inverse3(work, schur)
+            schur[a, b] = inverse[3 * a + b]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _step(h, f1_now, f2_now, f1_next, f2_next, schur, coupled, damped, work):
+def _step(h, f1_now, f2_now, f1_next, f2_next, schur, coupled, damped):
     """S, U, W of the trapezoidal step (see `sensitivity._Transitions`, eqs 26-28)."""
-    _schur(h, f1_next, f2_next, schur, work)
+    _schur(h, f1_next, f2_next, schur)
     for a in range(3):
         for b in range(3):
             coupled[a, b] = 0.0
@@ -178,7 +186,7 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
             now, following = i % 2, (i + 1) % 2
             linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
                           gravity_moment, viscous, gravity, f1[now], f2[now], mass[now])
-            _schur(h, f1[following], f2[following], schur, scratch)
+            _schur(h, f1[following], f2[following], schur)
             # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
             # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
             # is m^T S times a matrix (U = S (F1_i + F1_{i+1}), W = S (I + h F2_i +
@@ -238,7 +246,7 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
                               coupling, gravity_moment, viscous, gravity, f1[now], f2[now],
                               mass[now])
                 _step(h, f1[previous], f2[previous], f1[now], f2[now], schur, coupled,
-                      damped, scratch)
+                      damped)
                 _friction_response(schur, mass[previous], friction[:, k, i - 1], mass[now],
                                    friction[:, k, i], mixed, response)
                 for j in range(4):  # q_{i+1} = A_i q_i (+ h [h s; s] for mu_c), eq. 25
