@@ -1,4 +1,4 @@
-"""What the compiled kernels (`motion_kernel`, `sensitivity_kernel`) share (numba)."""
+"""What the numba kernels (`motion_kernel`, `sensitivity_kernel`, `throw_sim.kernel`) share."""
 
 from __future__ import annotations
 
@@ -78,6 +78,31 @@ def sincos(x: float) -> tuple[float, float]:
     sign_sine = 1.0 - (quadrant & 2)
     sign_cosine = 1.0 - ((quadrant + 1) & 2)
     return sign_sine * sine, sign_cosine * cosine
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def angle_differences(s1: float, c1: float, s2: float, c2: float, s3: float,
+                      c3: float) -> tuple:
+    """cos(a_j - a_k) and sin(a_j - a_k) of the link pairs 12, 13, 23 from the absolute
+    angles' sines and cosines: (c12, c13, c23, s12, s13, s23)."""
+    return (c1 * c2 + s1 * s2, c1 * c3 + s1 * s3, c2 * c3 + s2 * s3,
+            s1 * c2 - c1 * s2, s1 * c3 - c1 * s3, s2 * c3 - c2 * s3)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def joint_space(x: tuple) -> tuple:
+    """S^T x S of a row-major 3x3 9-tuple: out[j, k] = sum over a >= j, b >= k of x[a, b]."""
+    x00, x01, x02, x10, x11, x12, x20, x21, x22 = x
+    o22 = x22
+    o21 = x21 + o22
+    o20 = x20 + o21
+    o12 = x12 + o22
+    o11 = x11 + o21 + o12 - o22
+    o10 = x10 + o20 + o11 - o21
+    o02 = x02 + o12
+    o01 = x01 + o11 + o02 - o12
+    o00 = x00 + o10 + o01 - o11
+    return (o00, o01, o02, o10, o11, o12, o20, o21, o22)
 
 
 def arm_arguments(arm: ArmModel) -> tuple:

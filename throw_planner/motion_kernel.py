@@ -16,7 +16,14 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, balanced, inverse9, sincos, threads_for
+from throw_planner.compiled import (
+    angle_differences,
+    arm_arguments,
+    balanced,
+    inverse9,
+    sincos,
+    threads_for,
+)
 from throw_planner.quintic import quintic_rest_to_state
 
 _quintic = njit(cache=True, inline="always", error_model="numpy")(quintic_rest_to_state)
@@ -136,8 +143,7 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             e3 = e2 + u3
             # inverse dynamics (ArmModel.inverse_dynamics): S^T E + b theta_dot, with
             # E_j = sum_k P_jk [cos(a_j - a_k) a''_k + sin(a_j - a_k) a'_k^2] + g w_j cos a_j
-            c12, c13, c23 = c1 * c2 + s1 * s2, c1 * c3 + s1 * s3, c2 * c3 + s2 * s3
-            s12, s13, s23 = s1 * c2 - c1 * s2, s1 * c3 - c1 * s3, s2 * c3 - c2 * s3
+            c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
             p12, p13, p23 = coupling[0, 1], coupling[0, 2], coupling[1, 2]
             force3 = (gravity * gravity_moment[2] * c3 + p13 * (c13 * e1 - s13 * w1 * w1)
                       + p23 * (c23 * e2 - s23 * w2 * w2) + coupling[2, 2] * e3)

@@ -16,24 +16,24 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments, balanced, inverse9, sincos, threads_for
+from throw_planner.compiled import (
+    angle_differences,
+    arm_arguments,
+    balanced,
+    inverse9,
+    joint_space,
+    sincos,
+    threads_for,
+)
 from throw_planner.motion import ThrowMotion
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _joint_space(x: tuple) -> tuple:
-    """S^T x S of a row-major 3x3 9-tuple: out[j, k] = sum over a >= j, b >= k of x[a, b]."""
-    x00, x01, x02, x10, x11, x12, x20, x21, x22 = x
-    o22 = x22
-    o21 = x21 + o22
-    o20 = x20 + o21
-    o12 = x12 + o22
-    o11 = x11 + o21 + o12 - o22
-    o10 = x10 + o20 + o11 - o21
-    o02 = x02 + o12
-    o01 = x01 + o11 + o02 - o12
-    o00 = x00 + o10 + o01 - o11
-    return (o00, o01, o02, o10, o11, o12, o20, o21, o22)
+def _store(values: tuple, out) -> None:
+    """A row-major 3x3 9-tuple into a (3, 3) array."""
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = values[3 * a + b]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -65,12 +65,11 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
     s1, c1 = sincos(a1)
     s2, c2 = sincos(a2)
     s3, c3 = sincos(a3)
-    c12, c13, c23 = c1 * c2 + s1 * s2, c1 * c3 + s1 * s3, c2 * c3 + s2 * s3  # cos(a_j - a_k)
-    s12, s13, s23 = s1 * c2 - c1 * s2, s1 * c3 - c1 * s3, s2 * c3 - c2 * s3  # sin(a_j - a_k)
+    c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
     p11, p22, p33 = coupling[0, 0], coupling[1, 1], coupling[2, 2]
     p12, p13, p23 = coupling[0, 1], coupling[0, 2], coupling[1, 2]
     m12, m13, m23 = p12 * c12, p13 * c13, p23 * c23  # M_jk in absolute angles
-    mass = _joint_space((p11, m12, m13, m12, p22, m23, m13, m23, p33))
+    mass = joint_space((p11, m12, m13, m12, p22, m23, m13, m23, p33))
     # d tau / d a: P_jk (sin(a_j - a_k) e_k - cos(a_j - a_k) w_k^2) off the diagonal;
     # on it -g w_j sin a_j minus the row's others
     x12 = p12 * (s12 * e2 - c12 * w2 * w2)
@@ -82,17 +81,15 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
     x11 = -gravity * gravity_moment[0] * s1 - x12 - x13
     x22 = -gravity * gravity_moment[1] * s2 - x21 - x23
     x33 = -gravity * gravity_moment[2] * s3 - x31 - x32
-    by_angle = _joint_space((x11, x12, x13, x21, x22, x23, x31, x32, x33))
+    by_angle = joint_space((x11, x12, x13, x21, x22, x23, x31, x32, x33))
     # d tau / d a_dot: 2 P_jk sin(a_j - a_k) w_k, then the viscous term
     v12, v13, v23 = 2.0 * p12 * s12 * w2, 2.0 * p13 * s13 * w3, 2.0 * p23 * s23 * w3
     v21, v31, v32 = -2.0 * p12 * s12 * w1, -2.0 * p13 * s13 * w1, -2.0 * p23 * s23 * w2
-    d = _joint_space((0.0, v12, v13, v21, 0.0, v23, v31, v32, 0.0))
+    d = joint_space((0.0, v12, v13, v21, 0.0, v23, v31, v32, 0.0))
     by_rate = (d[0] + viscous[0], d[1], d[2], d[3], d[4] + viscous[1], d[5], d[6], d[7],
                d[8] + viscous[2])
     inverse = inverse9(mass)
-    for a in range(3):
-        for b in range(3):
-            mass_inverse[a, b] = inverse[3 * a + b]
+    _store(inverse, mass_inverse)
     _negative_product(inverse, by_angle, f1)
     _negative_product(inverse, by_rate, f2)
 
@@ -110,9 +107,7 @@ def _schur(h, f1_next, f2_next, schur):
                         -h * f2_next[2, 0] - hh * f1_next[2, 0],
                         -h * f2_next[2, 1] - hh * f1_next[2, 1],
                         1.0 - h * f2_next[2, 2] - hh * f1_next[2, 2]))
-    for a in range(3):
-        for b in range(3):
-            schur[a, b] = inverse[3 * a + b]
+    _store(inverse, schur)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -174,7 +169,7 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
     for iteration in prange(len(candidates)):
         k = candidates[balanced(iteration, len(candidates))]
         h = 0.5 * time_step[k]
-        f1, f2, mass, schur, _, _, scratch, _, mixed, torque = _buffers()
+        f1, f2, mass, schur, _, _, scratch, _, through_schur, torque = _buffers()
         top = gradient[k, :3].copy()  # lambda_{i+1}, d x_l / d theta part
         bottom = gradient[k, 3:].copy()  # d x_l / d theta_dot part
         total = np.zeros(pattern_count)
@@ -191,22 +186,24 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
             # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
             # is m^T S times a matrix (U = S (F1_i + F1_{i+1}), W = S (I + h F2_i +
             # h^2 F1_{i+1}), s = S torque): v = S^T m once, no 3x3 products.
+            for a in range(3):
+                scratch[2, a] = h * top[a] + bottom[a]  # m
             for c in range(3):
-                mixed[c] = 0.0
+                through_schur[c] = 0.0  # v = S^T m
                 for a in range(3):
-                    mixed[c] += (h * top[a] + bottom[a]) * schur[a, c]  # v
+                    through_schur[c] += scratch[2, a] * schur[a, c]
             for p in range(pattern_count):
                 _friction_torque(mass[now], patterns[p, :, k, i], mass[following],
                                  patterns[p, :, k, i + 1], torque)
                 for c in range(3):
-                    total[p] += h * mixed[c] * torque[c]
+                    total[p] += h * through_schur[c] * torque[c]
             for b in range(3):
                 new_top, new_bottom = top[b], h * top[b]
                 for c in range(3):
                     eye = 1.0 if c == b else 0.0
-                    new_top += h * mixed[c] * (f1[now, c, b] + f1[following, c, b])
-                    new_bottom += mixed[c] * (eye + h * f2[now, c, b]
-                                              + h * h * f1[following, c, b])
+                    new_top += h * through_schur[c] * (f1[now, c, b] + f1[following, c, b])
+                    new_bottom += through_schur[c] * (eye + h * f2[now, c, b]
+                                                      + h * h * f1[following, c, b])
                 scratch[0, b], scratch[1, b] = new_top, new_bottom
             for b in range(3):
                 top[b], bottom[b] = scratch[0, b], scratch[1, b]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from throw_planner.compiled import sincos
+from throw_planner.compiled import angle_differences, joint_space, sincos
 
 LANES = 64  # trials of one block: 4 AVX2 lanes x 16, the block's state in L1 cache
 
@@ -46,22 +46,15 @@ def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscou
         s1, c1 = sincos(a1)
         s2, c2 = sincos(a2)
         s3, c3 = sincos(a3)
-        c12, c13, c23 = c1 * c2 + s1 * s2, c1 * c3 + s1 * s3, c2 * c3 + s2 * s3  # cos(a_j - a_k)
-        s12, s13, s23 = s1 * c2 - c1 * s2, s1 * c3 - c1 * s3, s2 * c3 - c2 * s3  # sin(a_j - a_k)
+        c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
         m12, m13, m23 = p12 * c12, p13 * c13, p23 * c23
         # generalized bias force in absolute angles: centrifugal + gravity
         e1 = p12 * s12 * w2 * w2 + p13 * s13 * w3 * w3 + g1 * c1
         e2 = -p12 * s12 * w1 * w1 + p23 * s23 * w3 * w3 + g2 * c2
         e3 = -p13 * s13 * w1 * w1 - p23 * s23 * w2 * w2 + g3 * c3
-        # joint space: M_theta = S^T M S, bias = S^T E + b theta_dot
-        r23 = (m12 + m13, m22 + m23, m23 + m33)
-        r123 = (m11 + m12 + m13, m12 + m22 + m23, m13 + m23 + m33)
-        k33 = m33
-        k23 = r23[2]
-        k22 = r23[1] + r23[2]
-        k13 = r123[2]
-        k12 = r123[1] + r123[2]
-        k11 = r123[0] + r123[1] + r123[2]
+        # joint space: M_theta = S^T M S (symmetric), bias = S^T E + b theta_dot
+        k11, k12, k13, _, k22, k23, _, _, k33 = joint_space(
+            (m11, m12, m13, m12, m22, m23, m13, m23, m33))
         mu = coulomb[k]
         v1, v2, v3 = omega1[k], omega2[k], omega3[k]
         r1 = torque[0] - mu * ((v1 > 0.0) - (v1 < 0.0)) - (e1 + e2 + e3) - viscous[0] * v1
