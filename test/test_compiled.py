@@ -9,7 +9,7 @@ from throw_planner.compiled import balanced, sincos
 from throw_planner.model_sensitivity import SOURCES, torque_patterns
 from throw_planner.motion import release_motion, throw_motion
 from throw_planner.second_order import first_order_responses, landing_expansions
-from throw_planner.sensitivity import evaluate_motion, pattern_sensitivities
+from throw_planner.sensitivity import evaluate_motion, pattern_sensitivities, release_gradient
 
 DT = 1e-3
 SECOND_ARM = ArmModel(link_lengths=(0.8, 1.1, 0.3), link_masses=(0.9, 0.35, 0.15),
@@ -52,6 +52,8 @@ def test_compiled_joint_motions_equal_numpy(case, task):
     for name in ("theta", "theta_dot", "theta_ddot", "torque"):
         assert relative_difference(getattr(compiled, name)[:, feasible],
                                    getattr(reference, name)[:, feasible]) < 1e-10
+    assert relative_difference(compiled.peak_torque[feasible],
+                               np.max(np.abs(reference.torque[:, feasible]), axis=2).T) < 1e-10
 
 
 def test_compiled_free_flight_motions_equal_numpy(arm, task):
@@ -77,6 +79,35 @@ def test_the_compiled_adjoint_sweep_equals_numpy(case):
     reference = evaluate_motion(arm, motion, compiled=False)
     for name in ("initial_angle_sensitivity", "coulomb_sensitivity", "landing_x"):
         assert relative_difference(getattr(compiled, name), getattr(reference, name)) < 1e-10
+
+
+def assert_release_gradients_equal(arm, motion, landing_height: float) -> None:
+    reference = release_gradient(arm, motion, landing_height)
+    compiled = release_gradient(arm, motion, landing_height, compiled=True)
+    for fast, slow in zip(compiled, reference, strict=True):
+        assert relative_difference(fast, slow) < 1e-12
+
+
+@pytest.mark.parametrize("landing_height", [0.0, 0.4])
+def test_the_compiled_release_gradient_equals_numpy(case, landing_height):
+    assert_release_gradients_equal(*case, landing_height)
+
+
+def test_the_compiled_release_gradient_is_nan_where_numpys_is(arm, task):
+    """Releases all over the reach; half of them never come down through the height."""
+    grid = np.stack(np.meshgrid(np.linspace(-1.8, 1.8, 9), np.linspace(0.1, 1.9, 7),
+                                [0.3, 1.2], [0.1, 0.4], indexing="ij"), -1).reshape(-1, 4)
+    release = free_release_state(task.landing_point, grid[:, :2].T, grid[:, 2], grid[:, 3],
+                                 arm.gravity)
+    motion = release_motion(arm, task, release, DT)
+    position, jacobian, _ = arm.tip_state(motion.theta[:, :, -1], motion.theta_dot[:, :, -1])
+    velocity = np.sum(jacobian * motion.theta_dot[:, :, -1], axis=1)
+    apex = np.unique(np.round(position[1] + np.maximum(velocity[1], 0.0) ** 2
+                              / (2 * arm.gravity), 6))
+    middle = len(apex) // 2
+    height = 0.5 * (apex[middle - 1] + apex[middle])  # between two apexes, at none
+    assert_release_gradients_equal(arm, motion, height)
+    assert 0 < np.isnan(release_gradient(arm, motion, height)[0]).sum() < len(grid) - 1
 
 
 def test_the_compiled_forward_sweep_equals_numpy(case):

@@ -89,9 +89,8 @@ def release_state(task: ThrowTask, release_x: np.ndarray, gravity: float) -> Rel
     """Release on the parabola through the landing point for given x_r (eqs 9, 10, 13)."""
     release_x = np.asarray(release_x, dtype=float)
     vx, vy = task.landing_velocity
-    a, b, c = parabola_coefficients(
-        np.full_like(release_x, task.landing_x), np.full_like(release_x, vx),
-        np.full_like(release_x, task.landing_height), np.full_like(release_x, vy), gravity)
+    # one parabola, the task's, for every candidate
+    a, b, c = parabola_coefficients(task.landing_x, vx, task.landing_height, vy, gravity)
     x_dot = np.full_like(release_x, vx)  # eq. 9
     time = task.landing_time - (task.landing_x - release_x) / x_dot  # eq. 9
     y = a * release_x**2 + b * release_x + c  # eq. 10

@@ -19,6 +19,10 @@ from throw_planner.ballistics import ReleaseState, ThrowTask, release_state
 from throw_planner.quintic import quintic_rest_to_state
 
 MIN_INTERVALS = 2
+REASONS = ("", "release below the ground", "release time not positive", "motion out of reach",
+           "motion within |sin theta_2| < {margin} of a singular configuration",
+           "torque limit exceeded")  # why a candidate is infeasible, by code
+BELOW_GROUND, NOT_POSITIVE, OUT_OF_REACH, NEAR_SINGULAR, OVER_TORQUE = range(1, 6)
 
 
 @dataclass(frozen=True)
@@ -34,6 +38,7 @@ class ThrowMotion:
     theta_dot: np.ndarray
     theta_ddot: np.ndarray
     torque: np.ndarray
+    peak_torque: np.ndarray  # max |tau| per joint over the motion, (K, 3)
     feasible: np.ndarray  # (K,) bool
     reason: tuple[str, ...]  # why a candidate is infeasible ('' when feasible)
     elbow_clearance: np.ndarray  # (K,) min of sin^2(theta_2) over the path; < 0: out of reach
@@ -52,11 +57,6 @@ class ThrowMotion:
         """(K, Nmax) mask of slots that hold a sample."""
         return np.arange(self.slot_count)[None, :] >= self.first_slot[:, None]
 
-    @property
-    def peak_torque(self) -> np.ndarray:
-        """max |tau| per joint over the motion, (K, 3)."""
-        return np.max(np.abs(self.torque), axis=2).T
-
     def take(self, k: int) -> ThrowMotion:
         """Candidate k alone on its own grid (K = 1, Nmax = N_k)."""
         pick, slots = slice(k, k + 1), slice(int(self.first_slot[k]), None)
@@ -64,8 +64,8 @@ class ThrowMotion:
                   for name in ("theta", "theta_dot", "theta_ddot", "torque")}
         return ThrowMotion(self.release_x[pick], self.release.take(k), self.sample_count[pick],
                            self.time_step[pick], self.time[pick, slots], **joints,
-                           feasible=self.feasible[pick], reason=(self.reason[k],),
-                           elbow_clearance=self.elbow_clearance[pick])
+                           peak_torque=self.peak_torque[pick], feasible=self.feasible[pick],
+                           reason=(self.reason[k],), elbow_clearance=self.elbow_clearance[pick])
 
     def candidate(self, k: int) -> dict[str, np.ndarray]:
         """One candidate's samples: time (N,), theta/theta_dot/theta_ddot/torque (N, 3)."""
@@ -112,44 +112,46 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     """
     release_x = release.position[0]
     start_theta = start_joint_angles(arm, task)
-    reasons = np.full(release_x.shape, "", dtype=object)
-    reasons[release.position[1] < 0] = "release below the ground"
-    reasons[release.time <= 0] = "release time not positive"
+    reason = np.zeros(release_x.shape, dtype=np.int8)  # index into REASONS, 0: feasible
+    reason[release.position[1] < 0] = BELOW_GROUND
+    reason[release.time <= 0] = NOT_POSITIVE
     duration = np.where(release.time > 0, release.time, 1.0)
     if intervals is None:
         intervals = np.rint(duration / sample_time).astype(int)
     intervals = np.maximum(np.broadcast_to(intervals, release_x.shape), MIN_INTERVALS)
     sample_count = intervals + 1
-    slots = int(np.max(sample_count[reasons == ""], initial=MIN_INTERVALS + 1))
+    slots = int(np.max(sample_count[reason == 0], initial=MIN_INTERVALS + 1))
     sample_count = np.minimum(sample_count, slots)
     intervals = sample_count - 1
     time_step = duration / intervals
-    step_index = np.arange(slots)[None, :] - (slots - sample_count)[:, None]
 
     start_pose = np.array([*task.start_position, task.start_orientation])
     end_pose = np.concatenate([release.position, release.orientation[None]])
     end_velocity = np.concatenate([release.velocity, np.zeros((1, *release_x.shape))])
     if compiled:
-        theta, theta_dot, theta_ddot, torque, clearance, reached = motion_kernel.joint_motions(
-            arm, start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta)
+        time, theta, theta_dot, theta_ddot, torque, peak, clearance, reached = (
+            motion_kernel.joint_motions(
+                arm, start_pose, end_pose, end_velocity, duration, intervals, slots,
+                start_theta))
     else:
+        step_index = np.arange(slots)[None, :] - (slots - sample_count)[:, None]
         s = np.clip(step_index / intervals[:, None], 0.0, 1.0)
         theta, theta_dot, theta_ddot, torque, clearance, reached = _joint_motions(
             arm, start_pose, end_pose, end_velocity, duration, s, start_theta)
-    out_of_reach = ~reached | (clearance < 1e-12)
-    reasons[(reasons == "") & out_of_reach] = "motion out of reach"
-    near_singular = clearance < singularity_margin**2
-    reasons[(reasons == "") & near_singular] = (
-        f"motion within |sin theta_2| < {singularity_margin} of a singular configuration")
-
+        peak = np.max(np.abs(torque), axis=2).T
+        time = np.maximum(step_index, 0) * time_step[:, None]
+    feasible = reason == 0
+    for flaw, found in ((OUT_OF_REACH, ~reached | (clearance < 1e-12)),
+                        (NEAR_SINGULAR, clearance < singularity_margin**2)):
+        reason[feasible & found] = flaw
+        feasible = reason == 0
     if torque_limits is not None:
         limits = np.asarray(torque_limits, dtype=float)
-        peak = np.max(np.abs(torque), axis=2).T
-        over = np.any((limits > 0) & (peak > limits), axis=1)
-        reasons[(reasons == "") & over] = "torque limit exceeded"
-    time = np.maximum(step_index, 0) * time_step[:, None]
+        reason[feasible & np.any((limits > 0) & (peak > limits), axis=1)] = OVER_TORQUE
+    texts = tuple(text.format(margin=singularity_margin) for text in REASONS)
     return ThrowMotion(release_x, release, sample_count, time_step, time, theta, theta_dot,
-                       theta_ddot, torque, reasons == "", tuple(reasons), clearance)
+                       theta_ddot, torque, peak, reason == 0,
+                       tuple(texts[r] for r in reason.tolist()), clearance)
 
 
 def _joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,

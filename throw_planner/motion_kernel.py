@@ -40,18 +40,21 @@ def _solve(inverse: tuple, x: float, y: float, z: float) -> tuple:
 @njit(cache=True, parallel=True, error_model="numpy")
 def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta,
                    lengths, elbow_up, coupling, gravity_moment, viscous, gravity):
-    """theta, theta_dot, theta_ddot, torque (3, K, slots), the elbow clearance (K,) and
-    whether the inverse kinematics found every sample (K,).
+    """The sample times (K, slots), theta, theta_dot, theta_ddot, torque (3, K, slots),
+    the peak |torque| per joint (K, 3), the elbow clearance (K,) and whether the inverse
+    kinematics found every sample (K,).
 
     Candidate k's samples are right-aligned: slot i holds s = (i - slots + N_k) / (N_k - 1),
     clipped to [0, 1], with N_k = intervals[k] + 1. NaN angles (out of reach) are
     replaced by the start angles, like `release_motion` does.
     """
     count = duration.shape[0]
+    time = np.zeros((count, slots))  # 0 before a candidate's first sample
     theta = np.empty((3, count, slots))
     theta_dot = np.empty((3, count, slots))
     theta_ddot = np.empty((3, count, slots))
     torque = np.empty((3, count, slots))
+    peak = np.empty((count, 3))
     clearance = np.empty(count)
     reached = np.empty(count, dtype=np.bool_)
     l1, l2, l3 = lengths[0], lengths[1], lengths[2]
@@ -66,7 +69,9 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
         finite = True
         # Slots before the first sample repeat it (s clipped to 0): computed once, copied.
         first = max(slots - intervals[k] - 1, 0)
+        time_step = duration[k] / intervals[k]
         for i in range(first, slots):
+            time[k, i] = (i - first) * time_step
             s = min(max((i - first) / intervals[k], 0.0), 1.0)
             for j in range(3):
                 poses[j, i], rates[j, i], accelerations[j, i] = _quintic(
@@ -114,6 +119,7 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             turns = np.rint((start_theta[j] - theta[j, k, first]) / (2.0 * np.pi)) * 2.0 * np.pi
             for i in range(first, slots):
                 theta[j, k, i] = theta[j, k, i] + turns if finite else start_theta[j]
+        peak1, peak2, peak3 = 0.0, 0.0, 0.0
         for i in range(first, slots):
             if finite:  # a whole turn added by the unwrap changes neither
                 c1, c2, c3 = cosines[0, i], cosines[1, i], cosines[2, i]
@@ -153,14 +159,18 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
                       + p12 * (c12 * e2 + s12 * w2 * w2) + p13 * (c13 * e3 + s13 * w3 * w3))
             theta_dot[0, k, i], theta_dot[1, k, i], theta_dot[2, k, i] = v1, v2, v3
             theta_ddot[0, k, i], theta_ddot[1, k, i], theta_ddot[2, k, i] = u1, u2, u3
-            torque[2, k, i] = force3 + viscous[2] * v3
-            torque[1, k, i] = force3 + force2 + viscous[1] * v2
-            torque[0, k, i] = force3 + force2 + force1 + viscous[0] * v1
+            tau3 = force3 + viscous[2] * v3
+            tau2 = force3 + force2 + viscous[1] * v2
+            tau1 = force3 + force2 + force1 + viscous[0] * v1
+            torque[0, k, i], torque[1, k, i], torque[2, k, i] = tau1, tau2, tau3
+            peak1, peak2, peak3 = max(peak1, abs(tau1)), max(peak2, abs(tau2)), max(
+                peak3, abs(tau3))
+        peak[k, 0], peak[k, 1], peak[k, 2] = peak1, peak2, peak3
         for series in (theta, theta_dot, theta_ddot, torque):
             for j in range(3):
                 for i in range(first):
                     series[j, k, i] = series[j, k, first]
-    return theta, theta_dot, theta_ddot, torque, clearance, reached
+    return time, theta, theta_dot, theta_ddot, torque, peak, clearance, reached
 
 
 def joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,

@@ -151,9 +151,12 @@ def friction_pattern(motion: ThrowMotion) -> np.ndarray:
     return np.moveaxis(-np.sign(motion.theta_dot), 0, -1)
 
 
-def release_gradient(arm: ArmModel, motion: ThrowMotion,
-                     landing_height: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted landing and d x_l / d q_N (K, 6) from the release state (eqs 34-47)."""
+def release_gradient(arm: ArmModel, motion: ThrowMotion, landing_height: float = 0.0,
+                     compiled: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted landing and d x_l / d q_N (K, 6) from the release state (eqs 34-47); the
+    compiled path (`sensitivity_kernel.release_gradients`) equals this to 1e-10."""
+    if compiled:
+        return sensitivity_kernel.release_gradients(arm, motion, landing_height)
     theta, theta_dot = motion.theta[:, :, -1], motion.theta_dot[:, :, -1]
     position, jacobian, velocity_jacobian = arm.tip_state(theta, theta_dot)  # (2, 3, K)
     velocity = np.sum(jacobian * theta_dot, axis=1)  # eq. 34
@@ -201,9 +204,9 @@ def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 
     compiled sweep (`sensitivity_kernel`) and the numpy one (`adjoint_sensitivities`, the
     reference) agree to 1e-10.
     """
-    predicted_landing, gradient = release_gradient(arm, motion, landing_height)
-    delta = -np.sign(motion.theta_dot) if friction is None else friction  # eqs 51-52
-    initial, coulomb = _sweep(arm, motion, gradient, delta[None], compiled)
+    predicted_landing, gradient = release_gradient(arm, motion, landing_height, compiled)
+    patterns = np.empty((0, *motion.theta.shape)) if friction is None else friction[None]
+    initial, coulomb = _sweep(arm, motion, gradient, patterns, compiled, friction is None)
     coulomb = coulomb[:, 0]
     infeasible = ~motion.feasible
     for values in (predicted_landing, gradient, initial, coulomb):
@@ -218,17 +221,20 @@ def pattern_sensitivities(arm: ArmModel, motion: ThrowMotion, patterns: dict[str
     sharing one release gradient and one sweep; NaN if infeasible."""
     if not patterns:
         return {}
-    _, gradient = release_gradient(arm, motion, landing_height)
+    _, gradient = release_gradient(arm, motion, landing_height, compiled)
     coulomb = _sweep(arm, motion, gradient, np.stack(list(patterns.values())), compiled)[1]
     coulomb[~motion.feasible] = np.nan
     return {name: coulomb[:, p] for p, name in enumerate(patterns)}
 
 
 def _sweep(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray, patterns: np.ndarray,
-           compiled: bool) -> tuple[np.ndarray, np.ndarray]:
-    """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) for patterns (P, 3, K, Nmax)."""
+           compiled: bool, coulomb: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) for patterns (P, 3, K, Nmax); with
+    `coulomb`, the pattern delta_i = -sign(theta_dot) (eqs 51-52) first (K, 1 + P)."""
     if compiled:
-        return sensitivity_kernel.adjoint_sweep(arm, motion, patterns, gradient)
+        return sensitivity_kernel.adjoint_sweep(arm, motion, patterns, gradient, coulomb)
+    if coulomb:
+        patterns = np.concatenate([-np.sign(motion.theta_dot)[None], patterns])
     results = [adjoint_sensitivities(arm, motion, gradient, delta) for delta in patterns]
     return results[0][0], np.stack([coulomb for _, coulomb in results], axis=-1)
 

@@ -153,26 +153,27 @@ def _buffers():
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot, gradient,
-                  candidates, coupling, gravity_moment, viscous, gravity):
-    """d x_l / d theta(0) (K, 3) and the torque patterns' d x_l / d p (K, P) (eqs 47-54,
-    the Coulomb pattern or any other) by one adjoint sweep of eq. 25, of the candidates
-    listed (NaN for the others).
+def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, coulomb, time_step, first_slot,
+                  gradient, candidates, coupling, gravity_moment, viscous, gravity):
+    """d x_l / d theta(0) (K, 3) and the torque patterns' d x_l / d p (K, P) (eqs 47-54)
+    by one adjoint sweep of eq. 25, of the candidates listed (NaN for the others); with
+    `coulomb`, the Coulomb pattern delta_i = -sign(theta_dot_i) (eqs 51, 52) comes first.
 
     Motion arrays are (3, K, Nmax) with candidate k's samples from first_slot[k];
     patterns are P of them like delta_i (P, 3, K, Nmax); gradient is d x_l / d q_N (K, 6).
     """
     count, slots = theta.shape[1], theta.shape[2]
+    first_pattern = 1 if coulomb else 0
     pattern_count = patterns.shape[0]
     initial = np.full((count, 3), np.nan)
-    coulomb = np.full((count, pattern_count), np.nan)
+    sensitivities = np.full((count, first_pattern + pattern_count), np.nan)
     for iteration in prange(len(candidates)):
         k = candidates[balanced(iteration, len(candidates))]
         h = 0.5 * time_step[k]
-        f1, f2, mass, schur, _, _, scratch, _, through_schur, torque = _buffers()
+        f1, f2, mass, schur, _, signs, scratch, _, through_schur, torque = _buffers()
         top = gradient[k, :3].copy()  # lambda_{i+1}, d x_l / d theta part
         bottom = gradient[k, 3:].copy()  # d x_l / d theta_dot part
-        total = np.zeros(pattern_count)
+        total = np.zeros(first_pattern + pattern_count)
         last = slots - 1
         linearization(theta[:, k, last], theta_dot[:, k, last], theta_ddot[:, k, last],
                       coupling, gravity_moment, viscous, gravity, f1[last % 2], f2[last % 2],
@@ -192,11 +193,18 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
                 through_schur[c] = 0.0  # v = S^T m
                 for a in range(3):
                     through_schur[c] += scratch[2, a] * schur[a, c]
+            if coulomb:
+                for c in range(3):
+                    signs[0, c] = -np.sign(theta_dot[c, k, i])
+                    signs[1, c] = -np.sign(theta_dot[c, k, i + 1])
+                _friction_torque(mass[now], signs[0], mass[following], signs[1], torque)
+                for c in range(3):
+                    total[0] += h * through_schur[c] * torque[c]
             for p in range(pattern_count):
                 _friction_torque(mass[now], patterns[p, :, k, i], mass[following],
                                  patterns[p, :, k, i + 1], torque)
                 for c in range(3):
-                    total[p] += h * through_schur[c] * torque[c]
+                    total[first_pattern + p] += h * through_schur[c] * torque[c]
             for b in range(3):
                 new_top, new_bottom = top[b], h * top[b]
                 for c in range(3):
@@ -208,8 +216,53 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, time_step, first_slot
             for b in range(3):
                 top[b], bottom[b] = scratch[0, b], scratch[1, b]
         initial[k] = top
-        coulomb[k] = total
-    return initial, coulomb
+        sensitivities[k] = total
+    return initial, sensitivities
+
+
+@njit(cache=True, error_model="numpy")
+def _release_gradients(theta, theta_dot, lengths, gravity, landing_height):
+    """The predicted landing (K,) and d x_l / d q_N (K, 6) from release states (3, K),
+    the scalar form of `sensitivity.release_gradient` (eqs 34-47)."""
+    count = theta.shape[1]
+    landing = np.empty(count)
+    gradient = np.empty((count, 6))
+    for k in range(count):
+        angle, rate = 0.0, 0.0
+        cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
+        for j in range(3):  # absolute angles and rates
+            angle += theta[j, k]
+            rate += theta_dot[j, k]
+            cos[j], sin[j], rates[j] = np.cos(angle), np.sin(angle), rate
+        # dF/dtheta (2, 3) and d(dF/dtheta theta_dot)/dtheta (eq. 36): suffix sums
+        jacobian, velocity_jacobian = np.empty((2, 3)), np.empty((2, 3))
+        jx, jy, vx, vy = 0.0, 0.0, 0.0, 0.0
+        for j in range(2, -1, -1):
+            jx -= lengths[j] * sin[j]
+            jy += lengths[j] * cos[j]
+            vx -= lengths[j] * cos[j] * rates[j]
+            vy -= lengths[j] * sin[j] * rates[j]
+            jacobian[0, j], jacobian[1, j] = jx, jy
+            velocity_jacobian[0, j], velocity_jacobian[1, j] = vx, vy
+        x = lengths[0] * cos[0] + lengths[1] * cos[1] + lengths[2] * cos[2]
+        y = lengths[0] * sin[0] + lengths[1] * sin[1] + lengths[2] * sin[2]
+        x_dot, y_dot = 0.0, 0.0  # eq. 34
+        for j in range(3):
+            x_dot += jacobian[0, j] * theta_dot[j, k]
+            y_dot += jacobian[1, j] * theta_dot[j, k]
+        # ballistics.landing_gradient: T = (y_dot + D) / g, D = sqrt(y_dot^2 + 2 g (y - y_l))
+        root = np.sqrt(y_dot * y_dot + 2.0 * gravity * (y - landing_height))
+        flight = (y_dot + root) / gravity
+        by_position = (1.0 + 0.0 * root, x_dot / root)
+        by_velocity = (flight, x_dot * flight / root)
+        landing[k] = x + x_dot * flight
+        for j in range(3):  # eqs 35, 47
+            gradient[k, j] = (by_position[0] * jacobian[0, j] + by_position[1] * jacobian[1, j]
+                              + by_velocity[0] * velocity_jacobian[0, j]
+                              + by_velocity[1] * velocity_jacobian[1, j])
+            gradient[k, 3 + j] = (by_velocity[0] * jacobian[0, j]
+                                  + by_velocity[1] * jacobian[1, j])
+    return landing, gradient
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -277,14 +330,25 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
 
 
 def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
-                  gradient: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                  gradient: np.ndarray, coulomb: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) of each feasible motion (NaN for
     the others: most of a free-flight grid) for P torque patterns (P, 3, K, Nmax) like
-    delta_i, compiled."""
+    delta_i, compiled; with `coulomb`, the Coulomb pattern's first (K, 1 + P)."""
     candidates = np.flatnonzero(motion.feasible)
+    theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
+        motion, patterns)
     with threads_for(len(candidates) * motion.slot_count):
-        return _adjoint_sweep(*motion_arguments(motion, patterns),
-                              np.ascontiguousarray(gradient), candidates, *arm_arguments(arm))
+        return _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, bool(coulomb), time_step,
+                              first_slot, np.ascontiguousarray(gradient), candidates,
+                              *arm_arguments(arm))
+
+
+def release_gradients(arm: ArmModel, motion: ThrowMotion,
+                      landing_height: float) -> tuple[np.ndarray, np.ndarray]:
+    """The predicted landing (K,) and d x_l / d q_N (K, 6) of each motion, compiled."""
+    return _release_gradients(np.ascontiguousarray(motion.theta[:, :, -1]),
+                              np.ascontiguousarray(motion.theta_dot[:, :, -1]), arm.lengths,
+                              float(arm.gravity), float(landing_height))
 
 
 def forward_sweep(arm: ArmModel, motion: ThrowMotion,
@@ -307,9 +371,10 @@ def compile_ahead() -> None:
     motion = np.zeros((3, 1, 3))
     eye, zeros = np.eye(3), np.zeros(3)
     first, step = np.zeros(1, dtype=np.int64), np.full(1, 1e-3)
-    _adjoint_sweep(motion, motion, motion, motion[None], step, first, np.zeros((1, 6)),
+    _adjoint_sweep(motion, motion, motion, motion[None], True, step, first, np.zeros((1, 6)),
                    np.zeros(1, dtype=np.int64), eye, zeros, zeros, 9.81)
     _forward_sweep(motion, motion, motion, motion, step, first, eye, zeros, zeros, 9.81)
+    _release_gradients(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
 
 
 if __name__ == "__main__":
