@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-from contextlib import contextmanager
 
 import numba
 import numpy as np
@@ -18,17 +17,16 @@ PARALLEL_SAMPLES = 20_000  # a batch with fewer samples runs on one thread: waki
 _chosen = threading.local()  # the thread count threads_for last set on this thread
 
 
-@contextmanager
-def threads_for(samples: int):
-    """Run the compiled loops inside on one thread for fewer than PARALLEL_SAMPLES samples,
-    else on all. numba's setting is per calling thread; each get or set of it takes a
-    process-wide lock (5% of a free-flight plan, which calls the kernels 660 times), so it
-    is set only when this thread's last choice differs, and left so afterwards."""
+def threads_for(samples: int) -> None:
+    """Run the calling thread's next compiled loops on one thread for fewer than
+    PARALLEL_SAMPLES samples, else on all. numba's setting is per calling thread; each get
+    or set of it takes a process-wide lock (5% of a free-flight plan, which calls the
+    kernels 660 times), so it is set only when this thread's last choice differs. A plain
+    call, not a context manager: that cost 6 us a kernel call."""
     count = 1 if samples < PARALLEL_SAMPLES else numba.config.NUMBA_NUM_THREADS
     if getattr(_chosen, "count", None) != count:
         numba.set_num_threads(count)
         _chosen.count = count
-    yield
 
 
 @njit(cache=True, inline="always")

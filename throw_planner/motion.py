@@ -118,9 +118,10 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     duration = np.where(release.time > 0, release.time, 1.0)
     if intervals is None:
         intervals = np.rint(duration / sample_time).astype(int)
-    intervals = np.maximum(np.broadcast_to(intervals, release_x.shape), MIN_INTERVALS)
+    intervals = np.maximum(intervals, MIN_INTERVALS) + np.zeros(release_x.shape, dtype=int)
     sample_count = intervals + 1
-    slots = int(np.max(sample_count[reason == 0], initial=MIN_INTERVALS + 1))
+    counts = sample_count[reason == 0]  # ndarray methods: a third of np.max's call cost
+    slots = int(counts.max()) if counts.size else MIN_INTERVALS + 1
     sample_count = np.minimum(sample_count, slots)
     intervals = sample_count - 1
     time_step = duration / intervals
@@ -147,11 +148,11 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
         feasible = reason == 0
     if torque_limits is not None:
         limits = np.asarray(torque_limits, dtype=float)
-        reason[feasible & np.any((limits > 0) & (peak > limits), axis=1)] = OVER_TORQUE
-    texts = tuple(text.format(margin=singularity_margin) for text in REASONS)
+        reason[feasible & ((limits > 0) & (peak > limits)).any(axis=1)] = OVER_TORQUE
     return ThrowMotion(release_x, release, sample_count, time_step, time, theta, theta_dot,
                        theta_ddot, torque, peak, reason == 0,
-                       tuple(texts[r] for r in reason.tolist()), clearance)
+                       tuple(REASONS[r].format(margin=singularity_margin) if r == NEAR_SINGULAR
+                             else REASONS[r] for r in reason.tolist()), clearance)
 
 
 def _joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,

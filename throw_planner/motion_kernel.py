@@ -177,13 +177,13 @@ def joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,
                   end_velocity: np.ndarray, duration: np.ndarray, intervals: np.ndarray,
                   slots: int, start_theta: np.ndarray) -> tuple[np.ndarray, ...]:
     """The joint motions of `release_motion` (see `_joint_motions`), compiled."""
-    with threads_for(len(duration) * slots):
-        return _joint_motions(
-            *(np.ascontiguousarray(v, dtype=float)
-              for v in (start_pose, end_pose, end_velocity, duration)),
-            np.ascontiguousarray(intervals, dtype=np.int64), int(slots),
-            np.ascontiguousarray(start_theta, dtype=float), arm.lengths, bool(arm.elbow_up),
-            *arm_arguments(arm))
+    threads_for(len(duration) * slots)
+    return _joint_motions(
+        *(np.ascontiguousarray(v, dtype=float)
+          for v in (start_pose, end_pose, end_velocity, duration)),
+        np.ascontiguousarray(intervals, dtype=np.int64), int(slots),
+        np.ascontiguousarray(start_theta, dtype=float), arm.lengths, bool(arm.elbow_up),
+        *arm_arguments(arm))
 
 
 def compile_ahead() -> None:

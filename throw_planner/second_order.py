@@ -151,6 +151,7 @@ def _repeat(motion: ThrowMotion, times: int, **joints: np.ndarray) -> ThrowMotio
                         velocity=tile(release.velocity, 1), time=tile(release.time, 0),
                         orientation=tile(release.orientation, 0)),
         sample_count=tile(motion.sample_count, 0), time_step=tile(motion.time_step, 0),
-        time=tile(motion.time, 0), feasible=tile(motion.feasible, 0),
+        time=tile(motion.time, 0), peak_torque=tile(motion.peak_torque, 0),
+        feasible=tile(motion.feasible, 0),
         reason=motion.reason * times, elbow_clearance=tile(motion.elbow_clearance, 0),
         **repeated)

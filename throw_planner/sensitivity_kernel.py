@@ -337,10 +337,10 @@ def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
     candidates = np.flatnonzero(motion.feasible)
     theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
         motion, patterns)
-    with threads_for(len(candidates) * motion.slot_count):
-        return _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, bool(coulomb), time_step,
-                              first_slot, np.ascontiguousarray(gradient), candidates,
-                              *arm_arguments(arm))
+    threads_for(len(candidates) * motion.slot_count)
+    return _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, bool(coulomb), time_step,
+                          first_slot, np.ascontiguousarray(gradient), candidates,
+                          *arm_arguments(arm))
 
 
 def release_gradients(arm: ArmModel, motion: ThrowMotion,
@@ -354,8 +354,8 @@ def release_gradients(arm: ArmModel, motion: ThrowMotion,
 def forward_sweep(arm: ArmModel, motion: ThrowMotion,
                   delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First-order responses of each motion (see `_forward_sweep`), compiled."""
-    with threads_for(motion.theta[0].size):
-        return _forward_sweep(*motion_arguments(motion, delta), *arm_arguments(arm))
+    threads_for(motion.theta[0].size)
+    return _forward_sweep(*motion_arguments(motion, delta), *arm_arguments(arm))
 
 
 def motion_arguments(motion: ThrowMotion, delta: np.ndarray) -> tuple:

@@ -127,11 +127,11 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
                          f"{program.end_time - program.release_time:g}] s")
     theta0 = program.start_theta[None, :] + offset
     history = np.empty((len(program.torque) if record else 0, 2, 3, trials))
-    with threads_for(trials * len(program.torque)):  # one throw: no thread wake-ups
-        final_theta, final_omega = integrate(
-            theta0, program.torque, program.time_step, substeps, coulomb,
-            np.clip(release_time, 0.0, program.end_time), arm.coupling, arm.gravity_moment,
-            np.asarray(arm.viscous_friction, dtype=float), arm.gravity, history)
+    threads_for(trials * len(program.torque))  # one throw: no thread wake-ups
+    final_theta, final_omega = integrate(
+        theta0, program.torque, program.time_step, substeps, coulomb,
+        np.clip(release_time, 0.0, program.end_time), arm.coupling, arm.gravity_moment,
+        np.asarray(arm.viscous_friction, dtype=float), arm.gravity, history)
     theta, theta_dot = final_theta.T, final_omega.T
     with np.errstate(all="ignore"):
         position = arm.tip_position(theta)
