@@ -16,6 +16,7 @@ does, the one that exceeds them least (a release with large joint accelerations)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -58,6 +59,12 @@ def braking_path(theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarra
     return position, velocity, acceleration
 
 
+@lru_cache(maxsize=16)  # np.geomspace costs 0.1 ms, and every plan asks
+def braking_times(shortest: float, longest: float) -> tuple[float, ...]:
+    """The candidate braking durations T_b, shortest first."""
+    return tuple(np.geomspace(shortest, longest, BRAKING_TIMES).tolist())
+
+
 def follow_through(arm: ArmModel, motion: ThrowMotion, torque_limits=None,
                    time_range: tuple[float, float] = BRAKING_TIME_RANGE) -> FollowThrough:
     """The shortest braking of candidate 0 of a motion (K = 1) within the limits."""
@@ -67,7 +74,7 @@ def follow_through(arm: ArmModel, motion: ThrowMotion, torque_limits=None,
     step = float(motion.time_step[0])
     release = (motion.theta[:, 0, -1], motion.theta_dot[:, 0, -1], motion.theta_ddot[:, 0, -1])
     gentlest, needed = None, np.inf
-    for duration in np.geomspace(*time_range, BRAKING_TIMES):
+    for duration in braking_times(*time_range):
         braking = _braking(arm, release, duration, step)
         ratio = float(np.max(braking.peak_torque / bound))
         if ratio <= 1 + 1e-9:

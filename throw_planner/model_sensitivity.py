@@ -71,7 +71,7 @@ def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
         if kind == "torque_gain":
             patterns[source] = unit[j] * motion.torque[j]
         elif kind == "torque_offset":
-            patterns[source] = np.broadcast_to(unit[j], motion.torque.shape)
+            patterns[source] = unit[j] + np.zeros(motion.torque.shape)
         elif kind == "viscous_friction":
             patterns[source] = -unit[j] * motion.theta_dot[j]
         else:  # a link mass or length, the payload: -d ID / dp
