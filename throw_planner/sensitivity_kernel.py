@@ -178,10 +178,14 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, coulomb, time_step, f
         linearization(theta[:, k, last], theta_dot[:, k, last], theta_ddot[:, k, last],
                       coupling, gravity_moment, viscous, gravity, f1[last % 2], f2[last % 2],
                       mass[last % 2])
+        for c in range(3):  # delta_i = -sign(theta_dot_i) (eqs 51, 52), kept like F1, F2
+            signs[last % 2, c] = -np.sign(theta_dot[c, k, last])
         for i in range(last - 1, first_slot[k] - 1, -1):
             now, following = i % 2, (i + 1) % 2
             linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
                           gravity_moment, viscous, gravity, f1[now], f2[now], mass[now])
+            for c in range(3):
+                signs[now, c] = -np.sign(theta_dot[c, k, i])
             _schur(h, f1[following], f2[following], schur)
             # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
             # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
@@ -194,10 +198,8 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, coulomb, time_step, f
                 for a in range(3):
                     through_schur[c] += scratch[2, a] * schur[a, c]
             if coulomb:
-                for c in range(3):
-                    signs[0, c] = -np.sign(theta_dot[c, k, i])
-                    signs[1, c] = -np.sign(theta_dot[c, k, i + 1])
-                _friction_torque(mass[now], signs[0], mass[following], signs[1], torque)
+                _friction_torque(mass[now], signs[now], mass[following], signs[following],
+                                 torque)
                 for c in range(3):
                     total[0] += h * through_schur[c] * torque[c]
             for p in range(pattern_count):
