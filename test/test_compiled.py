@@ -38,6 +38,15 @@ def case(request, arm, task):
     return SECOND_ARM, throw_motion(SECOND_ARM, second_task, np.linspace(0.15, 0.45, 40), DT)
 
 
+def releases_over_the_reach(arm, task):
+    """Free-flight releases on a grid of positions over the whole reach, two flight times
+    and two release times: 252 of them, wrapping angles and unreachable paths among them."""
+    grid = np.stack(np.meshgrid(np.linspace(-1.8, 1.8, 9), np.linspace(0.1, 1.9, 7),
+                                [0.3, 1.2], [0.1, 0.4], indexing="ij"), -1).reshape(-1, 4)
+    return free_release_state(task.landing_point, grid[:, :2].T, grid[:, 2], grid[:, 3],
+                              arm.gravity)
+
+
 def test_compiled_joint_motions_equal_numpy(case, task):
     arm, motion = case
     second = arm is SECOND_ARM
@@ -58,15 +67,12 @@ def test_compiled_joint_motions_equal_numpy(case, task):
 
 def test_compiled_free_flight_motions_equal_numpy(arm, task):
     """Release points all over the reach, wrapping joint angles and unreachable paths."""
-    grid = np.stack(np.meshgrid(np.linspace(-1.8, 1.8, 9), np.linspace(0.1, 1.9, 7),
-                                [0.3, 1.2], [0.1, 0.4], indexing="ij"), -1).reshape(-1, 4)
-    release = free_release_state(task.landing_point, grid[:, :2].T, grid[:, 2], grid[:, 3],
-                                 arm.gravity)
+    release = releases_over_the_reach(arm, task)
     reference = release_motion(arm, task, release, DT, compiled=False)
     compiled = release_motion(arm, task, release, DT)
     assert compiled.reason == reference.reason
     feasible = reference.feasible
-    assert 20 < feasible.sum() < len(grid)
+    assert 20 < feasible.sum() < len(release.time)
     for name in ("theta", "theta_dot", "theta_ddot", "torque"):
         assert relative_difference(getattr(compiled, name)[:, feasible],
                                    getattr(reference, name)[:, feasible]) < 1e-10
@@ -95,10 +101,7 @@ def test_the_compiled_release_gradient_equals_numpy(case, landing_height):
 
 def test_the_compiled_release_gradient_is_nan_where_numpys_is(arm, task):
     """Releases all over the reach; half of them never come down through the height."""
-    grid = np.stack(np.meshgrid(np.linspace(-1.8, 1.8, 9), np.linspace(0.1, 1.9, 7),
-                                [0.3, 1.2], [0.1, 0.4], indexing="ij"), -1).reshape(-1, 4)
-    release = free_release_state(task.landing_point, grid[:, :2].T, grid[:, 2], grid[:, 3],
-                                 arm.gravity)
+    release = releases_over_the_reach(arm, task)
     motion = release_motion(arm, task, release, DT)
     position, jacobian, _ = arm.tip_state(motion.theta[:, :, -1], motion.theta_dot[:, :, -1])
     velocity = np.sum(jacobian * motion.theta_dot[:, :, -1], axis=1)
@@ -107,7 +110,7 @@ def test_the_compiled_release_gradient_is_nan_where_numpys_is(arm, task):
     middle = len(apex) // 2
     height = 0.5 * (apex[middle - 1] + apex[middle])  # between two apexes, at none
     assert_release_gradients_equal(arm, motion, height)
-    assert 0 < np.isnan(release_gradient(arm, motion, height)[0]).sum() < len(grid) - 1
+    assert 0 < np.isnan(release_gradient(arm, motion, height)[0]).sum() < len(release.time) - 1
 
 
 def test_the_compiled_forward_sweep_equals_numpy(case):
