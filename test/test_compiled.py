@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
+from throw_planner import sensitivity_kernel
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, free_release_state, release_state
 from throw_planner.compiled import balanced, sincos
-from throw_planner.model_sensitivity import SOURCES, torque_patterns
+from throw_planner.model_sensitivity import SOURCES, parameter_sensitivities, torque_patterns
 from throw_planner.motion import release_motion, throw_motion
 from throw_planner.second_order import first_order_responses, landing_expansions
 from throw_planner.sensitivity import evaluate_motion, pattern_sensitivities, release_gradient
@@ -162,6 +163,34 @@ def test_one_compiled_sweep_of_many_torque_patterns_equals_numpy(case):
         assert relative_difference(compiled[source], reference[source]) < 1e-10, source
     friction = pattern_sensitivities(arm, motion, {"coulomb": -np.sign(motion.theta_dot)})
     np.testing.assert_array_equal(friction["coulomb"], evaluation.coulomb_sensitivity)
+
+
+def test_the_torque_sensitivity_weighs_any_pattern_as_its_numpy_sweep(case):
+    """sum_i d x_l / d tau_i . pattern_i equals the numpy adjoint of that pattern."""
+    arm, motion = case
+    _, gradient = release_gradient(arm, motion, compiled=True)
+    per_torque = sensitivity_kernel.torque_sensitivity(arm, motion, gradient)
+    assert per_torque.shape == motion.theta.shape
+    pattern = np.cos(np.arange(motion.theta.size)).reshape(motion.theta.shape)
+    reference = pattern_sensitivities(arm, motion, {"p": pattern}, compiled=False)["p"]
+    weighed = np.einsum("jki,jki->k", per_torque, pattern)
+    weighed[~motion.feasible] = np.nan
+    assert relative_difference(weighed, reference) < 1e-10
+    # nothing before a candidate's first sample, nothing for an infeasible one
+    padded = np.arange(motion.slot_count)[None] < motion.first_slot[:, None]
+    assert np.all(per_torque[:, padded] == 0.0)
+    assert np.all(per_torque[:, ~motion.feasible] == 0.0)
+
+
+def test_model_sources_from_the_torque_moments_equal_their_pattern_sweeps(case):
+    arm, motion = case
+    evaluation = evaluate_motion(arm, motion)
+    compiled = parameter_sensitivities(arm, evaluation, landing_height=0.3)
+    reference = parameter_sensitivities(arm, evaluation, landing_height=0.3, compiled=False)
+    assert list(compiled) == list(reference) == list(SOURCES)
+    for source in SOURCES:
+        assert relative_difference(compiled[source], reference[source]) < 1e-10, source
+    assert parameter_sensitivities(arm, evaluation, sources=()) == {}
 
 
 @pytest.mark.parametrize("count", [1, 2, 7, 183, 184])

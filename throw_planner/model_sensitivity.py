@@ -19,6 +19,11 @@ of `sensitivity.evaluate_motion` with delta_i replaced by pattern_i
                                                   w, which central differences
                                                   give exactly)
 
+Compiled, one adjoint sweep gives g_i = d x_l / d tau_i (`sensitivity_kernel.
+torque_sensitivity`) and d x_l / d p = sum_i g_i . pattern_i. Every pattern above is
+linear in a few per-sample quantities, so these sums reduce to per-candidate moments
+(`sensitivity_kernel.source_moments`) that each source then weighs: no pattern array.
+
 A link length also moves the end-effector at the release for the same joint state
 (eq. 34): d x_e / d l_j = (cos a_j, sin a_j), d x_e_dot / d l_j = a_dot_j (-sin a_j,
 cos a_j), which the landing gradient (eqs 41-46) turns into d x_l / d l_j.
@@ -30,9 +35,10 @@ from functools import lru_cache
 
 import numpy as np
 
+from throw_planner import sensitivity_kernel
 from throw_planner.arm import JOINT_COUNT, ArmModel, cumulative, dynamic_parameters
 from throw_planner.ballistics import landing_gradient
-from throw_planner.sensitivity import ReleaseEvaluation, pattern_sensitivities
+from throw_planner.sensitivity import ReleaseEvaluation, pattern_sensitivities, release_gradient
 
 PER_JOINT_SOURCES = ("link_mass", "link_length", "viscous_friction", "torque_gain",
                      "torque_offset")
@@ -46,9 +52,15 @@ PARAMETER_STEP = 1e-3  # [kg or m] central differences of P and w in a mass or a
 def parameter_sensitivities(arm: ArmModel, evaluation: ReleaseEvaluation,
                             landing_height: float = 0.0, compiled: bool = True,
                             sources: tuple[str, ...] = SOURCES) -> dict[str, np.ndarray]:
-    """d x_l / d p (K,) of each candidate for the sources (of SOURCES), NaN if infeasible."""
-    out = pattern_sensitivities(arm, evaluation.motion, torque_patterns(arm, evaluation, sources),
-                                landing_height, compiled)
+    """d x_l / d p (K,) of each candidate for the sources (of SOURCES), NaN if infeasible;
+    the compiled path (moments of d x_l / d tau_i) equals the numpy one (a sweep of each
+    source's torque pattern) to 1e-10."""
+    if compiled:
+        out = _sensitivities_from_moments(arm, evaluation, sources, landing_height)
+    else:
+        out = pattern_sensitivities(arm, evaluation.motion,
+                                    torque_patterns(arm, evaluation, sources), landing_height,
+                                    compiled=False)
     if any(source.startswith("link_length") for source in sources):
         release = _release_length_terms(arm, evaluation, landing_height)
         for j in range(JOINT_COUNT):
@@ -57,12 +69,43 @@ def parameter_sensitivities(arm: ArmModel, evaluation: ReleaseEvaluation,
     return out
 
 
-def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
-                    sources: tuple[str, ...] = SOURCES) -> dict[str, np.ndarray]:
-    """pattern_i of each source along each motion, (3, K, Nmax)."""
+def _sensitivities_from_moments(arm: ArmModel, evaluation: ReleaseEvaluation,
+                                sources: tuple[str, ...],
+                                landing_height: float) -> dict[str, np.ndarray]:
+    """d x_l / d p = sum_i g_i . pattern_i through the moments of g (see the module)."""
+    _check_sources(sources)
+    if not sources:
+        return {}
+    motion = evaluation.motion
+    _, gradient = release_gradient(arm, motion, landing_height, compiled=True)
+    by_torque, by_unit, by_rate, by_force, by_gravity = sensitivity_kernel.source_moments(
+        motion, sensitivity_kernel.torque_sensitivity(arm, motion, gradient))
+    out = {}
+    for source in sources:
+        kind, j = _kind_and_joint(source)
+        if kind == "torque_gain":
+            out[source] = by_torque[:, j]
+        elif kind == "torque_offset":
+            out[source] = by_unit[:, j]
+        elif kind == "viscous_friction":
+            out[source] = -by_rate[:, j]
+        else:  # -d ID / dp: sum_a G_a (sum_k dP_ak T_ak + g dw_a cos a_a)
+            d_coupling, d_moment = _dynamic_parameter_derivative(arm, source)
+            out[source] = -(np.einsum("kab,ab->k", by_force, d_coupling)
+                            + arm.gravity * (by_gravity @ d_moment))
+    return out
+
+
+def _check_sources(sources: tuple[str, ...]) -> None:
     unknown = set(sources) - set(SOURCES)
     if unknown:
         raise ValueError(f"unknown model sources {sorted(unknown)}; known: {', '.join(SOURCES)}")
+
+
+def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
+                    sources: tuple[str, ...] = SOURCES) -> dict[str, np.ndarray]:
+    """pattern_i of each source along each motion, (3, K, Nmax)."""
+    _check_sources(sources)
     motion = evaluation.motion
     unit = np.eye(JOINT_COUNT)[:, :, None, None]  # unit[j] is e_j, broadcast over (K, N)
     patterns, dynamic = {}, []

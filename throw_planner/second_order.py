@@ -80,11 +80,18 @@ def landing_expansion(arm: ArmModel, evaluation: ReleaseEvaluation,
 def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
                        landing_height: float = 0.0,
                        compiled: bool = True) -> list[LandingExpansion]:
-    """landing_expansion of every candidate, in one batch."""
+    """landing_expansion of every candidate, in one batch; compiled, in one kernel
+    (`sensitivity_kernel.second_order`) equal to this numpy path to 1e-10."""
     motion = evaluation.motion
     count = len(motion.release_x)
-    responses, accelerations = first_order_responses(arm, motion, compiled)
     steps = np.array([ANGLE_STEP] * 3 + [FRICTION_STEP])
+    first_order = np.column_stack([evaluation.initial_angle_sensitivity,
+                                   evaluation.coulomb_sensitivity])
+    if compiled:
+        hessians = sensitivity_kernel.second_order(arm, motion, steps, landing_height)
+        return [LandingExpansion(first_order[k], 0.5 * (hessians[k] + hessians[k].T))
+                for k in range(count)]
+    responses, accelerations = first_order_responses(arm, motion, compiled)
     # (theta, theta_dot, theta_ddot) moved by +eps_j, then -eps_j, times the response to
     # p_j: 8 copies along the batch axis, copy m = 4 * sign + j of candidate k at m K + k
     scaled = steps[None, :, None, None] * np.concatenate([responses, accelerations], axis=2)
@@ -99,9 +106,7 @@ def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
     gradients = np.column_stack([moved_evaluation.initial_angle_sensitivity,
                                  moved_evaluation.coulomb_sensitivity]).reshape(8, count, 4)
     hessians = (gradients[:4] - gradients[4:]) / (2.0 * steps[:, None, None])  # (4, K, 4)
-    nominal = np.column_stack([evaluation.initial_angle_sensitivity,
-                               evaluation.coulomb_sensitivity])
-    return [LandingExpansion(nominal[k], 0.5 * (hessians[:, k] + hessians[:, k].T))
+    return [LandingExpansion(first_order[k], 0.5 * (hessians[:, k] + hessians[:, k].T))
             for k in range(count)]
 
 

@@ -153,73 +153,97 @@ def _buffers():
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, coulomb, time_step, first_slot,
-                  gradient, candidates, coupling, gravity_moment, viscous, gravity):
+def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, coulomb, store_torque, time_step,
+                  first_slot, gradient, candidates, coupling, gravity_moment, viscous, gravity):
     """d x_l / d theta(0) (K, 3) and the torque patterns' d x_l / d p (K, P) (eqs 47-54)
     by one adjoint sweep of eq. 25, of the candidates listed (NaN for the others); with
-    `coulomb`, the Coulomb pattern delta_i = -sign(theta_dot_i) (eqs 51, 52) comes first.
+    `coulomb`, the Coulomb pattern delta_i = -sign(theta_dot_i) (eqs 51, 52) comes first;
+    with `store_torque`, d x_l / d tau_i (3, K, Nmax), else an empty (3, 0, 0).
 
     Motion arrays are (3, K, Nmax) with candidate k's samples from first_slot[k];
     patterns are P of them like delta_i (P, 3, K, Nmax); gradient is d x_l / d q_N (K, 6).
     """
     count, slots = theta.shape[1], theta.shape[2]
-    first_pattern = 1 if coulomb else 0
-    pattern_count = patterns.shape[0]
     initial = np.full((count, 3), np.nan)
-    sensitivities = np.full((count, first_pattern + pattern_count), np.nan)
+    sensitivities = np.full((count, (1 if coulomb else 0) + patterns.shape[0]), np.nan)
+    torque_sensitivity = (np.zeros((3, count, slots)) if store_torque
+                          else np.zeros((3, 0, 0)))
     for iteration in prange(len(candidates)):
         k = candidates[balanced(iteration, len(candidates))]
-        h = 0.5 * time_step[k]
-        f1, f2, mass, schur, _, signs, scratch, _, through_schur, torque = _buffers()
-        top = gradient[k, :3].copy()  # lambda_{i+1}, d x_l / d theta part
-        bottom = gradient[k, 3:].copy()  # d x_l / d theta_dot part
-        total = np.zeros(first_pattern + pattern_count)
-        last = slots - 1
-        linearization(theta[:, k, last], theta_dot[:, k, last], theta_ddot[:, k, last],
-                      coupling, gravity_moment, viscous, gravity, f1[last % 2], f2[last % 2],
-                      mass[last % 2])
-        for c in range(3):  # delta_i = -sign(theta_dot_i) (eqs 51, 52), kept like F1, F2
-            signs[last % 2, c] = -np.sign(theta_dot[c, k, last])
-        for i in range(last - 1, first_slot[k] - 1, -1):
-            now, following = i % 2, (i + 1) % 2
-            linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
-                          gravity_moment, viscous, gravity, f1[now], f2[now], mass[now])
-            for c in range(3):
-                signs[now, c] = -np.sign(theta_dot[c, k, i])
-            _schur(h, f1[following], f2[following], schur)
-            # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
-            # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
-            # is m^T S times a matrix (U = S (F1_i + F1_{i+1}), W = S (I + h F2_i +
-            # h^2 F1_{i+1}), s = S torque): v = S^T m once, no 3x3 products.
+        _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store_torque,
+                           0.5 * time_step[k], first_slot[k], gradient[k], coupling,
+                           gravity_moment, viscous, gravity, initial, sensitivities,
+                           torque_sensitivity)
+    return initial, sensitivities, torque_sensitivity
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store_torque, h,
+                       first, gradient, coupling, gravity_moment, viscous, gravity, initial,
+                       sensitivities, torque_sensitivity):
+    """`_adjoint_sweep` of candidate k (samples first.. of the motion arrays, h = dT / 2,
+    gradient its d x_l / d q_N (6,)) into row k of initial, sensitivities and, with
+    `store_torque`, torque_sensitivity."""
+    slots = theta.shape[2]
+    first_pattern = 1 if coulomb else 0
+    pattern_count = patterns.shape[0]
+    f1, f2, mass, schur, _, signs, scratch, _, through_schur, torque = _buffers()
+    top = gradient[:3].copy()  # lambda_{i+1}, d x_l / d theta part
+    bottom = gradient[3:].copy()  # d x_l / d theta_dot part
+    total = np.zeros(first_pattern + pattern_count)
+    last = slots - 1
+    linearization(theta[:, k, last], theta_dot[:, k, last], theta_ddot[:, k, last],
+                  coupling, gravity_moment, viscous, gravity, f1[last % 2], f2[last % 2],
+                  mass[last % 2])
+    for c in range(3):  # delta_i = -sign(theta_dot_i) (eqs 51, 52), kept like F1, F2
+        signs[last % 2, c] = -np.sign(theta_dot[c, k, last])
+    for i in range(last - 1, first - 1, -1):
+        now, following = i % 2, (i + 1) % 2
+        linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
+                      gravity_moment, viscous, gravity, f1[now], f2[now], mass[now])
+        for c in range(3):
+            signs[now, c] = -np.sign(theta_dot[c, k, i])
+        _schur(h, f1[following], f2[following], schur)
+        # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
+        # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
+        # is m^T S times a matrix (U = S (F1_i + F1_{i+1}), W = S (I + h F2_i +
+        # h^2 F1_{i+1}), s = S torque): v = S^T m once, no 3x3 products.
+        for a in range(3):
+            scratch[2, a] = h * top[a] + bottom[a]  # m
+        for c in range(3):
+            through_schur[c] = 0.0  # v = S^T m
             for a in range(3):
-                scratch[2, a] = h * top[a] + bottom[a]  # m
+                through_schur[c] += scratch[2, a] * schur[a, c]
+        if coulomb:
+            _friction_torque(mass[now], signs[now], mass[following], signs[following],
+                             torque)
             for c in range(3):
-                through_schur[c] = 0.0  # v = S^T m
-                for a in range(3):
-                    through_schur[c] += scratch[2, a] * schur[a, c]
-            if coulomb:
-                _friction_torque(mass[now], signs[now], mass[following], signs[following],
-                                 torque)
-                for c in range(3):
-                    total[0] += h * through_schur[c] * torque[c]
-            for p in range(pattern_count):
-                _friction_torque(mass[now], patterns[p, :, k, i], mass[following],
-                                 patterns[p, :, k, i + 1], torque)
-                for c in range(3):
-                    total[first_pattern + p] += h * through_schur[c] * torque[c]
+                total[0] += h * through_schur[c] * torque[c]
+        for p in range(pattern_count):
+            _friction_torque(mass[now], patterns[p, :, k, i], mass[following],
+                             patterns[p, :, k, i + 1], torque)
+            for c in range(3):
+                total[first_pattern + p] += h * through_schur[c] * torque[c]
+        if store_torque:  # the terms above are d x_l / d tau . pattern: h M^-T v
             for b in range(3):
-                new_top, new_bottom = top[b], h * top[b]
+                at_now, at_following = 0.0, 0.0
                 for c in range(3):
-                    eye = 1.0 if c == b else 0.0
-                    new_top += h * through_schur[c] * (f1[now, c, b] + f1[following, c, b])
-                    new_bottom += through_schur[c] * (eye + h * f2[now, c, b]
-                                                      + h * h * f1[following, c, b])
-                scratch[0, b], scratch[1, b] = new_top, new_bottom
-            for b in range(3):
-                top[b], bottom[b] = scratch[0, b], scratch[1, b]
-        initial[k] = top
-        sensitivities[k] = total
-    return initial, sensitivities
+                    at_now += mass[now, c, b] * through_schur[c]
+                    at_following += mass[following, c, b] * through_schur[c]
+                torque_sensitivity[b, k, i] += h * at_now
+                torque_sensitivity[b, k, i + 1] += h * at_following
+        for b in range(3):
+            new_top, new_bottom = top[b], h * top[b]
+            for c in range(3):
+                eye = 1.0 if c == b else 0.0
+                new_top += h * through_schur[c] * (f1[now, c, b] + f1[following, c, b])
+                new_bottom += through_schur[c] * (eye + h * f2[now, c, b]
+                                                  + h * h * f1[following, c, b])
+            scratch[0, b], scratch[1, b] = new_top, new_bottom
+        for b in range(3):
+            top[b], bottom[b] = scratch[0, b], scratch[1, b]
+    initial[k] = top
+    sensitivities[k] = total
 
 
 @njit(cache=True, error_model="numpy")
@@ -230,41 +254,47 @@ def _release_gradients(theta, theta_dot, lengths, gravity, landing_height):
     landing = np.empty(count)
     gradient = np.empty((count, 6))
     for k in range(count):
-        angle, rate = 0.0, 0.0
-        cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
-        for j in range(3):  # absolute angles and rates
-            angle += theta[j, k]
-            rate += theta_dot[j, k]
-            cos[j], sin[j], rates[j] = np.cos(angle), np.sin(angle), rate
-        # dF/dtheta (2, 3) and d(dF/dtheta theta_dot)/dtheta (eq. 36): suffix sums
-        jacobian, velocity_jacobian = np.empty((2, 3)), np.empty((2, 3))
-        jx, jy, vx, vy = 0.0, 0.0, 0.0, 0.0
-        for j in range(2, -1, -1):
-            jx -= lengths[j] * sin[j]
-            jy += lengths[j] * cos[j]
-            vx -= lengths[j] * cos[j] * rates[j]
-            vy -= lengths[j] * sin[j] * rates[j]
-            jacobian[0, j], jacobian[1, j] = jx, jy
-            velocity_jacobian[0, j], velocity_jacobian[1, j] = vx, vy
-        x = lengths[0] * cos[0] + lengths[1] * cos[1] + lengths[2] * cos[2]
-        y = lengths[0] * sin[0] + lengths[1] * sin[1] + lengths[2] * sin[2]
-        x_dot, y_dot = 0.0, 0.0  # eq. 34
-        for j in range(3):
-            x_dot += jacobian[0, j] * theta_dot[j, k]
-            y_dot += jacobian[1, j] * theta_dot[j, k]
-        # ballistics.landing_gradient: T = (y_dot + D) / g, D = sqrt(y_dot^2 + 2 g (y - y_l))
-        root = np.sqrt(y_dot * y_dot + 2.0 * gravity * (y - landing_height))
-        flight = (y_dot + root) / gravity
-        by_position = (1.0 + 0.0 * root, x_dot / root)
-        by_velocity = (flight, x_dot * flight / root)
-        landing[k] = x + x_dot * flight
-        for j in range(3):  # eqs 35, 47
-            gradient[k, j] = (by_position[0] * jacobian[0, j] + by_position[1] * jacobian[1, j]
-                              + by_velocity[0] * velocity_jacobian[0, j]
-                              + by_velocity[1] * velocity_jacobian[1, j])
-            gradient[k, 3 + j] = (by_velocity[0] * jacobian[0, j]
-                                  + by_velocity[1] * jacobian[1, j])
+        landing[k] = _release_gradient(theta[:, k], theta_dot[:, k], lengths, gravity,
+                                       landing_height, gradient[k])
     return landing, gradient
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _release_gradient(theta, theta_dot, lengths, gravity, landing_height, gradient):
+    """The predicted landing of one release state (3,), and d x_l / d q_N into gradient (6,)."""
+    angle, rate = 0.0, 0.0
+    cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
+    for j in range(3):  # absolute angles and rates
+        angle += theta[j]
+        rate += theta_dot[j]
+        cos[j], sin[j], rates[j] = np.cos(angle), np.sin(angle), rate
+    # dF/dtheta (2, 3) and d(dF/dtheta theta_dot)/dtheta (eq. 36): suffix sums
+    jacobian, velocity_jacobian = np.empty((2, 3)), np.empty((2, 3))
+    jx, jy, vx, vy = 0.0, 0.0, 0.0, 0.0
+    for j in range(2, -1, -1):
+        jx -= lengths[j] * sin[j]
+        jy += lengths[j] * cos[j]
+        vx -= lengths[j] * cos[j] * rates[j]
+        vy -= lengths[j] * sin[j] * rates[j]
+        jacobian[0, j], jacobian[1, j] = jx, jy
+        velocity_jacobian[0, j], velocity_jacobian[1, j] = vx, vy
+    x = lengths[0] * cos[0] + lengths[1] * cos[1] + lengths[2] * cos[2]
+    y = lengths[0] * sin[0] + lengths[1] * sin[1] + lengths[2] * sin[2]
+    x_dot, y_dot = 0.0, 0.0  # eq. 34
+    for j in range(3):
+        x_dot += jacobian[0, j] * theta_dot[j]
+        y_dot += jacobian[1, j] * theta_dot[j]
+    # ballistics.landing_gradient: T = (y_dot + D) / g, D = sqrt(y_dot^2 + 2 g (y - y_l))
+    root = np.sqrt(y_dot * y_dot + 2.0 * gravity * (y - landing_height))
+    flight = (y_dot + root) / gravity
+    by_position = (1.0 + 0.0 * root, x_dot / root)
+    by_velocity = (flight, x_dot * flight / root)
+    for j in range(3):  # eqs 35, 47
+        gradient[j] = (by_position[0] * jacobian[0, j] + by_position[1] * jacobian[1, j]
+                       + by_velocity[0] * velocity_jacobian[0, j]
+                       + by_velocity[1] * velocity_jacobian[1, j])
+        gradient[3 + j] = by_velocity[0] * jacobian[0, j] + by_velocity[1] * jacobian[1, j]
+    return x + x_dot * flight
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -281,54 +311,113 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     accelerations = np.zeros((count, 4, 3, slots))
     for iteration in prange(count):
         k = balanced(iteration, count)
-        h = 0.5 * time_step[k]
-        f1, f2, mass, schur, coupled, damped, scratch, response, mixed, _ = _buffers()
-        first = first_slot[k]
-        state = np.zeros((4, 6))
-        for j in range(3):
-            state[j, j] = 1.0
-        linearization(theta[:, k, first], theta_dot[:, k, first], theta_ddot[:, k, first],
-                      coupling, gravity_moment, viscous, gravity, f1[first % 2],
-                      f2[first % 2], mass[first % 2])
-        for i in range(slots):
-            now = i % 2
-            if i > first:
-                previous = (i - 1) % 2
-                linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i],
-                              coupling, gravity_moment, viscous, gravity, f1[now], f2[now],
-                              mass[now])
-                _step(h, f1[previous], f2[previous], f1[now], f2[now], schur, coupled,
-                      damped)
-                _friction_response(schur, mass[previous], friction[:, k, i - 1], mass[now],
-                                   friction[:, k, i], mixed, response)
-                for j in range(4):  # q_{i+1} = A_i q_i (+ h [h s; s] for mu_c), eq. 25
-                    for a in range(3):
-                        top, bottom = state[j, a], 0.0
-                        for b in range(3):
-                            eye = 1.0 if a == b else 0.0
-                            top += h * h * coupled[a, b] * state[j, b] + h * (
-                                eye + damped[a, b]) * state[j, 3 + b]
-                            bottom += h * coupled[a, b] * state[j, b] + (
-                                damped[a, b] * state[j, 3 + b])
-                        if j == 3:
-                            top += h * h * response[a]
-                            bottom += h * response[a]
-                        scratch[0, a], scratch[1, a] = top, bottom
-                    for a in range(3):
-                        state[j, a], state[j, 3 + a] = scratch[0, a], scratch[1, a]
-            for j in range(4):
-                for a in range(6):
-                    states[k, j, a, i] = state[j, a]
-                if i >= first:  # d theta_ddot = F1 d theta + F2 d theta_dot (eq. 21)
-                    for a in range(3):
-                        value = 0.0
-                        for b in range(3):
-                            value += f1[now, a, b] * state[j, b] + f2[now, a, b] * (
-                                state[j, 3 + b])
-                            if j == 3:
-                                value += mass[now, a, b] * friction[b, k, i]
-                        accelerations[k, j, a, i] = value
+        _forward_candidate(theta[:, k], theta_dot[:, k], theta_ddot[:, k], friction[:, k],
+                           0.5 * time_step[k], first_slot[k], coupling, gravity_moment,
+                           viscous, gravity, states[k], accelerations[k])
     return states, accelerations
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, coupling,
+                       gravity_moment, viscous, gravity, states, accelerations):
+    """`_forward_sweep` of one motion (3, Nmax) from slot `first` (h = dT / 2) into its
+    states (4, 6, Nmax) and accelerations (4, 3, Nmax), zeros on entry."""
+    slots = theta.shape[1]
+    f1, f2, mass, schur, coupled, damped, scratch, response, mixed, _ = _buffers()
+    state = np.zeros((4, 6))
+    for j in range(3):
+        state[j, j] = 1.0
+    linearization(theta[:, first], theta_dot[:, first], theta_ddot[:, first], coupling,
+                  gravity_moment, viscous, gravity, f1[first % 2], f2[first % 2],
+                  mass[first % 2])
+    for i in range(slots):
+        now = i % 2
+        if i > first:
+            previous = (i - 1) % 2
+            linearization(theta[:, i], theta_dot[:, i], theta_ddot[:, i], coupling,
+                          gravity_moment, viscous, gravity, f1[now], f2[now], mass[now])
+            _step(h, f1[previous], f2[previous], f1[now], f2[now], schur, coupled, damped)
+            _friction_response(schur, mass[previous], friction[:, i - 1], mass[now],
+                               friction[:, i], mixed, response)
+            for j in range(4):  # q_{i+1} = A_i q_i (+ h [h s; s] for mu_c), eq. 25
+                for a in range(3):
+                    top, bottom = state[j, a], 0.0
+                    for b in range(3):
+                        eye = 1.0 if a == b else 0.0
+                        top += h * h * coupled[a, b] * state[j, b] + h * (
+                            eye + damped[a, b]) * state[j, 3 + b]
+                        bottom += h * coupled[a, b] * state[j, b] + (
+                            damped[a, b] * state[j, 3 + b])
+                    if j == 3:
+                        top += h * h * response[a]
+                        bottom += h * response[a]
+                    scratch[0, a], scratch[1, a] = top, bottom
+                for a in range(3):
+                    state[j, a], state[j, 3 + a] = scratch[0, a], scratch[1, a]
+        for j in range(4):
+            for a in range(6):
+                states[j, a, i] = state[j, a]
+            if i >= first:  # d theta_ddot = F1 d theta + F2 d theta_dot (eq. 21)
+                for a in range(3):
+                    value = 0.0
+                    for b in range(3):
+                        value += f1[now, a, b] * state[j, b] + f2[now, a, b] * (
+                            state[j, 3 + b])
+                        if j == 3:
+                            value += mass[now, a, b] * friction[b, i]
+                    accelerations[j, a, i] = value
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates, steps,
+                  lengths, landing_height, coupling, gravity_moment, viscous, gravity):
+    """The Hessian columns of `second_order.landing_expansions` (K, 4, 4), unsymmetrized,
+    for the candidates listed (NaN for the others): per candidate, its first-order
+    responses (the forward sweep), the 8 motions moved by +-steps_j times the response to
+    p_j, and their d x_l / d (theta(0), mu_c) by the adjoint with the nominal delta_i;
+    row j is the central difference of the moved gradients along p_j."""
+    count, slots = theta.shape[1], theta.shape[2]
+    hessians = np.full((count, 4, 4), np.nan)
+    last = slots - 1
+    for iteration in prange(len(candidates)):
+        k = candidates[balanced(iteration, len(candidates))]
+        h, first = 0.5 * time_step[k], first_slot[k]
+        pattern = np.empty((1, 3, 8, slots))  # the nominal delta_i for every copy (eqs 51-52)
+        for c in range(3):
+            for i in range(slots):
+                value = -np.sign(theta_dot[c, k, i])
+                for m in range(8):
+                    pattern[0, c, m, i] = value
+        states, accelerations = np.zeros((4, 6, slots)), np.zeros((4, 3, slots))
+        _forward_candidate(theta[:, k], theta_dot[:, k], theta_ddot[:, k], pattern[0, :, 0],
+                           h, first, coupling, gravity_moment, viscous, gravity, states,
+                           accelerations)
+        # copy m = 4 * sign + j: the motion moved by +steps_j (m < 4), then -steps_j
+        moved = (np.empty((3, 8, slots)), np.empty((3, 8, slots)), np.empty((3, 8, slots)))
+        for m in range(8):
+            j = m % 4
+            for c in range(3):
+                for i in range(slots):
+                    shift = (steps[j] * states[j, c, i], steps[j] * states[j, 3 + c, i],
+                             steps[j] * accelerations[j, c, i])
+                    if m >= 4:
+                        shift = (-shift[0], -shift[1], -shift[2])
+                    moved[0][c, m, i] = theta[c, k, i] + shift[0]
+                    moved[1][c, m, i] = theta_dot[c, k, i] + shift[1]
+                    moved[2][c, m, i] = theta_ddot[c, k, i] + shift[2]
+        gradients = np.empty((8, 6))
+        initial, coulomb = np.empty((8, 3)), np.empty((8, 1))
+        for m in range(8):
+            _release_gradient(moved[0][:, m, last], moved[1][:, m, last], lengths, gravity,
+                              landing_height, gradients[m])
+            _adjoint_candidate(m, moved[0], moved[1], moved[2], pattern, False, False, h,
+                               first, gradients[m], coupling, gravity_moment, viscous,
+                               gravity, initial, coulomb, np.zeros((3, 0, 0)))
+        for j in range(4):
+            for a in range(3):
+                hessians[k, j, a] = (initial[j, a] - initial[4 + j, a]) / (2.0 * steps[j])
+            hessians[k, j, 3] = (coulomb[j, 0] - coulomb[4 + j, 0]) / (2.0 * steps[j])
+    return hessians
 
 
 def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
@@ -340,9 +429,85 @@ def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
     theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
         motion, patterns)
     threads_for(len(candidates) * motion.slot_count)
-    return _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, bool(coulomb), time_step,
+    initial, sensitivities, _ = _adjoint_sweep(
+        theta, theta_dot, theta_ddot, patterns, bool(coulomb), False, time_step, first_slot,
+        np.ascontiguousarray(gradient), candidates, *arm_arguments(arm))
+    return initial, sensitivities
+
+
+def torque_sensitivity(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray) -> np.ndarray:
+    """d x_l / d tau_i (3, K, Nmax) of each feasible motion (0 for the others and before a
+    candidate's first sample), the adjoint's costate through B1_i, B2_i (eqs 53, 54): every
+    torque pattern's d x_l / d p is then sum_i d x_l / d tau_i . pattern_i."""
+    candidates = np.flatnonzero(motion.feasible)
+    theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
+        motion, np.empty((0, *motion.theta.shape)))
+    threads_for(len(candidates) * motion.slot_count)
+    return _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, False, True, time_step,
                           first_slot, np.ascontiguousarray(gradient), candidates,
-                          *arm_arguments(arm))
+                          *arm_arguments(arm))[2]
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _source_moments(theta, theta_dot, theta_ddot, torque, torque_sensitivity, first_slot,
+                    candidates):
+    """Sums over each listed candidate's samples of g_i = d x_l / d tau_i against what the
+    model sources' torque patterns are linear in (`model_sensitivity`): per joint j,
+    sum g_j tau_j, sum g_j and sum g_j theta_dot_j (K, 3); with G = cumulative(g) (the
+    joints' sums of tau = S^T E), sum G_a T_ak (K, 3, 3) and sum G_a cos a_a (K, 3), T the
+    force terms of `arm._force_terms`. NaN for the others."""
+    count, slots = theta.shape[1], theta.shape[2]
+    by_torque, by_unit, by_rate = (np.full((count, 3), np.nan), np.full((count, 3), np.nan),
+                                   np.full((count, 3), np.nan))
+    by_force, by_gravity = np.full((count, 3, 3), np.nan), np.full((count, 3), np.nan)
+    for iteration in prange(len(candidates)):
+        k = candidates[balanced(iteration, len(candidates))]
+        linear, unit, rate = np.zeros(3), np.zeros(3), np.zeros(3)
+        force, weight = np.zeros((3, 3)), np.zeros(3)
+        for i in range(first_slot[k], slots):
+            g1, g2, g3 = (torque_sensitivity[0, k, i], torque_sensitivity[1, k, i],
+                          torque_sensitivity[2, k, i])
+            for j in range(3):
+                g = torque_sensitivity[j, k, i]
+                linear[j] += g * torque[j, k, i]
+                unit[j] += g
+                rate[j] += g * theta_dot[j, k, i]
+            cumulative = (g1, g1 + g2, g1 + g2 + g3)
+            a1 = theta[0, k, i]
+            a2 = a1 + theta[1, k, i]
+            a3 = a2 + theta[2, k, i]
+            w1 = theta_dot[0, k, i]
+            w2 = w1 + theta_dot[1, k, i]
+            w3 = w2 + theta_dot[2, k, i]
+            e1 = theta_ddot[0, k, i]
+            e2 = e1 + theta_ddot[1, k, i]
+            e3 = e2 + theta_ddot[2, k, i]
+            s1, c1 = sincos(a1)
+            s2, c2 = sincos(a2)
+            s3, c3 = sincos(a3)
+            c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
+            # T_jk = sin(a_j - a_k) w_k^2 + cos(a_j - a_k) e_k
+            terms = (e1, s12 * w2 * w2 + c12 * e2, s13 * w3 * w3 + c13 * e3,
+                     -s12 * w1 * w1 + c12 * e1, e2, s23 * w3 * w3 + c23 * e3,
+                     -s13 * w1 * w1 + c13 * e1, -s23 * w2 * w2 + c23 * e2, e3)
+            cosines = (c1, c2, c3)
+            for a in range(3):
+                weight[a] += cumulative[a] * cosines[a]
+                for b in range(3):
+                    force[a, b] += cumulative[a] * terms[3 * a + b]
+        by_torque[k], by_unit[k], by_rate[k] = linear, unit, rate
+        by_force[k], by_gravity[k] = force, weight
+    return by_torque, by_unit, by_rate, by_force, by_gravity
+
+
+def source_moments(motion: ThrowMotion, torque_sensitivity: np.ndarray) -> tuple:
+    """`_source_moments` of each feasible motion, compiled."""
+    candidates = np.flatnonzero(motion.feasible)
+    threads_for(len(candidates) * motion.slot_count)
+    theta, theta_dot, theta_ddot, torque, _, first_slot = motion_arguments(motion,
+                                                                            motion.torque)
+    return _source_moments(theta, theta_dot, theta_ddot, torque, torque_sensitivity,
+                           first_slot, candidates)
 
 
 def release_gradients(arm: ArmModel, motion: ThrowMotion,
@@ -360,6 +525,18 @@ def forward_sweep(arm: ArmModel, motion: ThrowMotion,
     return _forward_sweep(*motion_arguments(motion, delta), *arm_arguments(arm))
 
 
+def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray,
+                 landing_height: float) -> np.ndarray:
+    """`_second_order` of each feasible motion, compiled."""
+    candidates = np.flatnonzero(motion.feasible)
+    theta, theta_dot, theta_ddot, _, time_step, first_slot = motion_arguments(
+        motion, np.empty(0))
+    threads_for(9 * len(candidates) * motion.slot_count)
+    return _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates,
+                         np.asarray(steps, dtype=float), arm.lengths, float(landing_height),
+                         *arm_arguments(arm))
+
+
 def motion_arguments(motion: ThrowMotion, delta: np.ndarray) -> tuple:
     """A motion's arrays as the compiled sweeps take them."""
     return (*(np.ascontiguousarray(values, dtype=float)
@@ -373,10 +550,14 @@ def compile_ahead() -> None:
     motion = np.zeros((3, 1, 3))
     eye, zeros = np.eye(3), np.zeros(3)
     first, step = np.zeros(1, dtype=np.int64), np.full(1, 1e-3)
-    _adjoint_sweep(motion, motion, motion, motion[None], True, step, first, np.zeros((1, 6)),
-                   np.zeros(1, dtype=np.int64), eye, zeros, zeros, 9.81)
+    for store_torque in (False, True):
+        _adjoint_sweep(motion, motion, motion, motion[None], True, store_torque, step, first,
+                       np.zeros((1, 6)), np.zeros(1, dtype=np.int64), eye, zeros, zeros, 9.81)
+    _source_moments(motion, motion, motion, motion, motion, first, np.zeros(1, dtype=np.int64))
     _forward_sweep(motion, motion, motion, motion, step, first, eye, zeros, zeros, 9.81)
     _release_gradients(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
+    _second_order(motion, motion, motion, step, first, np.zeros(1, dtype=np.int64),
+                  np.ones(4), zeros, 0.0, eye, zeros, zeros, 9.81)
 
 
 if __name__ == "__main__":
