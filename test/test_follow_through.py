@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from throw_planner import sensitivity_kernel
 from throw_planner.ballistics import ThrowTask, landing_x
 from throw_planner.follow_through import (
     FollowThroughError,
@@ -13,7 +14,7 @@ from throw_planner.follow_through import (
     nominal_release_state,
 )
 from throw_planner.planner import PlannerConfig, PlanningError, plan_throw
-from throw_planner.uncertainty import Uncertainty, release_delay_slope
+from throw_planner.uncertainty import Uncertainty, release_delay_entry, release_delay_slope
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 
@@ -162,6 +163,27 @@ def test_the_delay_slope_is_the_planned_landings(arm, plans, name):
     delay = next(e for e in plan.budget.entries if e.source == "release_delay")
     assert delay.sensitivity == pytest.approx((landings[1] - landings[0]) / (2 * step),
                                               rel=1e-4)
+
+
+@pytest.mark.parametrize("name", ["paper", "free"])
+@pytest.mark.parametrize("height", [0.0, 0.4])
+def test_compiled_delayed_landings_equal_numpy(arm, plans, name, height):
+    """Early and late delays, 0 and the ends of the range, on both sides of the release."""
+    plan, _ = plans[name]
+    motion, braking = plan.evaluation.motion, plan.follow_through
+    release_time = float(motion.release.time[0])
+    delays = np.concatenate([np.linspace(-release_time, braking.duration, 41), [0.0, 1e-9]])
+    reference = landing_x(*nominal_release_state(arm, motion, braking, delays), arm.gravity,
+                          height)
+    compiled = sensitivity_kernel.delayed_landings(arm, motion, braking, delays, height)
+    np.testing.assert_allclose(compiled, reference, rtol=1e-12, atol=1e-12)
+    fast, slow = (release_delay_entry(arm, plan.evaluation, braking, 0.001, height, compiled=c)
+                  for c in (True, False))
+    assert slow.variance > 0
+    assert fast.variance == pytest.approx(slow.variance, rel=1e-10)
+    with pytest.raises(ValueError, match="release delays must be within"):
+        sensitivity_kernel.delayed_landings(arm, motion, braking, [braking.duration + 0.01],
+                                            height)
 
 
 def test_combined_weighs_the_release_delay(arm, task):

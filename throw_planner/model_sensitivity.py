@@ -62,7 +62,9 @@ def parameter_sensitivities(arm: ArmModel, evaluation: ReleaseEvaluation,
                                     torque_patterns(arm, evaluation, sources), landing_height,
                                     compiled=False)
     if any(source.startswith("link_length") for source in sources):
-        release = _release_length_terms(arm, evaluation, landing_height)
+        release = (sensitivity_kernel.release_length_terms(arm, evaluation.motion,
+                                                           landing_height) if compiled
+                   else _release_length_terms(arm, evaluation, landing_height))
         for j in range(JOINT_COUNT):
             if f"link_length_{j + 1}" in out:
                 out[f"link_length_{j + 1}"] = out[f"link_length_{j + 1}"] + release[j]

@@ -25,7 +25,9 @@ from throw_planner.compiled import (
     sincos,
     threads_for,
 )
+from throw_planner.follow_through import FollowThrough, braking_path
 from throw_planner.motion import ThrowMotion
+from throw_planner.quintic import quintic_rest_to_state
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -284,17 +286,57 @@ def _release_gradient(theta, theta_dot, lengths, gravity, landing_height, gradie
     for j in range(3):
         x_dot += jacobian[0, j] * theta_dot[j]
         y_dot += jacobian[1, j] * theta_dot[j]
-    # ballistics.landing_gradient: T = (y_dot + D) / g, D = sqrt(y_dot^2 + 2 g (y - y_l))
+    landing, by_x, by_y, by_x_dot, by_y_dot = _landing_partials(x, y, x_dot, y_dot, gravity,
+                                                                landing_height)
+    for j in range(3):  # eqs 35, 47
+        gradient[j] = (by_x * jacobian[0, j] + by_y * jacobian[1, j]
+                       + by_x_dot * velocity_jacobian[0, j] + by_y_dot * velocity_jacobian[1, j])
+        gradient[3 + j] = by_x_dot * jacobian[0, j] + by_y_dot * jacobian[1, j]
+    return landing
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _landing_partials(x, y, x_dot, y_dot, gravity, landing_height):
+    """x_l and d x_l / d (x, y, x_dot, y_dot) of a release state, the scalar
+    `ballistics.landing_gradient`: T = (y_dot + D) / g, D = sqrt(y_dot^2 + 2 g (y - y_l))."""
     root = np.sqrt(y_dot * y_dot + 2.0 * gravity * (y - landing_height))
     flight = (y_dot + root) / gravity
-    by_position = (1.0 + 0.0 * root, x_dot / root)
-    by_velocity = (flight, x_dot * flight / root)
-    for j in range(3):  # eqs 35, 47
-        gradient[j] = (by_position[0] * jacobian[0, j] + by_position[1] * jacobian[1, j]
-                       + by_velocity[0] * velocity_jacobian[0, j]
-                       + by_velocity[1] * velocity_jacobian[1, j])
-        gradient[3 + j] = by_velocity[0] * jacobian[0, j] + by_velocity[1] * jacobian[1, j]
-    return x + x_dot * flight
+    return x + x_dot * flight, 1.0 + 0.0 * root, x_dot / root, flight, x_dot * flight / root
+
+
+@njit(cache=True, error_model="numpy")
+def _release_length_terms(theta, theta_dot, lengths, gravity, landing_height):
+    """d x_l / d l_j (3, K) through the end-effector's release state at fixed joints, from
+    release states (3, K): d x_e / d l_j = (cos a_j, sin a_j), d x_e_dot / d l_j =
+    a_dot_j (-sin a_j, cos a_j) (eq. 34), weighed by the landing gradient (eqs 41-46)."""
+    count = theta.shape[1]
+    terms = np.empty((3, count))
+    for k in range(count):
+        angle, rate = 0.0, 0.0
+        cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
+        x, y, x_dot, y_dot = 0.0, 0.0, 0.0, 0.0
+        for j in range(3):
+            angle += theta[j, k]
+            rate += theta_dot[j, k]
+            cos[j], sin[j], rates[j] = np.cos(angle), np.sin(angle), rate
+            x += lengths[j] * cos[j]
+            y += lengths[j] * sin[j]
+            x_dot -= lengths[j] * sin[j] * rate
+            y_dot += lengths[j] * cos[j] * rate
+        _, by_x, by_y, by_x_dot, by_y_dot = _landing_partials(x, y, x_dot, y_dot, gravity,
+                                                              landing_height)
+        for j in range(3):
+            terms[j, k] = (by_x * cos[j] + by_y * sin[j]
+                           + rates[j] * (-by_x_dot * sin[j] + by_y_dot * cos[j]))
+    return terms
+
+
+def release_length_terms(arm: ArmModel, motion: ThrowMotion,
+                         landing_height: float) -> np.ndarray:
+    """`_release_length_terms` of each motion, compiled."""
+    return _release_length_terms(np.ascontiguousarray(motion.theta[:, :, -1]),
+                                 np.ascontiguousarray(motion.theta_dot[:, :, -1]), arm.lengths,
+                                 float(arm.gravity), float(landing_height))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -525,6 +567,66 @@ def forward_sweep(arm: ArmModel, motion: ThrowMotion,
     return _forward_sweep(*motion_arguments(motion, delta), *arm_arguments(arm))
 
 
+_braking_path = njit(cache=True, error_model="numpy")(braking_path)
+_quintic = njit(cache=True, error_model="numpy")(quintic_rest_to_state)
+
+
+@njit(cache=True, error_model="numpy")
+def _delayed_landings(delays, start_theta, end_pose, end_velocity, duration, release_theta,
+                      release_theta_dot, release_theta_ddot, braking_duration, lengths, gravity,
+                      landing_height):
+    """x_l of the ball let go at t_r + delay (D,), from the end-effector's planned state
+    then: on the quintic (eq. 11) before the release, on the braking path after it (the
+    scalar form of `ballistics.landing_x` of `follow_through.nominal_release_state`)."""
+    start = np.zeros(3)  # the start pose [x, y, phi] of start_theta
+    angle = 0.0
+    for j in range(3):
+        angle += start_theta[j]
+        start[0] += lengths[j] * np.cos(angle)
+        start[1] += lengths[j] * np.sin(angle)
+    start[2] = angle - 0.5 * np.pi
+    early = (duration + np.minimum(delays, 0.0)) / duration
+    pose, pose_rate, _ = _quintic(start.reshape(3, 1), end_pose.reshape(3, 1),
+                                  end_velocity.reshape(3, 1), duration, early.reshape(1, -1))
+    theta, theta_dot, _ = _braking_path(release_theta, release_theta_dot, release_theta_ddot,
+                                        braking_duration,
+                                        np.maximum(delays, 0.0) / braking_duration)
+    landings = np.empty(len(delays))
+    for d in range(len(delays)):
+        x, y, x_dot, y_dot = pose[0, d], pose[1, d], pose_rate[0, d], pose_rate[1, d]
+        if delays[d] > 0:  # x_e = F(theta) (eq. 34) and its rate
+            x, y, x_dot, y_dot, angle, rate = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            for j in range(3):
+                angle += theta[j, d]
+                rate += theta_dot[j, d]
+                sin, cos = np.sin(angle), np.cos(angle)
+                x += lengths[j] * cos
+                y += lengths[j] * sin
+                x_dot -= lengths[j] * sin * rate
+                y_dot += lengths[j] * cos * rate
+        flight = (y_dot + np.sqrt(y_dot * y_dot + 2.0 * gravity * (y - landing_height))) / gravity
+        landings[d] = x + x_dot * flight
+    return landings
+
+
+def delayed_landings(arm: ArmModel, motion: ThrowMotion, braking: FollowThrough,
+                     delays: np.ndarray, landing_height: float) -> np.ndarray:
+    """`_delayed_landings` of candidate 0 of a motion (K = 1) with its follow-through,
+    compiled; ValueError for a delay outside the motion and the braking."""
+    delays = np.ascontiguousarray(delays, dtype=float)
+    release = motion.release
+    duration = float(release.time[0])
+    if delays.size and (delays.min() < -duration or delays.max() > braking.duration):
+        raise ValueError(f"release delays must be within [{-duration:g}, {braking.duration:g}] s")
+    return _delayed_landings(
+        delays, np.ascontiguousarray(motion.theta[:, 0, int(motion.first_slot[0])]),
+        np.array([release.position[0, 0], release.position[1, 0], release.orientation[0]]),
+        np.array([release.velocity[0, 0], release.velocity[1, 0], 0.0]), duration,
+        *(np.ascontiguousarray(values[:, 0, -1])
+          for values in (motion.theta, motion.theta_dot, motion.theta_ddot)),
+        float(braking.duration), arm.lengths, float(arm.gravity), float(landing_height))
+
+
 def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray,
                  landing_height: float) -> np.ndarray:
     """`_second_order` of each feasible motion, compiled."""
@@ -556,8 +658,11 @@ def compile_ahead() -> None:
     _source_moments(motion, motion, motion, motion, motion, first, np.zeros(1, dtype=np.int64))
     _forward_sweep(motion, motion, motion, motion, step, first, eye, zeros, zeros, 9.81)
     _release_gradients(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
+    _release_length_terms(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
     _second_order(motion, motion, motion, step, first, np.zeros(1, dtype=np.int64),
                   np.ones(4), zeros, 0.0, eye, zeros, zeros, 9.81)
+    _delayed_landings(np.zeros(1), zeros, zeros, zeros, 1.0, zeros, zeros, zeros, 1.0, zeros,
+                      9.81, 0.0)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from throw_planner import sensitivity_kernel
 from throw_planner.arm import JOINT_COUNT, ArmModel
 from throw_planner.ballistics import landing_gradient, landing_x
 from throw_planner.follow_through import FollowThrough, nominal_release_state
@@ -166,9 +167,14 @@ def release_delay_slope(arm: ArmModel, evaluation: ReleaseEvaluation,
 
 
 def release_delay_entry(arm: ArmModel, evaluation: ReleaseEvaluation, braking: FollowThrough,
-                        std: float, landing_height: float = 0.0) -> BudgetEntry:
-    """d x_l / d delay at 0 and the variance of x_l for delay ~ N(0, std^2)."""
+                        std: float, landing_height: float = 0.0,
+                        compiled: bool = True) -> BudgetEntry:
+    """d x_l / d delay at 0 and the variance of x_l for delay ~ N(0, std^2); the compiled
+    landings (`sensitivity_kernel.delayed_landings`) equal the numpy ones to 1e-12."""
     def landing(delays: np.ndarray) -> np.ndarray:
+        if compiled:
+            return sensitivity_kernel.delayed_landings(arm, evaluation.motion, braking, delays,
+                                                       landing_height)
         position, velocity = nominal_release_state(arm, evaluation.motion, braking, delays)
         return landing_x(position, velocity, arm.gravity, landing_height)
 
