@@ -280,11 +280,14 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
     chosen = sweep.take(best)
     center = float(candidates[best])
     while spacing > config.refine_tolerance:
-        bracket = np.linspace(max(low, center - spacing), min(high, center + spacing),
-                              REFINE_POINTS)
+        left, right = center - spacing, center + spacing
+        bracket = np.linspace(max(low, left), min(high, right), REFINE_POINTS)
+        spacing = bracket[1] - bracket[0]
+        # an end within the range is the last grid's neighbour of the center: evaluated,
+        # and no better than the chosen throw
+        bracket = bracket[int(left >= low):REFINE_POINTS - int(right <= high)]
         refined = evaluate(arm, task, bracket, config.sample_time, config.torque_limits)
         refined_values = value_of(refined)
-        spacing = bracket[1] - bracket[0]
         index = int(np.argmin(refined_values))
         if refined_values[index] <= value_of(chosen)[0]:
             chosen, center = refined.take(index), float(bracket[index])
