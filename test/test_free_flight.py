@@ -10,6 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from throw_planner import free_flight
 from throw_planner.ballistics import (
     ThrowTask,
     flight_time,
@@ -17,7 +18,13 @@ from throw_planner.ballistics import (
     landing_gradient,
     landing_x,
 )
-from throw_planner.planner import PlannerConfig, PlanningError, Uncertainty, plan_throw
+from throw_planner.planner import (
+    PlannerConfig,
+    PlanningError,
+    Uncertainty,
+    objective_value,
+    plan_throw,
+)
 from throw_planner.second_order import LandingExpansion, landing_expansion
 from throw_planner.sensitivity import evaluate
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
@@ -172,3 +179,22 @@ def test_bad_landing_heights_are_refused(height, why):
 def test_a_target_behind_the_arm_or_above_its_reach_is_refused(arm):
     with pytest.raises(PlanningError, match="reach"):
         plan_throw(arm, ThrowTask(landing_x=-3.0), free_config(), Uncertainty())
+
+
+def test_a_refine_evaluating_ahead_takes_the_same_steps(arm):
+    """Forward differences evaluated in one batch with their point give the same SLSQP
+    run, to the last bit: a throw's numbers do not depend on its batch."""
+    task = ThrowTask(landing_x=5.0)
+    config = free_config()
+    box = free_flight.search_box(arm, task, config.free)
+    start = box.point(np.array([0.6, 0.7, 0.4, 0.5]))
+
+    def objective(evaluation):
+        return objective_value(evaluation, "initial_angle", Uncertainty())
+
+    runs = [free_flight._refine(arm, task, start, 4e-3, LIMITS, config.free, objective, box,
+                                ahead=ahead) for ahead in (False, True)]
+    (value, z, _, scale), (ahead_value, ahead_z, _, ahead_scale) = runs
+    assert np.isfinite(value) and value < scale  # the refine went somewhere
+    assert (ahead_value, ahead_scale) == (value, scale)
+    np.testing.assert_array_equal(ahead_z, z)

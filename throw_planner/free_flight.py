@@ -186,8 +186,8 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
     # The cheap objective from every start; on the grid's coarse time step when a full
     # refine on the planner's follows (a quarter of the samples for the same throws).
     first_step = sample_time if refine_objective is None else coarse_step
-    results = [_refine(arm, task, z, first_step, torque_limits, config, objective, box)
-               for z in starts]
+    results = [_refine(arm, task, z, first_step, torque_limits, config, objective, box,
+                       ahead=True) for z in starts]
     full = refine_objective or objective
     ranked = []  # by the full objective, on the planner's time step
     for cheap, z, _, _ in results:
@@ -238,10 +238,11 @@ def _distinct_best(grid: np.ndarray, values: np.ndarray, box: _Box, count: int) 
 
 
 def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: float,
-            torque_limits, config: FreeFlightConfig, objective: Objective,
-            box: _Box) -> tuple[float, np.ndarray, ReleaseEvaluation, float]:
+            torque_limits, config: FreeFlightConfig, objective: Objective, box: _Box,
+            ahead: bool = False) -> tuple[float, np.ndarray, ReleaseEvaluation, float]:
     """SLSQP from one start in the unit box: (objective, z, evaluation) of the best
-    feasible of the result and the start (inf if neither is), and the start's objective."""
+    feasible of the result and the start (inf if neither is), and the start's objective;
+    `ahead` evaluates each point's forward differences with it (see below)."""
     intervals = np.array([max(2, int(np.rint(start[3] / sample_time)))])
     limits = np.asarray(torque_limits, dtype=float)
     limited = limits > 0
@@ -262,7 +263,9 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
         return np.where(bad, 1e6, value / scale) ** 2, constraints
 
     # SLSQP asks for values at its line search's points and for gradients only where it
-    # steps: a point's forward-difference points are evaluated when its gradient is asked.
+    # steps: a point's forward-difference points are evaluated when its gradient is asked,
+    # or, `ahead`, in one batch with the point (one call instead of two where it steps,
+    # four throws more where it does not: for an objective much cheaper than a call).
     points: dict[str, tuple[bytes, tuple[np.ndarray, np.ndarray]]] = {}
 
     def once(kind: str, unit: np.ndarray, of: Callable) -> tuple[np.ndarray, np.ndarray]:
@@ -271,16 +274,27 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
             points[kind] = key, of(unit)
         return points[kind][1]
 
+    def differences(value: np.ndarray, constraints: np.ndarray, base_value: np.ndarray,
+                    base_constraints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Forward-difference gradients (4,) of the objective and (C, 4) of the constraints."""
+        return ((value - base_value) / FINITE_STEP,
+                ((constraints - base_constraints) / FINITE_STEP).T)
+
     def at(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return once("at", unit, lambda u: tuple(m[0] for m in measured(u[None])))
+        if not ahead:
+            return once("at", unit, lambda u: tuple(m[0] for m in measured(u[None])))
+
+        def with_neighbours(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            value, constraints = measured(u + FINITE_STEP * np.eye(5, 4, -1))
+            points["slopes"] = u.tobytes(), differences(value[1:], constraints[1:], value[0],
+                                                        constraints[0])
+            return value[0], constraints[0]
+        return once("at", unit, with_neighbours)
 
     def slopes(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Forward-difference gradients (4,) of the objective and (C, 4) of the constraints."""
         def of(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             value, constraints = measured(u + FINITE_STEP * np.eye(4))
-            base_value, base_constraints = at(u)
-            return ((value - base_value) / FINITE_STEP,
-                    ((constraints - base_constraints) / FINITE_STEP).T)
+            return differences(value, constraints, *at(u))
         return once("slopes", unit, of)
 
     start_evaluation, _ = evaluate_flights(arm, task, start[None], sample_time, None, None,
