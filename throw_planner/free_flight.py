@@ -29,7 +29,8 @@ Objective = Callable[[ReleaseEvaluation], np.ndarray]
 ranks the grid, a full one (e.g. with second-order terms) guides the refine."""
 
 COARSE_SAMPLE_TIME = 4e-3  # [s] of the grid search; the refine uses the planner's
-COARSE_CHUNK = 20_000  # candidate samples per batch, to bound memory
+COARSE_CHUNK = 120_000  # candidate samples per batch, to bound memory (~12 MB of motion);
+# a batch over compiled.PARALLEL_SAMPLES runs on both cores
 GRID_POSITIONS = (12, 8)  # release x, release y
 GRID_TIMES = (7, 6)  # flight time, motion time
 RELEASE_CLEARANCE = 0.02  # [m] the release stays this far above the landing height
