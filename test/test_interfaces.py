@@ -1,9 +1,13 @@
 """throw_interfaces is built, importable and serializes (no DDS needed)."""
 
 import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectoryPoint
 
+from throw_cell import messages
 from throw_cell.messages import plan_message, seconds
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
@@ -44,3 +48,24 @@ def test_plan_message_points_are_the_plans_samples(arm, task, planner_config, un
     np.testing.assert_allclose(times[:release + 1], samples["time"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.diff(times[release:]), braking.time_step, rtol=0, atol=2e-9)
     assert all(0 <= point.time_from_start.nanosec < 1_000_000_000 for point in points)
+
+
+@pytest.mark.parametrize("checked", [False, True])
+def test_trajectory_points_are_what_the_generated_constructor_makes(monkeypatch, checked):
+    """The plan's points skip the generated constructor's per-call work (or, with
+    ROS_PYTHON_CHECK_FIELDS, use it); they equal its points, serialize to the same bytes
+    and take later changes through the setters."""
+    monkeypatch.setattr(messages, "_CHECK_FIELDS", checked)
+    row = [0.1 * k - 0.35 for k in range(12)]
+    point = messages._point(row, 2, 999_999_999)
+    reference = JointTrajectoryPoint(
+        check_fields=checked, positions=row[0:3], velocities=row[3:6], accelerations=row[6:9],
+        effort=row[9:12], time_from_start=Duration(check_fields=checked, sec=2,
+                                                   nanosec=999_999_999))
+    assert point == reference
+    assert serialize_message(point) == serialize_message(reference)
+    assert point._check_fields == reference._check_fields == checked
+    point.positions = [1.0, 2.0, 3.0]
+    point.time_from_start.sec = 5
+    back = deserialize_message(serialize_message(point), JointTrajectoryPoint)
+    assert list(back.positions) == [1.0, 2.0, 3.0] and back.time_from_start.sec == 5

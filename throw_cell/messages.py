@@ -75,11 +75,35 @@ def joint_trajectory(plan: ThrowPlan, joint_names: list[str]) -> JointTrajectory
                       for name in ("theta", "theta_dot", "theta_ddot", "torque")]).tolist()
     sec, nanosec = np.divmod(np.rint(times * 1e9).astype(np.int64), 1_000_000_000)
     trajectory = JointTrajectory(joint_names=list(joint_names))
-    trajectory.points = [
-        JointTrajectoryPoint(positions=row[0:3], velocities=row[3:6], accelerations=row[6:9],
-                             effort=row[9:12], time_from_start=Duration(sec=s, nanosec=n))
-        for row, s, n in zip(rows, sec.tolist(), nanosec.tolist(), strict=True)]
+    trajectory.points = [_point(row, s, n)
+                         for row, s, n in zip(rows, sec.tolist(), nanosec.tolist(), strict=True)]
     return trajectory
+
+
+_CHECK_FIELDS = JointTrajectoryPoint()._check_fields  # ROS_PYTHON_CHECK_FIELDS, as read
+
+
+def _point(row: list[float], sec: int, nanosec: int) -> JointTrajectoryPoint:
+    """JointTrajectoryPoint(positions=row[0:3], velocities=row[3:6], accelerations=row[6:9],
+    effort=row[9:12], time_from_start=Duration(sec, nanosec)) in a third of the time: the
+    slots set as the generated constructor and setters set them, without their per-call
+    work (a plan has up to ~800 points; test_interfaces holds both equal). With field
+    checks on (ROS_PYTHON_CHECK_FIELDS=1), the constructor itself."""
+    if _CHECK_FIELDS:
+        return JointTrajectoryPoint(
+            check_fields=True, positions=row[0:3], velocities=row[3:6],
+            accelerations=row[6:9], effort=row[9:12],
+            time_from_start=Duration(check_fields=True, sec=sec, nanosec=nanosec))
+    point = JointTrajectoryPoint.__new__(JointTrajectoryPoint)
+    point._check_fields = False
+    point._positions = array("d", row[0:3])
+    point._velocities = array("d", row[3:6])
+    point._accelerations = array("d", row[6:9])
+    point._effort = array("d", row[9:12])
+    stamp = Duration.__new__(Duration)
+    stamp._check_fields, stamp._sec, stamp._nanosec = False, sec, nanosec
+    point._time_from_start = stamp
+    return point
 
 
 def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> TorqueProgram:
