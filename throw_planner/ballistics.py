@@ -98,7 +98,7 @@ def release_state(task: ThrowTask, release_x: np.ndarray, gravity: float) -> Rel
     # eq. 13, phi_r = -atan(x_dot / y_dot), written with atan2 so that link 3 points
     # along the release velocity on the descending branch too.
     orientation = np.arctan2(-x_dot, y_dot)
-    return ReleaseState(np.stack([release_x, y]), np.stack([x_dot, y_dot]), time, orientation)
+    return ReleaseState(np.array([release_x, y]), np.array([x_dot, y_dot]), time, orientation)
 
 
 def free_release_state(landing_point: tuple[float, float], release_position: np.ndarray,
@@ -109,13 +109,16 @@ def free_release_state(landing_point: tuple[float, float], release_position: np.
     The free flight's counterpart of release_state: x_dot = (x_l - x_r) / T and
     y_l = y_r + y_dot T - g T^2 / 2 give the velocity; phi_r as in eq. 13.
     """
-    x, y = np.asarray(release_position, dtype=float)
+    # np.array, not np.stack: a quarter of the cost, and a search asks for a few throws
+    # at a time hundreds of times
+    position = np.array(release_position, dtype=float)
+    x, y = position
     flight_time = np.asarray(flight_time, dtype=float)
     x_dot = (landing_point[0] - x) / flight_time
     y_dot = (landing_point[1] - y) / flight_time + 0.5 * gravity * flight_time
-    return ReleaseState(np.stack([x, y]), np.stack([x_dot, y_dot]),
-                        np.asarray(release_time, dtype=float) * np.ones_like(x),
-                        np.arctan2(-x_dot, y_dot))
+    time = np.empty_like(x)
+    time[...] = release_time
+    return ReleaseState(position, np.array([x_dot, y_dot]), time, np.arctan2(-x_dot, y_dot))
 
 
 def flight_time(position: np.ndarray, velocity: np.ndarray, gravity: float,

@@ -467,7 +467,7 @@ def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
     """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) of each feasible motion (NaN for
     the others: most of a free-flight grid) for P torque patterns (P, 3, K, Nmax) like
     delta_i, compiled; with `coulomb`, the Coulomb pattern's first (K, 1 + P)."""
-    candidates = np.flatnonzero(motion.feasible)
+    candidates = feasible_candidates(motion)
     theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
         motion, patterns)
     threads_for(len(candidates) * motion.slot_count)
@@ -481,7 +481,7 @@ def torque_sensitivity(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray)
     """d x_l / d tau_i (3, K, Nmax) of each feasible motion (0 for the others and before a
     candidate's first sample), the adjoint's costate through B1_i, B2_i (eqs 53, 54): every
     torque pattern's d x_l / d p is then sum_i d x_l / d tau_i . pattern_i."""
-    candidates = np.flatnonzero(motion.feasible)
+    candidates = feasible_candidates(motion)
     theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
         motion, np.empty((0, *motion.theta.shape)))
     threads_for(len(candidates) * motion.slot_count)
@@ -544,7 +544,7 @@ def _source_moments(theta, theta_dot, theta_ddot, torque, torque_sensitivity, fi
 
 def source_moments(motion: ThrowMotion, torque_sensitivity: np.ndarray) -> tuple:
     """`_source_moments` of each feasible motion, compiled."""
-    candidates = np.flatnonzero(motion.feasible)
+    candidates = feasible_candidates(motion)
     threads_for(len(candidates) * motion.slot_count)
     theta, theta_dot, theta_ddot, torque, _, first_slot = motion_arguments(motion,
                                                                             motion.torque)
@@ -630,13 +630,19 @@ def delayed_landings(arm: ArmModel, motion: ThrowMotion, braking: FollowThrough,
 def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray,
                  landing_height: float) -> np.ndarray:
     """`_second_order` of each feasible motion, compiled."""
-    candidates = np.flatnonzero(motion.feasible)
+    candidates = feasible_candidates(motion)
     theta, theta_dot, theta_ddot, _, time_step, first_slot = motion_arguments(
         motion, np.empty(0))
     threads_for(9 * len(candidates) * motion.slot_count)
     return _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates,
                          np.asarray(steps, dtype=float), arm.lengths, float(landing_height),
                          *arm_arguments(arm))
+
+
+def feasible_candidates(motion: ThrowMotion) -> np.ndarray:
+    """The indices of the feasible motions (ndarray.nonzero: a fifth of np.flatnonzero's
+    call cost, which counts for the few throws a search evaluates at a time)."""
+    return motion.feasible.nonzero()[0]
 
 
 def motion_arguments(motion: ThrowMotion, delta: np.ndarray) -> tuple:
