@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from throw_planner import sensitivity_kernel
+from throw_planner import motion_kernel, sensitivity_kernel
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, free_release_state, release_state
 from throw_planner.compiled import balanced, sincos
@@ -163,6 +163,16 @@ def test_one_compiled_sweep_of_many_torque_patterns_equals_numpy(case):
         assert relative_difference(compiled[source], reference[source]) < 1e-10, source
     friction = pattern_sensitivities(arm, motion, {"coulomb": -np.sign(motion.theta_dot)})
     np.testing.assert_array_equal(friction["coulomb"], evaluation.coulomb_sensitivity)
+
+
+@pytest.mark.parametrize("arm", [ArmModel(), SECOND_ARM,
+                                 ArmModel(payload_mass=0.3, mass_model="point_mass")])
+def test_compiled_inverse_dynamics_equals_numpy(arm):
+    """Joint states well beyond a throw's: angles of several turns, fast rates."""
+    states = np.random.default_rng(3).uniform(-20.0, 20.0, (3, 3, 500))
+    reference = arm.inverse_dynamics(*states)
+    compiled = motion_kernel.inverse_dynamics(arm, *states)
+    assert relative_difference(compiled, reference) < 1e-12
 
 
 def test_the_torque_sensitivity_weighs_any_pattern_as_its_numpy_sweep(case):

@@ -20,6 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from throw_planner import motion_kernel
 from throw_planner.arm import ArmModel
 from throw_planner.motion import ThrowMotion
 from throw_planner.quintic import quintic_rest_to_state
@@ -96,7 +97,7 @@ def _braking(arm: ArmModel, release: tuple[np.ndarray, ...], duration: float,
     duration = samples * step  # a whole number of the throw's time steps
     s = np.arange(1, samples + 1) / samples
     theta, theta_dot, theta_ddot = braking_path(*release, duration, s)
-    torque = arm.inverse_dynamics(theta, theta_dot, theta_ddot)
+    torque = motion_kernel.inverse_dynamics(arm, theta, theta_dot, theta_ddot)
     return FollowThrough(duration, step, theta, theta_dot, theta_ddot, torque)
 
 

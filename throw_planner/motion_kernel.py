@@ -37,6 +37,51 @@ def _solve(inverse: tuple, x: float, y: float, z: float) -> tuple:
             inverse[6] * x + inverse[7] * y + inverse[8] * z)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _joint_torques(s1, c1, s2, c2, s3, c3, v1, v2, v3, u1, u2, u3, coupling, gravity_moment,
+                   viscous, gravity) -> tuple:
+    """tau = S^T E + b theta_dot (ArmModel.inverse_dynamics, eq. 17) from the absolute
+    angles' sines and cosines and the joint rates v and accelerations u, with
+    E_j = sum_k P_jk [cos(a_j - a_k) a''_k + sin(a_j - a_k) a'_k^2] + g w_j cos a_j."""
+    w1, w2 = v1, v1 + v2  # absolute rates a'_j and accelerations a''_j
+    w3 = w2 + v3
+    e1, e2 = u1, u1 + u2
+    e3 = e2 + u3
+    c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
+    p12, p13, p23 = coupling[0, 1], coupling[0, 2], coupling[1, 2]
+    force3 = (gravity * gravity_moment[2] * c3 + p13 * (c13 * e1 - s13 * w1 * w1)
+              + p23 * (c23 * e2 - s23 * w2 * w2) + coupling[2, 2] * e3)
+    force2 = (gravity * gravity_moment[1] * c2 + p12 * (c12 * e1 - s12 * w1 * w1)
+              + coupling[1, 1] * e2 + p23 * (c23 * e3 + s23 * w3 * w3))
+    force1 = (gravity * gravity_moment[0] * c1 + coupling[0, 0] * e1
+              + p12 * (c12 * e2 + s12 * w2 * w2) + p13 * (c13 * e3 + s13 * w3 * w3))
+    return (force3 + force2 + force1 + viscous[0] * v1, force3 + force2 + viscous[1] * v2,
+            force3 + viscous[2] * v3)
+
+
+@njit(cache=True, error_model="numpy")
+def _inverse_dynamics(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscous,
+                      gravity):
+    """tau (3, M) of joint states (3, M), `_joint_torques` sample by sample."""
+    torque = np.empty(theta.shape)
+    for i in range(theta.shape[1]):
+        s1, c1 = sincos(theta[0, i])
+        s2, c2 = sincos(theta[0, i] + theta[1, i])
+        s3, c3 = sincos(theta[0, i] + theta[1, i] + theta[2, i])
+        torque[0, i], torque[1, i], torque[2, i] = _joint_torques(
+            s1, c1, s2, c2, s3, c3, theta_dot[0, i], theta_dot[1, i], theta_dot[2, i],
+            theta_ddot[0, i], theta_ddot[1, i], theta_ddot[2, i], coupling, gravity_moment,
+            viscous, gravity)
+    return torque
+
+
+def inverse_dynamics(arm: ArmModel, theta: np.ndarray, theta_dot: np.ndarray,
+                     theta_ddot: np.ndarray) -> np.ndarray:
+    """`ArmModel.inverse_dynamics` of joint states (3, M), compiled (equal to 1e-12)."""
+    return _inverse_dynamics(*(np.ascontiguousarray(v, dtype=float)
+                               for v in (theta, theta_dot, theta_ddot)), *arm_arguments(arm))
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta,
                    lengths, elbow_up, coupling, gravity_moment, viscous, gravity):
@@ -144,24 +189,10 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             u1, u2, u3 = _solve(inverse, accelerations[0, i] - (cx1 * v1 + cx2 * v2 + cx3 * v3),
                                 accelerations[1, i] - (cy1 * v1 + cy2 * v2 + cy3 * v3),
                                 accelerations[2, i])
-            e1 = u1  # absolute accelerations a''_j
-            e2 = e1 + u2
-            e3 = e2 + u3
-            # inverse dynamics (ArmModel.inverse_dynamics): S^T E + b theta_dot, with
-            # E_j = sum_k P_jk [cos(a_j - a_k) a''_k + sin(a_j - a_k) a'_k^2] + g w_j cos a_j
-            c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
-            p12, p13, p23 = coupling[0, 1], coupling[0, 2], coupling[1, 2]
-            force3 = (gravity * gravity_moment[2] * c3 + p13 * (c13 * e1 - s13 * w1 * w1)
-                      + p23 * (c23 * e2 - s23 * w2 * w2) + coupling[2, 2] * e3)
-            force2 = (gravity * gravity_moment[1] * c2 + p12 * (c12 * e1 - s12 * w1 * w1)
-                      + coupling[1, 1] * e2 + p23 * (c23 * e3 + s23 * w3 * w3))
-            force1 = (gravity * gravity_moment[0] * c1 + coupling[0, 0] * e1
-                      + p12 * (c12 * e2 + s12 * w2 * w2) + p13 * (c13 * e3 + s13 * w3 * w3))
+            tau1, tau2, tau3 = _joint_torques(s1, c1, s2, c2, s3, c3, v1, v2, v3, u1, u2, u3,
+                                              coupling, gravity_moment, viscous, gravity)
             theta_dot[0, k, i], theta_dot[1, k, i], theta_dot[2, k, i] = v1, v2, v3
             theta_ddot[0, k, i], theta_ddot[1, k, i], theta_ddot[2, k, i] = u1, u2, u3
-            tau3 = force3 + viscous[2] * v3
-            tau2 = force3 + force2 + viscous[1] * v2
-            tau1 = force3 + force2 + force1 + viscous[0] * v1
             torque[0, k, i], torque[1, k, i], torque[2, k, i] = tau1, tau2, tau3
             peak1, peak2, peak3 = max(peak1, abs(tau1)), max(peak2, abs(tau2)), max(
                 peak3, abs(tau3))
@@ -191,6 +222,7 @@ def compile_ahead() -> None:
     arm = ArmModel()
     joint_motions(arm, np.array([0.0, 0.5, 0.0]), np.array([[0.3], [0.9], [0.2]]),
                   np.ones((3, 1)), np.ones(1), np.full(1, 2), 3, np.zeros(3))
+    inverse_dynamics(arm, np.zeros((3, 1)), np.zeros((3, 1)), np.zeros((3, 1)))
 
 
 if __name__ == "__main__":
