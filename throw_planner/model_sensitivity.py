@@ -82,7 +82,14 @@ def _sensitivities_from_moments(arm: ArmModel, evaluation: ReleaseEvaluation,
     _, gradient = release_gradient(arm, motion, landing_height, compiled=True)
     by_torque, by_unit, by_rate, by_force, by_gravity = sensitivity_kernel.source_moments(
         motion, sensitivity_kernel.torque_sensitivity(arm, motion, gradient))
+    dynamic = tuple(source for source in sources if _kind_and_joint(source)[0] not in
+                    ("torque_gain", "torque_offset", "viscous_friction"))
     out = {}
+    if dynamic:  # -d ID / dp: sum_a G_a (sum_k dP_ak T_ak + g dw_a cos a_a), all at once
+        d_couplings, d_moments = _dynamic_parameter_derivatives(arm, dynamic)
+        values = -(np.einsum("kab,sab->ks", by_force, d_couplings)
+                   + arm.gravity * (by_gravity @ d_moments.T))
+        out = {source: values[:, s] for s, source in enumerate(dynamic)}
     for source in sources:
         kind, j = _kind_and_joint(source)
         if kind == "torque_gain":
@@ -91,11 +98,7 @@ def _sensitivities_from_moments(arm: ArmModel, evaluation: ReleaseEvaluation,
             out[source] = by_unit[:, j]
         elif kind == "viscous_friction":
             out[source] = -by_rate[:, j]
-        else:  # -d ID / dp: sum_a G_a (sum_k dP_ak T_ak + g dw_a cos a_a)
-            d_coupling, d_moment = _dynamic_parameter_derivative(arm, source)
-            out[source] = -(np.einsum("kab,ab->k", by_force, d_coupling)
-                            + arm.gravity * (by_gravity @ d_moment))
-    return out
+    return {source: out[source] for source in sources}
 
 
 def _check_sources(sources: tuple[str, ...]) -> None:
@@ -134,6 +137,18 @@ def _kind_and_joint(source: str) -> tuple[str, int | None]:
     """("link_mass", 0) for link_mass_1; ("payload_mass", None) for the payload."""
     kind, _, joint = source.rpartition("_")
     return (kind, int(joint) - 1) if joint.isdigit() else (source, None)
+
+
+@lru_cache(maxsize=64)  # per arm and sources: every evaluation of a search asks
+def _dynamic_parameter_derivatives(arm: ArmModel,
+                                   sources: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """`_dynamic_parameter_derivative` of each source, stacked: (S, 3, 3) and (S, 3)."""
+    d_couplings, d_moments = zip(*(_dynamic_parameter_derivative(arm, source)
+                                   for source in sources), strict=True)
+    stacked = np.array(d_couplings), np.array(d_moments)
+    for values in stacked:  # shared by the cache
+        values.flags.writeable = False
+    return stacked
 
 
 @lru_cache(maxsize=64)  # per arm and source; a plan's budget asks for seven
