@@ -14,6 +14,7 @@ from throw_planner.follow_through import (
     nominal_release_state,
 )
 from throw_planner.planner import PlannerConfig, PlanningError, plan_throw
+from throw_planner.sensitivity import evaluate
 from throw_planner.uncertainty import Uncertainty, release_delay_entry, release_delay_slope
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
@@ -184,6 +185,18 @@ def test_compiled_delayed_landings_equal_numpy(arm, plans, name, height):
     with pytest.raises(ValueError, match="release delays must be within"):
         sensitivity_kernel.delayed_landings(arm, motion, braking, [braking.duration + 0.01],
                                             height)
+
+
+@pytest.mark.parametrize("height", [0.0, 3.0, 8.0])
+def test_compiled_delay_slopes_equal_numpy(arm, task, height):
+    """Over the paper's sweep; its flight peaks 7.3 m above the floor, so at 8 m no
+    release comes down through the height: NaN in both."""
+    sweep = evaluate(arm, task, np.linspace(0.104, 0.47, 60), 1e-3)
+    compiled = release_delay_slope(arm, sweep, height)
+    reference = release_delay_slope(arm, sweep, height, compiled=False)
+    np.testing.assert_array_equal(np.isnan(compiled), np.isnan(reference))
+    assert np.all(np.isnan(reference)) == (height == 8.0)
+    np.testing.assert_allclose(compiled, reference, rtol=1e-12, atol=0.0)
 
 
 def test_combined_weighs_the_release_delay(arm, task):

@@ -82,23 +82,27 @@ def _sensitivities_from_moments(arm: ArmModel, evaluation: ReleaseEvaluation,
     _, gradient = release_gradient(arm, motion, landing_height, compiled=True)
     by_torque, by_unit, by_rate, by_force, by_gravity = sensitivity_kernel.source_moments(
         motion, sensitivity_kernel.torque_sensitivity(arm, motion, gradient))
-    dynamic = tuple(source for source in sources if _kind_and_joint(source)[0] not in
-                    ("torque_gain", "torque_offset", "viscous_friction"))
+    linear, dynamic = _split_sources(sources)
     out = {}
     if dynamic:  # -d ID / dp: sum_a G_a (sum_k dP_ak T_ak + g dw_a cos a_a), all at once
         d_couplings, d_moments = _dynamic_parameter_derivatives(arm, dynamic)
         values = -(np.einsum("kab,sab->ks", by_force, d_couplings)
                    + arm.gravity * (by_gravity @ d_moments.T))
         out = {source: values[:, s] for s, source in enumerate(dynamic)}
-    for source in sources:
-        kind, j = _kind_and_joint(source)
-        if kind == "torque_gain":
-            out[source] = by_torque[:, j]
-        elif kind == "torque_offset":
-            out[source] = by_unit[:, j]
-        elif kind == "viscous_friction":
-            out[source] = -by_rate[:, j]
+    moments = {"torque_gain": by_torque, "torque_offset": by_unit, "viscous_friction": -by_rate}
+    for source, kind, j in linear:
+        out[source] = moments[kind][:, j]
     return {source: out[source] for source in sources}
+
+
+@lru_cache(maxsize=64)  # every evaluation of a combined search asks for the same sources
+def _split_sources(sources: tuple[str, ...]) -> tuple[tuple, tuple[str, ...]]:
+    """(source, kind, joint) of the sources linear in the torque, tau or theta_dot (gains,
+    offsets, viscous friction), and the names of the others (masses, lengths)."""
+    kinds = [(source, *_kind_and_joint(source)) for source in sources]
+    linear = tuple(row for row in kinds
+                   if row[1] in ("torque_gain", "torque_offset", "viscous_friction"))
+    return linear, tuple(row[0] for row in kinds if row not in linear)
 
 
 def _check_sources(sources: tuple[str, ...]) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from throw_planner.arm import ArmModel
+from throw_planner.ballistics import ReleaseState
 from throw_planner.compiled import (
     angle_differences,
     arm_arguments,
@@ -302,6 +303,27 @@ def _landing_partials(x, y, x_dot, y_dot, gravity, landing_height):
     root = np.sqrt(y_dot * y_dot + 2.0 * gravity * (y - landing_height))
     flight = (y_dot + root) / gravity
     return x + x_dot * flight, 1.0 + 0.0 * root, x_dot / root, flight, x_dot * flight / root
+
+
+@njit(cache=True, error_model="numpy")
+def _release_delay_slopes(position, velocity, gravity, landing_height):
+    """d x_l / d x_r . x_r_dot (K,) of release states (2, K): `uncertainty.
+    release_delay_slope`'s landing slope in the delay of the release."""
+    slopes = np.empty(position.shape[1])
+    for k in range(position.shape[1]):
+        x_dot, y_dot = velocity[0, k], velocity[1, k]
+        _, by_x, by_y, _, _ = _landing_partials(position[0, k], position[1, k], x_dot, y_dot,
+                                                gravity, landing_height)
+        slopes[k] = by_x * x_dot + by_y * y_dot
+    return slopes
+
+
+def release_delay_slopes(release: ReleaseState, gravity: float,
+                         landing_height: float) -> np.ndarray:
+    """`_release_delay_slopes` of release states, compiled."""
+    return _release_delay_slopes(np.ascontiguousarray(release.position, dtype=float),
+                                 np.ascontiguousarray(release.velocity, dtype=float),
+                                 float(gravity), float(landing_height))
 
 
 @njit(cache=True, error_model="numpy")
@@ -665,6 +687,7 @@ def compile_ahead() -> None:
     _forward_sweep(motion, motion, motion, motion, step, first, eye, zeros, zeros, 9.81)
     _release_gradients(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
     _release_length_terms(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
+    _release_delay_slopes(np.zeros((2, 1)), np.zeros((2, 1)), 9.81, 0.0)
     _second_order(motion, motion, motion, step, first, np.zeros(1, dtype=np.int64),
                   np.ones(4), zeros, 0.0, eye, zeros, zeros, 9.81)
     _delayed_landings(np.zeros(1), zeros, zeros, zeros, 1.0, zeros, zeros, zeros, 1.0, zeros,

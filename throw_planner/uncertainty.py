@@ -157,10 +157,13 @@ class UncertaintyBudget:
 
 
 def release_delay_slope(arm: ArmModel, evaluation: ReleaseEvaluation,
-                        landing_height: float = 0.0) -> np.ndarray:
+                        landing_height: float = 0.0, compiled: bool = True) -> np.ndarray:
     """d x_l / d delay at 0 (K,): the ball leaves later from where the end-effector moves
-    on to, d x_l/d x_r . x_r_dot (its acceleration at the release is the quintic's 0)."""
+    on to, d x_l/d x_r . x_r_dot (its acceleration at the release is the quintic's 0);
+    compiled (`sensitivity_kernel.release_delay_slopes`) equal to this to 1e-12."""
     release = evaluation.motion.release
+    if compiled:
+        return sensitivity_kernel.release_delay_slopes(release, arm.gravity, landing_height)
     by_position, _ = landing_gradient(release.position, release.velocity, arm.gravity,
                                       landing_height)
     return np.sum(by_position * release.velocity, axis=0)
