@@ -91,7 +91,7 @@ def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
         hessians = sensitivity_kernel.second_order(arm, motion, steps, landing_height)
         return [LandingExpansion(first_order[k], 0.5 * (hessians[k] + hessians[k].T))
                 for k in range(count)]
-    responses, accelerations = first_order_responses(arm, motion, compiled)
+    responses, accelerations = first_order_responses(arm, motion, compiled=False)
     # (theta, theta_dot, theta_ddot) moved by +eps_j, then -eps_j, times the response to
     # p_j: 8 copies along the batch axis, copy m = 4 * sign + j of candidate k at m K + k
     scaled = steps[None, :, None, None] * np.concatenate([responses, accelerations], axis=2)
@@ -102,7 +102,7 @@ def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
                     theta_ddot=states[6:])
     pattern = -np.sign(motion.theta_dot)  # the nominal one (eqs 51-52)
     moved_evaluation = evaluate_motion(arm, batch, landing_height,
-                                       np.concatenate([pattern] * 8, axis=1), compiled)
+                                       np.concatenate([pattern] * 8, axis=1), compiled=False)
     gradients = np.column_stack([moved_evaluation.initial_angle_sensitivity,
                                  moved_evaluation.coulomb_sensitivity]).reshape(8, count, 4)
     hessians = (gradients[:4] - gradients[4:]) / (2.0 * steps[:, None, None])  # (4, K, 4)

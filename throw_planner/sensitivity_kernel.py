@@ -7,7 +7,10 @@ iteration handles one candidate, sample by sample, with the same equations in sc
 form: the linearization F1, F2, M^-1 (eqs 21, 22, from the analytic inverse-dynamics
 derivatives of `ArmModel.inverse_dynamics_derivatives`), the blocks S, U, W of the
 trapezoidal step (`sensitivity._Transitions`, eqs 26-28) and the adjoint (eqs 47-54) or
-forward (eq. 25) sweep. The tests hold both paths equal to 1e-10.
+forward (eq. 25) sweep. On them: the second order of `second_order.landing_expansions`
+in one kernel, the adjoint's d x_l / d tau_i and its moments for `model_sensitivity`,
+and the uncertainty budget's release terms (link lengths, the release delay's slope
+and delayed landings). The tests hold both paths equal to 1e-10.
 """
 
 from __future__ import annotations
@@ -180,7 +183,7 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, coulomb, store_torque
     return initial, sensitivities, torque_sensitivity
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")  # called once a candidate: not inlined (compile time)
 def _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store_torque, h,
                        first, gradient, coupling, gravity_moment, viscous, gravity, initial,
                        sensitivities, torque_sensitivity):
@@ -381,7 +384,7 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
     return states, accelerations
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")  # called once a candidate: not inlined (compile time)
 def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, coupling,
                        gravity_moment, viscous, gravity, states, accelerations):
     """`_forward_sweep` of one motion (3, Nmax) from slot `first` (h = dT / 2) into its
