@@ -107,12 +107,13 @@ def main() -> None:
         started = time.perf_counter()
         free = plan_throw(config.arm, task, limited, config.uncertainty, "initial_angle")
         elapsed = time.perf_counter() - started
-        print(f"    x_l = {target} m   {elapsed:6.2f} s   (goal <= 0.15 s cold)   refine gain "
-              f"{free.search['refine_gain']:.1f}x, "
+        print(f"    x_l = {target} m   {elapsed * 1e3:6.0f} ms   (goal <= 150 ms cold)   "
+              f"refine gain {free.search['refine_gain']:.1f}x, "
               f"{free.search['coarse_candidates']} grid throws")
     started = time.perf_counter()
     robust = plan_throw(config.arm, config.task, limited, config.uncertainty, "combined")
-    print(f"    x_l = 5.0 m, combined over every source   {time.perf_counter() - started:6.2f} s"
+    print(f"    x_l = 5.0 m, combined over every source   "
+          f"{(time.perf_counter() - started) * 1e3:6.0f} ms"
           f"   budget landing std {robust.budget.landing_std:.4f} m")
 
     chosen = plan.evaluation
