@@ -97,8 +97,9 @@ def _sensitivities_from_moments(arm: ArmModel, evaluation: ReleaseEvaluation,
 
 @lru_cache(maxsize=64)  # every evaluation of a combined search asks for the same sources
 def _split_sources(sources: tuple[str, ...]) -> tuple[tuple, tuple[str, ...]]:
-    """(source, kind, joint) of the sources linear in the torque, tau or theta_dot (gains,
-    offsets, viscous friction), and the names of the others (masses, lengths)."""
+    """(source, kind, joint) of the sources whose pattern is tau_j, 1 or -theta_dot_j on
+    their joint (gains, offsets, viscous friction), and the names of the others (masses,
+    lengths: -d ID / dp)."""
     kinds = [(source, *_kind_and_joint(source)) for source in sources]
     linear = tuple(row for row in kinds
                    if row[1] in ("torque_gain", "torque_offset", "viscous_friction"))

@@ -181,7 +181,7 @@ def release_delay_entry(arm: ArmModel, evaluation: ReleaseEvaluation, braking: F
         position, velocity = nominal_release_state(arm, evaluation.motion, braking, delays)
         return landing_x(position, velocity, arm.gravity, landing_height)
 
-    slope = release_delay_slope(arm, evaluation, landing_height)[0]
+    slope = release_delay_slope(arm, evaluation, landing_height, compiled)[0]
     variance = 0.0
     if std > 0:
         nodes, weights = DELAY_QUADRATURE
