@@ -139,6 +139,28 @@ def test_compiled_and_numpy_second_order_expansions_agree(case):
         assert relative_difference(compiled.hessian, reference.hessian) < 1e-6
 
 
+@pytest.mark.parametrize("directions", [(True, False), (False, True)])
+def test_expansions_of_some_directions_give_their_objectives_moments(case, directions):
+    """theta(0) alone (initial_angle) or mu_c alone (coulomb): the formed rows are the full
+    Hessian's, the rest 0, compiled as numpy; the moments with the other's std or range
+    0 equal the full expansion's to the last bit."""
+    arm, motion = case
+    evaluation = evaluate_motion(arm, motion)
+    picked = [evaluation.take(int(k)) for k in np.flatnonzero(motion.feasible)[::12]]
+    formed = np.array([directions[0]] * 3 + [directions[1]])
+    std, friction = (0.005, (0.0, 0.0)) if directions[0] else (0.0, (0.0, 1.0))
+    for single in picked:
+        (full,) = landing_expansions(arm, single)
+        (some,) = landing_expansions(arm, single, directions=directions)
+        (reference,) = landing_expansions(arm, single, compiled=False, directions=directions)
+        np.testing.assert_array_equal(some.hessian[np.ix_(formed, formed)],
+                                      full.hessian[np.ix_(formed, formed)])
+        assert np.all(some.hessian[~formed] == 0) and np.all(some.hessian[:, ~formed] == 0)
+        assert relative_difference(some.hessian, reference.hessian) < 1e-6
+        assert some.moments(std, friction) == full.moments(std, friction)
+        assert some.mean_square_error(std, friction) == full.mean_square_error(std, friction)
+
+
 def test_a_custom_friction_pattern_is_used(arm, task):
     motion = throw_motion(arm, task, np.array([0.264, 0.33]), DT)
     pattern = np.cos(np.arange(motion.theta.size)).reshape(motion.theta.shape)

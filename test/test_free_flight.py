@@ -22,10 +22,12 @@ from throw_planner.planner import (
     PlannerConfig,
     PlanningError,
     Uncertainty,
+    free_flight_objective,
+    free_flight_values,
     objective_value,
     plan_throw,
 )
-from throw_planner.second_order import LandingExpansion, landing_expansion
+from throw_planner.second_order import LandingExpansion, landing_expansion, landing_expansions
 from throw_planner.sensitivity import evaluate
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
@@ -198,3 +200,21 @@ def test_a_refine_evaluating_ahead_takes_the_same_steps(arm):
     assert np.isfinite(value) and value < scale  # the refine went somewhere
     assert (ahead_value, ahead_scale) == (value, scale)
     np.testing.assert_array_equal(ahead_z, z)
+
+
+@pytest.mark.parametrize("objective", ["initial_angle", "coulomb", "combined"])
+def test_the_refine_objective_leaves_out_only_what_it_weighs_by_zero(arm, objective):
+    """free_flight_objective forms the second order of theta(0) or mu_c only where the
+    objective weighs it; its values equal those from the full expansions, bit for bit."""
+    task = ThrowTask(landing_x=5.0)
+    config = free_config()
+    box = free_flight.search_box(arm, task, config.free)
+    units = np.random.default_rng(5).uniform(0.2, 0.8, (40, 4))
+    evaluation, _ = free_flight.evaluate_flights(arm, task, box.point(units), 1e-3, None)
+    assert np.sum(evaluation.feasible) >= 5
+    uncertainty = Uncertainty(link_mass_std=(0.01, 0.01, 0.008), release_delay_std=0.001)
+    values = free_flight_objective(arm, task, uncertainty, objective)(evaluation)
+    full = free_flight_values(arm, task, uncertainty, objective, evaluation,
+                              landing_expansions(arm, evaluation, task.landing_height))
+    np.testing.assert_array_equal(values, full)
+    assert np.sum(np.isfinite(values)) >= 5

@@ -298,10 +298,16 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
 def free_flight_objective(arm: ArmModel, task: ThrowTask, uncertainty: Uncertainty,
                           objective: str) -> Callable[[ReleaseEvaluation], np.ndarray]:
     """What a free throw minimizes in the end: the objective's second order, for
-    `combined` with the model sources' linear variance added [m]; inf if infeasible."""
+    `combined` with the model sources' linear variance added [m]; inf if infeasible.
+    Its expansions leave out theta(0) or mu_c where the objective weighs it by 0
+    (`initial_angle`: no mu_c; `coulomb`: no theta(0)), which saves their moved copies."""
+    directions = (uncertainty.objective_angle_std(objective) > 0,
+                  max(uncertainty.objective_friction(objective)) > 0)
+
     def values_of(evaluation: ReleaseEvaluation) -> np.ndarray:
         return free_flight_values(arm, task, uncertainty, objective, evaluation,
-                                  landing_expansions(arm, evaluation, task.landing_height))
+                                  landing_expansions(arm, evaluation, task.landing_height,
+                                                     directions=directions))
 
     return values_of
 

@@ -78,19 +78,25 @@ def landing_expansion(arm: ArmModel, evaluation: ReleaseEvaluation,
 
 
 def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
-                       landing_height: float = 0.0,
-                       compiled: bool = True) -> list[LandingExpansion]:
+                       landing_height: float = 0.0, compiled: bool = True,
+                       directions: tuple[bool, bool] = (True, True)) -> list[LandingExpansion]:
     """landing_expansion of every candidate, in one batch; compiled, in one kernel
-    (`sensitivity_kernel.second_order`) equal to this numpy path to 1e-10."""
+    (`sensitivity_kernel.second_order`) equal to this numpy path to 1e-10.
+
+    `directions` (theta(0), mu_c) says which parameters' Hessian rows to form (two of
+    the 8 moved copies each); the Hessian is then 0 in the rows and columns of the
+    others. For an objective whose std of theta(0) or whose mu_c range is 0,
+    `LandingExpansion.moments` gives the same numbers with the parameter left out.
+    """
     motion = evaluation.motion
     count = len(motion.release_x)
     steps = np.array([ANGLE_STEP] * 3 + [FRICTION_STEP])
+    formed = np.array([directions[0]] * 3 + [directions[1]])
     first_order = np.column_stack([evaluation.initial_angle_sensitivity,
                                    evaluation.coulomb_sensitivity])
     if compiled:
-        hessians = sensitivity_kernel.second_order(arm, motion, steps, landing_height)
-        return [LandingExpansion(first_order[k], 0.5 * (hessians[k] + hessians[k].T))
-                for k in range(count)]
+        hessians = sensitivity_kernel.second_order(arm, motion, steps, landing_height, formed)
+        return _expansions(first_order, hessians, formed)
     responses, accelerations = first_order_responses(arm, motion, compiled=False)
     # (theta, theta_dot, theta_ddot) moved by +eps_j, then -eps_j, times the response to
     # p_j: 8 copies along the batch axis, copy m = 4 * sign + j of candidate k at m K + k
@@ -106,8 +112,18 @@ def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
     gradients = np.column_stack([moved_evaluation.initial_angle_sensitivity,
                                  moved_evaluation.coulomb_sensitivity]).reshape(8, count, 4)
     hessians = (gradients[:4] - gradients[4:]) / (2.0 * steps[:, None, None])  # (4, K, 4)
-    return [LandingExpansion(first_order[k], 0.5 * (hessians[:, k] + hessians[:, k].T))
-            for k in range(count)]
+    return _expansions(first_order, np.moveaxis(hessians, 1, 0), formed)
+
+
+def _expansions(first_order: np.ndarray, hessians: np.ndarray,
+                formed: np.ndarray) -> list[LandingExpansion]:
+    """Expansions of first-order gradients (K, 4) and the Hessians' rows (K, 4, 4) by
+    central differences, symmetrized, 0 in the rows and columns not formed."""
+    symmetric = 0.5 * (hessians + np.swapaxes(hessians, 1, 2))
+    symmetric[:, ~formed] = 0.0
+    symmetric[:, :, ~formed] = 0.0
+    return [LandingExpansion(gradient, hessian)
+            for gradient, hessian in zip(first_order, symmetric, strict=True)]
 
 
 def first_order_responses(arm: ArmModel, motion: ThrowMotion,

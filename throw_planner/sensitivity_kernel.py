@@ -437,12 +437,14 @@ def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, couplin
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates, steps,
-                  lengths, landing_height, coupling, gravity_moment, viscous, gravity):
+                  directions, lengths, landing_height, coupling, gravity_moment, viscous,
+                  gravity):
     """The Hessian columns of `second_order.landing_expansions` (K, 4, 4), unsymmetrized,
     for the candidates listed (NaN for the others): per candidate, its first-order
     responses (the forward sweep), the 8 motions moved by +-steps_j times the response to
     p_j, and their d x_l / d (theta(0), mu_c) by the adjoint with the nominal delta_i;
-    row j is the central difference of the moved gradients along p_j."""
+    row j is the central difference of the moved gradients along p_j, 0 where
+    directions[j] is False (its two copies are not swept)."""
     count, slots = theta.shape[1], theta.shape[2]
     hessians = np.full((count, 4, 4), np.nan)
     last = slots - 1
@@ -473,8 +475,10 @@ def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidate
                     moved[1][c, m, i] = theta_dot[c, k, i] + shift[1]
                     moved[2][c, m, i] = theta_ddot[c, k, i] + shift[2]
         gradients = np.empty((8, 6))
-        initial, coulomb = np.empty((8, 3)), np.empty((8, 1))
+        initial, coulomb = np.zeros((8, 3)), np.zeros((8, 1))
         for m in range(8):
+            if not directions[m % 4]:
+                continue
             _release_gradient(moved[0][:, m, last], moved[1][:, m, last], lengths, gravity,
                               landing_height, gradients[m])
             _adjoint_candidate(m, moved[0], moved[1], moved[2], pattern, False, False, h,
@@ -652,16 +656,19 @@ def delayed_landings(arm: ArmModel, motion: ThrowMotion, braking: FollowThrough,
         float(braking.duration), arm.lengths, float(arm.gravity), float(landing_height))
 
 
-def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray,
-                 landing_height: float) -> np.ndarray:
+def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray, landing_height: float,
+                 directions: np.ndarray) -> np.ndarray:
     """`_second_order` of each feasible motion, compiled."""
     candidates = feasible_candidates(motion)
     theta, theta_dot, theta_ddot, _, time_step, first_slot = motion_arguments(
         motion, np.empty(0))
+    directions = np.asarray(directions, dtype=np.bool_)
+    # the thread count as for all four directions (9 sweeps a throw), whatever directions
+    # asks: with fewer, a thread's share is smaller, and the choice stays the measured one
     threads_for(9 * len(candidates) * motion.slot_count)
     return _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates,
-                         np.asarray(steps, dtype=float), arm.lengths, float(landing_height),
-                         *arm_arguments(arm))
+                         np.asarray(steps, dtype=float), directions, arm.lengths,
+                         float(landing_height), *arm_arguments(arm))
 
 
 def feasible_candidates(motion: ThrowMotion) -> np.ndarray:
@@ -692,7 +699,7 @@ def compile_ahead() -> None:
     _release_length_terms(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
     _release_delay_slopes(np.zeros((2, 1)), np.zeros((2, 1)), 9.81, 0.0)
     _second_order(motion, motion, motion, step, first, np.zeros(1, dtype=np.int64),
-                  np.ones(4), zeros, 0.0, eye, zeros, zeros, 9.81)
+                  np.ones(4), np.ones(4, dtype=np.bool_), zeros, 0.0, eye, zeros, zeros, 9.81)
     _delayed_landings(np.zeros(1), zeros, zeros, zeros, 1.0, zeros, zeros, zeros, 1.0, zeros,
                       9.81, 0.0)
 
