@@ -308,6 +308,23 @@ def _landing_partials(x, y, x_dot, y_dot, gravity, landing_height):
     return x + x_dot * flight, 1.0 + 0.0 * root, x_dot / root, flight, x_dot * flight / root
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _tip_state(theta, theta_dot, lengths, cos, sin, rates):
+    """The end-effector's x, y, x_dot, y_dot (eq. 34) of one joint state (3,), with the
+    absolute angles' cosines and sines and the absolute rates into cos, sin, rates (3,)."""
+    angle, rate = 0.0, 0.0
+    x, y, x_dot, y_dot = 0.0, 0.0, 0.0, 0.0
+    for j in range(3):
+        angle += theta[j]
+        rate += theta_dot[j]
+        cos[j], sin[j], rates[j] = np.cos(angle), np.sin(angle), rate
+        x += lengths[j] * cos[j]
+        y += lengths[j] * sin[j]
+        x_dot -= lengths[j] * sin[j] * rate
+        y_dot += lengths[j] * cos[j] * rate
+    return x, y, x_dot, y_dot
+
+
 @njit(cache=True, error_model="numpy")
 def _release_delay_slopes(position, velocity, gravity, landing_height):
     """d x_l / d x_r . x_r_dot (K,) of release states (2, K): `uncertainty.
@@ -336,18 +353,9 @@ def _release_length_terms(theta, theta_dot, lengths, gravity, landing_height):
     a_dot_j (-sin a_j, cos a_j) (eq. 34), weighed by the landing gradient (eqs 41-46)."""
     count = theta.shape[1]
     terms = np.empty((3, count))
+    cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
     for k in range(count):
-        angle, rate = 0.0, 0.0
-        cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
-        x, y, x_dot, y_dot = 0.0, 0.0, 0.0, 0.0
-        for j in range(3):
-            angle += theta[j, k]
-            rate += theta_dot[j, k]
-            cos[j], sin[j], rates[j] = np.cos(angle), np.sin(angle), rate
-            x += lengths[j] * cos[j]
-            y += lengths[j] * sin[j]
-            x_dot -= lengths[j] * sin[j] * rate
-            y_dot += lengths[j] * cos[j] * rate
+        x, y, x_dot, y_dot = _tip_state(theta[:, k], theta_dot[:, k], lengths, cos, sin, rates)
         _, by_x, by_y, by_x_dot, by_y_dot = _landing_partials(x, y, x_dot, y_dot, gravity,
                                                               landing_height)
         for j in range(3):
@@ -359,9 +367,8 @@ def _release_length_terms(theta, theta_dot, lengths, gravity, landing_height):
 def release_length_terms(arm: ArmModel, motion: ThrowMotion,
                          landing_height: float) -> np.ndarray:
     """`_release_length_terms` of each motion, compiled."""
-    return _release_length_terms(np.ascontiguousarray(motion.theta[:, :, -1]),
-                                 np.ascontiguousarray(motion.theta_dot[:, :, -1]), arm.lengths,
-                                 float(arm.gravity), float(landing_height))
+    return _release_length_terms(*_release_joints(motion), arm.lengths, float(arm.gravity),
+                                 float(landing_height))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -496,13 +503,7 @@ def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
     """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) of each feasible motion (NaN for
     the others: most of a free-flight grid) for P torque patterns (P, 3, K, Nmax) like
     delta_i, compiled; with `coulomb`, the Coulomb pattern's first (K, 1 + P)."""
-    candidates = feasible_candidates(motion)
-    theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
-        motion, patterns)
-    threads_for(len(candidates) * motion.slot_count)
-    initial, sensitivities, _ = _adjoint_sweep(
-        theta, theta_dot, theta_ddot, patterns, bool(coulomb), False, time_step, first_slot,
-        np.ascontiguousarray(gradient), candidates, *arm_arguments(arm))
+    initial, sensitivities, _ = _run_adjoint(arm, motion, patterns, gradient, coulomb, False)
     return initial, sensitivities
 
 
@@ -510,13 +511,20 @@ def torque_sensitivity(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray)
     """d x_l / d tau_i (3, K, Nmax) of each feasible motion (0 for the others and before a
     candidate's first sample), the adjoint's costate through B1_i, B2_i (eqs 53, 54): every
     torque pattern's d x_l / d p is then sum_i d x_l / d tau_i . pattern_i."""
+    return _run_adjoint(arm, motion, np.empty((0, *motion.theta.shape)), gradient, False,
+                        True)[2]
+
+
+def _run_adjoint(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray, gradient: np.ndarray,
+                 coulomb: bool, store_torque: bool) -> tuple:
+    """`_adjoint_sweep` of each feasible motion."""
     candidates = feasible_candidates(motion)
     theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
-        motion, np.empty((0, *motion.theta.shape)))
+        motion, patterns)
     threads_for(len(candidates) * motion.slot_count)
-    return _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, False, True, time_step,
-                          first_slot, np.ascontiguousarray(gradient), candidates,
-                          *arm_arguments(arm))[2]
+    return _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, bool(coulomb), store_torque,
+                          time_step, first_slot, np.ascontiguousarray(gradient), candidates,
+                          *arm_arguments(arm))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -584,9 +592,8 @@ def source_moments(motion: ThrowMotion, torque_sensitivity: np.ndarray) -> tuple
 def release_gradients(arm: ArmModel, motion: ThrowMotion,
                       landing_height: float) -> tuple[np.ndarray, np.ndarray]:
     """The predicted landing (K,) and d x_l / d q_N (K, 6) of each motion, compiled."""
-    return _release_gradients(np.ascontiguousarray(motion.theta[:, :, -1]),
-                              np.ascontiguousarray(motion.theta_dot[:, :, -1]), arm.lengths,
-                              float(arm.gravity), float(landing_height))
+    return _release_gradients(*_release_joints(motion), arm.lengths, float(arm.gravity),
+                              float(landing_height))
 
 
 def forward_sweep(arm: ArmModel, motion: ThrowMotion,
@@ -607,13 +614,9 @@ def _delayed_landings(delays, start_theta, end_pose, end_velocity, duration, rel
     """x_l of the ball let go at t_r + delay (D,), from the end-effector's planned state
     then: on the quintic (eq. 11) before the release, on the braking path after it (the
     scalar form of `ballistics.landing_x` of `follow_through.nominal_release_state`)."""
-    start = np.zeros(3)  # the start pose [x, y, phi] of start_theta
-    angle = 0.0
-    for j in range(3):
-        angle += start_theta[j]
-        start[0] += lengths[j] * np.cos(angle)
-        start[1] += lengths[j] * np.sin(angle)
-    start[2] = angle - 0.5 * np.pi
+    cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
+    start_x, start_y, _, _ = _tip_state(start_theta, np.zeros(3), lengths, cos, sin, rates)
+    start = np.array([start_x, start_y, start_theta.sum() - 0.5 * np.pi])  # [x, y, phi]
     early = (duration + np.minimum(delays, 0.0)) / duration
     pose, pose_rate, _ = _quintic(start.reshape(3, 1), end_pose.reshape(3, 1),
                                   end_velocity.reshape(3, 1), duration, early.reshape(1, -1))
@@ -623,18 +626,10 @@ def _delayed_landings(delays, start_theta, end_pose, end_velocity, duration, rel
     landings = np.empty(len(delays))
     for d in range(len(delays)):
         x, y, x_dot, y_dot = pose[0, d], pose[1, d], pose_rate[0, d], pose_rate[1, d]
-        if delays[d] > 0:  # x_e = F(theta) (eq. 34) and its rate
-            x, y, x_dot, y_dot, angle, rate = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-            for j in range(3):
-                angle += theta[j, d]
-                rate += theta_dot[j, d]
-                sin, cos = np.sin(angle), np.cos(angle)
-                x += lengths[j] * cos
-                y += lengths[j] * sin
-                x_dot -= lengths[j] * sin * rate
-                y_dot += lengths[j] * cos * rate
-        flight = (y_dot + np.sqrt(y_dot * y_dot + 2.0 * gravity * (y - landing_height))) / gravity
-        landings[d] = x + x_dot * flight
+        if delays[d] > 0:  # on the braking path
+            x, y, x_dot, y_dot = _tip_state(theta[:, d], theta_dot[:, d], lengths, cos, sin,
+                                            rates)
+        landings[d] = _landing_partials(x, y, x_dot, y_dot, gravity, landing_height)[0]
     return landings
 
 
@@ -669,6 +664,12 @@ def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray, landing_
     return _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates,
                          np.asarray(steps, dtype=float), directions, arm.lengths,
                          float(landing_height), *arm_arguments(arm))
+
+
+def _release_joints(motion: ThrowMotion) -> tuple[np.ndarray, np.ndarray]:
+    """theta and theta_dot at the release (3, K), contiguous, as the kernels take them."""
+    return (np.ascontiguousarray(motion.theta[:, :, -1]),
+            np.ascontiguousarray(motion.theta_dot[:, :, -1]))
 
 
 def feasible_candidates(motion: ThrowMotion) -> np.ndarray:
