@@ -16,7 +16,7 @@ import numpy as np
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import flight_time as descent_time
-from throw_planner.compiled import threads_for
+from throw_planner.compiled import arm_arguments, threads_for
 from throw_planner.follow_through import FollowThrough
 from throw_planner.motion import ThrowMotion
 from throw_planner.planner import ThrowPlan
@@ -130,8 +130,7 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     threads_for(trials * len(program.torque))  # one throw: no thread wake-ups
     final_theta, final_omega = integrate(
         theta0, program.torque, program.time_step, substeps, coulomb,
-        np.clip(release_time, 0.0, program.end_time), arm.coupling, arm.gravity_moment,
-        np.asarray(arm.viscous_friction, dtype=float), arm.gravity, history)
+        np.clip(release_time, 0.0, program.end_time), *arm_arguments(arm), history)
     theta, theta_dot = final_theta.T, final_omega.T
     with np.errstate(all="ignore"):
         position = arm.tip_position(theta)
