@@ -99,4 +99,5 @@ recorder_node:
     settle_time: 0.2                    # [s] of quiet before a stop closes the bag
     max_settle_time: 10.0               # [s] a stop waits at most this long for quiet
     shutdown_grace: 1.0                 # [s] Ctrl-C/SIGTERM still writes what arrives
+    drain_period: 0.005                 # [s] the streams are taken this often
     flush_period: 0.5                   # [s] to disk; what a SIGKILL can lose

@@ -6,10 +6,12 @@ and the bags the recorder writes.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -479,21 +481,15 @@ for line in sys.stdin:  # "first count": publish trial ids first.., then say so
 """
 
 
-def test_a_recording_holds_only_what_was_published_after_its_start(tmp_path):
-    """A backlog the recorder has not taken when a recording starts stays out of its bag.
-
-    The recorder is built here in a context of its own and never spun, as if it had
-    fallen behind a campaign that has just ended: more than one drain (DRAIN_LIMIT) is
-    published before the recording starts.
-    """
+@contextlib.contextmanager
+def probe_recorder(namespace: str, topic: str, *parameters):
+    """A recorder in a context of its own, never spun, and a process publishing Landing
+    messages on topic, matched both ways: (recorder, publish(first, count))."""
     import rclpy
     from rclpy.parameter import Parameter
-    from rosbags.rosbag2 import Reader
 
-    from throw_cell.bag import cell_typestore
-    from throw_cell.recorder_node import DRAIN_LIMIT, RecorderNode
+    from throw_cell.recorder_node import RecorderNode
 
-    topic, backlog, first_recorded = "/backlog_probe/landing", DRAIN_LIMIT + 1000, 10**6
     context = rclpy.Context()
     rclpy.init(context=context)
     source = subprocess.Popen([sys.executable, "-c", BACKLOG_SOURCE, topic, str(DEADLINE)],
@@ -505,26 +501,105 @@ def test_a_recording_holds_only_what_was_published_after_its_start(tmp_path):
         assert source.stdout.readline().strip() == "published"
 
     try:
-        recorder = RecorderNode(namespace="/backlog_probe", context=context,
-                                parameter_overrides=[Parameter("topics", value=[topic]),
-                                                     Parameter("settle_time", value=0.5)])
+        recorder = RecorderNode(namespace=namespace, context=context, parameter_overrides=[
+            Parameter("topics", value=[topic]), Parameter("settle_time", value=0.5),
+            *parameters])
         wait_until(lambda: topic in recorder.streams or bool(recorder.discover()),
                    what="the recorder's subscription")
         assert source.stdout.readline().strip() == "1"  # matched both ways
-        publish(0, backlog)
-        recorder.start(tmp_path / "bag", [topic])
-        publish(first_recorded, 10)
-        recording = recorder.stop()  # takes what comes until settle_time passes quiet
+        yield recorder, publish
         recorder.destroy_node()
     finally:
         source.communicate("-1 0\n", timeout=DEADLINE)
         rclpy.try_shutdown(context=context)
+
+
+def recorded_messages(path: Path) -> list[tuple[int, int]]:
+    """(log time [ns], trial id) of each Landing in a bag."""
+    from rosbags.rosbag2 import Reader
+
+    from throw_cell.bag import cell_typestore
+
     typestore = cell_typestore()
-    with Reader(recording.path) as reader:
-        recorded = [typestore.deserialize_cdr(raw, connection.msgtype).trial_id
-                    for connection, _, raw in reader.messages()]
+    with Reader(path) as reader:
+        return [(stamp, typestore.deserialize_cdr(raw, connection.msgtype).trial_id)
+                for connection, stamp, raw in reader.messages()]
+
+
+def test_a_recording_holds_only_what_was_published_after_its_start(tmp_path):
+    """A backlog the recorder has not taken when a recording starts stays out of its bag.
+
+    The recorder's drain thread sleeps (drain_period 60 s), as if the recorder had
+    fallen behind a campaign that has just ended: more than one drain (DRAIN_LIMIT) is
+    published before the recording starts.
+    """
+    from rclpy.parameter import Parameter
+
+    from throw_cell.recorder_node import DRAIN_LIMIT
+
+    topic, backlog, first_recorded = "/backlog_probe/landing", DRAIN_LIMIT + 1000, 10**6
+    with probe_recorder("/backlog_probe", topic,
+                        Parameter("drain_period", value=60.0)) as (recorder, publish):
+        publish(0, backlog)
+        recorder.start(tmp_path / "bag", [topic])
+        publish(first_recorded, 10)
+        recording = recorder.stop()  # takes what comes until settle_time passes quiet
+    recorded = [trial for _, trial in recorded_messages(recording.path)]
     assert recorded == list(range(first_recorded, first_recorded + 10))
     assert recording.left_out == backlog  # taken while recording, and left out
+
+
+@pytest.mark.parametrize("sim_time", [False, True])
+def test_a_recording_is_stamped_with_the_recorders_clock(tmp_path, sim_time):
+    """Messages are logged at their receive time on the node's clock: the system time,
+    or with use_sim_time the simulated time (set as a /clock message would). The drain
+    thread takes them (drain_period 1 ms)."""
+    from rclpy.parameter import Parameter
+    from rclpy.time import Time
+
+    topic, simulated = "/clock_probe/landing", Time(seconds=1000, nanoseconds=5)
+    with probe_recorder("/clock_probe", topic, Parameter("drain_period", value=0.001),
+                        Parameter("use_sim_time", value=sim_time)) as (recorder, publish):
+        if sim_time:
+            recorder.get_clock().set_ros_time_override(simulated)
+        recorder.start(tmp_path / "bag", [topic])
+        started = time.time_ns()
+        publish(0, 50)
+        recording = recorder.stop()
+        stopped = time.time_ns()
+    recorded = recorded_messages(recording.path)
+    assert [trial for _, trial in recorded] == list(range(50))
+    stamps = {stamp for stamp, _ in recorded}
+    if sim_time:
+        assert stamps == {simulated.nanoseconds}
+    else:
+        assert started <= min(stamps) and max(stamps) <= stopped
+
+
+def test_a_message_the_bag_cannot_take_is_logged_and_the_drain_goes_on(tmp_path):
+    """A write that fails (a full disk) loses that message, not the drain thread."""
+    from rclpy.parameter import Parameter
+
+    topic, failures = "/fault_probe/landing", []
+    with probe_recorder("/fault_probe", topic,
+                        Parameter("drain_period", value=0.001)) as (recorder, publish):
+        recorder.start(tmp_path / "bag", [topic])
+        writer = recorder.recording.writer
+        write = writer.write
+
+        def failing_once(*args):
+            if not failures:
+                failures.append(threading.current_thread().name)
+                raise OSError(28, "No space left on device")
+            return write(*args)
+
+        writer.write = failing_once
+        publish(0, 10)
+        recording = recorder.recording
+        wait_until(lambda: recording.counts[topic] == 9, what="the drain thread's writes")
+        recorder.stop()
+    assert failures == ["drain"]
+    assert [trial for _, trial in recorded_messages(recording.path)] == list(range(1, 10))
 
 
 def test_a_result_request_the_server_never_saw_is_sent_again():

@@ -8,6 +8,11 @@ and written whole. The bag is closed on stop, on SIGINT/SIGTERM and when the nod
 destroyed; while recording, what has arrived is put on disk every `flush_period`, so
 that a recorder killed outright leaves a file `throw-cell recover` turns into a
 complete bag.
+
+The streams' subscriptions belong to a node of their own (`<name>_streams`) that no
+executor spins: a thread takes their queues every `drain_period`. An executor would
+wake for every message and rebuild its wait set each time, which during a campaign
+cost more than taking and writing the messages.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import importlib
 import sys
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -61,6 +66,9 @@ NODE_PARAMETERS = (
                   "a recorder shutting down (Ctrl-C, SIGTERM) still writes what arrives for "
                   "up to this long, until settle_time passes without a message [s]: what was "
                   "published just before the signal is on its way", 0.0, 60.0),
+    ParameterSpec("drain_period", 0.005,
+                  "take what has arrived on the recorded streams this often [s] (DDS queues "
+                  "up to 100000 samples a stream in between)", 0.001, 60.0),
     ParameterSpec("flush_period", 0.5,
                   "write recorded messages to disk this often [s]: what a recorder killed "
                   "with SIGKILL can lose", 0.01, 60.0),
@@ -139,8 +147,15 @@ class RecorderNode(Node):
         self.parameters = declare(self, NODE_PARAMETERS)
         self.recording: Recording | None = None
         self.streams: dict[str, tuple] = {}  # topic: (subscription, type, offered QoS)
-        # One group: writes, the drain at stop, services and discovery never overlap.
+        # One group: services, discovery and flushes never overlap; takes and writes go
+        # under take_lock (the drain thread's and those of start and stop).
         self.group = group = MutuallyExclusiveCallbackGroup()
+        self.stream_node = Node(f"{self.get_name()}_streams", namespace=self.get_namespace(),
+                                context=self.context, use_global_arguments=False,
+                                start_parameter_services=False, enable_rosout=False)
+        self.take_lock = threading.Lock()
+        self.stopping = threading.Event()
+        self.drainer = threading.Thread(target=self.drain_streams, name="drain", daemon=True)
         self.create_service(StartRecording, "~/start", self.start_callback,
                             qos_profile=SERVICE_QOS, callback_group=group)
         self.create_service(StopRecording, "~/stop", self.stop_callback,
@@ -150,6 +165,7 @@ class RecorderNode(Node):
         self.flusher = self.create_timer(self.parameters["flush_period"], self.flush, group)
         if self.parameters["autostart"]:
             self.start(Path(self.default_path()), self.parameters["topics"])
+        self.drainer.start()
         self.get_logger().info(f"ready: services {self.get_fully_qualified_name()}/start, "
                                "/stop")
 
@@ -317,11 +333,9 @@ class RecorderNode(Node):
                 if not publishers:
                     continue
                 msgtype = types[topic][0]
-                subscription = self.create_subscription(
-                    message_class(msgtype), topic,
-                    lambda data, info, topic=topic: self.receive_batch(topic, data, info),
-                    subscription_qos([info.qos_profile for info in publishers]), raw=True,
-                    callback_group=self.group)
+                subscription = self.stream_node.create_subscription(  # taken by drain
+                    message_class(msgtype), topic, lambda *_: None,
+                    subscription_qos([info.qos_profile for info in publishers]), raw=True)
                 offered = [offered_qos(info.qos_profile) for info in publishers]
                 self.streams[topic] = (subscription, msgtype, offered)
                 fresh.append(topic)
@@ -331,38 +345,51 @@ class RecorderNode(Node):
                 recording.add(topic, msgtype, offered)
         return fresh
 
+    def drain_streams(self) -> None:
+        """The drain thread: every drain_period, what each stream has delivered."""
+        while not self.stopping.wait(self.parameters["drain_period"]):
+            for topic, (subscription, _, _) in list(self.streams.items()):
+                try:
+                    self.drain(topic, subscription)
+                except Exception as error:  # a bag it cannot write (disk full): say so
+                    self.get_logger().error(f"{topic}: cannot record a message: {error!r}",
+                                            throttle_duration_sec=1.0)
+
     def drain(self, topic: str, subscription, limit: int = DRAIN_LIMIT) -> int:
-        """Write what DDS has delivered but the executor has not handed over yet; how many.
+        """Write what DDS has delivered on a stream; how many.
 
         At most `limit` messages, so that a stream faster than the recorder cannot
-        keep the other topics, the services and the timers waiting.
+        keep the other topics waiting.
         """
-        for count in range(limit):
-            taken = subscription.handle.take_message(subscription.msg_type, True)
-            if not taken:
-                return count
-            self.receive(topic, *taken)
-        return limit
+        with self.take_lock:
+            now = self.receive_clock()
+            for count in range(limit):
+                taken = subscription.handle.take_message(subscription.msg_type, True)
+                if not taken:
+                    return count
+                self.receive(topic, *taken, now)
+            return limit
 
-    def receive_batch(self, topic: str, data: bytes, info: dict) -> None:
-        """The executor's callback: this message and all that queued up behind it.
+    def receive_clock(self) -> Callable[[], int]:
+        """The node's time in ns: the system clock's, read directly (0.1 us against
+        Clock.now's 5 us), unless use_sim_time has made it simulated time."""
+        clock = self.get_clock()
+        return (lambda: clock.now().nanoseconds) if clock.ros_time_is_active else time.time_ns
 
-        One executor wake-up per message costs more than a throw's state stream
-        leaves time for; taking the queue in one go keeps up with it.
-        """
-        self.receive(topic, data, info)
-        self.drain(topic, self.streams[topic][0])
-
-    def receive(self, topic: str, data: bytes, info: dict) -> None:
-        """Write a message (its CDR bytes and rmw message info) if it is the recording's."""
+    def receive(self, topic: str, data: bytes, info: dict, now: Callable[[], int]) -> None:
+        """Write a message (its CDR bytes and rmw message info) if it is the recording's,
+        stamped with its receive time."""
         recording = self.recording
         if recording is not None and topic in recording.connections:
-            recording.write(topic, self.get_clock().now().nanoseconds, data,
-                            info["source_timestamp"])
+            recording.write(topic, now(), data, info["source_timestamp"])
 
     def destroy_node(self) -> None:
+        self.stopping.set()
+        if self.drainer.is_alive():
+            self.drainer.join()
         if self.recording is not None:
             self.stop(settle=False)
+        self.stream_node.destroy_node()
         super().destroy_node()
 
 
