@@ -73,7 +73,7 @@ simulator_node:
     ball_rate: 50.0                     # [Hz] of simulated flight
     marker_stride: 10
     publish_clock: false
-    result_timeout: 10                  # [s] a finished throw's result is kept
+    result_timeout: 3                   # [s] a finished throw's result is kept
     match_timeout: 1.0                  # [s] wait for writers to match new readers
     real_time_factor: 0.0               # 0: as fast as possible, 1: wall-clock pace
 monte_carlo_node:

@@ -74,8 +74,9 @@ _TYPES = {
 }
 
 
-RESULT_GRACE = 1.0  # [s] after a goal's end (its status), before its result is asked again
-RESULT_REQUESTS = 3  # a goal's result requests before the client stops asking
+RESULT_GRACE = 0.5  # [s] after a goal's end (its status), before its result is asked again
+RESULT_REQUESTS = 3  # a goal's result requests before the client stops asking: the last
+# goes out within about 2.25 s of the end, before the simulators' result_timeout (3 s)
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_CANCELED, GoalStatus.STATUS_ABORTED)
 
 

@@ -72,8 +72,10 @@ NODE_PARAMETERS = (
                   1.0, 10000.0),
     ParameterSpec("marker_stride", 10, "publish sim_markers every this many samples", 1, 1000),
     ParameterSpec("publish_clock", False, "publish simulated time on /clock"),
-    ParameterSpec("result_timeout", 10,
-                  "how long a finished throw's result is kept for clients [s]", 1, 3600),
+    ParameterSpec("result_timeout", 3,
+                  "how long a finished throw's result is kept for clients [s]; every status "
+                  "message lists the goals kept, and a client converts each three times a "
+                  "throw", 1, 3600),
     ParameterSpec("match_timeout", 1.0,
                   "before a throw, how long to wait for this node's writers to match "
                   "readers new in the graph (a recorder just started) [s]", 0.0, 60.0),
@@ -110,8 +112,9 @@ class SimulatorNode(Node):
             goal_callback=lambda _: GoalResponse.ACCEPT,
             cancel_callback=lambda _: CancelResponse.ACCEPT,
             callback_group=MutuallyExclusiveCallbackGroup(), **ACTION_QOS,
-            # Finished goals stay in every status message until this expires; a campaign
-            # of thousands of throws makes that O(N) per message with the default 900 s.
+            # Finished goals stay in every status message until this expires: rclpy's
+            # default 900 s made a campaign's status messages O(N) long; 10 s at 60 throws
+            # a second, 600 goals: the Monte-Carlo node spent half its CPU converting them.
             result_timeout=int(self.parameters["result_timeout"]))
         self.streams = (self.joint_publisher, self.ball_publisher, self.landing_publisher)
         self.readers_waited_for = {publisher.topic_name: 0 for publisher in self.streams}
