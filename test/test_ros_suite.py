@@ -602,12 +602,17 @@ def test_a_message_the_bag_cannot_take_is_logged_and_the_drain_goes_on(tmp_path)
     assert [trial for _, trial in recorded_messages(recording.path)] == list(range(1, 10))
 
 
-def test_a_result_request_the_server_never_saw_is_sent_again():
-    """A goal's result comes although the server dropped the first result request.
+@pytest.mark.parametrize("server", ["forgets the first request", "answers only the last, late"])
+def test_a_result_request_the_server_never_saw_is_sent_again(server):
+    """A goal's result comes although the server dropped result requests.
 
     A server's reader drops what a client sends before it has matched the client's
     writer, which the client cannot see: the stand-in server here forgets the first
-    result request the same way.
+    result request the same way. A server held up (its writer blocked by a killed
+    reader) answers late: this one forgets all requests but the client's last and
+    answers that after the client has stopped asking (most likely how a killed-recorder
+    campaign lost a trial in DDS run 5 of e03312e, a core busy: its client had given up
+    waiting after its third request).
     """
     import threading
 
@@ -616,14 +621,26 @@ def test_a_result_request_the_server_never_saw_is_sent_again():
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
+    from throw_cell.node_support import RESULT_GRACE, RESULT_REQUESTS
     from throw_interfaces.msg import Landing
+
+    forget = 1 if server == "forgets the first request" else RESULT_REQUESTS - 1
 
     class ForgetfulServer(ActionServer):
         dropped = 0
 
         async def _execute_get_result_request(self, request_header_and_message):
-            if not self.dropped:
+            if self.dropped < forget:
                 self.dropped += 1
+                return
+            if forget == RESULT_REQUESTS - 1:  # answered by a timer on the executor, late
+                header, request = request_header_and_message
+
+                def answer() -> None:
+                    late.cancel()
+                    self._send_result_response(
+                        header, self._result_futures[bytes(request.goal_id.uuid)])
+                late = node.create_timer(4 * RESULT_GRACE, answer)
                 return
             await super()._execute_get_result_request(request_header_and_message)
 
@@ -640,7 +657,7 @@ def test_a_result_request_the_server_never_saw_is_sent_again():
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node("result_probe", context=context)
-    server = ForgetfulServer(node, ExecuteThrow, "/result_probe/execute_throw", execute)
+    action_server = ForgetfulServer(node, ExecuteThrow, "/result_probe/execute_throw", execute)
     client = LockedActionClient(node, ExecuteThrow, "/result_probe/execute_throw")
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -654,10 +671,10 @@ def test_a_result_request_the_server_never_saw_is_sent_again():
         executor.shutdown()
         spinner.join()
         client.destroy()
-        server.destroy()
+        action_server.destroy()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-    assert server.dropped == 1
+    assert action_server.dropped == forget
     assert response.result.landing.trial_id == 7
 
 

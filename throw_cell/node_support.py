@@ -106,7 +106,8 @@ class LockedActionClient(ActionClient):
     goal's result never comes. When a goal's status says it ended and its result has
     not come RESULT_GRACE later, the result is requested again (results are kept by the
     server for its result_timeout), while the server is in the graph and up to
-    RESULT_REQUESTS requests in all; the first answer completes the future.
+    RESULT_REQUESTS requests in all; the first answer completes the future, however late
+    it comes.
     """
 
     def __init__(self, node, *args, **kwargs) -> None:
@@ -146,13 +147,16 @@ class LockedActionClient(ActionClient):
             pending.future.set_result(answer.result())
 
     def _ask_again_for_results(self) -> None:
+        """Ask again for the results of ended goals that have not come. A goal whose
+        requests are all sent still waits for an answer: a server that was held up (a
+        writer blocked by a killed reader) answers them late, and the first completes it."""
         now = time.monotonic()
         with self._request_lock:
             for uuid, pending in list(self._results.items()):
-                if pending.future.done() or pending.requests >= RESULT_REQUESTS:
-                    del self._results[uuid]  # answered, or a server that died at the end
-                elif (pending.goal_handle.status in ENDED and now - pending.asked > RESULT_GRACE
-                      and self.server_is_ready()):
+                if pending.future.done():
+                    del self._results[uuid]
+                elif (pending.requests < RESULT_REQUESTS and pending.goal_handle.status in ENDED
+                      and now - pending.asked > RESULT_GRACE and self.server_is_ready()):
                     self._node.get_logger().warning(
                         f"{self._action_name}: goal {uuid.hex()[:8]} ended but its result has "
                         f"not come; asking for it again")
