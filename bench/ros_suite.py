@@ -3,9 +3,10 @@
 Starts the suite's nodes (two simulators) on a domain of its own, then times the
 plan_throw round trip alone, with 50 clients at once and during a campaign, single
 throws through the simulator's action (with all its publishing), Monte-Carlo
-campaigns in mode simulator (1 and 2 simulators) against mode batch, and how long a
-campaign takes to notice a simulator killed under it; then `throw-cell demo`'s run
-(not with --no-demo).
+campaigns in mode simulator (1 and 2 simulators, and recorded) against mode batch, and
+how long a campaign takes to notice a simulator killed under it; then `throw-cell
+demo`'s run (not with --no-demo). Throws and campaigns print the CPU time each node
+spent a trial (from /proc, the nodes' processes and their children).
 """
 
 from __future__ import annotations
@@ -105,6 +106,7 @@ def run(harness: Harness, cell: Cell) -> None:
              "compact efforts": ExecuteThrow.Goal(**compact_torques(program))}
     for form, goal in goals.items():
         harness.run_action(throws, goal)
+        before = node_cpu(cell)
         started = time.perf_counter()
         count = 60
         for k in range(count):
@@ -114,25 +116,72 @@ def run(harness: Harness, cell: Cell) -> None:
         print(f"execute_throw, one simulator, goal as {form}, {len(program.torque)} joint "
               f"states + ball per throw, one goal at a time: {count / elapsed:.1f} throws/s "
               f"({elapsed / count * 1e3:.1f} ms each; goal >= 100/s)")
+        print(f"    CPU a throw: {cpu_per(before, node_cpu(cell), count)}")
 
     campaigns = LockedActionClient(node, RunMonteCarlo, "run_monte_carlo")
 
-    def campaign(mode: str) -> float:
+    def campaign(mode: str, simulators: int = 0, record: bool = False) -> float:
+        """Its wall time; with simulators, the CPU each node spent a trial, printed."""
+        before = node_cpu(cell)
         started = time.perf_counter()
-        _, result = harness.run_action(campaigns, campaign_goal(mode, TRIALS), timeout=600)
+        goal = campaign_goal(mode, TRIALS)
+        goal.record = record
+        _, result = harness.run_action(campaigns, goal, timeout=600)
         assert result.statistics.complete, result.statistics.message
-        return time.perf_counter() - started
+        elapsed = time.perf_counter() - started
+        if simulators:
+            print(f"    CPU a trial ({simulators} simulator(s), "
+                  f"{'recorded' if record else 'not recorded'}): "
+                  + cpu_per(before, node_cpu(cell), TRIALS))
+        return elapsed
 
     batch = campaign("batch")
     set_simulators(harness, SIMULATORS[:1])
-    one = campaign("simulator")
+    one = campaign("simulator", 1)
     set_simulators(harness, SIMULATORS)
-    two = campaign("simulator")
+    two = campaign("simulator", 2)
+    recorded = campaign("simulator", 2, record=True)
     print(f"run_monte_carlo, {TRIALS} trials: batch {batch * 1e3:.0f} ms; simulator x1 "
           f"{one:.2f} s ({TRIALS / one:.0f} trials/s, {one / batch:.0f}x batch); simulator x2 "
-          f"{two:.2f} s ({TRIALS / two:.0f} trials/s, speed-up {one / two:.2f}x over x1)")
+          f"{two:.2f} s ({TRIALS / two:.0f} trials/s, speed-up {one / two:.2f}x over x1); "
+          f"x2 recorded {recorded:.2f} s ({TRIALS / recorded:.0f} trials/s; goal >= 150/s)")
     plans_during_campaign(harness, campaigns, plans)
     killed_simulator(harness, campaigns, cell)
+
+
+def node_cpu(cell: Cell) -> dict[str, float]:
+    """CPU seconds each node of the cell has used so far."""
+    return {name: cpu_seconds(entry.process.pid) for name, entry in cell.nodes.items()}
+
+
+def cpu_per(before: dict[str, float], after: dict[str, float], count: int) -> str:
+    """Each node's CPU a trial between two node_cpu readings, and their sum."""
+    used = {name: (after[name] - before[name]) / count * 1e3 for name in before}
+    return (", ".join(f"{name} {ms:.1f} ms" for name, ms in used.items() if ms >= 0.05)
+            + f"; all nodes {sum(used.values()):.1f} ms")
+
+
+def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system) of a process and its descendants, from /proc."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue  # a process that ended meanwhile
+            children.setdefault(parent, []).append(int(entry.name))
+    total, todo = 0.0, [pid]
+    while todo:
+        current = todo.pop()
+        try:
+            fields = Path(f"/proc/{current}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
+        todo += children.get(current, [])
+    return total
 
 
 def campaign_goal(mode: str, trials: int) -> RunMonteCarlo.Goal:
