@@ -214,6 +214,17 @@ def stop_suite(process: subprocess.Popen, timeout: float = DEADLINE) -> int:
             process.log_stream.close()
 
 
+def bag_records(bag: Path, topic: str) -> list[tuple[int, object]]:
+    """(log time [ns], message) of one topic in a bag, read back with rosbags."""
+    from rosbags.rosbag2 import Reader
+
+    from throw_cell.bag import cell_typestore
+
+    typestore = cell_typestore()
+    with Reader(bag) as reader:
+        return [(stamp, typestore.deserialize_cdr(raw, connection.msgtype))
+                for connection, stamp, raw in reader.messages() if connection.topic == topic]
+
 class Cell:
     """The suite's nodes as separate processes that a test can kill and restart.
 

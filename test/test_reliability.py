@@ -24,6 +24,7 @@ from ros_harness import (
     DEADLINE,
     SIMULATORS,
     Cell,
+    bag_records,
     campaign_goal,
     paper_config,
     plan_torques,
@@ -33,7 +34,7 @@ from ros_harness import (
     wait_until,
 )
 
-from throw_cell.bag import cell_typestore, recorded_messages, recover
+from throw_cell.bag import recorded_messages, recover
 from throw_cell.messages import joint_trajectory, seconds
 from throw_cell.node_support import SERVICE_QOS, LockedActionClient
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
@@ -245,13 +246,7 @@ def test_plan_during_a_campaign_is_answered_while_it_runs(harness, cell, clients
 # ------------------------------------------------------------------ recorder
 def bag_messages(bag: Path, topic: str) -> list:
     """The messages of one topic in a bag, read back with rosbags."""
-    from rosbags.rosbag2 import Reader
-
-    typestore = cell_typestore()
-    with Reader(bag) as reader:
-        return [typestore.deserialize_cdr(raw, connection.msgtype)
-                for connection, _, raw in reader.messages()
-                if connection.topic == topic]
+    return [message for _, message in bag_records(bag, topic)]
 
 
 def bag_landings(bag: Path) -> list:

@@ -24,6 +24,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import (
     DEADLINE,
     SIMULATORS,
+    bag_records,
     campaign_goal,
     paper_config,
     plan_torques,
@@ -514,16 +515,9 @@ def probe_recorder(namespace: str, topic: str, *parameters):
         rclpy.try_shutdown(context=context)
 
 
-def recorded_messages(path: Path) -> list[tuple[int, int]]:
-    """(log time [ns], trial id) of each Landing in a bag."""
-    from rosbags.rosbag2 import Reader
-
-    from throw_cell.bag import cell_typestore
-
-    typestore = cell_typestore()
-    with Reader(path) as reader:
-        return [(stamp, typestore.deserialize_cdr(raw, connection.msgtype).trial_id)
-                for connection, stamp, raw in reader.messages()]
+def probe_landings(bag: Path, topic: str) -> list[tuple[int, int]]:
+    """(log time [ns], trial id) of each Landing a probe recorder wrote on topic."""
+    return [(stamp, landing.trial_id) for stamp, landing in bag_records(bag, topic)]
 
 
 def test_a_recording_holds_only_what_was_published_after_its_start(tmp_path):
@@ -544,7 +538,7 @@ def test_a_recording_holds_only_what_was_published_after_its_start(tmp_path):
         recorder.start(tmp_path / "bag", [topic])
         publish(first_recorded, 10)
         recording = recorder.stop()  # takes what comes until settle_time passes quiet
-    recorded = [trial for _, trial in recorded_messages(recording.path)]
+    recorded = [trial for _, trial in probe_landings(recording.path, topic)]
     assert recorded == list(range(first_recorded, first_recorded + 10))
     assert recording.left_out == backlog  # taken while recording, and left out
 
@@ -567,7 +561,7 @@ def test_a_recording_is_stamped_with_the_recorders_clock(tmp_path, sim_time):
         publish(0, 50)
         recording = recorder.stop()
         stopped = time.time_ns()
-    recorded = recorded_messages(recording.path)
+    recorded = probe_landings(recording.path, topic)
     assert [trial for _, trial in recorded] == list(range(50))
     stamps = {stamp for stamp, _ in recorded}
     if sim_time:
@@ -599,7 +593,7 @@ def test_a_message_the_bag_cannot_take_is_logged_and_the_drain_goes_on(tmp_path)
         wait_until(lambda: recording.counts[topic] == 9, what="the drain thread's writes")
         recorder.stop()
     assert failures == ["drain"]
-    assert [trial for _, trial in recorded_messages(recording.path)] == list(range(1, 10))
+    assert [trial for _, trial in probe_landings(recording.path, topic)] == list(range(1, 10))
 
 
 @pytest.mark.parametrize("server", ["forgets the first request", "answers only the last, late"])
@@ -614,8 +608,6 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
     campaign lost a trial in DDS run 5 of e03312e, a core busy: its client had given up
     waiting after its third request).
     """
-    import threading
-
     import rclpy
     from rclpy.action import ActionServer
     from rclpy.executors import SingleThreadedExecutor
