@@ -178,6 +178,10 @@ def string_array(values: list[str]) -> ParameterValue:
     return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=values)
 
 
+def double_array(values: list[float]) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=values)
+
+
 def wait_until(condition: Callable[[], bool], timeout: float = DEADLINE,
                what: str = "condition") -> None:
     """Poll a condition (e.g. matched endpoints) until it holds or the deadline passes."""

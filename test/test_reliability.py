@@ -26,6 +26,7 @@ from ros_harness import (
     Cell,
     bag_records,
     campaign_goal,
+    double_array,
     paper_config,
     plan_torques,
     set_parameter,
@@ -443,14 +444,25 @@ def test_fifty_concurrent_plan_clients_get_their_own_plans(harness, cell):
 
 
 def test_a_quick_plan_is_not_held_up_by_a_slow_one(harness, cell, clients):
-    """The planner's reentrant group: a one-point evaluation overtakes a full sweep."""
+    """The planner's reentrant group: a one-point evaluation overtakes a free-flight search.
+
+    The search is a cold free flight (0.27 s in-process, under torque limits set for this
+    test) against the evaluation's 1 ms. A fixed-flight `combined` plan served as the slow
+    one until the planner made it ~10 ms: with a core busy, it once finished first."""
     client = clients["planner_node"]
     finished: list[str] = []
-    slow = client.call_async(PlanThrow.Request(landing_x=5.0, objective="combined"))
-    slow.add_done_callback(lambda _: finished.append("slow"))
-    quick = client.call_async(PlanThrow.Request(landing_x=5.0, release_x=[0.3]))
-    quick.add_done_callback(lambda _: finished.append("quick"))
-    assert harness.result(slow).success and harness.result(quick).success
+    limits = "planner.torque_limits"
+    assert set_parameter(harness, "planner_node", limits,
+                         double_array([1000.0, 1000.0, 200.0])).successful
+    try:
+        slow = client.call_async(PlanThrow.Request(landing_x=5.0, flight="free"))
+        slow.add_done_callback(lambda _: finished.append("slow"))
+        quick = client.call_async(PlanThrow.Request(landing_x=5.0, release_x=[0.3]))
+        quick.add_done_callback(lambda _: finished.append("quick"))
+        assert harness.result(slow).success and harness.result(quick).success
+    finally:
+        assert set_parameter(harness, "planner_node", limits,
+                             double_array([0.0, 0.0, 0.0])).successful
     assert finished == ["quick", "slow"]
 
 
