@@ -35,6 +35,18 @@ def uncertainty() -> Uncertainty:
     return Uncertainty()
 
 
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A failed test that uses a cell of node processes reports the cell's state too:
+    CI keeps the test output, not the cell's log."""
+    report = yield
+    cell = getattr(item, "funcargs", {}).get("cell")
+    if report.failed and hasattr(cell, "describe"):
+        report.sections.append(("cell (ros_harness.Cell.describe)",
+                                cell.describe(str(report.longrepr))))
+    return report
+
+
 @pytest.fixture(scope="module")
 def harness(request):
     """A ROS client node of the test module's own, spinning in the background."""

@@ -6,6 +6,7 @@ import contextlib
 import dataclasses
 import faulthandler
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -271,6 +272,25 @@ class Cell:
         self.log.write(f"[cell] {line}\n")
         self.log.flush()
 
+    def describe(self, failure: str = "", lines: int = 40) -> str:
+        """For a failed test's report: this cell's notes, then each node's state: a
+        running node's Python stacks (py-spy) and, if the failure names it, its native
+        stacks too (a node hung inside Fast DDS); an exited one's status and last lines."""
+        self.log.flush()
+        output = Path(self.log.name).read_text(errors="replace").splitlines()
+        parts = [line for line in output if line.startswith("[cell]")]
+        for name, node in self.nodes.items():
+            status = node.process.poll()
+            if status is None:
+                parts.append(f"{name} (pid {node.process.pid}) is running; its threads:")
+                parts.append(python_stacks(node.process.pid))
+                if re.search(rf"\b{name}\b", failure):
+                    parts.append(native_stacks(node.process.pid))
+            else:
+                parts.append(f"{name} exited with status {status}; its last lines:")
+                parts += [line for line in output if line.startswith(f"[{name}]")][-lines:]
+        return "\n".join(parts)
+
     def report_unseen(self, name: str, action: str, client_view: list[str]) -> None:
         """Log why a running node's action server is not seen by a test client: the
         nodes that client sees, what a fresh process sees, the node's Fast DDS shared
@@ -305,10 +325,23 @@ def fresh_view(action: str) -> str:
         return "(no answer in 30 s)"
 
 
+def python_stacks(pid: int) -> str:
+    """Every thread's Python stack of a process (py-spy dump, which reads it from outside:
+    a node hung in native code, even holding the GIL, still shows where)."""
+    py_spy = Path(sys.executable).parent / "py-spy"
+    try:
+        return subprocess.run([str(py_spy), "dump", "--pid", str(pid)], capture_output=True,
+                              text=True, timeout=30).stdout
+    except (OSError, subprocess.TimeoutExpired) as error:
+        return f"(no stacks: {error})"
+
+
 def native_stacks(pid: int) -> str:
     """Every thread's native stack of a process, by gdb if there is one."""
     try:
-        return subprocess.run(["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt"],
-                              capture_output=True, text=True, timeout=60).stdout
+        stacks = subprocess.run(["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt"],
+                                capture_output=True, text=True, timeout=60).stdout
+        return "".join(line for line in stacks.splitlines(keepends=True)
+                       if not line.startswith("[New LWP"))
     except (OSError, subprocess.TimeoutExpired) as error:
         return f"(no stacks: {error})\n"

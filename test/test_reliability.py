@@ -7,6 +7,7 @@ with real signals and start again; every wait has a deadline.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import signal
 import subprocess
@@ -377,10 +378,13 @@ def test_killed_recorder_leaves_messages_that_recover_into_a_bag(harness, cell, 
     bag = newest_bag(workdir)
     mcap = bag / f"{bag.name}.mcap"
 
-    def on_disk() -> int:  # landings a reader finds in the file while it is written
-        return sum(channel.topic == "/landing" for _, channel, _ in recorded_messages(mcap))
+    def on_disk(enough: int | None = None) -> int:  # landings a reader finds in the file
+        landings = (1 for _, channel, _ in recorded_messages(mcap) if channel.topic == "/landing")
+        return sum(itertools.islice(landings, enough))  # (stops at enough: a loaded
+        # machine reading the whole growing file each time let the campaign end first)
 
-    wait_until(lambda: on_disk() >= 40, what="40 landings flushed to disk")
+    wait_until(lambda: on_disk(40) >= 40, what="40 landings flushed to disk")
+    assert not campaign.result_future.done(), "the campaign ended before the kill"
     try:
         cell.process("recorder_node").kill()
         cell.process("recorder_node").wait(DEADLINE)
