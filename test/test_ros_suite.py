@@ -596,6 +596,54 @@ def test_a_message_the_bag_cannot_take_is_logged_and_the_drain_goes_on(tmp_path)
     assert [trial for _, trial in probe_landings(recording.path, topic)] == list(range(1, 10))
 
 
+@contextlib.contextmanager
+def action_probe(server_class, execute, **server_options):
+    """An ExecuteThrow server of server_class and a LockedActionClient of it on one node
+    of a context of their own, spun by three threads (a held-up execute callback
+    leaves the others free); yields (server, client, spinner): the spinning thread,
+    with what ended its spin, if anything, in its `error`."""
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("result_probe", context=context)
+    server = server_class(node, ExecuteThrow, "/result_probe/execute_throw", execute,
+                          **server_options)
+    client = LockedActionClient(node, ExecuteThrow, "/result_probe/execute_throw")
+    executor = MultiThreadedExecutor(num_threads=3, context=context)
+    executor.add_node(node)
+
+    def spin() -> None:
+        try:
+            executor.spin()
+        except Exception as error:  # what would end a node's process (node_support.run)
+            spinner.error = error
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.error = None
+    spinner.start()
+    try:
+        assert client.wait_for_server(DEADLINE)
+        yield server, client, spinner
+    finally:
+        executor.shutdown()
+        spinner.join()
+        client.destroy()
+        server.destroy()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def answer(future):
+    """A future's result, once it completes (DEADLINE at most)."""
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    assert done.wait(DEADLINE), "no answer"
+    return future.result()
+
+
 @pytest.mark.parametrize("server", ["forgets the first request", "answers only the last, late"])
 def test_a_result_request_the_server_never_saw_is_sent_again(server):
     """A goal's result comes although the server dropped result requests.
@@ -608,17 +656,12 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
     campaign lost a trial in DDS run 5 of e03312e, a core busy: its client had given up
     waiting after its third request).
     """
-    import rclpy
-    from rclpy.action import ActionServer
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-
-    from throw_cell.node_support import RESULT_GRACE, RESULT_REQUESTS
+    from throw_cell.node_support import RESULT_GRACE, RESULT_REQUESTS, LockedActionServer
     from throw_interfaces.msg import Landing
 
     forget = 1 if server == "forgets the first request" else RESULT_REQUESTS - 1
 
-    class ForgetfulServer(ActionServer):
+    class ForgetfulServer(LockedActionServer):
         dropped = 0
 
         async def _execute_get_result_request(self, request_header_and_message):
@@ -628,11 +671,11 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
             if forget == RESULT_REQUESTS - 1:  # answered by a timer on the executor, late
                 header, request = request_header_and_message
 
-                def answer() -> None:
+                def answer_late() -> None:
                     late.cancel()
                     self._send_result_response(
                         header, self._result_futures[bytes(request.goal_id.uuid)])
-                late = node.create_timer(4 * RESULT_GRACE, answer)
+                late = self._node.create_timer(4 * RESULT_GRACE, answer_late)
                 return
             await super()._execute_get_result_request(request_header_and_message)
 
@@ -640,34 +683,53 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
         goal_handle.succeed()
         return ExecuteThrow.Result(landing=Landing(trial_id=goal_handle.request.trial_id))
 
-    def wait(future):
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        assert done.wait(DEADLINE), "no answer"
-        return future.result()
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = Node("result_probe", context=context)
-    action_server = ForgetfulServer(node, ExecuteThrow, "/result_probe/execute_throw", execute)
-    client = LockedActionClient(node, ExecuteThrow, "/result_probe/execute_throw")
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    try:
-        assert client.wait_for_server(DEADLINE)
-        handle = wait(client.send_goal_async(ExecuteThrow.Goal(trial_id=7)))
-        response = wait(handle.get_result_async())
-    finally:
-        executor.shutdown()
-        spinner.join()
-        client.destroy()
-        action_server.destroy()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    with action_probe(ForgetfulServer, execute) as (action_server, client, spinner):
+        handle = answer(client.send_goal_async(ExecuteThrow.Goal(trial_id=7)))
+        response = answer(handle.get_result_async())
+    assert spinner.error is None
     assert action_server.dropped == forget
     assert response.result.landing.trial_id == 7
+
+
+@pytest.mark.parametrize("server", ["LockedActionServer", "rclpy's ActionServer"])
+def test_a_goal_held_up_past_result_timeout_still_gets_its_result(server):
+    """The nodes' action server keeps a result that its goal's task sets after the goal
+    has expired (result_timeout from its end; here 1 s): the task waits, after
+    succeed(), until the expiry has run. rclpy's own forgets the goal, and the late
+    result ends the executor's spin with a KeyError (ros2/rclpy#1667): a node would
+    exit, as a simulator held up by a blocked publish could (README, known gaps). Once
+    that case fails, rclpy keeps such results and LockedActionServer can go."""
+    from action_msgs.msg import GoalStatus
+    from rclpy.action import ActionServer
+
+    from throw_cell.node_support import LockedActionServer
+    from throw_interfaces.msg import Landing
+
+    base = LockedActionServer if server == "LockedActionServer" else ActionServer
+
+    class Observed(base):
+        expired = threading.Event()
+
+        async def _execute_expire_goals(self, expired_goals):
+            await super()._execute_expire_goals(expired_goals)
+            self.expired.set()
+
+    def execute(goal_handle) -> ExecuteThrow.Result:
+        goal_handle.succeed()  # its result_timeout starts
+        assert Observed.expired.wait(DEADLINE), "the goal did not expire"
+        return ExecuteThrow.Result(landing=Landing(trial_id=goal_handle.request.trial_id))
+
+    with action_probe(Observed, execute, result_timeout=1) as (_, client, spinner):
+        handle = answer(client.send_goal_async(ExecuteThrow.Goal(trial_id=8)))
+        result = handle.get_result_async()
+        if base is ActionServer:
+            spinner.join(DEADLINE)
+            assert isinstance(spinner.error, KeyError)
+            return
+        response = answer(result)
+    assert spinner.error is None
+    assert response.status == GoalStatus.STATUS_SUCCEEDED
+    assert response.result.landing.trial_id == 8
 
 
 # ------------------------------------------------------------------ bad input

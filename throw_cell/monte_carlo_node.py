@@ -21,18 +21,18 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import Header
 
 from throw_cell.messages import compact_torques, fill_fields, model_perturbation, optional
 from throw_cell.node_support import (
-    ACTION_QOS,
     LATCHED,
     SERVICE_QOS,
     CellParameters,
     LockedActionClient,
+    LockedActionServer,
     run,
 )
 from throw_cell.params import SPECS, ParameterSpec
@@ -102,11 +102,10 @@ class MonteCarloNode(Node):
             StopRecording, f"/{self.parameters['recorder']}/stop",
             qos_profile=SERVICE_QOS, callback_group=self.group)
         self.campaigns = 0
-        self.action_server = ActionServer(
+        self.action_server = LockedActionServer(
             self, RunMonteCarlo, "run_monte_carlo", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
-            cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=self.group,
-            **ACTION_QOS)
+            cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=self.group)
         self.get_logger().info("ready: action run_monte_carlo, topic monte_carlo_statistics")
 
     # -------------------------------------------------------------- campaign

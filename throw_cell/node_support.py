@@ -26,7 +26,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
-from rclpy.action import ActionClient
+from rclpy.action import ActionClient, ActionServer
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -169,6 +169,46 @@ class LockedActionClient(ActionClient):
     async def execute(self, taken_data):
         with self._request_lock:
             await super().execute(taken_data)
+
+
+class LockedActionServer(ActionServer):
+    """An ActionServer that forgets an expired goal only once its result is set.
+
+    A goal's result_timeout starts when it ends (succeed, abort, canceled), and its
+    execute task sets the result just after. rclpy (7.1.6) forgets an expired goal's
+    handle and result future at once: a task held up longer than result_timeout in
+    between (every thread of a node waits while a blocked publish holds the GIL) fails
+    with a KeyError, and the client's result request is never answered
+    (ros2/rclpy#1667). Here the goal is forgotten when its result is set, and a result
+    request is looked up under the same lock. (rclpy's goal handle keeps its own copy of
+    rcl's, which rcl frees on expiry.) Its services use SERVICE_QOS unless told
+    otherwise.
+    """
+
+    def __init__(self, node, *args, **kwargs) -> None:
+        super().__init__(node, *args, **{**ACTION_QOS, **kwargs})
+        self._registry_lock = threading.Lock()
+
+    async def _execute_expire_goals(self, expired_goals) -> None:
+        for goal in expired_goals:
+            uuid = bytes(goal.goal_id.uuid)
+            with self._registry_lock:
+                future = self._result_futures.get(uuid)
+            if future is not None:  # now, or when the goal's task sets its result
+                future.add_done_callback(lambda _, uuid=uuid: self._forget(uuid))
+
+    def _forget(self, uuid: bytes) -> None:
+        with self._registry_lock:
+            goal_handle = self._goal_handles.pop(uuid, None)
+            future = self._result_futures.pop(uuid, None)
+        if goal_handle is not None:
+            goal_handle.destroy()
+        if future is not None:
+            self.remove_future(future)
+
+    async def _execute_get_result_request(self, request_header_and_message) -> None:
+        with self._registry_lock:  # rclpy's runs to its end without suspending
+            await super()._execute_get_result_request(request_header_and_message)
 
 
 ROS_PARAMETER_PREFIXES = ("use_sim_time", "qos_overrides.", "start_type_description_service")

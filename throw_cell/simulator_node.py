@@ -20,7 +20,7 @@ from array import array
 
 import numpy as np
 from geometry_msgs.msg import Point, PointStamped, Vector3
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -39,7 +39,7 @@ from throw_cell.messages import (
     stamp,
     stamp_fields,
 )
-from throw_cell.node_support import ACTION_QOS, CellParameters, run
+from throw_cell.node_support import CellParameters, LockedActionServer, run
 from throw_cell.params import ParameterSpec
 from throw_cell.serialized import MessageBatch
 from throw_interfaces.action import ExecuteThrow
@@ -107,11 +107,11 @@ class SimulatorNode(Node):
         self.batches_for = None  # (frame_id, joint names) of the serialized batches
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
         self.clock_publisher = self.create_publisher(ClockMsg, "/clock", 10)
-        self.action_server = ActionServer(
+        self.action_server = LockedActionServer(
             self, ExecuteThrow, "~/execute_throw", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
             cancel_callback=lambda _: CancelResponse.ACCEPT,
-            callback_group=MutuallyExclusiveCallbackGroup(), **ACTION_QOS,
+            callback_group=MutuallyExclusiveCallbackGroup(),
             # Finished goals stay in every status message until this expires: rclpy's
             # default 900 s made a campaign's status messages O(N) long; 10 s at 60 throws
             # a second, 600 goals: the Monte-Carlo node spent half its CPU converting them.
