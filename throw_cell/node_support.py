@@ -178,11 +178,10 @@ class LockedActionServer(ActionServer):
     execute task sets the result just after. rclpy (7.1.6) forgets an expired goal's
     handle and result future at once: a task held up longer than result_timeout in
     between (every thread of a node waits while a blocked publish holds the GIL) fails
-    with a KeyError, and the client's result request is never answered
-    (ros2/rclpy#1667). Here the goal is forgotten when its result is set, and a result
-    request is looked up under the same lock. (rclpy's goal handle keeps its own copy of
-    rcl's, which rcl frees on expiry.) Its services use SERVICE_QOS unless told
-    otherwise.
+    with a KeyError that ends the executor's spin, and the node exits (ros2/rclpy#1667).
+    Here the goal is forgotten when its result is set, and a result request is looked
+    up under the same lock. (Keeping the goal handle past rcl's expiry is safe: rclpy's
+    holds a copy of rcl's.) Its services use SERVICE_QOS unless told otherwise.
     """
 
     def __init__(self, node, *args, **kwargs) -> None:
