@@ -376,6 +376,10 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     # The suite's Fast DDS profile (config/fastdds.xml), unless the user chose one.
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                           str(default_params_file().parent / "fastdds.xml"))
+    # Writers hand samples to Fast DDS's sending thread, which packs the queued ones into
+    # few datagrams, outside the GIL (2900 JointStates: 170-260 UDP datagrams against
+    # 3100); a simulator's trial costs 6 ms of CPU against 7.2-9.4 (README, benchmarks).
+    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
     node = executor = None
     signals = StopSignals()
     try:

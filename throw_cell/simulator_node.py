@@ -51,6 +51,9 @@ from throw_sim.model_trials import perturbed_throw
 from throw_sim.plant import flight_path, simulate_throws
 
 LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+"""Landings and /clock: publishes are sent by Fast DDS's thread (node_support.run), and
+a keep-last history shorter than a throw's burst (a tick a sample) replaces ticks
+before they go out."""
 # Keep-all, so that a writer holds back its next sample rather than drop one a reader
 # has not acknowledged: Fast DDS's default resource limit holds 5000 of them, and a
 # publish waits (max_blocking_time, config/fastdds.xml) for room. A recorder that falls
@@ -106,7 +109,7 @@ class SimulatorNode(Node):
         self.joint_state = JointState()  # refilled per idle sample
         self.batches_for = None  # (frame_id, joint names) of the serialized batches
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
-        self.clock_publisher = self.create_publisher(ClockMsg, "/clock", 10)
+        self.clock_publisher = self.create_publisher(ClockMsg, "/clock", LANDING_QOS)
         self.action_server = LockedActionServer(
             self, ExecuteThrow, "~/execute_throw", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
