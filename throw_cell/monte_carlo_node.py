@@ -33,10 +33,11 @@ from throw_cell.node_support import (
     CellParameters,
     LockedActionClient,
     LockedActionServer,
+    publish_stream,
     run,
 )
 from throw_cell.params import SPECS, ParameterSpec
-from throw_cell.simulator_node import LANDING_QOS
+from throw_cell.simulator_node import STREAM_QOS
 from throw_cell.trial_dispatch import Simulator, TrialDispatch
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
@@ -91,7 +92,7 @@ class MonteCarloNode(Node):
         self.group = ReentrantCallbackGroup()
         self.statistics_publisher = self.create_publisher(
             MonteCarloStatistics, "monte_carlo_statistics", LATCHED)
-        self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
+        self.landing_publisher = self.create_publisher(Landing, "landing", STREAM_QOS)
         self.simulator_clients: dict[str, LockedActionClient] = {}
         for name in self.parameters["simulators"]:  # discovered before the first campaign
             self.simulator_client(name)
@@ -240,8 +241,8 @@ class MonteCarloNode(Node):
             store(outcome, part, piece.outcome)
             done[part] = True
             for k in range(part.start, part.stop):
-                self.landing_publisher.publish(self.landing_message(k, outcome, perturbations,
-                                                                    plan.flight.landing_height))
+                publish_stream(self.landing_publisher, self.landing_message(
+                    k, outcome, perturbations, plan.flight.landing_height), self.get_logger())
             self.feedback(goal_handle, outcome, done)
         return outcome, done, "", []
 

@@ -210,6 +210,19 @@ class LockedActionServer(ActionServer):
             await super()._execute_get_result_request(request_header_and_message)
 
 
+def publish_stream(publisher, message, logger) -> None:
+    """Publish a sample of a keep-all stream (simulator_node.STREAM_QOS); a warning
+    instead if it found no room (a reader has acknowledged none of the writer's last
+    5000 for max_blocking_time: one that hangs and has not been dropped yet), and the
+    caller goes on without it."""
+    try:
+        publisher.publish(message)
+    except RuntimeError as error:  # rcl's RCLError: the write timed out
+        logger.warning(f"{publisher.topic_name}: a sample was not published ({error}); a "
+                       "reader has acknowledged none of the last 5000",
+                       throttle_duration_sec=1.0)
+
+
 ROS_PARAMETER_PREFIXES = ("use_sim_time", "qos_overrides.", "start_type_description_service")
 """Parameters rclpy itself declares on every node."""
 

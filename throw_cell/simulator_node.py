@@ -39,7 +39,7 @@ from throw_cell.messages import (
     stamp,
     stamp_fields,
 )
-from throw_cell.node_support import CellParameters, LockedActionServer, run
+from throw_cell.node_support import CellParameters, LockedActionServer, publish_stream, run
 from throw_cell.params import ParameterSpec
 from throw_cell.serialized import MessageBatch
 from throw_interfaces.action import ExecuteThrow
@@ -50,10 +50,6 @@ from throw_sim.kernel import compile_ahead
 from throw_sim.model_trials import perturbed_throw
 from throw_sim.plant import flight_path, simulate_throws
 
-LANDING_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-"""Landings and /clock: publishes are sent by Fast DDS's thread (node_support.run), and
-a keep-last history shorter than a throw's burst (a tick a sample) replaces ticks
-before they go out."""
 # Keep-all, so that a writer holds back its next sample rather than drop one a reader
 # has not acknowledged: Fast DDS's default resource limit holds 5000 of them, and a
 # publish waits (max_blocking_time, config/fastdds.xml) for room. A recorder that falls
@@ -61,7 +57,13 @@ before they go out."""
 # at most 5000 behind when it is dropped a lease later (a keep-last history of 100 000
 # held some 30 000: Fast DDS removed them one by one on its event thread, holding the
 # writer, for seconds; the simulator stopped and, announcing nothing, left the graph).
+# Landings too: the nodes publish asynchronously (node_support.run), and a keep-last
+# history replaces samples that Fast DDS's sending thread has not sent yet (a batch
+# campaign publishes a chunk of landings at once).
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+CLOCK_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+"""/clock: a tick a sample, a throw's burst kept until sent; never blocking the arm for
+a use_sim_time node that stopped reading."""
 JOINT, BALL, LANDED = range(3)  # the kinds of a throw's published events, in tie order
 MAX_FLIGHT_POINTS = 10_000  # ball positions of one flight, however long a wild throw flies
 CANCEL_CHECK_EVENTS = 20  # a throw's published events between looks for a cancel request
@@ -104,12 +106,12 @@ class SimulatorNode(Node):
         # Deep enough for a whole throw and flight, so that no reader misses a sample.
         # joint_states last: a reader's match of it implies that of the others (below).
         self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
-        self.landing_publisher = self.create_publisher(Landing, "landing", LANDING_QOS)
+        self.landing_publisher = self.create_publisher(Landing, "landing", STREAM_QOS)
         self.joint_publisher = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.joint_state = JointState()  # refilled per idle sample
         self.batches_for = None  # (frame_id, joint names) of the serialized batches
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
-        self.clock_publisher = self.create_publisher(ClockMsg, "/clock", LANDING_QOS)
+        self.clock_publisher = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
         self.action_server = LockedActionServer(
             self, ExecuteThrow, "~/execute_throw", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
@@ -294,6 +296,7 @@ class SimulatorNode(Node):
             start_time + joint_times, history[joints], program.torque[joints],
             start_time + ball_times, path)
         theta, trace, phase = history[0, 0, :, 0], None, "throwing"
+        logger = self.get_logger()
         wall_start = time.monotonic()
         self.send_feedback(goal_handle, 0.0, phase)
         for n, (t, kind, row) in enumerate(events):
@@ -301,7 +304,7 @@ class SimulatorNode(Node):
                 return True
             self.pace(goal_handle, wall_start, t, phase)
             if kind == JOINT:
-                self.publish_stream(self.joint_publisher, joint_messages[row])
+                publish_stream(self.joint_publisher, joint_messages[row], logger)
                 index = joints[row]
                 theta = history[index, 0, :, 0]
                 show = index % marker_stride == 0 or index == samples - 1
@@ -309,13 +312,13 @@ class SimulatorNode(Node):
                 if row == 0:
                     phase = "flight"
                     self.send_feedback(goal_handle, t, phase)
-                self.publish_stream(self.ball_publisher, ball_messages[row])
+                publish_stream(self.ball_publisher, ball_messages[row], logger)
                 trace = path[: row + 1]
                 show = row % marker_stride == 0 or row == len(flight) - 1
             else:
                 landing.header = Header(stamp=stamp(start_time + t),
                                         frame_id=self.parameters["frame_id"])
-                self.landing_publisher.publish(landing)
+                publish_stream(self.landing_publisher, landing, logger)
                 phase = "landed"
                 self.send_feedback(goal_handle, t, phase)
                 show = False
@@ -375,19 +378,8 @@ class SimulatorNode(Node):
         state.position = array("d", theta.tobytes())
         state.velocity = array("d", theta_dot.tobytes())
         state.effort = array("d", torque.tobytes())
-        self.publish_stream(self.joint_publisher, state)
+        publish_stream(self.joint_publisher, state, self.get_logger())
         self.advance(sim_time)
-
-    def publish_stream(self, publisher, message) -> None:
-        """Publish a stream's sample; a warning instead if it found no room (a reader has
-        acknowledged none of the writer's last 5000 for max_blocking_time: one that hangs
-        and has not been dropped yet), and the throw goes on without it."""
-        try:
-            publisher.publish(message)
-        except RuntimeError as error:  # rcl's RCLError: the write timed out
-            self.get_logger().warning(
-                f"{publisher.topic_name}: a sample was not published ({error}); a reader "
-                "has acknowledged none of the last 5000", throttle_duration_sec=1.0)
 
     def advance(self, sim_time: float) -> None:
         """Simulated time is now sim_time: keep it, and publish /clock if configured.
