@@ -90,6 +90,20 @@ def action_client(harness: Harness, action_type, name: str) -> LockedActionClien
     return client
 
 
+def future_result(future, spinner: threading.Thread, timeout: float = DEADLINE):
+    """The future's result, or a test failure at the deadline that says whether the
+    answer came (future done) and whether the thread spinning its executor is alive,
+    with every thread's stack on stderr (a harness gone deaf was seen once and not
+    explained)."""
+    event = threading.Event()
+    future.add_done_callback(lambda _: event.set())
+    if not event.wait(timeout):
+        faulthandler.dump_traceback(all_threads=True)
+        raise AssertionError(f"no answer within {timeout} s (future done: "
+                             f"{future.done()}, spin thread alive: {spinner.is_alive()})")
+    return future.result()
+
+
 class Harness:
     """An rclpy context with one node spun by a background executor.
 
@@ -131,17 +145,8 @@ class Harness:
         assert done.wait(DEADLINE), "the executor did not destroy the entities"
 
     def result(self, future, timeout: float = DEADLINE):
-        """The future's result, or a test failure at the deadline that says whether the
-        answer came (future done) and whether the harness still spins, with every
-        thread's stack on stderr (a harness gone deaf was seen once and not explained)."""
-        event = threading.Event()
-        future.add_done_callback(lambda _: event.set())
-        if not event.wait(timeout):
-            faulthandler.dump_traceback(all_threads=True)
-            raise AssertionError(f"no answer within {timeout} s (future done: "
-                                 f"{future.done()}, spin thread alive: "
-                                 f"{self.thread.is_alive()})")
-        return future.result()
+        """The future's result (future_result, with the harness's spin thread)."""
+        return future_result(future, self.thread, timeout)
 
     def call(self, client, request, timeout: float = DEADLINE):
         assert client.wait_for_service(timeout), f"{client.srv_name} not available"
@@ -229,6 +234,7 @@ def bag_records(bag: Path, topic: str) -> list[tuple[int, object]]:
     with Reader(bag) as reader:
         return [(stamp, typestore.deserialize_cdr(raw, connection.msgtype))
                 for connection, stamp, raw in reader.messages() if connection.topic == topic]
+
 
 class Cell:
     """The suite's nodes as separate processes that a test can kill and restart.

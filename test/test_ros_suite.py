@@ -26,6 +26,7 @@ from ros_harness import (
     SIMULATORS,
     bag_records,
     campaign_goal,
+    future_result,
     paper_config,
     plan_torques,
     set_parameter,
@@ -636,14 +637,6 @@ def action_probe(server_class, execute, **server_options):
         rclpy.try_shutdown(context=context)
 
 
-def answer(future):
-    """A future's result, once it completes (DEADLINE at most)."""
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    assert done.wait(DEADLINE), "no answer"
-    return future.result()
-
-
 @pytest.mark.parametrize("server", ["forgets the first request", "answers only the last, late"])
 def test_a_result_request_the_server_never_saw_is_sent_again(server):
     """A goal's result comes although the server dropped result requests.
@@ -684,8 +677,8 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
         return ExecuteThrow.Result(landing=Landing(trial_id=goal_handle.request.trial_id))
 
     with action_probe(ForgetfulServer, execute) as (action_server, client, spinner):
-        handle = answer(client.send_goal_async(ExecuteThrow.Goal(trial_id=7)))
-        response = answer(handle.get_result_async())
+        handle = future_result(client.send_goal_async(ExecuteThrow.Goal(trial_id=7)), spinner)
+        response = future_result(handle.get_result_async(), spinner)
     assert spinner.error is None
     assert action_server.dropped == forget
     assert response.result.landing.trial_id == 7
@@ -720,13 +713,13 @@ def test_a_goal_held_up_past_result_timeout_still_gets_its_result(server):
         return ExecuteThrow.Result(landing=Landing(trial_id=goal_handle.request.trial_id))
 
     with action_probe(Observed, execute, result_timeout=1) as (_, client, spinner):
-        handle = answer(client.send_goal_async(ExecuteThrow.Goal(trial_id=8)))
+        handle = future_result(client.send_goal_async(ExecuteThrow.Goal(trial_id=8)), spinner)
         result = handle.get_result_async()
         if base is ActionServer:
             spinner.join(DEADLINE)
             assert isinstance(spinner.error, KeyError)
             return
-        response = answer(result)
+        response = future_result(result, spinner)
     assert spinner.error is None
     assert response.status == GoalStatus.STATUS_SUCCEEDED
     assert response.result.landing.trial_id == 8
