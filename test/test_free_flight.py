@@ -24,6 +24,7 @@ from throw_planner.planner import (
     Uncertainty,
     free_flight_objective,
     free_flight_values,
+    objective_residuals,
     objective_value,
     plan_throw,
 )
@@ -200,6 +201,78 @@ def test_a_refine_evaluating_ahead_takes_the_same_steps(arm):
     assert np.isfinite(value) and value < scale  # the refine went somewhere
     assert (ahead_value, ahead_scale) == (value, scale)
     np.testing.assert_array_equal(ahead_z, z)
+
+
+def grid_starts(arm, task, config, objective, count=3):
+    """The search's refine starts: the grid's best distinct throws on its time step."""
+    box = free_flight.search_box(arm, task, config.free)
+    grid = free_flight.coarse_grid(box)
+    evaluation, why = free_flight.evaluate_flights(arm, task, grid, 4e-3, config.free, LIMITS)
+    values = np.where(why == "", objective(evaluation), np.inf)
+    return box, free_flight._distinct_best(grid, values, box, count)
+
+
+def counting(function, counts, kind):
+    """function, adding the throws it is asked for to counts[kind]."""
+    def counted(evaluation):
+        counts[kind] += len(evaluation.feasible)
+        return function(evaluation)
+    return counted
+
+
+def test_the_objective_residuals_are_what_its_norm_is(arm):
+    evaluation = evaluate(arm, ThrowTask(), np.linspace(0.15, 0.45, 7), 1e-3)
+    assert np.all(evaluation.feasible)
+    residuals = objective_residuals("initial_angle")(evaluation)
+    np.testing.assert_allclose(np.linalg.norm(residuals, axis=1),
+                               objective_value(evaluation, "initial_angle", Uncertainty()),
+                               rtol=1e-14)
+    assert objective_residuals("coulomb") is None and objective_residuals("combined") is None
+
+
+def test_gauss_newton_reaches_the_curve_where_i_init_vanishes_in_fewer_throws(arm):
+    """From the 3 m search's starts, Gauss-Newton drives I_init to ~0 (SLSQP's BFGS stops
+    at 1e-4 of the start), feasible, with fewer throws evaluated."""
+    task = ThrowTask(landing_x=3.0)
+    config = free_config()
+
+    def objective(evaluation):
+        return objective_value(evaluation, "initial_angle", Uncertainty())
+
+    box, starts = grid_starts(arm, task, config, objective)
+    counts = {"slsqp": 0, "gauss_newton": 0}
+    for start in starts:
+        value, _, _, scale = free_flight._refine(
+            arm, task, start, 4e-3, LIMITS, config.free,
+            counting(objective, counts, "slsqp"), box, ahead=True)
+        newton, z, evaluation, newton_scale = free_flight._least_squares_refine(
+            arm, task, start, 4e-3, LIMITS, config.free, objective,
+            counting(objective_residuals("initial_angle"), counts, "gauss_newton"), box)
+        assert newton_scale == scale and value < 1e-2 * scale
+        assert newton < 1e-8 * scale and newton < value
+        _, why = free_flight.evaluate_flights(arm, task, z[None], 4e-3, config.free, LIMITS)
+        assert why[0] == "" and objective(evaluation)[0] == newton
+    assert counts["gauss_newton"] < 0.6 * counts["slsqp"]
+
+
+def test_gauss_newton_from_a_start_outside_the_constraints_leaves_it_to_slsqp(arm):
+    task = ThrowTask(landing_x=5.0)
+    config = free_config()
+    box = free_flight.search_box(arm, task, config.free)
+    start = box.point(np.array([0.6, 0.7, 0.4, 0.5]))
+    _, why = free_flight.evaluate_flights(arm, task, start[None], 4e-3, config.free, LIMITS)
+    assert why[0] != ""
+
+    def objective(evaluation):
+        return objective_value(evaluation, "initial_angle", Uncertainty())
+
+    value, z, _, scale = free_flight._refine(arm, task, start, 4e-3, LIMITS, config.free,
+                                             objective, box, ahead=True)
+    newton, newton_z, _, newton_scale = free_flight._least_squares_refine(
+        arm, task, start, 4e-3, LIMITS, config.free, objective,
+        objective_residuals("initial_angle"), box)
+    assert np.isfinite(value) and (newton, newton_scale) == (value, scale)
+    np.testing.assert_array_equal(newton_z, z)
 
 
 @pytest.mark.parametrize("objective", ["initial_angle", "coulomb", "combined"])

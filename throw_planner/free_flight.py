@@ -5,9 +5,11 @@ the release x along it. A free throw is z = (x_r, y_r, T, t_r): the release poin
 anywhere the end-effector reaches, the flight time T to the landing point (x_l, y_l)
 (which fixes the release velocity, `free_release_state`) and the motion time t_r.
 The search evaluates a coarse grid of z in batches, then refines the best few starts
-with SLSQP under the constraints (torque limits, distance from singular
-configurations, release speed); the refine holds each start's number of time steps
-fixed, so that the objective changes continuously with t_r.
+under the constraints (torque limits, distance from singular configurations, release
+speed): by Gauss-Newton where the ranking objective is the norm of residuals (I_init,
+eq. 57), else by SLSQP; the last refine, of the full objective, by SLSQP. A refine
+holds its start's number of time steps fixed, so that the objective changes
+continuously with t_r.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import least_squares, minimize
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ReleaseState, ThrowTask, free_release_state
@@ -27,6 +29,8 @@ from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
 Objective = Callable[[ReleaseEvaluation], np.ndarray]
 """Values to minimize per candidate (non-negative), +inf where infeasible: a cheap one
 ranks the grid, a full one (e.g. with second-order terms) guides the refine."""
+Residuals = Callable[[ReleaseEvaluation], np.ndarray]
+"""Residuals (K, R) whose norm is the cheap objective, for a Gauss-Newton refine."""
 
 COARSE_SAMPLE_TIME = 4e-3  # [s] of the grid search; the refine uses the planner's
 COARSE_CHUNK = 120_000  # candidate samples per batch, to bound memory (~12 MB of motion);
@@ -36,6 +40,7 @@ GRID_TIMES = (7, 6)  # flight time, motion time
 RELEASE_CLEARANCE = 0.02  # [m] the release stays this far above the landing height
 FINITE_STEP = 1e-6  # forward-difference step in the refine's unit box
 REFINE_ITERATIONS = 100
+LEAST_SQUARES_EVALUATIONS = 40  # a Gauss-Newton refine's cap; most converge in 5-30
 REFINE_TOLERANCE = 1e-6  # SLSQP ftol, objective scaled to 1 at the start; 1e-9 gave the
 # same plans to 6 digits (targets 3, 5, 7 m; 50 and 100 Nm) in up to 2.6 times the time
 TORQUE_SLACK = 1e-6  # relative margin kept below a torque limit
@@ -157,8 +162,10 @@ def coarse_grid(box: _Box) -> np.ndarray:
 
 def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torque_limits,
                        config: FreeFlightConfig, objective: Objective,
-                       refine_objective: Objective | None = None) -> FreeFlightSearch:
-    """The free throw to the task's landing point that minimizes the objective."""
+                       refine_objective: Objective | None = None,
+                       residuals: Residuals | None = None) -> FreeFlightSearch:
+    """The free throw to the task's landing point that minimizes the objective (the norm
+    of `residuals` if given: then the first refines are Gauss-Newton ones)."""
     if not any(limit > 0 for limit in torque_limits):
         raise FreeFlightError("free flight needs planner.torque_limits: with no limit the "
                               "fastest throw is always better, so the search has no optimum")
@@ -187,7 +194,9 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
     # The cheap objective from every start; on the grid's coarse time step when a full
     # refine on the planner's follows (a quarter of the samples for the same throws).
     first_step = sample_time if refine_objective is None else coarse_step
-    results = [_refine(arm, task, z, first_step, torque_limits, config, objective, box,
+    results = [_least_squares_refine(arm, task, z, first_step, torque_limits, config,
+                                     objective, residuals, box) if residuals else
+               _refine(arm, task, z, first_step, torque_limits, config, objective, box,
                        ahead=True) for z in starts]
     full = refine_objective or objective
     ranked = []  # by the full objective, on the planner's time step
@@ -238,28 +247,74 @@ def _distinct_best(grid: np.ndarray, values: np.ndarray, box: _Box, count: int) 
     return taken
 
 
+@dataclass(frozen=True)
+class _Refinement:
+    """The throws of one refine: points of the unit box, flown with the start's number of
+    time steps, and their constraints."""
+
+    arm: ArmModel
+    task: ThrowTask
+    box: _Box
+    sample_time: float
+    torque_limits: np.ndarray
+    config: FreeFlightConfig
+    intervals: np.ndarray  # (1,) the start's time steps
+
+    @classmethod
+    def of(cls, arm: ArmModel, task: ThrowTask, box: _Box, start: np.ndarray,
+           sample_time: float, torque_limits, config: FreeFlightConfig) -> _Refinement:
+        return cls(arm, task, box, sample_time, np.asarray(torque_limits, dtype=float), config,
+                   np.array([max(2, int(np.rint(start[3] / sample_time)))]))
+
+    def measure(self, units: np.ndarray,
+                of: Callable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """of(evaluation) and the constraints (K, C; >= 0 where feasible) of units (K, 4),
+        and where either is not finite (K,)."""
+        evaluation, _ = evaluate_flights(self.arm, self.task, self.box.point(units),
+                                         self.sample_time, None, None,
+                                         np.repeat(self.intervals, len(units)))
+        motion = evaluation.motion
+        values = of(evaluation)
+        limited = self.torque_limits > 0
+        speed = np.linalg.norm(motion.release.velocity, axis=0)
+        constraints = np.column_stack([
+            1.0 - TORQUE_SLACK - motion.peak_torque[:, limited] / self.torque_limits[limited],
+            motion.elbow_clearance - self.config.singularity_margin**2,
+            1.0 - speed / self.config.max_release_speed])
+        finite = np.isfinite(values).reshape(len(units), -1)
+        bad = ~np.all(finite, axis=1) | ~np.all(np.isfinite(constraints), axis=1)
+        return values, constraints, bad
+
+    def evaluate(self, z: np.ndarray) -> ReleaseEvaluation:
+        return evaluate_flights(self.arm, self.task, z[None], self.sample_time, None, None,
+                                self.intervals)[0]
+
+    def best(self, throws: list[np.ndarray],
+             objective: Objective) -> tuple[float, np.ndarray, ReleaseEvaluation]:
+        """(objective, z, evaluation) of the best feasible of throws z (4,), the first of
+        equals, the constraints checked as the planner does; the last throw with objective
+        inf if none is feasible."""
+        ranked = []
+        for z in throws:
+            evaluation, why = evaluate_flights(self.arm, self.task, z[None], self.sample_time,
+                                               self.config, self.torque_limits, self.intervals)
+            ranked.append((float(objective(evaluation)[0]) if why[0] == "" else np.inf, z,
+                           evaluation))
+        feasible = [throw for throw in ranked if np.isfinite(throw[0])]
+        return min(feasible, key=lambda throw: throw[0]) if feasible else ranked[-1]
+
+
 def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: float,
             torque_limits, config: FreeFlightConfig, objective: Objective, box: _Box,
             ahead: bool = False) -> tuple[float, np.ndarray, ReleaseEvaluation, float]:
     """SLSQP from one start in the unit box: (objective, z, evaluation) of the best
     feasible of the result and the start (inf if neither is), and the start's objective;
     `ahead` evaluates each point's forward differences with it (see below)."""
-    intervals = np.array([max(2, int(np.rint(start[3] / sample_time)))])
-    limits = np.asarray(torque_limits, dtype=float)
-    limited = limits > 0
+    refinement = _Refinement.of(arm, task, box, start, sample_time, torque_limits, config)
 
     def measured(units: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Scaled objective (K,) and constraints (K, C; >= 0 where feasible) of units."""
-        evaluation, _ = evaluate_flights(arm, task, box.point(units), sample_time, None, None,
-                                         np.repeat(intervals, len(units)))
-        motion = evaluation.motion
-        value = objective(evaluation)
-        speed = np.linalg.norm(motion.release.velocity, axis=0)
-        constraints = np.column_stack([
-            1.0 - TORQUE_SLACK - motion.peak_torque[:, limited] / limits[limited],
-            motion.elbow_clearance - config.singularity_margin**2,
-            1.0 - speed / config.max_release_speed])
-        bad = ~np.isfinite(value) | ~np.all(np.isfinite(constraints), axis=1)
+        value, constraints, bad = refinement.measure(units, objective)
         constraints[bad] = -1.0
         return np.where(bad, 1e6, value / scale) ** 2, constraints
 
@@ -298,9 +353,7 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
             return differences(value, constraints, *at(u))
         return once("slopes", unit, of)
 
-    start_evaluation, _ = evaluate_flights(arm, task, start[None], sample_time, None, None,
-                                           intervals)
-    scale = float(objective(start_evaluation)[0])
+    scale = float(objective(refinement.evaluate(start))[0])
     if not np.isfinite(scale) or scale <= 0:
         scale = 1.0
     upper = 1.0 - FINITE_STEP  # room for the forward differences
@@ -310,11 +363,56 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
         constraints=[{"type": "ineq", "fun": lambda u: at(u)[1],
                       "jac": lambda u: slopes(u)[1]}],
         options={"maxiter": REFINE_ITERATIONS, "ftol": REFINE_TOLERANCE})
-    best: tuple = (np.inf, start, start_evaluation)
-    for z in (box.point(result.x.copy()), start):
-        evaluation, why = evaluate_flights(arm, task, z[None], sample_time, config,
-                                           torque_limits, intervals)
-        value = float(objective(evaluation)[0]) if why[0] == "" else np.inf
-        if value < best[0]:
-            best = (value, z, evaluation)
-    return (*best, scale)
+    return (*refinement.best([box.point(result.x.copy()), start], objective), scale)
+
+
+def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
+                          sample_time: float, torque_limits, config: FreeFlightConfig,
+                          objective: Objective, residuals: Residuals,
+                          box: _Box) -> tuple[float, np.ndarray, ReleaseEvaluation, float]:
+    """`_refine` by Gauss-Newton on residuals whose norm is the objective (scipy's
+    least_squares, dogbox, in the unit box). I_init vanishes on a curve of z, a minimum
+    whose Hessian is singular: SLSQP's BFGS converges to it linearly (66-71 iterations at
+    5 m), Gauss-Newton quadratically. An infeasible throw's residuals are inf, which
+    shortens the step: the cheap optima lie inside the constraints. SLSQP takes over
+    from a start outside them, and where a constraint held the steps up short of the
+    minimum (the scaled squared norm over REFINE_TOLERANCE)."""
+    refinement = _Refinement.of(arm, task, box, start, sample_time, torque_limits, config)
+    scale = float(objective(refinement.evaluate(start))[0])
+    if not np.isfinite(scale) or scale <= 0:
+        return (*refinement.best([start], objective), scale)
+    neighbours = FINITE_STEP * np.eye(5, 4, -1)  # a point and its forward differences
+    points: dict[bytes, tuple[np.ndarray, bool]] = {}
+
+    def measured(unit: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Scaled residuals of the point and its neighbours (5, R), and its feasibility:
+        each accepted point's Jacobian is asked next, so they are evaluated in one batch."""
+        key = unit.tobytes()
+        if key not in points:
+            values, constraints, bad = refinement.measure(unit + neighbours, residuals)
+            points.clear()
+            points[key] = (values.reshape(5, -1) / scale,
+                           bool(not bad[0] and np.all(constraints[0] >= 0)))
+        return points[key]
+
+    def values(unit: np.ndarray) -> np.ndarray:
+        residual, feasible = measured(unit)
+        return residual[0] if feasible else np.full(residual.shape[1], np.inf)
+
+    def jacobian(unit: np.ndarray) -> np.ndarray:
+        residual, _ = measured(unit)
+        return ((residual[1:] - residual[0]) / FINITE_STEP).T
+
+    upper = 1.0 - FINITE_STEP  # room for the forward differences
+    unit = np.clip(box.unit(start), 0.0, upper)
+    if not np.all(np.isfinite(values(unit))):  # SLSQP can start outside the constraints
+        return _refine(arm, task, start, sample_time, torque_limits, config, objective, box,
+                       ahead=True)
+    result = least_squares(values, unit, jac=jacobian, bounds=(0.0, upper), method="dogbox",
+                           x_scale=1.0, max_nfev=LEAST_SQUARES_EVALUATIONS)
+    reached = box.point(result.x.copy())
+    if 2.0 * result.cost > REFINE_TOLERANCE:  # held up at a constraint: SLSQP follows it
+        value, z, evaluation, _ = _refine(arm, task, reached, sample_time, torque_limits,
+                                          config, objective, box, ahead=True)
+        return value, z, evaluation, scale
+    return (*refinement.best([reached, start], objective), scale)

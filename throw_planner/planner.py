@@ -109,6 +109,16 @@ def objective_value(evaluation: ReleaseEvaluation, objective: str,
     return np.where(evaluation.feasible, value, np.inf)
 
 
+def objective_residuals(objective: str) -> Callable[[ReleaseEvaluation], np.ndarray] | None:
+    """Residuals whose norm is objective_value, for a Gauss-Newton refine: I_init's (eq.
+    57). The objectives that weigh mu_c get none: their Coulomb pattern jumps as a throw
+    moves (see the README), and Gauss-Newton's longer steps found worse optima there
+    (`combined` at 5 m 0.105 against SLSQP's 0.068; `coulomb` at 3 m 7 times worse)."""
+    if objective == "initial_angle":
+        return lambda evaluation: evaluation.initial_angle_sensitivity
+    return None
+
+
 def robust_objective(arm: ArmModel, evaluation: ReleaseEvaluation, objective: str,
                      uncertainty: Uncertainty, landing_height: float = 0.0) -> np.ndarray:
     """objective_value, with `combined` over every source: the paper's two and each model
@@ -331,7 +341,8 @@ def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
         search = search_free_flight(arm, task, config.sample_time, config.torque_limits,
                                     config.free, lambda e: objective_value(e, objective,
                                                                            uncertainty),
-                                    free_flight_objective(arm, task, uncertainty, objective))
+                                    free_flight_objective(arm, task, uncertainty, objective),
+                                    objective_residuals(objective))
     except FreeFlightError as error:
         raise PlanningError(str(error)) from None
     figures = {"coarse_candidates": search.coarse_candidates,
