@@ -53,8 +53,8 @@ def test_plan_message_points_are_the_plans_samples(arm, task, planner_config, un
 @pytest.mark.parametrize("checked", [False, True])
 def test_trajectory_points_are_what_the_generated_constructor_makes(monkeypatch, checked):
     """The plan's points skip the generated constructor's per-call work (or, with
-    ROS_PYTHON_CHECK_FIELDS, use it); they equal its points, serialize to the same bytes
-    and take later changes through the setters."""
+    ROS_PYTHON_CHECK_FIELDS, use it); they equal its points, also once serialized, and
+    take later changes through the setters."""
     monkeypatch.setattr(messages, "_CHECK_FIELDS", checked)
     row = [0.1 * k - 0.35 for k in range(12)]
     point = messages._point(row, 2, 999_999_999)
@@ -63,7 +63,9 @@ def test_trajectory_points_are_what_the_generated_constructor_makes(monkeypatch,
         effort=row[9:12], time_from_start=Duration(check_fields=checked, sec=2,
                                                    nanosec=999_999_999))
     assert point == reference
-    assert serialize_message(point) == serialize_message(reference)
+    # what the C conversion reads from the slots (not the bytes: CDR's alignment padding
+    # is not cleared, so it holds whatever the buffer held)
+    assert deserialize_message(serialize_message(point), JointTrajectoryPoint) == reference
     assert point._check_fields == reference._check_fields == checked
     point.positions = [1.0, 2.0, 3.0]
     point.time_from_start.sec = 5
