@@ -41,7 +41,7 @@ from ros_harness import (  # noqa: E402
 )
 from std_srvs.srv import Trigger  # noqa: E402
 
-from throw_cell.messages import compact_torques, seconds, torque_program  # noqa: E402
+from throw_cell.messages import compact_torques, plan_program, seconds  # noqa: E402
 from throw_cell.node_support import LockedActionClient  # noqa: E402
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo  # noqa: E402
 from throw_interfaces.srv import PlanThrow  # noqa: E402
@@ -82,16 +82,14 @@ def run(harness: Harness, cell: Cell) -> None:
     node = harness.node
     plans = node.create_client(PlanThrow, "plan_throw")
     harness.call(plans, PlanThrow.Request(landing_x=5.0))  # warm up
-    latencies = []
-    for _ in range(20):
-        started = time.perf_counter()
-        response = harness.call(plans, PlanThrow.Request(landing_x=5.0))
-        latencies.append(time.perf_counter() - started)
+    latencies, compact, planning = round_trips(harness, plans, [5.0] * 20)
+    response = harness.call(plans, PlanThrow.Request(landing_x=5.0))
     print("throw_cell ROS benchmarks (2-core machine, Fast DDS on localhost)\n")
-    print(f"plan_throw round trip, paper's range (sweep 184 + refine): median "
+    print(f"plan_throw round trip, paper's range (sweep 184 + refine, "
+          f"{len(response.plan.trajectory.points)} points): median "
           f"{statistics.median(latencies) * 1e3:.1f} ms, max {max(latencies) * 1e3:.1f} ms "
-          f"(goal <= 15 ms); planning alone "
-          f"{response.plan.planning_time.nanosec * 1e-6:.1f} ms")
+          f"(goal <= 15 ms); compact {statistics.median(compact) * 1e3:.1f} ms; planning "
+          f"{statistics.median(planning) * 1e3:.1f} ms")
 
     floor = empty_service_round_trip(harness)
     print(f"    an empty std_srvs/Trigger round trip (the floor): median {floor * 1e3:.1f} ms")
@@ -100,7 +98,7 @@ def run(harness: Harness, cell: Cell) -> None:
     concurrent_plans(harness, statistics.median(latencies))
 
     throws = LockedActionClient(node, ExecuteThrow, "/simulator_node/execute_throw")
-    program = torque_program(response.plan.trajectory, response.plan.release.time)
+    program = plan_program(response.plan)
     goals = {"trajectory": ExecuteThrow.Goal(trajectory=response.plan.trajectory,
                                              release_time=response.plan.release.time),
              "compact efforts": ExecuteThrow.Goal(**compact_torques(program))}
@@ -230,26 +228,41 @@ def table_round_trip(harness: Harness) -> None:
     try:
         client = harness.node.create_client(PlanThrow, "/table/plan_throw")
         harness.call(client, PlanThrow.Request(landing_x=4.9), timeout=60.0)
-        latencies, planning = [], []
-        for k in range(20):
-            started = time.perf_counter()
-            response = harness.call(client, PlanThrow.Request(landing_x=4.6 + 0.04 * k))
-            latencies.append(time.perf_counter() - started)
-            assert response.plan.source == "table", response.message
-            planning.append(seconds(response.plan.planning_time))
+        latencies, compact, planning = round_trips(harness, client,
+                                                   4.6 + 0.04 * np.arange(20), "table")
+        points = len(harness.call(client, PlanThrow.Request(landing_x=4.6)).plan.efforts) // 3
         harness.destroy(client)
         started = time.perf_counter()
-        response = harness.call(harness.node.create_client(PlanThrow, "/table/plan_throw"),
-                                PlanThrow.Request(landing_x=5.8), timeout=60.0)
+        harness.call(harness.node.create_client(PlanThrow, "/table/plan_throw"),
+                     PlanThrow.Request(landing_x=5.8), timeout=60.0)
         cold = time.perf_counter() - started
     finally:
         node.send_signal(signal.SIGINT)
         node.wait(20)
     print(f"plan_throw from a plan table (free flight, {len(table.landing_x)} entries built "
           f"and polished in {built:.1f} s), targets between entries: median "
-          f"{statistics.median(latencies) * 1e3:.1f} ms (planning "
-          f"{statistics.median(planning) * 1e3:.1f} ms; goal <= 20 ms); a target outside it, "
-          f"planned cold: {cold:.2f} s")
+          f"{statistics.median(latencies) * 1e3:.1f} ms ({points} points at 4.6 m, planning "
+          f"{statistics.median(planning) * 1e3:.1f} ms; goal <= 20 ms); compact "
+          f"{statistics.median(compact) * 1e3:.1f} ms; a target outside it, planned cold: "
+          f"{cold:.2f} s")
+
+
+def round_trips(harness: Harness, client, targets,
+                source: str = "search") -> tuple[list[float], list[float], list[float]]:
+    """plan_throw round trips [s] to each target, alternately with the plan's points and
+    compact (its samples as flat arrays only), and the planning times [s]; every plan
+    from `source`."""
+    times: dict[bool, list[float]] = {False: [], True: []}
+    planning = []
+    for target in targets:
+        for compact in (False, True):
+            started = time.perf_counter()
+            response = harness.call(client, PlanThrow.Request(landing_x=float(target),
+                                                              compact=compact))
+            times[compact].append(time.perf_counter() - started)
+            assert response.success and response.plan.source == source, response.message
+            planning.append(seconds(response.plan.planning_time))
+    return times[False], times[True], planning
 
 
 def concurrent_plans(harness: Harness, alone: float) -> None:

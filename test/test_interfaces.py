@@ -50,6 +50,51 @@ def test_plan_message_points_are_the_plans_samples(arm, task, planner_config, un
     assert all(0 <= point.time_from_start.nanosec < 1_000_000_000 for point in points)
 
 
+def test_a_compact_plan_carries_the_same_program(arm, task, planner_config, uncertainty):
+    """The flat arrays hold the points' values; a compact copy leaves the message as it
+    was, serializes without points, and gives the program its points give."""
+    plan = plan_throw(arm, task, planner_config, uncertainty)
+    header = Header(frame_id="world")
+    msg = plan_message(plan, task, list(arm.joint_names), header)
+    points = msg.trajectory.points
+    assert len(points) > 100
+    for field, name in zip(("positions", "velocities", "accelerations", "effort"),
+                           messages.SAMPLE_FIELDS, strict=True):
+        np.testing.assert_array_equal(np.array(getattr(msg, name)).reshape(-1, 3),
+                                      [getattr(point, field) for point in points])
+    compact = messages.compact_plan(msg)
+    assert len(msg.trajectory.points) == len(points)
+    back = deserialize_message(serialize_message(compact), ThrowPlan)
+    assert len(back.trajectory.points) == 0 and back.trajectory.header.frame_id == "world"
+    assert back.trajectory.joint_names == list(arm.joint_names)
+    for name in (*messages.SAMPLE_FIELDS, "sample_time", "budget_landing_std"):
+        assert getattr(back, name) == getattr(msg, name)
+    assert len(serialize_message(compact)) < len(serialize_message(msg)) / 1.5
+    program = messages.plan_program(back)
+    reference = messages.torque_program(msg.trajectory, msg.release.time)
+    np.testing.assert_array_equal(program.torque, reference.torque)
+    np.testing.assert_array_equal(program.start_theta, reference.start_theta)
+    assert program.release_index == reference.release_index == len(
+        plan.evaluation.motion.candidate(0)["time"]) - 1
+    assert program.time_step == plan.evaluation.motion.time_step[0]
+    # the points' stamps are rounded to nanoseconds
+    assert program.time_step == pytest.approx(reference.time_step, rel=0, abs=1e-9 / len(points))
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"efforts": [0.0] * 8}, "3 or more samples"),
+    ({"positions": [0.0] * 9}, "3 or more samples"),
+    ({"sample_time": 0.0}, "sample_time must be positive"),
+    ({"sample_time": float("nan")}, "sample_time must be positive"),
+])
+def test_a_plan_message_without_a_program_is_refused(changes, message):
+    msg = ThrowPlan(sample_time=0.001, positions=[0.0] * 12, efforts=[1.0] * 12)
+    for name, value in changes.items():
+        setattr(msg, name, value)
+    with pytest.raises(ValueError, match=message):
+        messages.plan_program(msg)
+
+
 @pytest.mark.parametrize("checked", [False, True])
 def test_trajectory_points_are_what_the_generated_constructor_makes(monkeypatch, checked):
     """The plan's points skip the generated constructor's per-call work (or, with

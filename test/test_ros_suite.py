@@ -188,6 +188,33 @@ def test_last_plan_and_markers_are_latched(harness, paper_plan):
     harness.destroy(*subscriptions)
 
 
+def test_a_compact_plan_is_the_plan_without_its_points(harness, plan_client, paper_plan):
+    """A compact request's plan has the flat arrays alone, equal to the points of the
+    same plan; the latched plan of that call still has its points."""
+    response = harness.call(plan_client, PlanThrow.Request(landing_x=5.0, compact=True))
+    assert response.success, response.message
+    compact = response.plan
+    assert len(compact.trajectory.points) == 0
+    assert compact.trajectory.joint_names == paper_plan.trajectory.joint_names
+    points = paper_plan.trajectory.points
+    for field, name in (("positions", "positions"), ("velocities", "velocities"),
+                        ("accelerations", "accelerations"), ("effort", "efforts")):
+        values = np.array([getattr(point, field) for point in points]).ravel()
+        np.testing.assert_array_equal(np.array(getattr(compact, name)), values)
+    times = np.array([seconds(point.time_from_start) for point in points])
+    np.testing.assert_allclose(compact.sample_time * np.arange(len(points)), times,
+                               rtol=0, atol=1e-9)
+    assert compact.release.time == paper_plan.release.time
+    assert compact.budget_landing_std == paper_plan.budget_landing_std
+    plans = []
+    subscription = harness.node.create_subscription(ThrowPlan, "throw_plan", plans.append,
+                                                    LATCHED)
+    wait_until(lambda: plans, what="the latched plan")
+    assert plans[-1].header.stamp == compact.header.stamp
+    assert len(plans[-1].trajectory.points) == len(points)
+    harness.destroy(subscription)
+
+
 def test_plan_calls_are_introspected(harness, plan_client):
     events = []
     topic = "/plan_throw/_service_event"

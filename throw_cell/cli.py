@@ -208,7 +208,8 @@ def run_call_plan(config: CellConfig, args: argparse.Namespace) -> dict:
     request = PlanThrow.Request(
         landing_x=config.task.landing_x if args.landing_x is None else args.landing_x,
         landing_height=_optional(args.landing_height), flight=args.flight or "",
-        objective=args.objective or "", release_x=_optional(args.release_x))
+        objective=args.objective or "", release_x=_optional(args.release_x),
+        compact=True)  # the summary needs no trajectory points
     with SuiteClient(args.timeout) as client:
         return plan_response_summary(client.plan(request))
 

@@ -167,7 +167,7 @@ def plan_response_summary(response: PlanThrow.Response) -> dict:
         "predicted_landing_std": plan.predicted_landing_std,
         "second_order_landing_std": plan.second_order_landing_std,
         "peak_torque": list(plan.peak_torque),
-        "points": len(plan.trajectory.points), "planning_time": seconds(plan.planning_time),
+        "points": len(plan.efforts) // 3, "planning_time": seconds(plan.planning_time),
         "uncertainty_budget": [{"source": s.source, "sensitivity": s.sensitivity, "std": s.std,
                                 "variance": s.variance, "share": s.share}
                                for s in plan.uncertainty_budget],

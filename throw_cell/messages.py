@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from array import array
 from collections.abc import Mapping
@@ -21,6 +22,8 @@ from throw_planner.planner import ThrowPlan
 from throw_sim.plant import TorqueProgram, flight_path
 
 STEP_TOLERANCE = 1e-6  # [s]: time_from_start carries nanoseconds
+SAMPLE_FIELDS = ("positions", "velocities", "accelerations", "efforts")  # ThrowPlan's flat
+# arrays, in plan_samples' order
 # ModelPerturbation's per-joint fields by the budget's source kinds (model_sensitivity)
 PER_JOINT_FIELDS = {"link_mass": "link_mass_offset", "link_length": "link_length_offset",
                     "viscous_friction": "viscous_friction_offset",
@@ -61,18 +64,30 @@ def seconds(value: Duration | Time) -> float:
     return value.sec + value.nanosec * 1e-9
 
 
-def joint_trajectory(plan: ThrowPlan, joint_names: list[str]) -> JointTrajectory:
-    """One point per sample of a plan's motion and then of its follow-through (the arm
-    brakes to rest at the last point); torques in effort."""
+def plan_samples(plan: ThrowPlan) -> tuple[np.ndarray, np.ndarray]:
+    """A plan's sample times (N,) and values (N, 12: theta, theta_dot, theta_ddot,
+    torque), its motion's and then its follow-through's (the arm brakes to rest at the
+    last), every motion time step from 0."""
     samples = plan.evaluation.motion.candidate(0)
     braking = plan.follow_through
     release_time = float(samples["time"][-1])
     times = np.concatenate([samples["time"], release_time + braking.time_step * np.arange(
         1, braking.theta.shape[1] + 1)])
+    values = np.hstack([np.vstack([samples[name], getattr(braking, name).T])
+                        for name in ("theta", "theta_dot", "theta_ddot", "torque")])
+    return times, values
+
+
+def joint_trajectory(plan: ThrowPlan, joint_names: list[str]) -> JointTrajectory:
+    """One point per sample of a plan (`plan_samples`); torques in effort."""
+    return _trajectory(*plan_samples(plan), joint_names)
+
+
+def _trajectory(times: np.ndarray, values: np.ndarray,
+                joint_names: list[str]) -> JointTrajectory:
     # one conversion to Python floats for every point (per point, four would cost a third
     # of building the message), and the stamps rounded as `duration` rounds them
-    rows = np.hstack([np.vstack([samples[name], getattr(braking, name).T])
-                      for name in ("theta", "theta_dot", "theta_ddot", "torque")]).tolist()
+    rows = values.tolist()
     sec, nanosec = np.divmod(np.rint(times * 1e9).astype(np.int64), 1_000_000_000)
     trajectory = JointTrajectory(joint_names=list(joint_names))
     trajectory.points = [_point(row, s, n)
@@ -221,8 +236,12 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
                        landing_velocity=summary["landing_velocity"],
                        landing_time=summary["landing_time"], flight_time=summary["flight_time"],
                        source=plan.source)
-    msg.trajectory = joint_trajectory(plan, joint_names)
+    times, values = plan_samples(plan)
+    msg.trajectory = _trajectory(times, values, joint_names)
     msg.trajectory.header = header
+    msg.sample_time = float(plan.evaluation.motion.time_step[0])
+    for k, name in enumerate(SAMPLE_FIELDS):
+        setattr(msg, name, array("d", values[:, 3 * k:3 * k + 3].tobytes()))
     msg.braking_time = plan.follow_through.duration
     msg.braking_peak_torque = plan.follow_through.peak_torque.tolist()
     msg.release.position = Point(x=float(position[0]), y=float(position[1]))
@@ -243,6 +262,29 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
         msg.sweep_coulomb_sensitivity = sweep.coulomb_sensitivity.tolist()
     msg.planning_time = duration(plan.planning_time)
     return msg
+
+
+def compact_plan(msg: ThrowPlanMsg) -> ThrowPlanMsg:
+    """A plan message without its trajectory points (its samples stay in the flat
+    arrays); the message given is left as it is."""
+    compact = copy.copy(msg)
+    compact.trajectory = JointTrajectory(header=msg.trajectory.header,
+                                         joint_names=msg.trajectory.joint_names)
+    return compact
+
+
+def plan_program(msg: ThrowPlanMsg) -> TorqueProgram:
+    """The simulator's input from a plan message's flat arrays (a compact one's too),
+    released at its release time; ValueError says what is wrong."""
+    efforts = np.asarray(msg.efforts, dtype=float)
+    if len(efforts) % 3 or len(efforts) < 9 or len(msg.positions) != len(efforts):
+        raise ValueError(f"a plan needs positions and efforts of 3 or more samples of 3 "
+                         f"joints, got {len(msg.positions)} and {len(efforts)} values")
+    if not math.isfinite(msg.sample_time) or msg.sample_time <= 0:
+        raise ValueError(f"sample_time must be positive, got {msg.sample_time}")
+    return _program(efforts.reshape(-1, 3), msg.sample_time,
+                    np.asarray(msg.positions[:3], dtype=float), msg.release.time, "sample",
+                    "positions")
 
 
 def plan_markers(plan: ThrowPlan, task: ThrowTask, gravity: float,

@@ -21,6 +21,16 @@ trajectory_msgs/JointTrajectory trajectory
 float64 braking_time                        # follow-through duration T_b [s]
 float64[3] braking_peak_torque              # max |tau| per joint after the release [Nm]
 
+# The same samples as flat arrays, joint j of sample i at [3 i + j], sample i at time
+# i sample_time: what a program reads at once (a Python client converts 800 trajectory
+# points in ~10 ms, these arrays in 0.2). A response to a compact PlanThrow request has
+# only these (trajectory.points empty); the latched throw_plan topic has both.
+float64 sample_time                         # [s]
+float64[] positions                         # theta [rad]
+float64[] velocities                        # theta_dot [rad/s]
+float64[] accelerations                     # theta_ddot [rad/s^2]
+float64[] efforts                           # feed-forward torques [Nm]
+
 ReleaseState release
 float64[3] start_joint_angles               # theta(0) [rad]
 float64[3] initial_angle_sensitivity        # d x_l / d theta(0) [m/rad] (eq 49)
