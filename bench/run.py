@@ -101,7 +101,7 @@ def main() -> None:
 
     limited = dataclasses.replace(config.planner, flight="free",
                                   torque_limits=(100.0, 100.0, 20.0))
-    print("\n(c) free-flight plans under [100, 100, 20] Nm (grid, then SLSQP)")
+    print("\n(c) free-flight plans under [100, 100, 20] Nm (grid, Gauss-Newton, SLSQP)")
     for target in (3.0, 5.0, 7.0):
         task = dataclasses.replace(config.task, landing_x=target)
         started = time.perf_counter()
