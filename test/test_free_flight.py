@@ -255,6 +255,49 @@ def test_gauss_newton_reaches_the_curve_where_i_init_vanishes_in_fewer_throws(ar
     assert counts["gauss_newton"] < 0.6 * counts["slsqp"]
 
 
+def test_gauss_newton_held_short_of_the_curve_hands_over_to_slsqp(arm, monkeypatch):
+    """At 5 m a torque limit holds one start's Gauss-Newton steps up short of where
+    I_init vanishes: SLSQP goes on from where they stopped; the others converge alone."""
+    task = ThrowTask(landing_x=5.0)
+    config = free_config()
+
+    def objective(evaluation):
+        return objective_value(evaluation, "initial_angle", Uncertainty())
+
+    box, starts = grid_starts(arm, task, config, objective)
+    runs, handovers = [], []
+    least_squares, refine = free_flight.least_squares, free_flight._refine
+
+    def recorded_least_squares(*args, **kwargs):
+        runs.append(least_squares(*args, **kwargs))
+        return runs[-1]
+
+    def recorded_refine(arm, task, start, *args, **kwargs):
+        handovers.append(start.copy())
+        return refine(arm, task, start, *args, **kwargs)
+
+    monkeypatch.setattr(free_flight, "least_squares", recorded_least_squares)
+    monkeypatch.setattr(free_flight, "_refine", recorded_refine)
+    held = 0
+    for start in starts:
+        runs.clear()
+        handovers.clear()
+        value, z, _, scale = free_flight._least_squares_refine(
+            arm, task, start, 4e-3, LIMITS, config.free, objective,
+            objective_residuals("initial_angle"), box)
+        (run,) = runs
+        if 2 * run.cost > free_flight.REFINE_TOLERANCE:
+            held += 1
+            (handover,) = handovers
+            np.testing.assert_array_equal(handover, box.point(run.x.copy()))
+            assert value <= np.sqrt(2 * run.cost) * scale * (1 + 1e-12)
+        else:
+            assert handovers == [] and value < 1e-3 * scale
+        _, why = free_flight.evaluate_flights(arm, task, z[None], 4e-3, config.free, LIMITS)
+        assert why[0] == ""
+    assert held == 1
+
+
 def test_gauss_newton_from_a_start_outside_the_constraints_leaves_it_to_slsqp(arm):
     task = ThrowTask(landing_x=5.0)
     config = free_config()
