@@ -154,14 +154,11 @@ def goal_program(goal) -> TorqueProgram:
     if goal.trajectory.points:
         return torque_program(goal.trajectory, goal.release_time)
     efforts = np.asarray(goal.efforts, dtype=float)
-    if len(efforts) % 3 or len(efforts) < 9:
+    if not _whole_samples(efforts):
         raise ValueError(f"a goal without trajectory needs efforts for 3 or more samples of "
                          f"3 joints, got {len(efforts)} values")
-    if not math.isfinite(goal.time_step) or goal.time_step <= 0:
-        raise ValueError(f"time_step must be positive, got {goal.time_step}")
-    return _program(efforts.reshape(-1, 3), goal.time_step,
-                    np.asarray(goal.start_positions, dtype=float), goal.release_time,
-                    "sample", "start_positions")
+    return _flat_program(efforts, goal.time_step, "time_step", goal.start_positions,
+                         "start_positions", goal.release_time)
 
 
 def compact_torques(program: TorqueProgram) -> dict:
@@ -277,14 +274,26 @@ def plan_program(msg: ThrowPlanMsg) -> TorqueProgram:
     """The simulator's input from a plan message's flat arrays (a compact one's too),
     released at its release time; ValueError says what is wrong."""
     efforts = np.asarray(msg.efforts, dtype=float)
-    if len(efforts) % 3 or len(efforts) < 9 or len(msg.positions) != len(efforts):
+    if not _whole_samples(efforts) or len(msg.positions) != len(efforts):
         raise ValueError(f"a plan needs positions and efforts of 3 or more samples of 3 "
                          f"joints, got {len(msg.positions)} and {len(efforts)} values")
-    if not math.isfinite(msg.sample_time) or msg.sample_time <= 0:
-        raise ValueError(f"sample_time must be positive, got {msg.sample_time}")
-    return _program(efforts.reshape(-1, 3), msg.sample_time,
-                    np.asarray(msg.positions[:3], dtype=float), msg.release.time, "sample",
-                    "positions")
+    return _flat_program(efforts, msg.sample_time, "sample_time", msg.positions[:3],
+                         "positions", msg.release.time)
+
+
+def _whole_samples(efforts: np.ndarray) -> bool:
+    """Whether flat efforts are those of 3 or more samples of 3 joints."""
+    return len(efforts) % 3 == 0 and len(efforts) >= 9
+
+
+def _flat_program(efforts: np.ndarray, time_step: float, step_name: str, start,
+                  start_name: str, release_time: float) -> TorqueProgram:
+    """A program of flat efforts (joint j of sample i at [3 i + j], `_whole_samples`) at
+    equal time steps from the start positions; ValueError says what is wrong."""
+    if not math.isfinite(time_step) or time_step <= 0:
+        raise ValueError(f"{step_name} must be positive, got {time_step}")
+    return _program(efforts.reshape(-1, 3), time_step, np.asarray(start, dtype=float),
+                    release_time, "sample", start_name)
 
 
 def plan_markers(plan: ThrowPlan, task: ThrowTask, gravity: float,
