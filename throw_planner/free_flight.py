@@ -39,6 +39,8 @@ GRID_POSITIONS = (12, 8)  # release x, release y
 GRID_TIMES = (7, 6)  # flight time, motion time
 RELEASE_CLEARANCE = 0.02  # [m] the release stays this far above the landing height
 FINITE_STEP = 1e-6  # forward-difference step in the refine's unit box
+NEIGHBOURS = FINITE_STEP * np.eye(5, 4, -1)  # a point and its forward-difference points
+UNIT_UPPER = 1.0 - FINITE_STEP  # a refine's bound in the unit box: room for the differences
 REFINE_ITERATIONS = 100
 LEAST_SQUARES_EVALUATIONS = 40  # a Gauss-Newton refine's cap; most converge in 5-30
 REFINE_TOLERANCE = 1e-6  # SLSQP ftol, objective scaled to 1 at the start; 1e-9 gave the
@@ -341,7 +343,7 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
             return once("at", unit, lambda u: tuple(m[0] for m in measured(u[None])))
 
         def with_neighbours(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            value, constraints = measured(u + FINITE_STEP * np.eye(5, 4, -1))
+            value, constraints = measured(u + NEIGHBOURS)
             points["slopes"] = u.tobytes(), differences(value[1:], constraints[1:], value[0],
                                                         constraints[0])
             return value[0], constraints[0]
@@ -349,17 +351,16 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
 
     def slopes(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         def of(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            value, constraints = measured(u + FINITE_STEP * np.eye(4))
+            value, constraints = measured(u + NEIGHBOURS[1:])
             return differences(value, constraints, *at(u))
         return once("slopes", unit, of)
 
     scale = float(objective(refinement.evaluate(start))[0])
     if not np.isfinite(scale) or scale <= 0:
         scale = 1.0
-    upper = 1.0 - FINITE_STEP  # room for the forward differences
     result = minimize(
-        lambda u: at(u)[0], np.clip(box.unit(start), 0.0, upper),
-        jac=lambda u: slopes(u)[0], method="SLSQP", bounds=[(0.0, upper)] * 4,
+        lambda u: at(u)[0], np.clip(box.unit(start), 0.0, UNIT_UPPER),
+        jac=lambda u: slopes(u)[0], method="SLSQP", bounds=[(0.0, UNIT_UPPER)] * 4,
         constraints=[{"type": "ineq", "fun": lambda u: at(u)[1],
                       "jac": lambda u: slopes(u)[1]}],
         options={"maxiter": REFINE_ITERATIONS, "ftol": REFINE_TOLERANCE})
@@ -381,7 +382,6 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
     scale = float(objective(refinement.evaluate(start))[0])
     if not np.isfinite(scale) or scale <= 0:
         return (*refinement.best([start], objective), scale)
-    neighbours = FINITE_STEP * np.eye(5, 4, -1)  # a point and its forward differences
     points: dict[bytes, tuple[np.ndarray, bool]] = {}
 
     def measured(unit: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -389,7 +389,7 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
         each accepted point's Jacobian is asked next, so they are evaluated in one batch."""
         key = unit.tobytes()
         if key not in points:
-            values, constraints, bad = refinement.measure(unit + neighbours, residuals)
+            values, constraints, bad = refinement.measure(unit + NEIGHBOURS, residuals)
             points.clear()
             points[key] = (values.reshape(5, -1) / scale,
                            bool(not bad[0] and np.all(constraints[0] >= 0)))
@@ -403,13 +403,12 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
         residual, _ = measured(unit)
         return ((residual[1:] - residual[0]) / FINITE_STEP).T
 
-    upper = 1.0 - FINITE_STEP  # room for the forward differences
-    unit = np.clip(box.unit(start), 0.0, upper)
+    unit = np.clip(box.unit(start), 0.0, UNIT_UPPER)
     if not np.all(np.isfinite(values(unit))):  # SLSQP can start outside the constraints
         return _refine(arm, task, start, sample_time, torque_limits, config, objective, box,
                        ahead=True)
-    result = least_squares(values, unit, jac=jacobian, bounds=(0.0, upper), method="dogbox",
-                           x_scale=1.0, max_nfev=LEAST_SQUARES_EVALUATIONS)
+    result = least_squares(values, unit, jac=jacobian, bounds=(0.0, UNIT_UPPER),
+                           method="dogbox", x_scale=1.0, max_nfev=LEAST_SQUARES_EVALUATIONS)
     reached = box.point(result.x.copy())
     if 2.0 * result.cost > REFINE_TOLERANCE:  # held up at a constraint: SLSQP follows it
         value, z, evaluation, _ = _refine(arm, task, reached, sample_time, torque_limits,
