@@ -184,6 +184,11 @@ def test_a_target_behind_the_arm_or_above_its_reach_is_refused(arm):
         plan_throw(arm, ThrowTask(landing_x=-3.0), free_config(), Uncertainty())
 
 
+def i_init(evaluation):
+    """The paper's initial_angle objective (I_init, eq. 57), what the first refines rank by."""
+    return objective_value(evaluation, "initial_angle", Uncertainty())
+
+
 def test_a_refine_evaluating_ahead_takes_the_same_steps(arm):
     """Forward differences evaluated in one batch with their point give the same SLSQP
     run, to the last bit: a throw's numbers do not depend on its batch."""
@@ -192,10 +197,7 @@ def test_a_refine_evaluating_ahead_takes_the_same_steps(arm):
     box = free_flight.search_box(arm, task, config.free)
     start = box.point(np.array([0.6, 0.7, 0.4, 0.5]))
 
-    def objective(evaluation):
-        return objective_value(evaluation, "initial_angle", Uncertainty())
-
-    runs = [free_flight._refine(arm, task, start, 4e-3, LIMITS, config.free, objective, box,
+    runs = [free_flight._refine(arm, task, start, 4e-3, LIMITS, config.free, i_init, box,
                                 ahead=ahead) for ahead in (False, True)]
     (value, z, _, scale), (ahead_value, ahead_z, _, ahead_scale) = runs
     assert np.isfinite(value) and value < scale  # the refine went somewhere
@@ -224,8 +226,7 @@ def test_the_objective_residuals_are_what_its_norm_is(arm):
     evaluation = evaluate(arm, ThrowTask(), np.linspace(0.15, 0.45, 7), 1e-3)
     assert np.all(evaluation.feasible)
     residuals = objective_residuals("initial_angle")(evaluation)
-    np.testing.assert_allclose(np.linalg.norm(residuals, axis=1),
-                               objective_value(evaluation, "initial_angle", Uncertainty()),
+    np.testing.assert_allclose(np.linalg.norm(residuals, axis=1), i_init(evaluation),
                                rtol=1e-14)
     assert objective_residuals("coulomb") is None and objective_residuals("combined") is None
 
@@ -236,22 +237,19 @@ def test_gauss_newton_reaches_the_curve_where_i_init_vanishes_in_fewer_throws(ar
     task = ThrowTask(landing_x=3.0)
     config = free_config()
 
-    def objective(evaluation):
-        return objective_value(evaluation, "initial_angle", Uncertainty())
-
-    box, starts = grid_starts(arm, task, config, objective)
+    box, starts = grid_starts(arm, task, config, i_init)
     counts = {"slsqp": 0, "gauss_newton": 0}
     for start in starts:
         value, _, _, scale = free_flight._refine(
             arm, task, start, 4e-3, LIMITS, config.free,
-            counting(objective, counts, "slsqp"), box, ahead=True)
+            counting(i_init, counts, "slsqp"), box, ahead=True)
         newton, z, evaluation, newton_scale = free_flight._least_squares_refine(
-            arm, task, start, 4e-3, LIMITS, config.free, objective,
+            arm, task, start, 4e-3, LIMITS, config.free, i_init,
             counting(objective_residuals("initial_angle"), counts, "gauss_newton"), box)
         assert newton_scale == scale and value < 1e-2 * scale
         assert newton < 1e-8 * scale and newton < value
         _, why = free_flight.evaluate_flights(arm, task, z[None], 4e-3, config.free, LIMITS)
-        assert why[0] == "" and objective(evaluation)[0] == newton
+        assert why[0] == "" and i_init(evaluation)[0] == newton
     assert counts["gauss_newton"] < 0.6 * counts["slsqp"]
 
 
@@ -261,10 +259,7 @@ def test_gauss_newton_held_short_of_the_curve_hands_over_to_slsqp(arm, monkeypat
     task = ThrowTask(landing_x=5.0)
     config = free_config()
 
-    def objective(evaluation):
-        return objective_value(evaluation, "initial_angle", Uncertainty())
-
-    box, starts = grid_starts(arm, task, config, objective)
+    box, starts = grid_starts(arm, task, config, i_init)
     runs, handovers = [], []
     least_squares, refine = free_flight.least_squares, free_flight._refine
 
@@ -283,7 +278,7 @@ def test_gauss_newton_held_short_of_the_curve_hands_over_to_slsqp(arm, monkeypat
         runs.clear()
         handovers.clear()
         value, z, _, scale = free_flight._least_squares_refine(
-            arm, task, start, 4e-3, LIMITS, config.free, objective,
+            arm, task, start, 4e-3, LIMITS, config.free, i_init,
             objective_residuals("initial_angle"), box)
         (run,) = runs
         if 2 * run.cost > free_flight.REFINE_TOLERANCE:
@@ -306,13 +301,10 @@ def test_gauss_newton_from_a_start_outside_the_constraints_leaves_it_to_slsqp(ar
     _, why = free_flight.evaluate_flights(arm, task, start[None], 4e-3, config.free, LIMITS)
     assert why[0] != ""
 
-    def objective(evaluation):
-        return objective_value(evaluation, "initial_angle", Uncertainty())
-
     value, z, _, scale = free_flight._refine(arm, task, start, 4e-3, LIMITS, config.free,
-                                             objective, box, ahead=True)
+                                             i_init, box, ahead=True)
     newton, newton_z, _, newton_scale = free_flight._least_squares_refine(
-        arm, task, start, 4e-3, LIMITS, config.free, objective,
+        arm, task, start, 4e-3, LIMITS, config.free, i_init,
         objective_residuals("initial_angle"), box)
     assert np.isfinite(value) and (newton, newton_scale) == (value, scale)
     np.testing.assert_array_equal(newton_z, z)
