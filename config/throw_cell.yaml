@@ -74,6 +74,7 @@ simulator_node:
     marker_stride: 10
     publish_clock: false
     result_timeout: 3                   # [s] a finished throw's result is kept
+    status_timeout: 0.5                 # [s] a finished throw is listed in status messages
     match_timeout: 1.0                  # [s] wait for writers to match new readers
     real_time_factor: 0.0               # 0: as fast as possible, 1: wall-clock pace
 monte_carlo_node:

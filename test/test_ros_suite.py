@@ -711,6 +711,120 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
     assert response.result.landing.trial_id == 7
 
 
+def test_cell_node_publishers_have_no_event_handlers_unless_given_some():
+    """A CellNode's publishers, rclpy's own parameter-events one too, add no QoS event
+    handler to the wait set its executor rebuilds at every wake-up; a publisher given
+    event callbacks has them, and its matched callback hears a subscription match."""
+    import rclpy
+    from rclpy.event_handler import EventHandler, PublisherEventCallbacks
+    from rclpy.executors import SingleThreadedExecutor
+
+    from throw_cell.node_support import CellNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = CellNode("event_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def handlers() -> int:
+        return sum(isinstance(waitable, EventHandler) for waitable in node.waitables)
+
+    try:
+        node.create_publisher(JointState, "event_probe_plain", 10)
+        assert handlers() == 0
+        matched = []
+        node.create_publisher(JointState, "event_probe_watched", 10,
+                              event_callbacks=PublisherEventCallbacks(
+                                  matched=matched.append, use_default_callbacks=False))
+        assert handlers() == 1
+        node.create_subscription(JointState, "event_probe_watched", lambda _: None, 10)
+        deadline = time.monotonic() + DEADLINE
+        while not matched and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert matched and matched[-1].current_count == 1
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_a_finished_goal_leaves_the_status_messages_before_its_result_is_forgotten():
+    """With status_timeout 0.2 s and result_timeout 3 s, a finished goal is not listed in
+    the status messages that follow its expiry, its result is still answered then, and
+    it is forgotten (a result request gets STATUS_UNKNOWN) at the first expiry after its
+    result_timeout."""
+    from action_msgs.msg import GoalStatus, GoalStatusArray
+    from rclpy.qos import qos_profile_action_status_default
+
+    from throw_cell.node_support import LockedActionServer
+    from throw_interfaces.msg import Landing
+
+    class Observed(LockedActionServer):
+        expiries = threading.Semaphore(0)
+
+        async def _execute_expire_goals(self, expired_goals):
+            await super()._execute_expire_goals(expired_goals)
+            self.expiries.release()
+
+    def execute(goal_handle) -> ExecuteThrow.Result:
+        goal_handle.succeed()
+        return ExecuteThrow.Result(landing=Landing(trial_id=goal_handle.request.trial_id))
+
+    def throw(trial_id: int):
+        handle = future_result(client.send_goal_async(ExecuteThrow.Goal(trial_id=trial_id)),
+                               spinner)
+        return handle, future_result(handle.get_result_async(), spinner)
+
+    arrays: list[GoalStatusArray] = []
+    listed = threading.Condition()
+
+    def status(message: GoalStatusArray) -> None:
+        with listed:
+            arrays.append(message)
+            listed.notify_all()
+
+    def final_status(handle) -> GoalStatusArray:
+        """The first status message that lists the goal as succeeded."""
+        uuid = bytes(handle.goal_id.uuid)
+        with listed:
+            assert listed.wait_for(lambda: any(
+                bytes(s.goal_info.goal_id.uuid) == uuid and
+                s.status == GoalStatus.STATUS_SUCCEEDED for a in arrays for s in a.status_list),
+                DEADLINE), "no status message lists the goal as succeeded"
+            return next(a for a in arrays for s in a.status_list
+                        if bytes(s.goal_info.goal_id.uuid) == uuid and
+                        s.status == GoalStatus.STATUS_SUCCEEDED)
+
+    def listed_goals(array: GoalStatusArray) -> set[bytes]:
+        return {bytes(s.goal_info.goal_id.uuid) for s in array.status_list}
+
+    with action_probe(Observed, execute, result_timeout=3.0, status_timeout=0.2) as (
+            server, client, spinner):
+        server._node.create_subscription(GoalStatusArray,
+                                         "/result_probe/execute_throw/_action/status", status,
+                                         qos_profile_action_status_default)
+        first, answer = throw(1)
+        ended = time.monotonic()
+        assert answer.status == GoalStatus.STATUS_SUCCEEDED
+        assert server.expiries.acquire(timeout=DEADLINE), "the first goal did not expire"
+        second, _ = throw(2)
+        assert listed_goals(final_status(second)) == {bytes(second.goal_id.uuid)}
+        again = future_result(first.get_result_async(), spinner)  # after its expiry
+        assert again.status == GoalStatus.STATUS_SUCCEEDED and again.result.landing.trial_id == 1
+        assert time.monotonic() - ended < 3.0, "too slow to test within result_timeout"
+
+        time.sleep(max(0.0, ended + 3.0 - time.monotonic()))
+        assert server.expiries.acquire(timeout=DEADLINE), "the second goal did not expire"
+        third, _ = throw(3)  # the first expiry after the first goal's result_timeout
+        assert server.expiries.acquire(timeout=DEADLINE), "the third goal did not expire"
+        forgotten = future_result(first.get_result_async(), spinner)
+        kept = future_result(third.get_result_async(), spinner)  # after its own expiry
+    assert spinner.error is None
+    assert forgotten.status == GoalStatus.STATUS_UNKNOWN
+    assert kept.status == GoalStatus.STATUS_SUCCEEDED and kept.result.landing.trial_id == 3
+
+
 @pytest.mark.parametrize("server", ["LockedActionServer", "rclpy's ActionServer"])
 def test_a_goal_held_up_past_result_timeout_still_gets_its_result(server):
     """The nodes' action server keeps a result that its goal's task sets after the goal

@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
 from std_msgs.msg import Header
 
 from throw_cell.messages import compact_torques, fill_fields, model_perturbation, optional
 from throw_cell.node_support import (
     LATCHED,
     SERVICE_QOS,
+    CellNode,
     CellParameters,
     LockedActionClient,
     LockedActionServer,
@@ -83,7 +83,7 @@ class CampaignError(ValueError):
     """A goal that cannot run; the message says why."""
 
 
-class MonteCarloNode(Node):
+class MonteCarloNode(CellNode):
     """Runs Monte-Carlo campaigns of a plan, in-process or through simulators."""
 
     def __init__(self) -> None:

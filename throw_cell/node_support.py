@@ -13,6 +13,7 @@ import os
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -27,6 +28,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.action import ActionClient, ActionServer
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -88,6 +90,23 @@ class PendingResult:
     goal_handle: Any
     asked: float = 0.0  # when the last request went
     requests: int = 0
+
+
+class CellNode(Node):
+    """A Node whose publishers have no QoS event handlers unless given some.
+
+    rclpy gives every publisher two by default (incompatible QoS and type, which log a
+    warning), and each is a waitable that its executor adds to the wait set it rebuilds
+    at every wake-up: a simulator's 12 made a wake-up cost 0.56-0.63 ms instead of
+    0.31-0.36 (in-process, README). A reader with incompatible QoS or type is still
+    reported: by the reader's node, whose subscription warns the same way.
+    """
+
+    def create_publisher(self, *args, event_callbacks: PublisherEventCallbacks | None = None,
+                         **kwargs):
+        return super().create_publisher(*args, event_callbacks=event_callbacks or
+                                        PublisherEventCallbacks(use_default_callbacks=False),
+                                        **kwargs)
 
 
 class LockedActionClient(ActionClient):
@@ -172,21 +191,35 @@ class LockedActionClient(ActionClient):
 
 
 class LockedActionServer(ActionServer):
-    """An ActionServer that forgets an expired goal only once its result is set.
+    """An ActionServer that lists a finished goal in its status messages for a shorter
+    time than it keeps its result, and forgets an expired goal only once its result is
+    set.
 
-    A goal's result_timeout starts when it ends (succeed, abort, canceled), and its
-    execute task sets the result just after. rclpy (7.1.6) forgets an expired goal's
-    handle and result future at once: a task held up longer than result_timeout in
-    between (every thread of a node waits while a blocked publish holds the GIL) fails
-    with a KeyError that ends the executor's spin, and the node exits (ros2/rclpy#1667).
-    Here the goal is forgotten when its result is set, and a result request is looked
-    up under the same lock. (Keeping the goal handle past rcl's expiry is safe: rclpy's
-    holds a copy of rcl's.) Its services use SERVICE_QOS unless told otherwise.
+    Every status message lists each goal that rcl has not expired yet, and every client
+    of the server converts each one (three a goal): a simulator's status messages held
+    ~150 goals at 50 throws/s with a result_timeout of 3 s, 3.2 ms to convert each. Here
+    rcl expires a goal status_timeout after its end, and its result is kept for
+    result_timeout from the end all the same (at least: it is forgotten at a later
+    expiry), since result requests are answered from this server's own registry.
+
+    A goal's expiry starts when it ends (succeed, abort, canceled), and its execute task
+    sets the result just after. rclpy (7.1.6) forgets an expired goal's handle and result
+    future at once: a task held up past the expiry in between (every thread of a node
+    waits while a blocked publish holds the GIL) fails with a KeyError that ends the
+    executor's spin, and the node exits (ros2/rclpy#1667). Here the goal is forgotten
+    only once its result is set, and a result request is looked up under the same lock.
+    (Keeping the goal handle past rcl's expiry is safe: rclpy's holds a copy of rcl's.)
+    Its services use SERVICE_QOS unless told otherwise.
     """
 
-    def __init__(self, node, *args, **kwargs) -> None:
-        super().__init__(node, *args, **{**ACTION_QOS, **kwargs})
+    def __init__(self, node, *args, result_timeout: float = 900.0,
+                 status_timeout: float | None = None, **kwargs) -> None:
+        status_timeout = result_timeout if status_timeout is None else min(status_timeout,
+                                                                           result_timeout)
+        super().__init__(node, *args, **{**ACTION_QOS, **kwargs}, result_timeout=status_timeout)
+        self._kept_after_status = result_timeout - status_timeout  # [s]
         self._registry_lock = threading.Lock()
+        self._kept: deque[tuple[float, bytes]] = deque()  # (forget at [monotonic s], uuid)
 
     async def _execute_expire_goals(self, expired_goals) -> None:
         for goal in expired_goals:
@@ -194,7 +227,24 @@ class LockedActionServer(ActionServer):
             with self._registry_lock:
                 future = self._result_futures.get(uuid)
             if future is not None:  # now, or when the goal's task sets its result
-                future.add_done_callback(lambda _, uuid=uuid: self._forget(uuid))
+                future.add_done_callback(lambda _, uuid=uuid: self._keep(uuid))
+        self._forget_results_kept_long_enough()
+
+    def _keep(self, uuid: bytes) -> None:
+        """A goal rcl has expired whose result is set: kept for the rest of its time."""
+        with self._registry_lock:
+            self._kept.append((time.monotonic() + self._kept_after_status, uuid))
+        if self._kept_after_status <= 0.0:
+            self._forget_results_kept_long_enough()
+
+    def _forget_results_kept_long_enough(self) -> None:
+        now = time.monotonic()
+        while True:
+            with self._registry_lock:
+                if not self._kept or self._kept[0][0] > now:
+                    return
+                _, uuid = self._kept.popleft()
+            self._forget(uuid)
 
     def _forget(self, uuid: bytes) -> None:
         with self._registry_lock:

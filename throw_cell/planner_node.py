@@ -8,14 +8,13 @@ import sys
 from pathlib import Path
 
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
 from rclpy.qos import qos_profile_services_default
 from rclpy.service_introspection import ServiceIntrospectionState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from throw_cell.messages import compact_plan, optional, plan_markers, plan_message
-from throw_cell.node_support import LATCHED, SERVICE_QOS, CellParameters, run
+from throw_cell.node_support import LATCHED, SERVICE_QOS, CellNode, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_cell.plan_tables import PlanTableStore, default_cache_dir
 from throw_interfaces.msg import ThrowPlan
@@ -39,7 +38,7 @@ NODE_PARAMETERS = (
 )
 
 
-class PlannerNode(Node):
+class PlannerNode(CellNode):
     """Plans robust throws on request and latches the last plan and its markers."""
 
     def __init__(self) -> None:

@@ -40,7 +40,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from throw_cell.bag import cell_typestore, connection_definition
 from throw_cell.bringup import RECORDED_TOPICS
-from throw_cell.node_support import SERVICE_QOS, declare, run
+from throw_cell.node_support import SERVICE_QOS, CellNode, declare, run
 from throw_cell.params import ParameterSpec
 from throw_interfaces.srv import StartRecording, StopRecording
 
@@ -139,7 +139,7 @@ class Recording:
             return sum(self.counts.values())
 
 
-class RecorderNode(Node):
+class RecorderNode(CellNode):
     """Start/stop services around a Recording, with topic discovery."""
 
     def __init__(self, **kwargs) -> None:

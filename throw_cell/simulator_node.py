@@ -24,7 +24,6 @@ from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -39,7 +38,13 @@ from throw_cell.messages import (
     stamp,
     stamp_fields,
 )
-from throw_cell.node_support import CellParameters, LockedActionServer, publish_stream, run
+from throw_cell.node_support import (
+    CellNode,
+    CellParameters,
+    LockedActionServer,
+    publish_stream,
+    run,
+)
 from throw_cell.params import ParameterSpec
 from throw_cell.serialized import MessageBatch
 from throw_interfaces.action import ExecuteThrow
@@ -77,10 +82,12 @@ NODE_PARAMETERS = (
                   1.0, 10000.0),
     ParameterSpec("marker_stride", 10, "publish sim_markers every this many samples", 1, 1000),
     ParameterSpec("publish_clock", False, "publish simulated time on /clock"),
-    ParameterSpec("result_timeout", 3,
-                  "how long a finished throw's result is kept for clients [s]; every status "
-                  "message lists the goals kept, and a client converts each three times a "
-                  "throw", 1, 3600),
+    ParameterSpec("result_timeout", 3, "how long a finished throw's result is kept for "
+                  "clients [s]", 1, 3600),
+    ParameterSpec("status_timeout", 0.5,
+                  "how long a finished throw stays listed in the action's status messages "
+                  "[s], at most result_timeout: every client converts every status message, "
+                  "three a throw", 0.05, 3600.0),
     ParameterSpec("match_timeout", 1.0,
                   "before a throw, how long to wait for this node's writers to match "
                   "readers new in the graph (a recorder just started) [s]", 0.0, 60.0),
@@ -89,7 +96,7 @@ NODE_PARAMETERS = (
 )
 
 
-class SimulatorNode(Node):
+class SimulatorNode(CellNode):
     """Throws one trial per goal and publishes what a real cell would."""
 
     def __init__(self) -> None:
@@ -117,10 +124,11 @@ class SimulatorNode(Node):
             goal_callback=lambda _: GoalResponse.ACCEPT,
             cancel_callback=lambda _: CancelResponse.ACCEPT,
             callback_group=MutuallyExclusiveCallbackGroup(),
-            # Finished goals stay in every status message until this expires: rclpy's
+            # Finished goals stay in every status message for status_timeout: rclpy's
             # default 900 s made a campaign's status messages O(N) long; 10 s at 60 throws
             # a second, 600 goals: the Monte-Carlo node spent half its CPU converting them.
-            result_timeout=int(self.parameters["result_timeout"]))
+            result_timeout=float(self.parameters["result_timeout"]),
+            status_timeout=self.parameters["status_timeout"])
         self.streams = (self.joint_publisher, self.ball_publisher, self.landing_publisher)
         self.readers_waited_for = {publisher.topic_name: 0 for publisher in self.streams}
         self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
