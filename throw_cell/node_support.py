@@ -97,8 +97,8 @@ class CellNode(Node):
 
     rclpy gives every publisher two by default (incompatible QoS and type, which log a
     warning), and each is a waitable that its executor adds to the wait set it rebuilds
-    at every wake-up: a simulator's 12 made a wake-up cost 0.56-0.63 ms instead of
-    0.31-0.36 (in-process, README). A reader with incompatible QoS or type is still
+    at every wake-up: a simulator's 12 made a wake-up cost 0.56-0.94 ms instead of
+    0.31-0.60 (in-process, README). A reader with incompatible QoS or type is still
     reported: by the reader's node, whose subscription warns the same way.
     """
 
