@@ -37,13 +37,23 @@ def uncertainty() -> Uncertainty:
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item, call):
-    """A failed test that uses a cell of node processes reports the cell's state too:
-    CI keeps the test output, not the cell's log."""
+    """A failed test that uses a cell of node processes reports the cell's state too, and
+    the first failed test of a module's `throw-cell up` suite reports its nodes' stacks:
+    CI keeps the test output, not the nodes' logs."""
     report = yield
-    cell = getattr(item, "funcargs", {}).get("cell")
+    funcargs = getattr(item, "funcargs", {})
+    cell = funcargs.get("cell")
     if report.failed and hasattr(cell, "describe"):
         report.sections.append(("cell (ros_harness.Cell.describe)",
                                 cell.describe(str(report.longrepr))))
+    suite, harness = funcargs.get("suite"), funcargs.get("harness")
+    if report.failed and suite is not None and harness is not None and not getattr(
+            suite, "described", False):  # once a module: later failures are often the same
+        from ros_harness import describe_suite
+
+        suite.described = True
+        report.sections.append(("suite (ros_harness.describe_suite)",
+                                describe_suite(suite, harness)))
     return report
 
 

@@ -224,6 +224,39 @@ def stop_suite(process: subprocess.Popen, timeout: float = DEADLINE) -> int:
             process.log_stream.close()
 
 
+def describe_suite(process: subprocess.Popen, harness: Harness) -> str:
+    """For a failed test's report: the nodes the test client sees, and each node process
+    of a `throw-cell up` suite with its Python stacks (py-spy), or that it has exited."""
+    seen = sorted(f"{namespace.rstrip('/')}/{name}" for name, namespace in
+                  harness.node.get_node_names_and_namespaces())
+    parts = [f"the test client sees: {', '.join(seen)}"]
+    if process.poll() is not None:
+        return "\n".join([*parts, f"throw-cell up exited with status {process.returncode}"])
+    for pid in child_processes(process.pid):
+        try:
+            command = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue  # ended meanwhile
+        node = next((arg.decode().split(":=")[1] for arg in command
+                     if arg.startswith(b"__node:=")), str(pid))
+        parts += [f"{node} (pid {pid}) is running; its threads:", python_stacks(pid)]
+    return "\n".join(parts)
+
+
+def child_processes(pid: int) -> list[int]:
+    """The processes whose parent is pid."""
+    children = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                children.append(int(entry.name))
+    return sorted(children)
+
+
 def bag_records(bag: Path, topic: str) -> list[tuple[int, object]]:
     """(log time [ns], message) of one topic in a bag, read back with rosbags."""
     from rosbags.rosbag2 import Reader
