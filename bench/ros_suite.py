@@ -33,6 +33,7 @@ import numpy as np  # noqa: E402
 from ros_harness import (  # noqa: E402
     Cell,
     Harness,
+    child_processes,
     set_parameter,
     start_table_planner,
     string_array,
@@ -162,14 +163,6 @@ def cpu_per(before: dict[str, float], after: dict[str, float], count: int) -> st
 def cpu_seconds(pid: int) -> float:
     """CPU time (user + system) of a process and its descendants, from /proc."""
     ticks = os.sysconf("SC_CLK_TCK")
-    children: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue  # a process that ended meanwhile
-            children.setdefault(parent, []).append(int(entry.name))
     total, todo = 0.0, [pid]
     while todo:
         current = todo.pop()
@@ -178,7 +171,7 @@ def cpu_seconds(pid: int) -> float:
         except OSError:
             continue
         total += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
-        todo += children.get(current, [])
+        todo += child_processes(current)
     return total
 
 
