@@ -787,14 +787,15 @@ def test_a_finished_goal_leaves_the_status_messages_before_its_result_is_forgott
     def final_status(handle) -> GoalStatusArray:
         """The first status message that lists the goal as succeeded."""
         uuid = bytes(handle.goal_id.uuid)
+
+        def lists_it(array: GoalStatusArray) -> bool:
+            return any(bytes(s.goal_info.goal_id.uuid) == uuid and
+                       s.status == GoalStatus.STATUS_SUCCEEDED for s in array.status_list)
+
         with listed:
-            assert listed.wait_for(lambda: any(
-                bytes(s.goal_info.goal_id.uuid) == uuid and
-                s.status == GoalStatus.STATUS_SUCCEEDED for a in arrays for s in a.status_list),
-                DEADLINE), "no status message lists the goal as succeeded"
-            return next(a for a in arrays for s in a.status_list
-                        if bytes(s.goal_info.goal_id.uuid) == uuid and
-                        s.status == GoalStatus.STATUS_SUCCEEDED)
+            assert listed.wait_for(lambda: any(map(lists_it, arrays)), DEADLINE), (
+                "no status message lists the goal as succeeded")
+            return next(filter(lists_it, arrays))
 
     def listed_goals(array: GoalStatusArray) -> set[bytes]:
         return {bytes(s.goal_info.goal_id.uuid) for s in array.status_list}
