@@ -330,6 +330,32 @@ def test_a_recording_started_just_after_a_simulator_restart_holds_its_first_thro
     assert len(moving) == len(probe_goal.trajectory.points) - 1  # all but the first
 
 
+def test_back_to_back_recordings_each_hold_their_whole_throw(harness, cell, clients, workdir,
+                                                             probe_goal):
+    """A recording subscribes at its start and unsubscribes at its stop. A start that
+    follows a stop with no throw between finds the simulator counting as many readers as
+    at its last throw; the start answers once the simulator's stream has arrived."""
+    stop = harness.node.create_client(StopRecording, "/recorder_node/stop",
+                                      qos_profile=SERVICE_QOS)
+    bags = []
+    try:
+        for k in range(2):
+            started = harness.call(clients["recorder_node"], StartRecording.Request(
+                bag_path=str(workdir / f"back_to_back_{k}"), publishers=["simulator_node"]))
+            assert started.success and "heard" not in started.message, started.message
+            probe_goal.trial_id = PROBE_TRIAL + k
+            harness.run_action(clients["simulator_node"], probe_goal)
+            assert harness.call(stop, StopRecording.Request()).success
+            bags.append(Path(started.bag_path))
+    finally:
+        harness.destroy(stop)
+    for k, bag in enumerate(bags):
+        assert [m.trial_id for m in bag_landings(bag)] == [PROBE_TRIAL + k]
+        moving = [state for state in bag_messages(bag, "/joint_states")
+                  if any(v != 0.0 for v in state.velocity)]
+        assert len(moving) == len(probe_goal.trajectory.points) - 1  # all but the first
+
+
 def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, cell, workdir,
                                                                       clients):
     """Both arms stream about 10000 messages a second; the bag must hold them all, and

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -485,35 +486,67 @@ def test_recorded_bag_reads_back_with_mcap(recorded_campaign):
     assert hashes["/landing"].startswith("RIHS01_")
 
 
-BACKLOG_SOURCE = """
+PROBE_SOURCE = """
 import sys
 import time
 import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from throw_interfaces.msg import Landing
 
 rclpy.init()
-node = rclpy.create_node("backlog_source")
-publisher = node.create_publisher(Landing, sys.argv[1], QoSProfile(
+node = rclpy.create_node("probe_source")
+topic, deadline, latched_trial = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
+publisher = node.create_publisher(Landing, topic, QoSProfile(
     depth=100_000, reliability=ReliabilityPolicy.RELIABLE))
-deadline = time.monotonic() + float(sys.argv[2])
-while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
-    time.sleep(0.01)  # the recorder's reader, matched from this side too
-print(publisher.get_subscription_count(), flush=True)
-for line in sys.stdin:  # "first count": publish trial ids first.., then say so
-    first, count = map(int, line.split())
-    if first < 0:
-        break
-    for k in range(first, first + count):
-        publisher.publish(Landing(trial_id=k))
-    print("published", flush=True)
+latched = node.create_publisher(Landing, topic + "_latched", QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL))
+latched.publish(Landing(trial_id=latched_trial))
+print("up", flush=True)
+for line in sys.stdin:  # "readers n": wait until topic's writer has matched n readers;
+    command, first, *count = line.split()  # "publish first count": trial ids first..
+    if command == "readers":
+        until = time.monotonic() + deadline
+        while publisher.get_subscription_count() != int(first) and time.monotonic() < until:
+            time.sleep(0.01)
+        print(publisher.get_subscription_count(), flush=True)
+    else:
+        for k in range(int(first), int(first) + int(count[0])):
+            publisher.publish(Landing(trial_id=k))
+        print("published", flush=True)
 """
+
+PROBE_LATCHED = 999_999
+
+
+@dataclass
+class ProbeSource:
+    """The process PROBE_SOURCE runs, publishing on topic (and its latched sample, trial
+    id PROBE_LATCHED, on topic + '_latched'), asked over its stdin."""
+
+    process: subprocess.Popen
+    topic: str
+
+    def ask(self, line: str) -> str:
+        self.process.stdin.write(line + "\n")
+        self.process.stdin.flush()
+        return self.process.stdout.readline().strip()
+
+    def publish(self, first: int, count: int) -> None:
+        assert self.ask(f"publish {first} {count}") == "published"
+
+    def readers(self, count: int) -> int:
+        """The readers its topic's writer has matched, once they are count (or after
+        DEADLINE)."""
+        return int(self.ask(f"readers {count}"))
 
 
 @contextlib.contextmanager
 def probe_recorder(namespace: str, topic: str, *parameters):
-    """A recorder in a context of its own, never spun, and a process publishing Landing
-    messages on topic, matched both ways: (recorder, publish(first, count))."""
+    """A recorder in a context of its own, never spun, beside a ProbeSource on topic
+    whose publishers it sees in the graph: (recorder, start(path, topics), source).
+    start records topics (default: topic) and returns once topic's writer has matched
+    the recorder's reader too."""
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -521,25 +554,25 @@ def probe_recorder(namespace: str, topic: str, *parameters):
 
     context = rclpy.Context()
     rclpy.init(context=context)
-    source = subprocess.Popen([sys.executable, "-c", BACKLOG_SOURCE, topic, str(DEADLINE)],
-                              text=True, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    source = ProbeSource(subprocess.Popen(
+        [sys.executable, "-c", PROBE_SOURCE, topic, str(DEADLINE), str(PROBE_LATCHED)], text=True,
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE), topic)
+    assert source.process.stdout.readline().strip() == "up"
 
-    def publish(first: int, count: int) -> None:
-        source.stdin.write(f"{first} {count}\n")
-        source.stdin.flush()
-        assert source.stdout.readline().strip() == "published"
+    def start(path: Path, topics: list[str] | None = None) -> None:
+        recorder.start(path, topics or [topic])
+        assert source.readers(1) == 1
 
     try:
         recorder = RecorderNode(namespace=namespace, context=context, parameter_overrides=[
             Parameter("topics", value=[topic]), Parameter("settle_time", value=0.5),
             *parameters])
-        wait_until(lambda: topic in recorder.streams or bool(recorder.discover()),
-                   what="the recorder's subscription")
-        assert source.stdout.readline().strip() == "1"  # matched both ways
-        yield recorder, publish
+        wait_until(lambda: recorder.count_publishers(topic) and recorder.count_publishers(
+            topic + "_latched"), what="the probe source's publishers in the recorder's graph")
+        yield recorder, start, source
         recorder.destroy_node()
     finally:
-        source.communicate("-1 0\n", timeout=DEADLINE)
+        source.process.communicate("", timeout=DEADLINE)
         rclpy.try_shutdown(context=context)
 
 
@@ -548,27 +581,27 @@ def probe_landings(bag: Path, topic: str) -> list[tuple[int, int]]:
     return [(stamp, landing.trial_id) for stamp, landing in bag_records(bag, topic)]
 
 
-def test_a_recording_holds_only_what_was_published_after_its_start(tmp_path):
-    """A backlog the recorder has not taken when a recording starts stays out of its bag.
-
-    The recorder's drain thread sleeps (drain_period 60 s), as if the recorder had
-    fallen behind a campaign that has just ended: more than one drain (DRAIN_LIMIT) is
-    published before the recording starts.
-    """
-    from rclpy.parameter import Parameter
-
-    from throw_cell.recorder_node import DRAIN_LIMIT
-
-    topic, backlog, first_recorded = "/backlog_probe/landing", DRAIN_LIMIT + 1000, 10**6
-    with probe_recorder("/backlog_probe", topic,
-                        Parameter("drain_period", value=60.0)) as (recorder, publish):
-        publish(0, backlog)
-        recorder.start(tmp_path / "bag", [topic])
-        publish(first_recorded, 10)
-        recording = recorder.stop()  # takes what comes until settle_time passes quiet
-    recorded = [trial for _, trial in probe_landings(recording.path, topic)]
-    assert recorded == list(range(first_recorded, first_recorded + 10))
-    assert recording.left_out == backlog  # taken while recording, and left out
+def test_a_recording_subscribes_at_its_start_and_unsubscribes_at_its_stop(tmp_path):
+    """As with `ros2 bag record`: a bag holds what was published after its start, and a
+    latched topic's last sample from before it; an idle recorder has no readers, so a
+    writer sends it nothing. Twice, on one recorder."""
+    topic = "/subscription_probe/landing"
+    latched = topic + "_latched"
+    with probe_recorder("/subscription_probe", topic) as (recorder, start, source):
+        assert source.readers(0) == 0
+        recordings = []
+        for first in (100, 200):
+            source.publish(first - 100, 10)  # read by no one
+            start(tmp_path / f"bag_{first}", [topic, latched])
+            source.publish(first, 10)
+            recordings.append(recorder.stop())  # takes what comes until settle_time passes
+            assert source.readers(0) == 0
+            assert recorder.streams == {}
+    for first, recording in zip((100, 200), recordings, strict=True):
+        assert [trial for _, trial in probe_landings(recording.path, topic)] == list(
+            range(first, first + 10))
+        assert [trial for _, trial in probe_landings(recording.path, latched)] == [
+            PROBE_LATCHED]
 
 
 @pytest.mark.parametrize("sim_time", [False, True])
@@ -581,12 +614,12 @@ def test_a_recording_is_stamped_with_the_recorders_clock(tmp_path, sim_time):
 
     topic, simulated = "/clock_probe/landing", Time(seconds=1000, nanoseconds=5)
     with probe_recorder("/clock_probe", topic, Parameter("drain_period", value=0.001),
-                        Parameter("use_sim_time", value=sim_time)) as (recorder, publish):
+                        Parameter("use_sim_time", value=sim_time)) as (recorder, start, source):
         if sim_time:
             recorder.get_clock().set_ros_time_override(simulated)
-        recorder.start(tmp_path / "bag", [topic])
+        start(tmp_path / "bag")
         started = time.time_ns()
-        publish(0, 50)
+        source.publish(0, 50)
         recording = recorder.stop()
         stopped = time.time_ns()
     recorded = probe_landings(recording.path, topic)
@@ -604,8 +637,8 @@ def test_a_message_the_bag_cannot_take_is_logged_and_the_drain_goes_on(tmp_path)
 
     topic, failures = "/fault_probe/landing", []
     with probe_recorder("/fault_probe", topic,
-                        Parameter("drain_period", value=0.001)) as (recorder, publish):
-        recorder.start(tmp_path / "bag", [topic])
+                        Parameter("drain_period", value=0.001)) as (recorder, start, source):
+        start(tmp_path / "bag")
         writer = recorder.recording.writer
         write = writer.write
 
@@ -616,7 +649,7 @@ def test_a_message_the_bag_cannot_take_is_logged_and_the_drain_goes_on(tmp_path)
             return write(*args)
 
         writer.write = failing_once
-        publish(0, 10)
+        source.publish(0, 10)
         recording = recorder.recording
         wait_until(lambda: recording.counts[topic] == 9, what="the drain thread's writes")
         recorder.stop()

@@ -2,12 +2,14 @@
 
 Subscriptions are raw: the CDR bytes DDS delivers are written unchanged, with the
 type's RIHS01 hash and the publishers' QoS in metadata.yaml, as `ros2 bag record`
-does. A bag holds what is published after its start (a backlog the recorder has not
-taken by then is left out); topics that appear later are picked up while recording
-and written whole. The bag is closed on stop, on SIGINT/SIGTERM and when the node is
-destroyed; while recording, what has arrived is put on disk every `flush_period`, so
-that a recorder killed outright leaves a file `throw-cell recover` turns into a
-complete bag.
+does. As there, a recording subscribes at its start and unsubscribes at its stop: a
+bag holds what is published after its start, and the last samples of latched topics
+(the plan being thrown); topics that appear later are picked up while recording. An
+idle recorder has no subscriptions, so the simulators send it nothing (a subscribed
+one took a sixth of their throws a second, README). The bag is closed on stop, on
+SIGINT/SIGTERM and when the node is destroyed; while recording, what has arrived is put
+on disk every `flush_period`, so that a recorder killed outright leaves a file
+`throw-cell recover` turns into a complete bag.
 
 The streams' subscriptions belong to a node of their own (`<name>_streams`) that no
 executor spins: a thread takes their queues every `drain_period`. An executor would
@@ -21,7 +23,7 @@ import importlib
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -78,20 +80,14 @@ NODE_PARAMETERS = (
 class Recording:
     """One open bag: its writer, connections and counts (ROS-free apart from QoS)."""
 
-    def __init__(self, path: Path, topics: list[str], subscribed: Iterable[str] = ()) -> None:
+    def __init__(self, path: Path, topics: list[str]) -> None:
         self.path, self.topics = path, topics
-        # On the topics subscribed before the start, what was published before it is not
-        # the recording's, however late it comes: a backlog the recorder had not taken
-        # yet (a campaign that has just ended). A topic subscribed later is written whole,
-        # its latched sample too.
         self.start_ns = time.time_ns()  # the clock of source_timestamp, the publisher's
-        self.subscribed_before = frozenset(subscribed)
         self.typestore = cell_typestore()
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
         self.connections: dict = {}
         self.counts: dict[str, int] = {}
-        self.left_out = 0  # messages published before the start, not written
         self.heard: set[str] = set()  # topics with a message published after the start
         self.last_message = time.monotonic()
         self.lock = threading.Lock()
@@ -107,12 +103,9 @@ class Recording:
         with self.lock:
             if self.writer is None:
                 return
-            self.last_message = time.monotonic()  # a stop waits for quiet, left out or not
-            if published_ns >= self.start_ns:
+            self.last_message = time.monotonic()  # a stop waits for quiet
+            if published_ns >= self.start_ns:  # not a latched sample
                 self.heard.add(topic)
-            elif topic in self.subscribed_before:
-                self.left_out += 1
-                return
             self.writer.write(self.connections[topic], timestamp_ns, data)
             self.counts[topic] += 1
 
@@ -146,7 +139,8 @@ class RecorderNode(CellNode):
         super().__init__("recorder_node", **kwargs)
         self.parameters = declare(self, NODE_PARAMETERS)
         self.recording: Recording | None = None
-        self.streams: dict[str, tuple] = {}  # topic: (subscription, type, offered QoS)
+        # topic: (subscription, type, offered QoS), while recording
+        self.streams: dict[str, tuple] = {}
         # One group: services, discovery and flushes never overlap; takes and writes go
         # under take_lock (the drain thread's and those of start and stop).
         self.group = group = MutuallyExclusiveCallbackGroup()
@@ -209,9 +203,14 @@ class RecorderNode(CellNode):
         if path.exists():
             raise RuntimeError(f"bag path {path} already exists")
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.recording = Recording(path, [t if t.startswith("/") else f"/{t}" for t in topics],
-                                   subscribed=self.streams)
-        self.discover()
+        self.recording = Recording(path, [t if t.startswith("/") else f"/{t}" for t in topics])
+        try:
+            self.discover()
+        except Exception:  # a type rosbags cannot store: no recording, no subscriptions
+            self.recording.close()
+            self.recording = None
+            self.unsubscribe()
+            raise
         # Every publisher in the graph, also one that came after a subscription was made
         # (a restarted simulator), is matched before the start is answered: what it
         # publishes next is recorded.
@@ -240,9 +239,9 @@ class RecorderNode(CellNode):
         Discovery is not symmetric: a reader that has matched a writer is not yet known
         to the writer, which sends it nothing until it is (a simulator restarted just
         before the start lost its first throws here). A message that arrived proves both
-        sides; a simulator's joint_states arrive at idle_rate while it rests, and are
-        discovered after its ball and landing (and read after them: `discover`), so
-        they prove those too.
+        sides; a simulator publishes a resting joint state as soon as its joint_states
+        writer matches a new reader, and its joint_states are discovered after its ball
+        and landing (and subscribed after them: `discover`), so they prove those too.
         """
         waiting = {name.strip("/") for name in publishers}
         while waiting and time.monotonic() < deadline:
@@ -287,8 +286,8 @@ class RecorderNode(CellNode):
         limit = "max_settle_time" if settle else "shutdown_grace"
         deadline = time.monotonic() + self.parameters[limit]
         while True:
-            for topic in recording.connections:
-                self.drain(topic, self.streams[topic][0])
+            for topic, (subscription, _, _) in list(self.streams.items()):
+                self.drain(topic, subscription)
             if time.monotonic() - recording.last_message >= self.parameters["settle_time"]:
                 break
             if time.monotonic() >= deadline:
@@ -301,27 +300,30 @@ class RecorderNode(CellNode):
             time.sleep(0.01)
         self.recording = None
         count = recording.close()
+        self.unsubscribe()
         self.get_logger().info(
             f"closed {recording.path}: {count} messages "
-            f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})"
-            + (f"; {recording.left_out} published before the start left out"
-               if recording.left_out else ""))
+            f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})")
         return recording
+
+    def unsubscribe(self) -> None:
+        """Drop the streams' subscriptions: an idle recorder is sent nothing."""
+        with self.take_lock:
+            for subscription, _, _ in self.streams.values():
+                self.stream_node.destroy_subscription(subscription)
+            self.streams.clear()
 
     def flush(self) -> None:
         if self.recording is not None:
             self.recording.flush()
 
     def discover(self) -> list[str]:
-        """Subscribe to wanted topics that now have publishers; the new subscriptions.
-
-        Subscriptions stay for the node's life, so that a recording starts with readers
-        that are already matched; what they take while not recording, or take during a
-        recording but was published before it, is not written.
-        """
+        """Subscribe to the recording's topics that now have publishers; the new
+        subscriptions (none while not recording)."""
         recording = self.recording
-        wanted = list(dict.fromkeys(self.parameters["topics"] + (
-            recording.topics if recording else [])))
+        if recording is None:
+            return []
+        wanted = list(recording.topics)
         types = dict(self.get_topic_names_and_types())
         # State streams last: a writer discovers a participant's readers in the order they
         # were made, so one that sends joint_states here knows the others (wait_for_streams).
@@ -333,16 +335,14 @@ class RecorderNode(CellNode):
                 if not publishers:
                     continue
                 msgtype = types[topic][0]
+                offered = [offered_qos(info.qos_profile) for info in publishers]
+                if topic not in recording.connections:  # before the drain thread sees it
+                    recording.add(topic, msgtype, offered)
                 subscription = self.stream_node.create_subscription(  # taken by drain
                     message_class(msgtype), topic, lambda *_: None,
                     subscription_qos([info.qos_profile for info in publishers]), raw=True)
-                offered = [offered_qos(info.qos_profile) for info in publishers]
                 self.streams[topic] = (subscription, msgtype, offered)
                 fresh.append(topic)
-            if recording and topic in recording.topics and topic in self.streams and (
-                    topic not in recording.connections):
-                _, msgtype, offered = self.streams[topic]
-                recording.add(topic, msgtype, offered)
         return fresh
 
     def drain_streams(self) -> None:
@@ -362,6 +362,8 @@ class RecorderNode(CellNode):
         keep the other topics waiting.
         """
         with self.take_lock:
+            if self.streams.get(topic, (None,))[0] is not subscription:
+                return 0  # unsubscribed by a stop since the caller looked it up
             now = self.receive_clock()
             for count in range(limit):
                 taken = subscription.handle.take_message(subscription.msg_type, True)

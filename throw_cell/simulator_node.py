@@ -24,6 +24,7 @@ from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -114,7 +115,9 @@ class SimulatorNode(CellNode):
         # joint_states last: a reader's match of it implies that of the others (below).
         self.ball_publisher = self.create_publisher(PointStamped, "ball", STREAM_QOS)
         self.landing_publisher = self.create_publisher(Landing, "landing", STREAM_QOS)
-        self.joint_publisher = self.create_publisher(JointState, "joint_states", STREAM_QOS)
+        self.joint_publisher = self.create_publisher(
+            JointState, "joint_states", STREAM_QOS, event_callbacks=PublisherEventCallbacks(
+                matched=self.joint_reader_matched, use_default_callbacks=False))
         self.joint_state = JointState()  # refilled per idle sample
         self.batches_for = None  # (frame_id, joint names) of the serialized batches
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
@@ -155,6 +158,12 @@ class SimulatorNode(CellNode):
             torque = config.arm.inverse_dynamics(theta[:, None], np.zeros((3, 1)),
                                                  np.zeros((3, 1)))[:, 0]
             self.publish_joints(self.sim_time, theta, np.zeros(3), torque)
+
+    def joint_reader_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        """A resting joint state as soon as a new reader matches joint_states: a
+        recorder's start waits for one, to know that this node sends to its readers."""
+        if info.current_count_change > 0:
+            self.idle()
 
     # ------------------------------------------------------------------ throw
     def execute(self, goal_handle) -> ExecuteThrow.Result:
@@ -233,18 +242,23 @@ class SimulatorNode(CellNode):
         it has matched a reader, a volatile reader what arrives before it has matched the
         writer: a recorder started just now (its start waits for its readers' side
         only), or a recorder that has not seen this restarted node yet, would miss the
-        first throws. So, when a topic has more readers than at the last wait: until each
+        first throws. So, when a topic has more readers than at the last throw: until each
         writer has matched as many readers as the graph shows, then a resting joint state
         that every reader acknowledges (a reader acknowledges only a writer it has
         matched; joint_states is discovered after ball and landing, in creation order).
-        At most match_timeout (an incompatible reader never matches).
+        At most match_timeout (an incompatible reader never matches). A recorder's readers
+        come and go with its recordings; a stop and a start with no throw between leave
+        the count as it was, and there the recorder's start has waited for this node's
+        streams (`joint_reader_matched`) if it was named. A query of the readers' endpoint
+        ids would see that too, but costs 0.5 ms a topic a throw against 0.04.
         """
         deadline = time.monotonic() + self.parameters["match_timeout"]
         grown = False
         for publisher in self.streams:
             topic = publisher.topic_name
             readers = self.count_subscribers(topic)
-            if readers <= self.readers_waited_for[topic]:
+            known, self.readers_waited_for[topic] = self.readers_waited_for[topic], readers
+            if readers <= known:  # also fewer: then the next recording's readers are new
                 continue
             grown = True
             while publisher.get_subscription_count() < readers:
@@ -254,7 +268,6 @@ class SimulatorNode(CellNode):
                         f"matched after match_timeout ({self.parameters['match_timeout']} s)")
                     break
                 time.sleep(0.002)
-            self.readers_waited_for[topic] = readers
         if grown:
             self.idle()
             left = Duration(seconds=max(0.0, deadline - time.monotonic()))
