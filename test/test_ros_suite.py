@@ -744,6 +744,48 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
     assert response.result.landing.trial_id == 7
 
 
+def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
+    """LockedActionClient.listen(False) takes a client out of its node's wait set: the
+    status and feedback of another client's goals wait in its readers, untaken; back
+    in it, it takes them, and its own goal runs as before, after which it is quiet."""
+    from throw_cell.node_support import LockedActionServer
+    from throw_interfaces.msg import Landing
+
+    takes = []
+
+    class CountingClient(LockedActionClient):
+        def take_data(self):
+            takes.append(time.monotonic())
+            return super().take_data()
+
+    def execute(goal_handle) -> ExecuteThrow.Result:
+        goal_handle.publish_feedback(ExecuteThrow.Feedback())
+        goal_handle.succeed()
+        return ExecuteThrow.Result(landing=Landing(trial_id=goal_handle.request.trial_id))
+
+    with action_probe(LockedActionServer, execute) as (_, client, spinner):
+        node = client._node
+        idle = CountingClient(node, ExecuteThrow, "/result_probe/execute_throw")
+        try:
+            idle.listen(False)
+            assert idle not in list(node.waitables) and idle.quiet()
+            assert idle.wait_for_server(DEADLINE)
+            for k in range(3):  # the other client's goals, to their results
+                handle = future_result(client.send_goal_async(ExecuteThrow.Goal(trial_id=k)),
+                                       spinner)
+                future_result(handle.get_result_async(), spinner)
+            assert takes == []
+            idle.listen(True)
+            wait_until(lambda: len(takes) > 0, what="the waiting status and feedback taken")
+            handle = future_result(idle.send_goal_async(ExecuteThrow.Goal(trial_id=9)), spinner)
+            response = future_result(handle.get_result_async(), spinner)
+            assert response.result.landing.trial_id == 9
+            wait_until(idle.quiet, what="no request of the client waiting")
+        finally:
+            idle.destroy()
+    assert spinner.error is None
+
+
 def test_cell_node_publishers_have_no_event_handlers_unless_given_some():
     """A CellNode's publishers, rclpy's own parameter-events one too, add no QoS event
     handler to the wait set its executor rebuilds at every wake-up; a publisher given

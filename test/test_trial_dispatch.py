@@ -164,3 +164,41 @@ def test_a_simulator_that_answers_no_goal_request_is_lost_after_the_attempts():
     [note] = campaign.notes
     assert note == (f"mute lost (it answered none of {GOAL_ATTEMPTS} goal requests for "
                     "trial 0); its trials [0, 1] went to good")
+
+
+class ListeningClient:
+    """A simulator's client as SimulatorClients sees it: whether it listens, and whether
+    its requests are all answered."""
+
+    def __init__(self) -> None:
+        self.listening, self.unanswered = True, 0  # rclpy's clients start in the wait set
+
+    def listen(self, listening: bool) -> None:
+        self.listening = listening
+
+    def quiet(self) -> bool:
+        return self.unanswered == 0
+
+
+def test_simulator_clients_listen_only_while_a_campaign_uses_them():
+    from throw_cell.trial_dispatch import UNANSWERED_GRACE, SimulatorClients
+
+    clients = SimulatorClients(lambda name: ListeningClient())
+    first = clients.client("simulator_node")
+    assert clients.client("simulator_node") is first and not first.listening
+    with clients.in_use():
+        assert first.listening
+        second = clients.client("simulator_node_2")  # made during a campaign
+        assert second.listening
+        with clients.in_use():  # a second campaign, which ends first
+            pass
+        clients.settle(float("inf"))
+        assert first.listening and second.listening
+    second.unanswered = 1  # a cancel request sent at the end, say
+    ended = clients.last_ended
+    clients.settle(ended + UNANSWERED_GRACE / 2)
+    assert not first.listening and second.listening
+    clients.settle(ended + 2 * UNANSWERED_GRACE)  # its simulator died: it never answers
+    assert not second.listening
+    with clients.in_use():
+        assert first.listening and second.listening

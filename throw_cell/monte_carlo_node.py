@@ -38,7 +38,7 @@ from throw_cell.node_support import (
 )
 from throw_cell.params import SPECS, ParameterSpec
 from throw_cell.simulator_node import STREAM_QOS
-from throw_cell.trial_dispatch import Simulator, TrialDispatch
+from throw_cell.trial_dispatch import Simulator, SimulatorClients, TrialDispatch
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
@@ -55,6 +55,7 @@ from throw_sim.montecarlo import (
 from throw_sim.plant import TRIAL_FIELDS, ThrowOutcome, TorqueProgram
 
 MODES = ("simulator", "batch")
+CLIENT_SETTLE_PERIOD = 1.0  # [s] how often idle simulator clients are told to stop listening
 NODE_PARAMETERS = (
     ParameterSpec("simulators", ["simulator_node"],
                   "simulator node names; mode simulator spreads trials over all of them",
@@ -93,9 +94,12 @@ class MonteCarloNode(CellNode):
         self.statistics_publisher = self.create_publisher(
             MonteCarloStatistics, "monte_carlo_statistics", LATCHED)
         self.landing_publisher = self.create_publisher(Landing, "landing", STREAM_QOS)
-        self.simulator_clients: dict[str, LockedActionClient] = {}
+        self.simulators = SimulatorClients(lambda name: LockedActionClient(
+            self, ExecuteThrow, f"/{name.strip('/')}/execute_throw", callback_group=self.group))
         for name in self.parameters["simulators"]:  # discovered before the first campaign
-            self.simulator_client(name)
+            self.simulators.client(name)
+        self.create_timer(CLIENT_SETTLE_PERIOD, lambda: self.simulators.settle(time.monotonic()),
+                          self.group)
         self.start_client = self.create_client(
             StartRecording, f"/{self.parameters['recorder']}/start",
             qos_profile=SERVICE_QOS, callback_group=self.group)
@@ -248,41 +252,35 @@ class MonteCarloNode(CellNode):
 
     def run_simulators(self, goal_handle, plan, program, perturbations):
         """Every trial through a simulator's execute_throw; lost simulators' trials move."""
-        names = self.parameters["simulators"]
-        deadline = time.monotonic() + self.parameters["server_timeout"]
-        simulators = [Simulator(name, self.simulator_client(name)) for name in names]
-        ready = [s for s in simulators
-                 if s.client.wait_for_server(max(0.0, deadline - time.monotonic()))]
-        if not ready:
-            raise CampaignError("no simulator answered: " + ", ".join(names))
-        torques = compact_torques(program)
+        with self.simulators.in_use():
+            names = self.parameters["simulators"]
+            deadline = time.monotonic() + self.parameters["server_timeout"]
+            simulators = [Simulator(name, self.simulators.client(name)) for name in names]
+            ready = [s for s in simulators
+                     if s.client.wait_for_server(max(0.0, deadline - time.monotonic()))]
+            if not ready:
+                raise CampaignError("no simulator answered: " + ", ".join(names))
+            torques = compact_torques(program)
 
-        def goal_of(k: int) -> ExecuteThrow.Goal:
-            return ExecuteThrow.Goal(**torques, trial_id=k,
-                                     initial_offset=perturbations.initial_offset[k].tolist(),
-                                     coulomb_friction=float(perturbations.coulomb_friction[k]),
-                                     model=trial_model(perturbations, k),
-                                     landing_height=plan.flight.landing_height)
+            def goal_of(k: int) -> ExecuteThrow.Goal:
+                return ExecuteThrow.Goal(**torques, trial_id=k,
+                                         initial_offset=perturbations.initial_offset[k].tolist(),
+                                         coulomb_friction=float(perturbations.coulomb_friction[k]),
+                                         model=trial_model(perturbations, k),
+                                         landing_height=plan.flight.landing_height)
 
-        outcome = empty_outcome(perturbations.trials)
-        done = np.zeros(perturbations.trials, bool)
-        dispatch = TrialDispatch(ready, goal_of, outcome, done,
-                                 self.parameters["goals_per_simulator"],
-                                 self.parameters["simulator_timeout"], self.get_logger(),
-                                 lambda: self.feedback(goal_handle, outcome, done))
-        reason = dispatch.run(lambda: goal_handle.is_cancel_requested)
-        notes = [f"{s.name} did not answer within server_timeout; not used"
-                 for s in simulators if s not in ready] + dispatch.notes
-        if goal_handle.is_cancel_requested:
-            reason = "canceled"
-        return outcome, done, reason, notes
-
-    def simulator_client(self, name: str) -> LockedActionClient:
-        if name not in self.simulator_clients:
-            action = f"/{name.strip('/')}/execute_throw"
-            self.simulator_clients[name] = LockedActionClient(self, ExecuteThrow, action,
-                                                        callback_group=self.group)
-        return self.simulator_clients[name]
+            outcome = empty_outcome(perturbations.trials)
+            done = np.zeros(perturbations.trials, bool)
+            dispatch = TrialDispatch(ready, goal_of, outcome, done,
+                                     self.parameters["goals_per_simulator"],
+                                     self.parameters["simulator_timeout"], self.get_logger(),
+                                     lambda: self.feedback(goal_handle, outcome, done))
+            reason = dispatch.run(lambda: goal_handle.is_cancel_requested)
+            notes = [f"{s.name} did not answer within server_timeout; not used"
+                     for s in simulators if s not in ready] + dispatch.notes
+            if goal_handle.is_cancel_requested:
+                reason = "canceled"
+            return outcome, done, reason, notes
 
     # ------------------------------------------------------------- recording
     def start_recording(self, bag: Path, simulators: list[str]) -> str:
@@ -291,7 +289,7 @@ class MonteCarloNode(CellNode):
         if not self.start_client.wait_for_service(self.parameters["server_timeout"]):
             raise CampaignError(f"record requested but {self.parameters['recorder']} "
                                 "does not answer")
-        up = [name for name in simulators if self.simulator_client(name).server_is_ready()]
+        up = [name for name in simulators if self.simulators.client(name).server_is_ready()]
         response = self.call(self.start_client,
                              StartRecording.Request(bag_path=str(bag), publishers=up))
         if not response.success:

@@ -127,10 +127,17 @@ class LockedActionClient(ActionClient):
     server for its result_timeout), while the server is in the graph and up to
     RESULT_REQUESTS requests in all; the first answer completes the future, however late
     it comes.
+
+    `listen(False)` takes the client out of its node's wait set: every client of a
+    server gets the status and feedback of every goal, its own or not, and an idle
+    Monte-Carlo node spent 11-12 ms of CPU on each throw another client sent (README).
+    Out of it, DDS keeps only the last of those (keep-last topics), and rmw drops the
+    answers to other clients' requests without waking anyone, as before.
     """
 
     def __init__(self, node, *args, **kwargs) -> None:
         super().__init__(node, *args, **{**ACTION_QOS, **kwargs})
+        self._listening = True  # rclpy's ActionClient adds itself to its node's waitables
         self._request_lock = threading.RLock()
         self._results: dict[bytes, PendingResult] = {}  # by goal uuid
         self._result_check = node.create_timer(RESULT_GRACE / 2, self._ask_again_for_results,
@@ -181,8 +188,26 @@ class LockedActionClient(ActionClient):
                         f"not come; asking for it again")
                     self._request_result(pending.goal_handle)
 
+    def listen(self, listening: bool) -> None:
+        """Put the client in its node's wait set (True), where it takes what its server
+        sends, or take it out (False)."""
+        with self._request_lock:
+            if listening != self._listening:
+                if listening:
+                    self._node.add_waitable(self)
+                else:
+                    self._node.remove_waitable(self)
+                self._listening = listening
+
+    def quiet(self) -> bool:
+        """Whether no request of this client waits for an answer (goal, cancel, result)."""
+        with self._request_lock:
+            return not (self._pending_goal_requests or self._pending_cancel_requests
+                        or self._pending_result_requests or self._results)
+
     def destroy(self) -> None:
         self._node.destroy_timer(self._result_check)
+        self.listen(True)  # rclpy's destroy takes it out of its node's waitables
         super().destroy()
 
     async def execute(self, taken_data):

@@ -3,7 +3,8 @@
 The Monte-Carlo node hands this dispatcher one action client per simulator; the
 dispatcher only uses what an rclpy ActionClient offers (send_goal_async with
 feedback, futures with done callbacks, server_is_ready), so it is tested with
-stand-in clients and no DDS (test/test_trial_dispatch.py).
+stand-in clients and no DDS (test/test_trial_dispatch.py). Between campaigns the
+clients do not listen (`SimulatorClients`).
 """
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,6 +23,59 @@ import numpy as np
 from throw_sim.plant import ThrowOutcome
 
 GOAL_ATTEMPTS = 3  # requests for a trial's goal before a simulator that answers none is lost
+UNANSWERED_GRACE = 10.0  # [s] after the last campaign, a client whose requests are not all
+# answered stops listening all the same (a killed simulator answers none)
+
+
+class SimulatorClients:
+    """The simulators' action clients by name, listening only while a campaign uses them
+    and until their last requests are answered.
+
+    A client that listens is in its node's wait set, and every client of a server gets
+    the status and feedback of every goal: an idle Monte-Carlo node spent 11-12 ms of
+    CPU on each throw that another client sent. Each client is made once (by `make`,
+    an rclpy ActionClient with LockedActionClient's `listen` and `quiet`), so that it is
+    discovered long before its campaign; `settle` is called periodically.
+    """
+
+    def __init__(self, make: Callable[[str], Any]) -> None:
+        self.make = make
+        self.clients: dict[str, Any] = {}
+        self.campaigns = 0  # running campaigns that use the clients
+        self.last_ended = -math.inf  # [monotonic s]
+        self.lock = threading.Lock()
+
+    def client(self, name: str) -> Any:
+        """The client of simulator `name`, made on the first call."""
+        with self.lock:
+            if name not in self.clients:
+                self.clients[name] = self.make(name)
+                self.clients[name].listen(self.campaigns > 0)
+            return self.clients[name]
+
+    @contextmanager
+    def in_use(self) -> Iterator[None]:
+        """Every client listens while a campaign runs in this context."""
+        with self.lock:
+            self.campaigns += 1
+            for client in self.clients.values():
+                client.listen(True)
+        try:
+            yield
+        finally:
+            with self.lock:
+                self.campaigns -= 1
+                self.last_ended = time.monotonic()
+
+    def settle(self, now: float) -> None:
+        """With no campaign running, stop the clients that are quiet listening (all of
+        them UNANSWERED_GRACE after the last campaign ended)."""
+        with self.lock:
+            if self.campaigns:
+                return
+            for client in self.clients.values():
+                if now - self.last_ended > UNANSWERED_GRACE or client.quiet():
+                    client.listen(False)
 
 
 @dataclass(eq=False)
