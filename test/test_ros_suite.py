@@ -786,6 +786,27 @@ def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
     assert spinner.error is None
 
 
+def test_a_locked_action_server_formats_goal_ids_cheaply():
+    """rclpy's ActionServer formats every request's goal id for a debug message, debug
+    enabled or not; the ids LockedActionServer takes format as hex (numpy's str took
+    0.14 ms), all through a goal, and the goal runs as before."""
+    from throw_cell.node_support import LockedActionServer
+    from throw_interfaces.msg import Landing
+
+    formatted = []
+
+    def execute(goal_handle) -> ExecuteThrow.Result:
+        formatted.append(f"{goal_handle.goal_id.uuid}")  # as rclpy's debug log formats it
+        goal_handle.succeed()
+        return ExecuteThrow.Result(landing=Landing(trial_id=goal_handle.request.trial_id))
+
+    with action_probe(LockedActionServer, execute) as (_, client, spinner):
+        handle = future_result(client.send_goal_async(ExecuteThrow.Goal(trial_id=4)), spinner)
+        response = future_result(handle.get_result_async(), spinner)
+    assert response.result.landing.trial_id == 4
+    assert formatted == [bytes(handle.goal_id.uuid).hex()]
+
+
 def test_cell_node_publishers_have_no_event_handlers_unless_given_some():
     """A CellNode's publishers, rclpy's own parameter-events one too, add no QoS event
     handler to the wait set its executor rebuilds at every wake-up; a publisher given

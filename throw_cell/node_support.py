@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import rclpy
 from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import (
@@ -28,6 +29,8 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.action import ActionClient, ActionServer
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -280,9 +283,26 @@ class LockedActionServer(ActionServer):
         if future is not None:
             self.remove_future(future)
 
+    async def execute(self, taken_data) -> None:
+        for kind in ("goal", "result"):  # (header, request)
+            if kind in taken_data:
+                goal_id = taken_data[kind][1].goal_id  # (the setter would copy the view)
+                goal_id._uuid = goal_id.uuid.view(HexGoalId)
+        await super().execute(taken_data)
+
     async def _execute_get_result_request(self, request_header_and_message) -> None:
         with self._registry_lock:  # rclpy's runs to its end without suspending
             await super()._execute_get_result_request(request_header_and_message)
+
+
+class HexGoalId(np.ndarray):
+    """A goal id's uint8[16] array that formats as hex. rclpy's ActionServer formats a
+    request's goal id for a debug message whether debug is enabled or not, five times a
+    goal, and numpy's str of the array takes 0.14 ms (3% of a simulator's Python time);
+    LockedActionServer views the ids of the requests it takes as this."""
+
+    def __format__(self, spec: str) -> str:
+        return bytes(self).hex()
 
 
 def publish_stream(publisher, message, logger) -> None:
@@ -417,7 +437,8 @@ class CellParameters:
 SHUTDOWN_GRACE = 2.0
 """How long a stopping node waits for the callbacks still running [s]."""
 WAKE_PERIOD = 0.1
-"""The executor's longest wait [s]: how soon a stopping node sees SIGINT or SIGTERM."""
+"""The period of a node's wake timer [s]: how soon a stopping node sees SIGINT or
+SIGTERM (the signal handler runs in the main thread once its wait returns)."""
 
 
 class NodeExecutor(MultiThreadedExecutor):
@@ -455,9 +476,10 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     rclpy's own signal handlers shut the context down from a thread of theirs at once,
     under callbacks still running in the executor's workers: a planner node that got
     SIGINT just after answering a plan then sometimes crashed (SIGSEGV) or never
-    stopped. Here the signals only set a flag (StopSignals) that the spin loop, waking
-    every WAKE_PERIOD, sees; then the callbacks finish, the node is destroyed and the
-    context shut down, in that order.
+    stopped. Here the signals only set a flag (StopSignals) that the spin loop, woken
+    by a timer every WAKE_PERIOD, sees; then the callbacks finish, the node is destroyed
+    and the context shut down, in that order. (A timeout of spin_once would do the same,
+    but rclpy makes a timer for it at every wake-up: 5% of a simulator's Python time.)
 
     Returns the process exit status: 2 when the node cannot start.
     """
@@ -477,10 +499,12 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
         except RuntimeError as error:  # rcl's RCLError: arguments it cannot parse
             raise StartupError(str(error).split(", at /")[0]) from None
         node = node_factory()
+        node.create_timer(WAKE_PERIOD, lambda: None, ReentrantCallbackGroup(),  # not sim time
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         executor = NodeExecutor(num_threads=threads)
         executor.add_node(node)
         while not signals.received and rclpy.ok():
-            executor.spin_once(timeout_sec=WAKE_PERIOD)
+            executor.spin_once()
     except StartupError as error:
         print(f"[{name}] cannot start: {error}", file=sys.stderr)
         return 2
