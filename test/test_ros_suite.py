@@ -521,11 +521,10 @@ PROBE_LATCHED = 999_999
 
 @dataclass
 class ProbeSource:
-    """The process PROBE_SOURCE runs, publishing on topic (and its latched sample, trial
-    id PROBE_LATCHED, on topic + '_latched'), asked over its stdin."""
+    """The process PROBE_SOURCE runs, publishing on its topic (and its latched sample,
+    trial id PROBE_LATCHED, on the topic + '_latched'), asked over its stdin."""
 
     process: subprocess.Popen
-    topic: str
 
     def ask(self, line: str) -> str:
         self.process.stdin.write(line + "\n")
@@ -556,7 +555,7 @@ def probe_recorder(namespace: str, topic: str, *parameters):
     rclpy.init(context=context)
     source = ProbeSource(subprocess.Popen(
         [sys.executable, "-c", PROBE_SOURCE, topic, str(DEADLINE), str(PROBE_LATCHED)], text=True,
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE), topic)
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE))
     assert source.process.stdout.readline().strip() == "up"
 
     def start(path: Path, topics: list[str] | None = None) -> None:
