@@ -744,9 +744,10 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
 
 
 def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
-    """LockedActionClient.listen(False) takes a client out of its node's wait set: the
-    status and feedback of another client's goals wait in its readers, untaken; back
-    in it, it takes them, and its own goal runs as before, after which it is quiet."""
+    """LockedActionClient.listen(False) takes a client out of its node's wait set, and
+    cancels its timer: the status and feedback of another client's goals wait in its
+    readers, untaken; back in it, it takes them, and its own goal runs as before, after
+    which it is quiet."""
     from throw_cell.node_support import LockedActionServer
     from throw_interfaces.msg import Landing
 
@@ -768,6 +769,7 @@ def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
         try:
             idle.listen(False)
             assert idle not in list(node.waitables) and idle.quiet()
+            assert idle._result_check.is_canceled()  # its timer wakes no one either
             assert idle.wait_for_server(DEADLINE)
             for k in range(3):  # the other client's goals, to their results
                 handle = future_result(client.send_goal_async(ExecuteThrow.Goal(trial_id=k)),
@@ -775,6 +777,7 @@ def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
                 future_result(handle.get_result_async(), spinner)
             assert takes == []
             idle.listen(True)
+            assert not idle._result_check.is_canceled()
             wait_until(lambda: len(takes) > 0, what="the waiting status and feedback taken")
             handle = future_result(idle.send_goal_async(ExecuteThrow.Goal(trial_id=9)), spinner)
             response = future_result(handle.get_result_async(), spinner)

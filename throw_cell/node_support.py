@@ -193,13 +193,16 @@ class LockedActionClient(ActionClient):
 
     def listen(self, listening: bool) -> None:
         """Put the client in its node's wait set (True), where it takes what its server
-        sends, or take it out (False)."""
+        sends, or take it out (False), and its timer that asks again for results with it
+        (a wake-up four times a second)."""
         with self._request_lock:
             if listening != self._listening:
                 if listening:
                     self._node.add_waitable(self)
+                    self._result_check.reset()
                 else:
                     self._node.remove_waitable(self)
+                    self._result_check.cancel()
                 self._listening = listening
 
     def quiet(self) -> bool:
@@ -209,8 +212,8 @@ class LockedActionClient(ActionClient):
                         or self._pending_result_requests or self._results)
 
     def destroy(self) -> None:
-        self._node.destroy_timer(self._result_check)
         self.listen(True)  # rclpy's destroy takes it out of its node's waitables
+        self._node.destroy_timer(self._result_check)
         super().destroy()
 
     async def execute(self, taken_data):
