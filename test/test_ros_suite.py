@@ -490,7 +490,8 @@ PROBE_SOURCE = """
 import sys
 import time
 import rclpy
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from throw_cell.node_support import LATCHED
 from throw_interfaces.msg import Landing
 
 rclpy.init()
@@ -498,9 +499,7 @@ node = rclpy.create_node("probe_source")
 topic, deadline, latched_trial = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
 publisher = node.create_publisher(Landing, topic, QoSProfile(
     depth=100_000, reliability=ReliabilityPolicy.RELIABLE))
-latched = node.create_publisher(Landing, topic + "_latched", QoSProfile(
-    depth=1, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL))
+latched = node.create_publisher(Landing, topic + "_latched", LATCHED)
 latched.publish(Landing(trial_id=latched_trial))
 print("up", flush=True)
 for line in sys.stdin:  # "readers n": wait until topic's writer has matched n readers;
