@@ -193,8 +193,8 @@ class LockedActionClient(ActionClient):
 
     def listen(self, listening: bool) -> None:
         """Put the client in its node's wait set (True), where it takes what its server
-        sends, or take it out (False), and its timer that asks again for results with it
-        (a wake-up four times a second)."""
+        sends, or take it out (False). Its result-check timer (a wake-up four times a
+        second) runs only while it listens."""
         with self._request_lock:
             if listening != self._listening:
                 if listening:

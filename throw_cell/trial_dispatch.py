@@ -68,8 +68,8 @@ class SimulatorClients:
                 self.last_ended = time.monotonic()
 
     def settle(self, now: float) -> None:
-        """With no campaign running, stop the clients that are quiet listening (all of
-        them UNANSWERED_GRACE after the last campaign ended)."""
+        """With no campaign running, the quiet clients stop listening (all of them, once
+        UNANSWERED_GRACE has passed since the last campaign ended)."""
         with self.lock:
             if self.campaigns:
                 return
