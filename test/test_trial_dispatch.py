@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from types import SimpleNamespace
 
 import numpy as np
 
 from throw_cell.monte_carlo_node import empty_outcome
-from throw_cell.trial_dispatch import GOAL_ATTEMPTS, Simulator, TrialDispatch
+from throw_cell.trial_dispatch import GOAL_ATTEMPTS, GRAPH_GRACE, Simulator, TrialDispatch
 from throw_interfaces.msg import Landing
 
 
@@ -45,13 +46,13 @@ class FakeClient:
 
     answers: "all" (accept and land), "accept" (accept, then fall silent: no result),
     "none" (no goal response at all). The first `dropped` goal requests get no answer
-    whatever `answers` says.
+    whatever `answers` says, and after `dies_after` requests it answers none (killed).
     """
 
     def __init__(self, answers: str = "all", in_graph: bool = True, offset: float = 0.0,
-                 dropped: int = 0):
+                 dropped: int = 0, dies_after: int | None = None):
         self.answers, self.in_graph, self.offset = answers, in_graph, offset
-        self.dropped = dropped
+        self.dropped, self.dies_after = dropped, dies_after
         self.delay = 0.002  # [s] per goal
         self.held: list[tuple[int, Future]] = []
         self.sent: list[int] = []
@@ -63,7 +64,8 @@ class FakeClient:
     def send_goal_async(self, goal, feedback_callback=None) -> Future:
         self.sent.append(goal.trial_id)
         future = Future()
-        if len(self.sent) <= self.dropped or self.answers == "none":
+        dead = self.dies_after is not None and len(self.sent) > self.dies_after
+        if len(self.sent) <= self.dropped or self.answers == "none" or dead:
             self.held.append((goal.trial_id, future))
         else:
             threading.Timer(self.delay, future.set_result,
@@ -107,12 +109,52 @@ def test_a_silent_simulator_is_lost_and_its_trials_go_to_the_other():
     assert sorted(silent.canceled) == sorted(silent.sent)  # it must not throw them later
 
 
-def test_a_simulator_that_leaves_the_graph_is_lost_at_once():
+def test_a_simulator_that_answered_and_then_answers_no_request_is_lost_for_silence():
+    """Killed just after its last result: only unanswered goal requests are in flight.
+    It is lost after silence_limit, not after GOAL_ATTEMPTS of them (a node that has
+    answered is past discovery), and not while it has nothing in flight."""
+    good, killed = FakeClient(), FakeClient(dies_after=4)
+    good.delay = 0.05  # the campaign outlasts silence_limit after the kill
+    campaign = dispatch({"good": good, "killed": killed}, trials=40, silence=0.2)
+    assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    assert campaign.done.all() and not campaign.outcome.failed.any()
+    [note] = campaign.notes
+    assert note.startswith("killed lost (nothing heard for 0.2 s); its trials "
+                           f"{killed.sent[4:6]} went to good"), note
+    assert len(killed.sent) == 6  # its two last requests were not sent again
+
+
+def test_a_simulator_out_of_the_graph_for_graph_grace_is_lost():
     good, gone = FakeClient(), FakeClient(answers="none", in_graph=False)
     campaign = dispatch({"good": good, "gone": gone}, trials=10, silence=60.0)
+    started = time.monotonic()
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    assert time.monotonic() - started >= GRAPH_GRACE
     assert campaign.done.all()
-    assert "gone lost (its action server left the ROS graph)" in campaign.notes[0]
+    [note] = campaign.notes
+    assert note.startswith(f"gone lost (its action server left the ROS graph "
+                           f"({GRAPH_GRACE:.1f} s ago)); its trials {sorted(gone.sent)} "
+                           "went to good")
+
+
+def test_a_simulator_out_of_the_graph_for_a_moment_keeps_its_trials():
+    """Discovery can hide a live server for a moment (a machine that stalled every node
+    for longer than the participants' lease): it comes back and lands its trials."""
+    good, blinking = FakeClient(), FakeClient(answers="none", in_graph=False, offset=0.5)
+
+    def back() -> None:
+        blinking.in_graph = True
+        blinking.answer_late()
+        blinking.answers = "all"
+
+    threading.Timer(GRAPH_GRACE / 3, back).start()
+    campaign = dispatch({"good": good, "blinking": blinking}, trials=40, silence=60.0)
+    assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    assert campaign.done.all() and campaign.notes == []
+    landed_by_blinking = np.isin(np.arange(40), blinking.sent)
+    assert landed_by_blinking.sum() >= 2 and blinking.canceled == []  # each trial once
+    np.testing.assert_allclose(campaign.outcome.landing_x,
+                               5.0 + np.arange(40) / 1000 + 0.5 * landed_by_blinking)
 
 
 def test_with_no_simulator_left_the_campaign_ends_with_the_reason():

@@ -23,6 +23,8 @@ import numpy as np
 from throw_sim.plant import ThrowOutcome
 
 GOAL_ATTEMPTS = 3  # requests for a trial's goal before a simulator that answers none is lost
+GRAPH_GRACE = 1.0  # [s] a simulator whose action server is out of the graph this long is
+# lost (discovery can hide a live server for a moment: a machine that stalled every node)
 UNANSWERED_GRACE = 10.0  # [s] after the last campaign, a client whose requests are not all
 # answered stops listening all the same (a killed simulator answers none)
 
@@ -89,18 +91,22 @@ class Simulator:
     # The others, whose goal it has not answered yet: (requests sent, when the last went).
     requested: dict[int, tuple[int, float]] = field(default_factory=dict)
     last_heard: float = 0.0
+    answered: bool = False  # it has answered a goal request of this campaign
+    out_of_graph_since: float | None = None  # [monotonic s] while its server is not seen
     lost: bool = False
 
 
 class TrialDispatch:
     """Trials spread over simulators, `per_simulator` goals in flight on each.
 
-    A simulator is lost when it leaves the ROS graph, or when it sends nothing (goal
-    response, feedback, result) for `silence_limit` seconds while it runs trials it
-    accepted: its trials go back to the queue for the others. A goal request it has
-    not answered within `silence_limit` is sent again (DDS drops the answers of a node
-    that has only just started until discovery completes; the node never runs such a
-    goal); only a simulator that answers none of GOAL_ATTEMPTS requests is lost.
+    A simulator is lost when its action server is out of the ROS graph for GRAPH_GRACE,
+    or when it sends nothing (goal response, feedback, result) for `silence_limit`
+    seconds while it runs trials it accepted, or has trials in flight after answering
+    goal requests before (a killed one): its trials go back to the queue for the
+    others. A goal request it has not answered within `silence_limit` is sent again (DDS
+    drops the answers of a node that has only just started until discovery completes;
+    the node never runs such a goal); a simulator that has answered none yet is lost
+    when it answers none of GOAL_ATTEMPTS requests.
     Late answers of a lost simulator, or to a repeated request, are ignored, and a
     goal they accepted is canceled, as are the goals of a simulator given up: a
     simulator that was only slow must not throw those trials a second time. The
@@ -148,10 +154,17 @@ class TrialDispatch:
     def check(self, simulator: Simulator, now: float) -> list[int]:
         """With the lock held: lose the simulator, or the trials to request again."""
         if simulator.in_flight and not simulator.client.server_is_ready():
-            self.lose(simulator, "its action server left the ROS graph")
-            return []
+            if simulator.out_of_graph_since is None:
+                simulator.out_of_graph_since = now
+            if now - simulator.out_of_graph_since >= GRAPH_GRACE:
+                self.lose(simulator, f"its action server left the ROS graph "
+                                     f"({now - simulator.out_of_graph_since:.1f} s ago)")
+                return []
+        else:
+            simulator.out_of_graph_since = None
         silent = now - simulator.last_heard
-        if simulator.accepted and silent > self.silence_limit:
+        if simulator.in_flight and (simulator.accepted or simulator.answered) and (
+                silent > self.silence_limit):
             self.lose(simulator, f"nothing heard for {silent:.1f} s")
             return []
         unanswered = [k for k, (_, sent) in simulator.requested.items()
@@ -210,6 +223,7 @@ class TrialDispatch:
         handle = future.result()
         with self.lock:
             self.heard(simulator)
+            simulator.answered = True
             late = self.owner.get(k) is not simulator or k in simulator.accepted
             if not late:
                 del simulator.requested[k]
