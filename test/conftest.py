@@ -44,8 +44,9 @@ def pytest_runtest_makereport(item, call):
     funcargs = getattr(item, "funcargs", {})
     cell = funcargs.get("cell")
     if report.failed and hasattr(cell, "describe"):
-        report.sections.append(("cell (ros_harness.Cell.describe)",
-                                cell.describe(str(report.longrepr))))
+        crash = getattr(report.longrepr, "reprcrash", None)  # the assertion, not its locals
+        report.sections.append(("cell (ros_harness.Cell.describe)", cell.describe(
+            crash.message if crash else str(report.longrepr))))
     suite, harness = funcargs.get("suite"), funcargs.get("harness")
     if report.failed and suite is not None and harness is not None and not getattr(
             suite, "described", False):  # once a module: later failures are often the same

@@ -312,22 +312,28 @@ class Cell:
         self.log.flush()
 
     def describe(self, failure: str = "", lines: int = 40) -> str:
-        """For a failed test's report: this cell's notes, then each node's state: a
-        running node's Python stacks (py-spy) and, if the failure names it, its native
-        stacks too (a node hung inside Fast DDS); an exited one's status and last lines."""
+        """For a failed test's report, most telling first (CI keeps a long report's head
+        and tail only): this cell's notes, each node's state, the warnings and errors the
+        nodes logged, an exited node's last lines; then the stacks of the running nodes
+        the failure names (all, if it names none): Python (py-spy), then native, compact
+        (a node hung inside Fast DDS)."""
         self.log.flush()
         output = Path(self.log.name).read_text(errors="replace").splitlines()
         parts = [line for line in output if line.startswith("[cell]")]
+        running = {name: node.process.pid for name, node in self.nodes.items()
+                   if node.process.poll() is None}
         for name, node in self.nodes.items():
-            status = node.process.poll()
-            if status is None:
-                parts.append(f"{name} (pid {node.process.pid}) is running; its threads:")
-                parts.append(python_stacks(node.process.pid))
-                if re.search(rf"\b{name}\b", failure):
-                    parts.append(native_stacks(node.process.pid))
-            else:
-                parts.append(f"{name} exited with status {status}; its last lines:")
-                parts += [line for line in output if line.startswith(f"[{name}]")][-lines:]
+            parts.append(f"{name} (pid {node.process.pid}) is running" if name in running
+                         else f"{name} exited with status {node.process.returncode}")
+        logged = [line for line in output if re.search(r"\]\[(WARN|ERROR|FATAL)\]", line)]
+        parts += ["warnings and errors the nodes logged (the last ones):", *logged[-lines:]]
+        for name in self.nodes.keys() - running.keys():
+            parts.append(f"{name}'s last lines:")
+            parts += [line for line in output if line.startswith(f"[{name}]")][-lines:]
+        named = [name for name in running if re.search(rf"\b{name}\b", failure)]
+        for name in named or running:
+            parts += [f"{name}'s threads:", python_stacks(running[name]),
+                      compact_stacks(native_stacks(running[name]))]
         return "\n".join(parts)
 
     def report_unseen(self, name: str, action: str, client_view: list[str]) -> None:
@@ -373,6 +379,27 @@ def python_stacks(pid: int) -> str:
                               text=True, timeout=30).stdout
     except (OSError, subprocess.TimeoutExpired) as error:
         return f"(no stacks: {error})"
+
+
+INTERPRETER_FRAMES = re.compile(r"(nptl|sysdeps|Python|Objects|Include|Modules|python-build)/")
+"""Where the frames of the C library and of CPython itself come from."""
+
+
+def compact_stacks(stacks: str, frames: int = 12) -> str:
+    """gdb's backtraces without addresses, arguments, gdb's chatter or the frames of the C
+    library and CPython: each thread's innermost frames of Fast DDS, rcl and the rest."""
+    kept, depth = [], 0
+    for line in stacks.splitlines():
+        if line.startswith("Thread "):
+            kept.append(line)
+            depth = 0
+        elif depth < frames and (frame := re.match(
+                r"#(\d+)\s+(?:0x[0-9a-f]+ in )?(\S+) \(.*?(?:\) (?:at|from) (\S+))?$", line)):
+            if frame[3] and INTERPRETER_FRAMES.search(frame[3]):
+                continue
+            kept.append(f"  #{frame[1]} {frame[2]}" + (f" {frame[3]}" if frame[3] else ""))
+            depth += 1
+    return "\n".join(kept)
 
 
 def native_stacks(pid: int) -> str:
