@@ -3,9 +3,15 @@
      is already set). A throw publishes a few hundred samples in milliseconds; a reliable
      writer repairs samples a reader missed only at its next heartbeat, 3 s by default.
      20 ms lets a recorder that stops right after a campaign still have every sample.
-     A participant that dies without saying goodbye (SIGKILL) leaves the others' graph
-     when its lease runs out, 20 s by default; 2 s here, announced every 0.5 s, so that
-     a killed simulator is noticed soon and a restarted one is not confused with it.
+     A participant that sends nothing for its lease is dropped by the others: 10 s here,
+     announced every second. With 2 s, a machine that stalled every process for 3 s
+     (a loaded VM) left a node's action server unseen by the others for 35 s and more,
+     in 5 of 40 such freezes (tools/freeze_cell.py): a participant that was dropped but
+     did not drop the others in turn is not sent the others' endpoints again
+     (asymmetric rediscovery, Fast DDS issues #155 and #457). A killed node stays in the
+     graph for the lease; the Monte-Carlo node gives a silent simulator up after
+     simulator_timeout anyway. The recorder alone announces 2 s (config/fastdds_recorder.xml): a killed
+     recorder's readers hold the simulators' keep-all streams until they are dropped.
      A service server takes a request as soon as its reader matches the client's writer,
      but answers only once its response writer has matched the client's reader too
      (rmw_fastrtps waits for that up to the writer's max_blocking_time, 100 ms by
@@ -30,8 +36,8 @@
       </defaultUnicastLocatorList>
       <builtin>
         <discovery_config>
-          <leaseDuration><sec>2</sec><nanosec>0</nanosec></leaseDuration>
-          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          <leaseDuration><sec>10</sec><nanosec>0</nanosec></leaseDuration>
+          <leaseAnnouncement><sec>1</sec><nanosec>0</nanosec></leaseAnnouncement>
         </discovery_config>
       </builtin>
     </rtps>

@@ -2,6 +2,7 @@
 
 ROS tests are isolated per run: a domain id of their own and localhost-only discovery,
 set here before anything initializes rclpy, and inherited by the nodes they start.
+The test process takes the nodes' Fast DDS profile (`use_fast_dds_profile`).
 """
 
 import os
@@ -70,6 +71,7 @@ def harness(request):
 
 os.environ["ROS_DOMAIN_ID"] = str(claim_domain(1, 200))  # this run's, free of the others
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# The test clients use the nodes' Fast DDS profile too (the nodes would set it anyway).
-os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(
-    Path(__file__).resolve().parents[1] / "config" / "fastdds.xml")
+os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)  # the nodes choose theirs
+from ros_harness import use_fast_dds_profile  # noqa: E402 (after the variables above)
+
+use_fast_dds_profile(Path(__file__).resolve().parents[1] / "config" / "fastdds.xml")

@@ -104,6 +104,21 @@ def future_result(future, spinner: threading.Thread, timeout: float = DEADLINE):
     return future.result()
 
 
+def use_fast_dds_profile(path: Path) -> None:
+    """This process's participants use the nodes' Fast DDS profile, and the node processes
+    the tests start choose their own (node_support.run; the recorder's lease is shorter).
+    Fast DDS reads FASTRTPS_DEFAULT_PROFILES_FILE once, at a process's first
+    participant: one made here, after which the variable goes."""
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        Node("fast_dds_profile", context=context).destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+        del os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]
+
+
 class Harness:
     """An rclpy context with one node spun by a background executor.
 

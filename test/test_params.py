@@ -103,3 +103,27 @@ def test_node_sections_hold_the_nodes_defaults():
                          (recorder_node, "recorder_node")):
         section = document[name]["ros__parameters"]
         assert section == {spec.name: spec.default for spec in module.NODE_PARAMETERS}, name
+
+
+def test_the_recorder_profile_differs_from_the_cell_profile_only_in_its_lease():
+    """config/fastdds_recorder.xml is config/fastdds.xml with a shorter participant lease
+    (2 s against 10, announced every 0.5 s against 1): the rest must not drift apart."""
+    import xml.etree.ElementTree as ElementTree
+
+    def profile(name: str) -> tuple[dict[str, tuple[str, str]], str]:
+        root = ElementTree.parse(CONFIG.parent / name).getroot()
+        for element in root.iter():  # names and namespace aside
+            element.attrib.pop("profile_name", None)
+        discovery = next(e for e in root.iter() if e.tag.endswith("discovery_config"))
+        lease = {child.tag.split("}")[1]: (child.findtext("{*}sec"), child.findtext("{*}nanosec"))
+                 for child in list(discovery)}
+        for child in list(discovery):
+            discovery.remove(child)
+        return lease, ElementTree.tostring(root, encoding="unicode")
+
+    cell_lease, cell_rest = profile("fastdds.xml")
+    recorder_lease, recorder_rest = profile("fastdds_recorder.xml")
+    assert recorder_rest == cell_rest
+    assert cell_lease == {"leaseDuration": ("10", "0"), "leaseAnnouncement": ("1", "0")}
+    assert recorder_lease == {"leaseDuration": ("2", "0"),
+                              "leaseAnnouncement": ("0", "500000000")}

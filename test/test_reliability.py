@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -201,7 +202,7 @@ def test_killed_only_simulator_fails_the_rest_then_a_restarted_one_works(
     assert statistics.message.startswith(f"no simulator left; {done} of 400 trials done; "
                                          "simulator_node lost (")
     assert "were not done" in statistics.message
-    # the bound is the parameter (or the 2 s DDS lease, whichever is first), plus slack
+    # the bound is the parameter (the DDS lease, 10 s, is longer), plus slack
     assert noticed < SIMULATOR_TIMEOUT + 5.0
     assert check_output_folder(result)["complete"] is False
     assert np.isfinite(statistics.landing_std)  # partial statistics of the done trials
@@ -434,12 +435,14 @@ def test_killed_recorder_leaves_messages_that_recover_into_a_bag(harness, cell, 
 
 
 def test_no_node_takes_user_data_over_shared_memory(harness, cell, clients):
-    """config/fastdds.xml keeps user data on UDP: no node maps a Fast DDS shared-memory
-    port (a listener maps its own, a writer the ports of its readers)."""
+    """config/fastdds.xml and fastdds_recorder.xml keep user data on UDP: no node maps a
+    Fast DDS shared-memory port (a listener maps its own, a writer the ports of its
+    readers), and neither does this test process, which took the nodes' profile."""
     status, result = Campaign(harness, clients, campaign_goal("simulator")).result()
     assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
-    for name, node in cell.nodes.items():
-        maps = Path(f"/proc/{node.process.pid}/maps").read_text()
+    pids = {name: node.process.pid for name, node in cell.nodes.items()}
+    for name, pid in {**pids, "the test process": os.getpid()}.items():
+        maps = Path(f"/proc/{pid}/maps").read_text()
         assert "fastrtps_port" not in maps, f"{name} maps a shared-memory port"
 
 

@@ -473,7 +473,7 @@ class NodeExecutor(MultiThreadedExecutor):
 
 
 def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = None,
-        threads: int = 2) -> int:
+        threads: int = 2, profile: str = "fastdds.xml") -> int:
     """init, build the node, spin until Ctrl-C or SIGTERM, shut down cleanly.
 
     rclpy's own signal handlers shut the context down from a thread of theirs at once,
@@ -484,11 +484,12 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     and the context shut down, in that order. (A timeout of spin_once would do the same,
     but rclpy makes a timer for it at every wake-up: 5% of a simulator's Python time.)
 
-    Returns the process exit status: 2 when the node cannot start.
+    `profile` is the node's Fast DDS profile in the package's config folder, used unless
+    the user chose one (FASTRTPS_DEFAULT_PROFILES_FILE). Returns the process exit
+    status: 2 when the node cannot start.
     """
-    # The suite's Fast DDS profile (config/fastdds.xml), unless the user chose one.
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
-                          str(default_params_file().parent / "fastdds.xml"))
+                          str(default_params_file().parent / profile))
     # Writers hand samples to Fast DDS's sending thread, which packs the queued ones into
     # few datagrams, outside the GIL (2900 JointStates: 170-260 UDP datagrams against
     # 3100); a simulator's trial costs 6 ms of CPU against 7.2-9.4 (README, benchmarks).

@@ -436,7 +436,8 @@ def _time(value) -> QosTime:
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(RecorderNode, "recorder_node", args, threads=2)
+    # A shorter lease than the other nodes' (config/fastdds_recorder.xml).
+    return run(RecorderNode, "recorder_node", args, threads=2, profile="fastdds_recorder.xml")
 
 
 if __name__ == "__main__":
