@@ -9,6 +9,7 @@ does while discovery completes.
 from __future__ import annotations
 
 import logging
+import re
 import threading
 import time
 from types import SimpleNamespace
@@ -109,18 +110,19 @@ def test_a_silent_simulator_is_lost_and_its_trials_go_to_the_other():
     assert sorted(silent.canceled) == sorted(silent.sent)  # it must not throw them later
 
 
-def test_a_simulator_that_answered_and_then_answers_no_request_is_lost_for_silence():
+def test_a_simulator_that_answered_and_then_answers_no_request_is_lost_after_one():
     """Killed just after its last result: only unanswered goal requests are in flight.
-    It is lost after silence_limit, not after GOAL_ATTEMPTS of them (a node that has
-    answered is past discovery), and not while it has nothing in flight."""
+    It is lost after silence_limit, not after GOAL_ATTEMPTS of them: a node that has
+    answered is past discovery."""
     good, killed = FakeClient(), FakeClient(dies_after=4)
     good.delay = 0.05  # the campaign outlasts silence_limit after the kill
     campaign = dispatch({"good": good, "killed": killed}, trials=40, silence=0.2)
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
     assert campaign.done.all() and not campaign.outcome.failed.any()
     [note] = campaign.notes
-    assert note.startswith("killed lost (nothing heard for 0.2 s); its trials "
-                           f"{killed.sent[4:6]} went to good"), note
+    assert re.fullmatch(rf"killed lost \(no answer to its goal request for trial "
+                        rf"{killed.sent[4]} in 0\.[2-9] s, after it answered others\); its "
+                        rf"trials \[{killed.sent[4]}, {killed.sent[5]}\] went to good", note), note
     assert len(killed.sent) == 6  # its two last requests were not sent again
 
 

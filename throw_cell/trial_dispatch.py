@@ -101,12 +101,12 @@ class TrialDispatch:
 
     A simulator is lost when its action server is out of the ROS graph for GRAPH_GRACE,
     or when it sends nothing (goal response, feedback, result) for `silence_limit`
-    seconds while it runs trials it accepted, or has trials in flight after answering
-    goal requests before (a killed one): its trials go back to the queue for the
-    others. A goal request it has not answered within `silence_limit` is sent again (DDS
-    drops the answers of a node that has only just started until discovery completes;
-    the node never runs such a goal); a simulator that has answered none yet is lost
-    when it answers none of GOAL_ATTEMPTS requests.
+    seconds while it runs trials it accepted: its trials go back to the queue for the
+    others. A goal request it has not answered within `silence_limit` is sent again if
+    it has answered none yet (DDS drops the answers of a node that has only just
+    started until discovery completes; the node never runs such a goal), and it is
+    lost when it answers none of GOAL_ATTEMPTS requests; one that has answered others
+    is lost at once (killed just after a result, it has only requests in flight).
     Late answers of a lost simulator, or to a repeated request, are ignored, and a
     goal they accepted is canceled, as are the goals of a simulator given up: a
     simulator that was only slow must not throw those trials a second time. The
@@ -163,12 +163,17 @@ class TrialDispatch:
         else:
             simulator.out_of_graph_since = None
         silent = now - simulator.last_heard
-        if simulator.in_flight and (simulator.accepted or simulator.answered) and (
-                silent > self.silence_limit):
+        if simulator.accepted and silent > self.silence_limit:
             self.lose(simulator, f"nothing heard for {silent:.1f} s")
             return []
         unanswered = [k for k, (_, sent) in simulator.requested.items()
                       if now - sent > self.silence_limit]
+        if unanswered and simulator.answered:  # past discovery: it is gone (killed)
+            k = unanswered[0]
+            self.lose(simulator, f"no answer to its goal request for trial {k} in "
+                                 f"{now - simulator.requested[k][1]:.1f} s, after it "
+                                 "answered others")
+            return []
         exhausted = [k for k in unanswered if simulator.requested[k][0] >= GOAL_ATTEMPTS]
         if exhausted:
             self.lose(simulator, f"it answered none of {GOAL_ATTEMPTS} goal requests for "
