@@ -10,8 +10,9 @@
      did not drop the others in turn is not sent the others' endpoints again
      (asymmetric rediscovery, Fast DDS issues #155 and #457). A killed node stays in the
      graph for the lease; the Monte-Carlo node gives a silent simulator up after
-     simulator_timeout anyway. The recorder alone announces 2 s (config/fastdds_recorder.xml): a killed
-     recorder's readers hold the simulators' keep-all streams until they are dropped.
+     simulator_timeout anyway. The recorder alone announces 2 s
+     (config/fastdds_recorder.xml): a killed recorder's readers hold the simulators'
+     keep-all streams until they are dropped.
      A service server takes a request as soon as its reader matches the client's writer,
      but answers only once its response writer has matched the client's reader too
      (rmw_fastrtps waits for that up to the writer's max_blocking_time, 100 ms by

@@ -71,7 +71,6 @@ def harness(request):
 
 os.environ["ROS_DOMAIN_ID"] = str(claim_domain(1, 200))  # this run's, free of the others
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)  # the nodes choose theirs
 from ros_harness import use_fast_dds_profile  # noqa: E402 (after the variables above)
 
 use_fast_dds_profile(Path(__file__).resolve().parents[1] / "config" / "fastdds.xml")

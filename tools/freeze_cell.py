@@ -42,9 +42,15 @@ def main() -> int:
 
     os.environ["ROS_DOMAIN_ID"] = str(150 + os.getpid() % 50)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     sys.path.insert(0, str(REPO / "test"))
-    from ros_harness import SIMULATORS, Cell, Harness, suite_params, use_fast_dds_profile
+    from ros_harness import (
+        SIMULATORS,
+        Cell,
+        Harness,
+        suite_params,
+        use_fast_dds_profile,
+        wait_until,
+    )
 
     from throw_cell.node_support import LockedActionClient
     from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
@@ -67,12 +73,12 @@ def main() -> int:
         seen = {**{name: client.server_is_ready for name, client in actions.items()},
                 "recorder_node": recorder.service_is_ready}
         try:
-            deadline = time.monotonic() + 30.0
-            while not all(ready() for ready in seen.values()):
-                if time.monotonic() > deadline:
-                    print(f"cell {cell_number} did not come up (see {work / 'cell.log'})")
-                    return 1
-                time.sleep(0.1)
+            try:
+                wait_until(lambda seen=seen: all(ready() for ready in seen.values()), timeout=30.0,
+                           what=f"cell {cell_number}'s servers")
+            except AssertionError as error:
+                print(f"{error} (see {work / 'cell.log'})")
+                return 1
             pids = " ".join(str(n.process.pid) for n in cell.nodes.values())
             pids += f" {os.getpid()}"
             for repeat in range(1, options.repeats + 1):
