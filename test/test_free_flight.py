@@ -23,6 +23,7 @@ from throw_planner.planner import (
     PlanningError,
     Uncertainty,
     free_flight_objective,
+    free_flight_residuals,
     free_flight_values,
     objective_residuals,
     objective_value,
@@ -231,6 +232,67 @@ def test_the_objective_residuals_are_what_its_norm_is(arm):
     assert objective_residuals("coulomb") is None and objective_residuals("combined") is None
 
 
+def test_the_refine_residuals_are_the_first_order_of_the_refine_objective(arm):
+    """|r|^2 = sigma^2 I_init^2, the first-order variance: the second-order mean square
+    error less its second-order squares (a few percent of it away from the optimum)."""
+    task = ThrowTask(landing_x=5.0)
+    box = free_flight.search_box(arm, task, free_config().free)
+    units = np.random.default_rng(7).uniform(0.2, 0.8, (40, 4))
+    evaluation, _ = free_flight.evaluate_flights(arm, task, box.point(units), 1e-3, None)
+    feasible = evaluation.feasible
+    assert np.sum(feasible) >= 5
+    uncertainty = Uncertainty(SIGMA, 0.3)
+    residuals = free_flight_residuals(uncertainty, "initial_angle")(evaluation)[feasible]
+    squares = np.sum(residuals**2, axis=1)
+    np.testing.assert_allclose(squares, (SIGMA * i_init(evaluation)[feasible])**2, rtol=1e-13)
+    full = free_flight_objective(arm, task, uncertainty, "initial_angle")(evaluation)[feasible]
+    # the rest is the second order's: (sigma^4 / 2) |H|^2 and the squared mean shift
+    hessians = np.array([expansion.hessian[:3, :3] for expansion in landing_expansions(
+        arm, evaluation, task.landing_height)])[feasible]
+    second = (0.5 * SIGMA**4 * np.sum(hessians**2, axis=(1, 2))
+              + (0.5 * SIGMA**2 * np.trace(hessians, axis1=1, axis2=2))**2)
+    np.testing.assert_allclose(full**2 - squares, second, rtol=1e-8)
+    assert np.median(second / squares) < 0.01
+    assert free_flight_residuals(uncertainty, "combined") is None
+
+
+def test_the_preconditioner_has_the_full_objectives_steep_curvatures(arm):
+    """At the start of the 5 m search's last refine, the Gauss-Newton Hessian of the
+    residuals' axes: along each of its two steepest, the finite-difference curvature of
+    the scaled second-order objective is what it says (to 2%); there the preconditioned
+    SLSQP reaches the same throw as the plain one with fewer evaluations."""
+    task = ThrowTask(landing_x=5.0)
+    config = free_config()
+    uncertainty = Uncertainty(SIGMA, 0.0)
+    box, starts = grid_starts(arm, task, config, i_init)
+    start = free_flight._least_squares_refine(
+        arm, task, starts[0], 4e-3, LIMITS, config.free, i_init,
+        objective_residuals("initial_angle"), box)[1]
+    objective = free_flight_objective(arm, task, uncertainty, "initial_angle")
+    residuals = free_flight_residuals(uncertainty, "initial_angle")
+    refinement = free_flight._Refinement.of(arm, task, box, start, 1e-3, LIMITS, config.free)
+    scale = float(objective(refinement.evaluate(start))[0])
+    unit = box.unit(start)
+    axes = free_flight._preconditioner(refinement, unit, residuals, scale)
+    step = 1e-4
+    for axis in axes.T[-2:]:  # eigh's order: the steepest last; axis^T H axis = 1
+        direction = axis / np.linalg.norm(axis)
+        values, _, _ = refinement.measure(unit + step * np.outer([-1, 0, 1], direction),
+                                          objective)
+        curvature = np.diff(values**2 / scale**2, 2)[0] / step**2
+        assert curvature == pytest.approx(1 / np.linalg.norm(axis)**2, rel=0.02)
+
+    counts = {"plain": 0, "preconditioned": 0}
+    runs = [free_flight._refine(arm, task, start, 1e-3, LIMITS, config.free,
+                                counting(objective, counts, kind), box,
+                                precondition=precondition)
+            for kind, precondition in (("plain", None), ("preconditioned", residuals))]
+    (value, z, _, _), (preconditioned, preconditioned_z, _, _) = runs
+    assert preconditioned == pytest.approx(value, rel=1e-4)
+    np.testing.assert_allclose(preconditioned_z, z, rtol=1e-3)
+    assert counts["preconditioned"] < 0.8 * counts["plain"]
+
+
 def test_gauss_newton_reaches_the_curve_where_i_init_vanishes_in_fewer_throws(arm):
     """From the 3 m search's starts, Gauss-Newton drives I_init to ~0 (SLSQP's BFGS stops
     at 1e-4 of the start), feasible, with fewer throws evaluated."""
@@ -253,19 +315,40 @@ def test_gauss_newton_reaches_the_curve_where_i_init_vanishes_in_fewer_throws(ar
     assert counts["gauss_newton"] < 0.6 * counts["slsqp"]
 
 
+def test_gauss_newton_stalls_after_evaluations_without_progress():
+    """_Progress keeps the best point and raises once STALL_EVALUATIONS evaluations in a
+    row have not gone STALL_GAIN below the last that did (infeasible ones included)."""
+    window, gain = free_flight.STALL_EVALUATIONS, free_flight.STALL_GAIN
+    progress = free_flight._Progress()
+    for k in range(40):  # steady progress a little over STALL_GAIN never stalls
+        progress.record(np.full(4, k), (1 - 1.5 * gain) ** k)
+    assert progress.unit[0] == 39
+    slow = [1.0] + [1.0 - 0.5 * gain * k / window for k in range(1, window)] + [np.inf]
+    progress = free_flight._Progress()
+    for k, cost in enumerate(slow[:-1]):
+        progress.record(np.full(4, k), cost)
+    with pytest.raises(free_flight._StalledError):
+        progress.record(np.full(4, window), slow[-1])
+    assert progress.unit[0] == window - 1  # the least cost, though less than gain below 1
+
+
 def test_gauss_newton_held_short_of_the_curve_hands_over_to_slsqp(arm, monkeypatch):
     """At 5 m a torque limit holds one start's Gauss-Newton steps up short of where
-    I_init vanishes: SLSQP goes on from where they stopped; the others converge alone."""
+    I_init vanishes: it stalls (`_Progress`) before the evaluation cap, and SLSQP
+    goes on from its best point; the others converge alone."""
     task = ThrowTask(landing_x=5.0)
     config = free_config()
 
     box, starts = grid_starts(arm, task, config, i_init)
-    runs, handovers = [], []
+    evaluations, handovers = [], []
     least_squares, refine = free_flight.least_squares, free_flight._refine
 
-    def recorded_least_squares(*args, **kwargs):
-        runs.append(least_squares(*args, **kwargs))
-        return runs[-1]
+    def recorded_least_squares(fun, x0, **kwargs):
+        def recorded(unit):
+            residual = fun(unit)
+            evaluations.append((unit.copy(), float(residual @ residual)))
+            return residual
+        return least_squares(recorded, x0, **kwargs)
 
     def recorded_refine(arm, task, start, *args, **kwargs):
         handovers.append(start.copy())
@@ -275,17 +358,19 @@ def test_gauss_newton_held_short_of_the_curve_hands_over_to_slsqp(arm, monkeypat
     monkeypatch.setattr(free_flight, "_refine", recorded_refine)
     held = 0
     for start in starts:
-        runs.clear()
+        evaluations.clear()
         handovers.clear()
         value, z, _, scale = free_flight._least_squares_refine(
             arm, task, start, 4e-3, LIMITS, config.free, i_init,
             objective_residuals("initial_angle"), box)
-        (run,) = runs
-        if 2 * run.cost > free_flight.REFINE_TOLERANCE:
+        costs = np.array([cost for _, cost in evaluations])
+        best = int(np.argmin(costs))
+        if costs[best] > free_flight.REFINE_TOLERANCE:
             held += 1
+            assert len(costs) < free_flight.LEAST_SQUARES_EVALUATIONS
             (handover,) = handovers
-            np.testing.assert_array_equal(handover, box.point(run.x.copy()))
-            assert value <= np.sqrt(2 * run.cost) * scale * (1 + 1e-12)
+            np.testing.assert_array_equal(handover, box.point(evaluations[best][0].copy()))
+            assert value <= np.sqrt(costs[best]) * scale * (1 + 1e-12)
         else:
             assert handovers == [] and value < 1e-3 * scale
         _, why = free_flight.evaluate_flights(arm, task, z[None], 4e-3, config.free, LIMITS)

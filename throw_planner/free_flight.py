@@ -9,7 +9,8 @@ under the constraints (torque limits, distance from singular configurations, rel
 speed): by Gauss-Newton where the ranking objective is the norm of residuals (I_init,
 eq. 57), else by SLSQP; the last refine, of the full objective, by SLSQP. A refine
 holds its start's number of time steps fixed, so that the objective changes
-continuously with t_r.
+continuously with t_r. Where residuals give an objective's steep part, an SLSQP refine
+steps in coordinates that their Gauss-Newton Hessian makes round (`_preconditioner`).
 """
 
 from __future__ import annotations
@@ -43,9 +44,12 @@ NEIGHBOURS = FINITE_STEP * np.eye(5, 4, -1)  # a point and its forward-differenc
 UNIT_UPPER = 1.0 - FINITE_STEP  # a refine's bound in the unit box: room for the differences
 REFINE_ITERATIONS = 100
 LEAST_SQUARES_EVALUATIONS = 40  # a Gauss-Newton refine's cap; most converge in 5-30
+STALL_EVALUATIONS, STALL_GAIN = 6, 0.01  # Gauss-Newton held up: its best squared norm
+# lowered by less than STALL_GAIN in STALL_EVALUATIONS evaluations
 REFINE_TOLERANCE = 1e-6  # SLSQP ftol, objective scaled to 1 at the start; 1e-9 gave the
 # same plans to 6 digits (targets 3, 5, 7 m; 50 and 100 Nm) in up to 2.6 times the time
 TORQUE_SLACK = 1e-6  # relative margin kept below a torque limit
+CURVATURE_FLOOR = 1e-3  # a preconditioner's least curvature, of its largest
 
 
 @dataclass(frozen=True)
@@ -165,9 +169,12 @@ def coarse_grid(box: _Box) -> np.ndarray:
 def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torque_limits,
                        config: FreeFlightConfig, objective: Objective,
                        refine_objective: Objective | None = None,
-                       residuals: Residuals | None = None) -> FreeFlightSearch:
+                       residuals: Residuals | None = None,
+                       refine_residuals: Residuals | None = None) -> FreeFlightSearch:
     """The free throw to the task's landing point that minimizes the objective (the norm
-    of `residuals` if given: then the first refines are Gauss-Newton ones)."""
+    of `residuals` if given: then the first refines are Gauss-Newton ones); the last
+    refine, of `refine_objective`, preconditioned by `refine_residuals` if given
+    (residuals whose squared norm is its first order)."""
     if not any(limit > 0 for limit in torque_limits):
         raise FreeFlightError("free flight needs planner.torque_limits: with no limit the "
                               "fastest throw is always better, so the search has no optimum")
@@ -213,7 +220,8 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
     coarse_best = float(full(_on_grid(arm, task, starts[0], sample_time))[0])
     if refine_objective is not None:  # then the full objective from the best of them
         value, z, evaluation, _ = _refine(arm, task, z, sample_time, torque_limits, config,
-                                          refine_objective, box)
+                                          refine_objective, box,
+                                          precondition=refine_residuals)
         if not np.isfinite(value):
             raise FreeFlightError("the refine found no feasible throw on the planner's time "
                                   f"step ({sample_time} s) near the grid's best starts")
@@ -222,12 +230,15 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
 
 
 def refine_throw(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: float,
-                 torque_limits, config: FreeFlightConfig,
-                 objective: Objective) -> tuple[float, np.ndarray, ReleaseEvaluation]:
+                 torque_limits, config: FreeFlightConfig, objective: Objective,
+                 residuals: Residuals | None = None
+                 ) -> tuple[float, np.ndarray, ReleaseEvaluation]:
     """One local refine from a throw z (4,): (objective, z, evaluation) of the better
-    feasible of the result and the start (objective inf if neither is)."""
+    feasible of the result and the start (objective inf if neither is); preconditioned
+    by `residuals` (of the objective's first order) if given."""
     value, z, evaluation, _ = _refine(arm, task, start, sample_time, torque_limits, config,
-                                      objective, search_box(arm, task, config))
+                                      objective, search_box(arm, task, config),
+                                      precondition=residuals)
     return value, z, evaluation
 
 
@@ -308,10 +319,13 @@ class _Refinement:
 
 def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: float,
             torque_limits, config: FreeFlightConfig, objective: Objective, box: _Box,
-            ahead: bool = False) -> tuple[float, np.ndarray, ReleaseEvaluation, float]:
+            ahead: bool = False, precondition: Residuals | None = None
+            ) -> tuple[float, np.ndarray, ReleaseEvaluation, float]:
     """SLSQP from one start in the unit box: (objective, z, evaluation) of the best
     feasible of the result and the start (inf if neither is), and the start's objective;
-    `ahead` evaluates each point's forward differences with it (see below)."""
+    `ahead` evaluates each point's forward differences with it (see below);
+    `precondition`, residuals whose squared norm is the objective's first order, has it
+    step in the coordinates of `_preconditioner`."""
     refinement = _Refinement.of(arm, task, box, start, sample_time, torque_limits, config)
 
     def measured(units: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -358,13 +372,77 @@ def _refine(arm: ArmModel, task: ThrowTask, start: np.ndarray, sample_time: floa
     scale = float(objective(refinement.evaluate(start))[0])
     if not np.isfinite(scale) or scale <= 0:
         scale = 1.0
-    result = minimize(
-        lambda u: at(u)[0], np.clip(box.unit(start), 0.0, UNIT_UPPER),
-        jac=lambda u: slopes(u)[0], method="SLSQP", bounds=[(0.0, UNIT_UPPER)] * 4,
-        constraints=[{"type": "ineq", "fun": lambda u: at(u)[1],
-                      "jac": lambda u: slopes(u)[1]}],
-        options={"maxiter": REFINE_ITERATIONS, "ftol": REFINE_TOLERANCE})
-    return (*refinement.best([box.point(result.x.copy()), start], objective), scale)
+    unit = np.clip(box.unit(start), 0.0, UNIT_UPPER)
+    axes = None if precondition is None else _preconditioner(refinement, unit, precondition,
+                                                             scale)
+    options = {"maxiter": REFINE_ITERATIONS, "ftol": REFINE_TOLERANCE}
+    if axes is None:
+        reached = minimize(
+            lambda u: at(u)[0], unit, jac=lambda u: slopes(u)[0], method="SLSQP",
+            bounds=[(0.0, UNIT_UPPER)] * 4, options=options,
+            constraints=[{"type": "ineq", "fun": lambda u: at(u)[1],
+                          "jac": lambda u: slopes(u)[1]}]).x
+    else:  # u = unit + axes w; the unit box's bounds are linear constraints in w
+        def point(w: np.ndarray) -> np.ndarray:
+            return unit + axes @ w
+
+        result = minimize(
+            lambda w: at(point(w))[0], np.zeros(4), jac=lambda w: slopes(point(w))[0] @ axes,
+            method="SLSQP", options=options, constraints=[
+                {"type": "ineq", "fun": lambda w: at(point(w))[1],
+                 "jac": lambda w: slopes(point(w))[1] @ axes},
+                {"type": "ineq", "jac": lambda w: np.vstack([axes, -axes]),
+                 "fun": lambda w: np.concatenate([point(w), UNIT_UPPER - point(w)])}])
+        reached = np.clip(point(result.x), 0.0, UNIT_UPPER)
+    return (*refinement.best([box.point(reached.copy()), start], objective), scale)
+
+
+def _preconditioner(refinement: _Refinement, unit: np.ndarray, residuals: Residuals,
+                    scale: float) -> np.ndarray | None:
+    """Axes A (4, 4) of coordinates w, u = unit + A w, in which the Gauss-Newton Hessian at
+    unit of a refine's scaled objective, (|r| / scale)^2 for r the residuals of its first
+    order, is the identity; curvatures under CURVATURE_FLOOR of the largest are raised to
+    it (the residuals leave flat the directions along which only the second order
+    curves). None where the residuals are not finite.
+
+    Near a free throw's optimum the objective is a narrow valley: at 5 m its Hessian's
+    curvatures span 44 to 7.9e4, and I_init's residuals give the two largest to 0.5%.
+    From the identity, SLSQP's first steps left the constraints and its line searches
+    backtracked from the penalty: 29 values for 18 iterations there, 16 for 15 here."""
+    values, _, bad = refinement.measure(unit + NEIGHBOURS, residuals)
+    if np.any(bad):
+        return None
+    values = values.reshape(len(NEIGHBOURS), -1)
+    jacobian = ((values[1:] - values[0]) / FINITE_STEP).T  # (R, 4)
+    curvatures, axes = np.linalg.eigh(2.0 * jacobian.T @ jacobian / scale**2)
+    if not curvatures[-1] > 0:
+        return None
+    return axes / np.sqrt(np.maximum(curvatures, CURVATURE_FLOOR * curvatures[-1]))
+
+
+class _StalledError(Exception):
+    """A Gauss-Newton refine made no progress for STALL_EVALUATIONS evaluations."""
+
+
+class _Progress:
+    """The best point of a Gauss-Newton refine so far; raises _StalledError when its squared
+    norm has not fallen by STALL_GAIN in STALL_EVALUATIONS evaluations. Held up at a
+    constraint, dogbox's steps end on infeasible throws or shrink: at 7 m one start's
+    squared norm stayed at 8.1e-2 of its start from its 16th evaluation to its 40th."""
+
+    def __init__(self) -> None:
+        self.unit, self.cost = None, np.inf
+        self.mark, self.idle = np.inf, 0  # the last cost that was progress, evaluations since
+
+    def record(self, unit: np.ndarray, cost: float) -> None:
+        if cost < self.cost:
+            self.unit, self.cost = unit.copy(), cost
+        if cost < (1.0 - STALL_GAIN) * self.mark:
+            self.mark, self.idle = cost, 0
+            return
+        self.idle += 1
+        if self.idle >= STALL_EVALUATIONS:
+            raise _StalledError
 
 
 def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
@@ -395,9 +473,14 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
                            bool(not bad[0] and np.all(constraints[0] >= 0)))
         return points[key]
 
+    best = _Progress()
+
     def values(unit: np.ndarray) -> np.ndarray:
         residual, feasible = measured(unit)
-        return residual[0] if feasible else np.full(residual.shape[1], np.inf)
+        if not feasible:
+            residual = np.full(residual.shape, np.inf)
+        best.record(unit, float(residual[0] @ residual[0]))
+        return residual[0]
 
     def jacobian(unit: np.ndarray) -> np.ndarray:
         residual, _ = measured(unit)
@@ -407,11 +490,16 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
     if not np.all(np.isfinite(values(unit))):  # SLSQP can start outside the constraints
         return _refine(arm, task, start, sample_time, torque_limits, config, objective, box,
                        ahead=True)
-    result = least_squares(values, unit, jac=jacobian, bounds=(0.0, UNIT_UPPER),
-                           method="dogbox", x_scale=1.0, max_nfev=LEAST_SQUARES_EVALUATIONS)
-    reached = box.point(result.x.copy())
-    if 2.0 * result.cost > REFINE_TOLERANCE:  # held up at a constraint: SLSQP follows it
+    try:
+        result = least_squares(values, unit, jac=jacobian, bounds=(0.0, UNIT_UPPER),
+                               method="dogbox", x_scale=1.0,
+                               max_nfev=LEAST_SQUARES_EVALUATIONS)
+        reached, held = box.point(result.x.copy()), 2.0 * result.cost > REFINE_TOLERANCE
+    except _StalledError:
+        reached, held = box.point(best.unit.copy()), True
+    if held:  # held up at a constraint: SLSQP follows it
         value, z, evaluation, _ = _refine(arm, task, reached, sample_time, torque_limits,
-                                          config, objective, box, ahead=True)
+                                          config, objective, box, ahead=True,
+                                          precondition=residuals)
         return value, z, evaluation, scale
     return (*refinement.best([reached, start], objective), scale)

@@ -45,6 +45,7 @@ from throw_planner.planner import (
     ThrowPlan,
     finish_plan,
     free_flight_objective,
+    free_flight_residuals,
     free_flight_values,
     plan_throw,
 )
@@ -325,6 +326,7 @@ def polish_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: Plan
         for k in range(len(throws)):
             target = task.aimed_at(float(table.landing_x[k]))
             objective = free_flight_objective(arm, target, uncertainty, table.objective)
+            residuals = free_flight_residuals(uncertainty, table.objective)
             for j in (k - 1, k + 1):
                 if not (0 <= j < len(throws)) or reasons[j] or tried.get((k, j)) == versions[j]:
                     continue
@@ -334,7 +336,7 @@ def polish_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: Plan
                 started = time.perf_counter()
                 value, z, evaluation = refine_throw(arm, target, throws[j], planner.sample_time,
                                                     planner.torque_limits, planner.free,
-                                                    objective)
+                                                    objective, residuals)
                 times[k] += time.perf_counter() - started
                 if value < values[k] * (1 - POLISH_GAIN) and brakes(arm, evaluation, planner):
                     throws[k], values[k], intervals[k] = z, value, _intervals(evaluation)
@@ -391,7 +393,8 @@ def plan_from_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: P
         start = starts[best] if np.isfinite(candidates[best][0]) else starts[0]
         value, _, refined_evaluation = refine_throw(
             arm, task, start, planner.sample_time, planner.torque_limits, planner.free,
-            free_flight_objective(arm, task, uncertainty, table.objective))
+            free_flight_objective(arm, task, uncertainty, table.objective),
+            free_flight_residuals(uncertainty, table.objective))
         candidates.append((value, refined_evaluation, None))
     failures = [why for why in reasons if why]
     for candidate in sorted((c for c in candidates if np.isfinite(c[0])), key=lambda c: c[0]):

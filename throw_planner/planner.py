@@ -119,6 +119,18 @@ def objective_residuals(objective: str) -> Callable[[ReleaseEvaluation], np.ndar
     return None
 
 
+def free_flight_residuals(uncertainty: Uncertainty,
+                          objective: str) -> Callable[[ReleaseEvaluation], np.ndarray] | None:
+    """Residuals whose squared norm is `free_flight_objective`'s first order: sigma d x_l /
+    d theta(0) for `initial_angle` (its variance sigma^2 I_init^2), which precondition the
+    free flight's last refine. None where `objective_residuals` gives none."""
+    residuals = objective_residuals(objective)
+    if residuals is None:
+        return None
+    std = uncertainty.objective_angle_std(objective)
+    return lambda evaluation: std * residuals(evaluation)
+
+
 def robust_objective(arm: ArmModel, evaluation: ReleaseEvaluation, objective: str,
                      uncertainty: Uncertainty, landing_height: float = 0.0) -> np.ndarray:
     """objective_value, with `combined` over every source: the paper's two and each model
@@ -342,7 +354,8 @@ def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
                                     config.free, lambda e: objective_value(e, objective,
                                                                            uncertainty),
                                     free_flight_objective(arm, task, uncertainty, objective),
-                                    objective_residuals(objective))
+                                    objective_residuals(objective),
+                                    free_flight_residuals(uncertainty, objective))
     except FreeFlightError as error:
         raise PlanningError(str(error)) from None
     figures = {"coarse_candidates": search.coarse_candidates,
