@@ -1,10 +1,11 @@
 """monte_carlo_node: the `run_monte_carlo` action.
 
 Mode `batch` throws every trial in-process with the batch plant; mode `simulator`
-sends every trial to simulator nodes over their `execute_throw` actions, one goal at
-a time per simulator, so a campaign spreads over processes and hosts. Trial k gets
-the same perturbation in both modes: theta(0) and mu_c as in the paper, and with the
-goal's `model_sources` every other source with a std of the node's `uncertainty.*`.
+sends every trial to simulator nodes over their `execute_throw` actions,
+`goals_per_simulator` goals ahead on each, so a campaign spreads over processes and
+hosts. Trial k gets the same perturbation in both modes: theta(0) and mu_c as in the
+paper, and with the goal's `model_sources` every other source with a std of the node's
+`uncertainty.*`.
 Each campaign writes trials.csv and summary.json to its own folder, and is recorded
 when the goal asks for it.
 """
@@ -73,7 +74,9 @@ NODE_PARAMETERS = (
     ParameterSpec("recorder_stop_timeout", 15.0,
                   "how long a recorder's stop may take: it writes what is still arriving "
                   "(its max_settle_time) [s]", 0.1, 600.0),
-    ParameterSpec("goals_per_simulator", 2, "trials sent ahead to each simulator", 1, 100),
+    # 1-4 through two simulators (one hour, 400 trials, not recorded): 127, 142-150, 167,
+    # 180 trials/s; recorded, the recorder bounds it (69-86 trials/s for 2, 4 or 8)
+    ParameterSpec("goals_per_simulator", 4, "trials sent ahead to each simulator", 1, 100),
     ParameterSpec("simulator_timeout", 3.0,
                   "a simulator with trials that sends nothing for this long is lost; its "
                   "trials go to the other simulators [s]", 0.1, 3600.0),
