@@ -234,7 +234,7 @@ def test_the_objective_residuals_are_what_its_norm_is(arm):
 
 def test_the_refine_residuals_are_the_first_order_of_the_refine_objective(arm):
     """|r|^2 = sigma^2 I_init^2, the first-order variance: the second-order mean square
-    error less its second-order squares (a few percent of it away from the optimum)."""
+    error less its second-order squares (under a percent of it at most of these throws)."""
     task = ThrowTask(landing_x=5.0)
     box = free_flight.search_box(arm, task, free_config().free)
     units = np.random.default_rng(7).uniform(0.2, 0.8, (40, 4))
@@ -257,10 +257,11 @@ def test_the_refine_residuals_are_the_first_order_of_the_refine_objective(arm):
 
 
 def test_the_preconditioner_has_the_full_objectives_steep_curvatures(arm):
-    """At the start of the 5 m search's last refine, the Gauss-Newton Hessian of the
-    residuals' axes: along each of its two steepest, the finite-difference curvature of
-    the scaled second-order objective is what it says (to 2%); there the preconditioned
-    SLSQP reaches the same throw as the plain one with fewer evaluations."""
+    """At a Gauss-Newton optimum of the 5 m search (where its last refine starts), along
+    each of the two steepest axes of the residuals' Gauss-Newton Hessian, the
+    finite-difference curvature of the scaled second-order objective is what that
+    Hessian says (to 2%); from there the preconditioned SLSQP reaches the same throw as
+    the plain one with fewer evaluations."""
     task = ThrowTask(landing_x=5.0)
     config = free_config()
     uncertainty = Uncertainty(SIGMA, 0.0)
