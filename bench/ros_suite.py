@@ -138,6 +138,9 @@ def run(harness: Harness, cell: Cell) -> None:
     set_simulators(harness, SIMULATORS[:1])
     one = campaign("simulator", 1)
     set_simulators(harness, SIMULATORS)
+    # the node makes its client of a newly named simulator now: its first campaign would
+    # time that client's discovery too (a cell names its simulators at start-up)
+    harness.run_action(campaigns, campaign_goal("simulator", 20), timeout=600)
     two = campaign("simulator", 2)
     recorded = campaign("simulator", 2, record=True)
     print(f"run_monte_carlo, {TRIALS} trials: batch {batch * 1e3:.0f} ms; simulator x1 "
