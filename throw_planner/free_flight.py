@@ -412,12 +412,16 @@ def _preconditioner(refinement: _Refinement, unit: np.ndarray, residuals: Residu
     values, _, bad = refinement.measure(unit + NEIGHBOURS, residuals)
     if np.any(bad):
         return None
-    values = values.reshape(len(NEIGHBOURS), -1)
-    jacobian = ((values[1:] - values[0]) / FINITE_STEP).T  # (R, 4)
+    jacobian = _jacobian(values.reshape(len(NEIGHBOURS), -1))
     curvatures, axes = np.linalg.eigh(2.0 * jacobian.T @ jacobian / scale**2)
     if not curvatures[-1] > 0:
         return None
     return axes / np.sqrt(np.maximum(curvatures, CURVATURE_FLOOR * curvatures[-1]))
+
+
+def _jacobian(values: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian (R, 4) of residuals at a point and its NEIGHBOURS (5, R)."""
+    return ((values[1:] - values[0]) / FINITE_STEP).T
 
 
 class _StalledError(Exception):
@@ -484,7 +488,7 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
 
     def jacobian(unit: np.ndarray) -> np.ndarray:
         residual, _ = measured(unit)
-        return ((residual[1:] - residual[0]) / FINITE_STEP).T
+        return _jacobian(residual)
 
     unit = np.clip(box.unit(start), 0.0, UNIT_UPPER)
     if not np.all(np.isfinite(values(unit))):  # SLSQP can start outside the constraints

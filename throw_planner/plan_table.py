@@ -321,12 +321,12 @@ def polish_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: Plan
         table.reasons)
     versions = np.zeros(len(throws), dtype=int)  # how often an entry's throw changed
     tried: dict[tuple[int, int], int] = {}  # (entry, neighbour): neighbour's version tried
+    residuals = free_flight_residuals(uncertainty, table.objective)
     for _ in range(POLISH_SWEEPS):
         improved = False
         for k in range(len(throws)):
             target = task.aimed_at(float(table.landing_x[k]))
             objective = free_flight_objective(arm, target, uncertainty, table.objective)
-            residuals = free_flight_residuals(uncertainty, table.objective)
             for j in (k - 1, k + 1):
                 if not (0 <= j < len(throws)) or reasons[j] or tried.get((k, j)) == versions[j]:
                     continue
