@@ -43,8 +43,7 @@ from throw_cell.trial_dispatch import Simulator, SimulatorClients, TrialDispatch
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
-from throw_planner import motion_kernel, sensitivity_kernel
-from throw_planner.planner import FLIGHTS, plan_throw
+from throw_planner.planner import FLIGHTS, compile_ahead, plan_throw
 from throw_sim import kernel
 from throw_sim.model_trials import check_model_draws
 from throw_sim.montecarlo import (
@@ -95,10 +94,9 @@ class MonteCarloNode(CellNode):
     def __init__(self) -> None:
         super().__init__("monte_carlo_node")
         self.parameters = CellParameters(self, NODE_PARAMETERS)
-        # Load the compiled planner and plant before the action is offered: the first
-        # campaign must not wait for them.
-        motion_kernel.compile_ahead()
-        sensitivity_kernel.compile_ahead()
+        # the planner's and the plant's kernels, loaded before the action is offered: the
+        # first campaign must not wait for them
+        compile_ahead()
         kernel.compile_ahead()
         self.group = ReentrantCallbackGroup()
         self.statistics_publisher = self.create_publisher(

@@ -19,8 +19,7 @@ from throw_cell.params import ParameterSpec
 from throw_cell.plan_tables import PlanTableStore, default_cache_dir
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner import motion_kernel, sensitivity_kernel
-from throw_planner.planner import FLIGHTS, PlanningError, plan_throw
+from throw_planner.planner import FLIGHTS, PlanningError, compile_ahead, plan_throw
 
 INTROSPECTION = {"off": ServiceIntrospectionState.OFF,
                  "metadata": ServiceIntrospectionState.METADATA,
@@ -45,10 +44,7 @@ class PlannerNode(CellNode):
     def __init__(self) -> None:
         super().__init__("planner_node")
         self.parameters = CellParameters(self, NODE_PARAMETERS)
-        # Load the compiled kernels before the service is offered: the first plan took
-        # 0.29 s more for it (0.83 s while the cell's other nodes started too).
-        motion_kernel.compile_ahead()
-        sensitivity_kernel.compile_ahead()
+        compile_ahead()  # before the service is offered
         self.plan_publisher = self.create_publisher(ThrowPlan, "throw_plan", LATCHED)
         self.marker_publisher = self.create_publisher(MarkerArray, "throw_markers", LATCHED)
         # Reentrant: a slow plan does not hold up a quick one on a multi-threaded executor.

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from throw_planner import motion_kernel, sensitivity_kernel
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, flight_time
 from throw_planner.follow_through import (
@@ -117,6 +118,14 @@ def objective_residuals(objective: str) -> Callable[[ReleaseEvaluation], np.ndar
     if objective == "initial_angle":
         return lambda evaluation: evaluation.initial_angle_sensitivity
     return None
+
+
+def compile_ahead() -> None:
+    """Compile the planner's kernels (motions, sensitivities) or load them from numba's
+    cache: a node that plans calls it before it offers its service or action, so that its
+    first request does not wait (0.29 s for a first plan, 0.83 s while a cell started)."""
+    motion_kernel.compile_ahead()
+    sensitivity_kernel.compile_ahead()
 
 
 def free_flight_residuals(uncertainty: Uncertainty,
