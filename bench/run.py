@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from throw_cell.params import load_config
+from throw_planner.compiled import keep_freed_memory
 from throw_planner.follow_through import follow_through
 from throw_planner.motion import throw_motion
 from throw_planner.plan_table import TableRange, build_plan_table, plan_from_table
@@ -56,6 +57,7 @@ def per_point_sweep(config, candidates: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
+    keep_freed_memory()  # as the nodes and the CLI do
     shipped = load_config()
     # the paper's mode (fixed flight, no torque limits): its sweep and plan are the figures
     config = dataclasses.replace(shipped, planner=dataclasses.replace(

@@ -1,12 +1,22 @@
 """The compiled paths (`motion_kernel`, `sensitivity_kernel`) equal the numpy reference to 1e-10."""
 
+import subprocess
+import sys
+import threading
+
+import numba
 import numpy as np
 import pytest
 
 from throw_planner import motion_kernel, sensitivity_kernel
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, free_release_state, release_state
-from throw_planner.compiled import balanced, sincos
+from throw_planner.compiled import (
+    PARALLEL_SAMPLES,
+    balanced,
+    run_kernel,
+    sincos,
+)
 from throw_planner.model_sensitivity import SOURCES, parameter_sensitivities, torque_patterns
 from throw_planner.motion import release_motion, throw_motion
 from throw_planner.second_order import first_order_responses, landing_expansions
@@ -247,3 +257,59 @@ def test_sincos_is_within_an_ulp_of_libm():
     assert np.max(np.abs(cosine - np.cos(angles))) <= 2.3e-16
     small = np.abs(angles) < 1e-2  # relative accuracy where the sine is small
     np.testing.assert_allclose(sine[small], np.sin(angles[small]), rtol=3e-16, atol=0)
+
+
+def test_parallel_kernels_start_from_one_launcher_thread():
+    """A batch of PARALLEL_SAMPLES samples or more runs on the launcher thread, the same
+    whatever thread asks (libgomp keeps one team); a smaller one on the caller's, with
+    one numba thread; a kernel's exception reaches its caller."""
+    def where(*args):
+        return threading.current_thread().name, numba.get_num_threads(), args
+
+    name, threads, args = run_kernel(PARALLEL_SAMPLES - 1, where, 1, 2)
+    assert (name, threads, args) == (threading.current_thread().name, 1, (1, 2))
+    launchers = set()
+    def ask() -> None:
+        name, threads, _ = run_kernel(PARALLEL_SAMPLES, where)
+        launchers.add((name, threads))
+    askers = [threading.Thread(target=ask) for _ in range(3)]
+    for thread in askers:
+        thread.start()
+    ask()
+    for thread in askers:
+        thread.join()
+    ((name, threads),) = launchers
+    assert name.startswith("throw_kernels") and threads == numba.config.NUMBA_NUM_THREADS
+
+    def failing():
+        raise ZeroDivisionError("in the kernel")
+    with pytest.raises(ZeroDivisionError, match="in the kernel"):
+        run_kernel(PARALLEL_SAMPLES, failing)
+
+
+def test_kept_freed_memory_spares_the_page_faults_of_a_sweep():
+    """With glibc's thresholds fixed, a sweep's arrays come back from the heap: another
+    sweep of the same size takes (almost) no page faults. A fresh process shows how
+    many it takes without."""
+    script = (
+        "import resource, sys\n"
+        "import numpy as np\n"
+        "from throw_planner.arm import ArmModel\n"
+        "from throw_planner.compiled import keep_freed_memory\n"
+        "from throw_planner.motion import throw_motion\n"
+        "from throw_planner.sensitivity import evaluate_motion\n"
+        "from throw_planner.ballistics import ThrowTask\n"
+        "if sys.argv[1] == 'kept':\n"
+        "    assert keep_freed_memory()\n"
+        "arm, task = ArmModel(), ThrowTask()\n"
+        "candidates = np.linspace(0.05, 0.45, 184)\n"
+        "for _ in range(3):\n"
+        "    evaluate_motion(arm, throw_motion(arm, task, candidates, 1e-3))\n"
+        "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+        "for _ in range(5):\n"
+        "    evaluate_motion(arm, throw_motion(arm, task, candidates, 1e-3))\n"
+        "print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 5)\n")
+    faults = {mode: float(subprocess.run([sys.executable, "-c", script, mode], check=True,
+                                         capture_output=True, text=True).stdout)
+              for mode in ("default", "kept")}
+    assert faults["kept"] < 20 < 200 < faults["default"], faults

@@ -21,6 +21,7 @@ import numpy as np
 from throw_cell.bringup import suite_commands, supervise
 from throw_cell.params import CellConfig, default_params_file, load_config
 from throw_cell.ros_domain import claim_domain
+from throw_planner.compiled import keep_freed_memory
 from throw_planner.planner import FLIGHTS, OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
 from throw_sim.montecarlo import (
     campaign_summary,
@@ -147,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    keep_freed_memory()  # the commands that plan in this process: no page faults
     command = args.command if args.command != "call" else f"call {args.target}"
     try:
         config = load_config(args.params_file)

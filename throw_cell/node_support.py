@@ -49,6 +49,7 @@ from throw_cell.params import (
     read_params_sections,
 )
 from throw_cell.stop_signals import StopSignals
+from throw_planner.compiled import keep_freed_memory
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -494,6 +495,7 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     # few datagrams, outside the GIL (2900 JointStates: 170-260 UDP datagrams against
     # 3100); a simulator's trial costs 6 ms of CPU against 7.2-9.4 (README, benchmarks).
     os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
+    keep_freed_memory()  # the kernels' arrays, for their next call (no page faults)
     node = executor = None
     signals = StopSignals()
     try:

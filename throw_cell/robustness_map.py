@@ -22,6 +22,7 @@ import numpy as np
 from throw_cell.params import CellConfig
 from throw_cell.plan_tables import load_cached, table_file
 from throw_planner.ballistics import ThrowTask
+from throw_planner.compiled import keep_freed_memory
 from throw_planner.plan_table import (
     PlanTable,
     TableRange,
@@ -120,7 +121,8 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
         progress(f"building {len(missing)} of {len(specs)} plan tables (cached for the "
                  "next run)")
         with ProcessPoolExecutor(min(len(missing), os.cpu_count() or 1),
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+                                 mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=keep_freed_memory) as pool:
             for spec, table in zip(missing, pool.map(_build, missing, [cache_dir] * len(
                     missing)), strict=True):
                 tables[spec] = table

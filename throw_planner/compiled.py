@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -12,21 +16,72 @@ from throw_planner.arm import ArmModel
 
 PARALLEL_SAMPLES = 20_000  # a batch with fewer samples runs on one thread: waking the
 # others costs more than they save, and on a loaded machine far more
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+HEAP_BLOCK_LIMIT = 32 << 20  # [bytes] glibc's largest mmap threshold on 64 bits
+KEPT_FREE_HEAP = 256 << 20  # [bytes] free heap kept before glibc trims it
 
 
-_chosen = threading.local()  # the thread count threads_for last set on this thread
+_chosen = threading.local()  # the thread count this thread last set (numba's is per thread)
+_launcher: ThreadPoolExecutor | None = None  # the one thread that starts parallel loops
+_launcher_lock = threading.Lock()
 
 
-def threads_for(samples: int) -> None:
-    """Run the calling thread's next compiled loops on one thread for fewer than
-    PARALLEL_SAMPLES samples, else on all. numba's setting is per calling thread; each get
-    or set of it takes a process-wide lock (5% of a free-flight plan, which calls the
-    kernels 660 times), so it is set only when this thread's last choice differs. A plain
-    call, not a context manager: that cost 6 us a kernel call."""
-    count = 1 if samples < PARALLEL_SAMPLES else numba.config.NUMBA_NUM_THREADS
+def run_kernel(samples: int, kernel: Callable, *args):
+    """kernel(*args): on the calling thread alone for fewer than PARALLEL_SAMPLES samples,
+    else on all threads, started from the launcher thread (the same for every caller).
+
+    libgomp keeps a team of worker threads for each thread that starts parallel loops,
+    and while it manages more threads than there are cores its workers stop spinning
+    (GOMP_SPINCOUNT throttled to 100) and sleep after every loop. A planner node's four
+    executor threads each kept a team: every parallel loop of a plan then waited for
+    its worker to wake, the paper's sweep 3.3 ms against 1.9 in-process. From one
+    launcher the process has one team. The caller waits (without the GIL) and gets
+    the kernel's exceptions."""
+    if samples < PARALLEL_SAMPLES:
+        _use_threads(1)
+        return kernel(*args)
+    return _parallel_launcher().submit(_on_all_threads, kernel, args).result()
+
+
+def _on_all_threads(kernel: Callable, args: tuple):
+    _use_threads(numba.config.NUMBA_NUM_THREADS)
+    return kernel(*args)
+
+
+def _use_threads(count: int) -> None:
+    """numba.set_num_threads for this thread, only when its last choice differs: each get
+    or set takes a process-wide lock (5% of a free-flight plan, which calls the kernels
+    660 times)."""
     if getattr(_chosen, "count", None) != count:
         numba.set_num_threads(count)
         _chosen.count = count
+
+
+def _parallel_launcher() -> ThreadPoolExecutor:
+    global _launcher
+    with _launcher_lock:
+        if _launcher is None:
+            _launcher = ThreadPoolExecutor(1, thread_name_prefix="throw_kernels")
+        return _launcher
+
+
+def keep_freed_memory() -> bool:
+    """Have glibc's malloc keep the memory that kernels free, for their next call.
+
+    A fixed-flight plan allocates ~10 MB of arrays and frees them. By default glibc maps
+    blocks above a dynamic threshold (128 kB, raised up to 32 MB as mapped blocks are
+    freed) afresh and returns the top of its heap to the kernel once more than twice
+    that is free: each plan then took ~1100 page faults, 1.7 ms of its 9. Fixed
+    thresholds (blocks up to 32 MB from the heap, up to 256 MB of free heap kept) leave
+    none. Process-wide, so entry points call it (the nodes, the CLI, the benchmarks),
+    not imports. False where the C library has no mallopt (not glibc)."""
+    try:
+        mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    return bool(mallopt(M_MMAP_THRESHOLD, HEAP_BLOCK_LIMIT)
+                and mallopt(M_TRIM_THRESHOLD, KEPT_FREE_HEAP))
 
 
 @njit(cache=True, inline="always")

@@ -21,8 +21,8 @@ from throw_planner.compiled import (
     arm_arguments,
     balanced,
     inverse9,
+    run_kernel,
     sincos,
-    threads_for,
 )
 from throw_planner.quintic import quintic_rest_to_state
 
@@ -208,8 +208,8 @@ def joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,
                   end_velocity: np.ndarray, duration: np.ndarray, intervals: np.ndarray,
                   slots: int, start_theta: np.ndarray) -> tuple[np.ndarray, ...]:
     """The joint motions of `release_motion` (see `_joint_motions`), compiled."""
-    threads_for(len(duration) * slots)
-    return _joint_motions(
+    return run_kernel(
+        len(duration) * slots, _joint_motions,
         *(np.ascontiguousarray(v, dtype=float)
           for v in (start_pose, end_pose, end_velocity, duration)),
         np.ascontiguousarray(intervals, dtype=np.int64), int(slots),

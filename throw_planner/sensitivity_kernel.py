@@ -26,8 +26,8 @@ from throw_planner.compiled import (
     balanced,
     inverse9,
     joint_space,
+    run_kernel,
     sincos,
-    threads_for,
 )
 from throw_planner.follow_through import FollowThrough, braking_path
 from throw_planner.motion import ThrowMotion
@@ -521,10 +521,9 @@ def _run_adjoint(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray, gradi
     candidates = feasible_candidates(motion)
     theta, theta_dot, theta_ddot, patterns, time_step, first_slot = motion_arguments(
         motion, patterns)
-    threads_for(len(candidates) * motion.slot_count)
-    return _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, bool(coulomb), store_torque,
-                          time_step, first_slot, np.ascontiguousarray(gradient), candidates,
-                          *arm_arguments(arm))
+    return run_kernel(len(candidates) * motion.slot_count, _adjoint_sweep, theta, theta_dot,
+                      theta_ddot, patterns, bool(coulomb), store_torque, time_step, first_slot,
+                      np.ascontiguousarray(gradient), candidates, *arm_arguments(arm))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -582,11 +581,10 @@ def _source_moments(theta, theta_dot, theta_ddot, torque, torque_sensitivity, fi
 def source_moments(motion: ThrowMotion, torque_sensitivity: np.ndarray) -> tuple:
     """`_source_moments` of each feasible motion, compiled."""
     candidates = feasible_candidates(motion)
-    threads_for(len(candidates) * motion.slot_count)
     theta, theta_dot, theta_ddot, torque, _, first_slot = motion_arguments(motion,
                                                                             motion.torque)
-    return _source_moments(theta, theta_dot, theta_ddot, torque, torque_sensitivity,
-                           first_slot, candidates)
+    return run_kernel(len(candidates) * motion.slot_count, _source_moments, theta, theta_dot,
+                      theta_ddot, torque, torque_sensitivity, first_slot, candidates)
 
 
 def release_gradients(arm: ArmModel, motion: ThrowMotion,
@@ -599,8 +597,8 @@ def release_gradients(arm: ArmModel, motion: ThrowMotion,
 def forward_sweep(arm: ArmModel, motion: ThrowMotion,
                   delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First-order responses of each motion (see `_forward_sweep`), compiled."""
-    threads_for(motion.theta[0].size)
-    return _forward_sweep(*motion_arguments(motion, delta), *arm_arguments(arm))
+    return run_kernel(motion.theta[0].size, _forward_sweep, *motion_arguments(motion, delta),
+                      *arm_arguments(arm))
 
 
 _braking_path = njit(cache=True, error_model="numpy")(braking_path)
@@ -660,10 +658,10 @@ def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray, landing_
     directions = np.asarray(directions, dtype=np.bool_)
     # the thread count as for all four directions (9 sweeps a throw), whatever directions
     # asks: with fewer, a thread's share is smaller, and the choice stays the measured one
-    threads_for(9 * len(candidates) * motion.slot_count)
-    return _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates,
-                         np.asarray(steps, dtype=float), directions, arm.lengths,
-                         float(landing_height), *arm_arguments(arm))
+    return run_kernel(9 * len(candidates) * motion.slot_count, _second_order, theta,
+                      theta_dot, theta_ddot, time_step, first_slot, candidates,
+                      np.asarray(steps, dtype=float), directions, arm.lengths,
+                      float(landing_height), *arm_arguments(arm))
 
 
 def _release_joints(motion: ThrowMotion) -> tuple[np.ndarray, np.ndarray]:

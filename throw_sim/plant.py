@@ -16,7 +16,7 @@ import numpy as np
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import flight_time as descent_time
-from throw_planner.compiled import arm_arguments, threads_for
+from throw_planner.compiled import arm_arguments, run_kernel
 from throw_planner.follow_through import FollowThrough
 from throw_planner.motion import ThrowMotion
 from throw_planner.planner import ThrowPlan
@@ -127,10 +127,10 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
                          f"{program.end_time - program.release_time:g}] s")
     theta0 = program.start_theta[None, :] + offset
     history = np.empty((len(program.torque) if record else 0, 2, 3, trials))
-    threads_for(trials * len(program.torque))  # one throw: no thread wake-ups
-    final_theta, final_omega = integrate(
-        theta0, program.torque, program.time_step, substeps, coulomb,
-        np.clip(release_time, 0.0, program.end_time), *arm_arguments(arm), history)
+    final_theta, final_omega = run_kernel(  # one throw: on this thread, no wake-ups
+        trials * len(program.torque), integrate, theta0, program.torque, program.time_step,
+        substeps, coulomb, np.clip(release_time, 0.0, program.end_time), *arm_arguments(arm),
+        history)
     theta, theta_dot = final_theta.T, final_omega.T
     with np.errstate(all="ignore"):
         position = arm.tip_position(theta)
