@@ -51,8 +51,8 @@ def test_plan_message_points_are_the_plans_samples(arm, task, planner_config, un
 
 
 def test_a_compact_plan_carries_the_same_program(arm, task, planner_config, uncertainty):
-    """The flat arrays hold the points' values; a compact copy leaves the message as it
-    was, serializes without points, and gives the program its points give."""
+    """The flat arrays hold the points' values; the compact message (no points)
+    serializes without points and gives the program its points give."""
     plan = plan_throw(arm, task, planner_config, uncertainty)
     header = Header(frame_id="world")
     msg = plan_message(plan, task, list(arm.joint_names), header)
@@ -62,8 +62,7 @@ def test_a_compact_plan_carries_the_same_program(arm, task, planner_config, unce
                            messages.SAMPLE_FIELDS, strict=True):
         np.testing.assert_array_equal(np.array(getattr(msg, name)).reshape(-1, 3),
                                       [getattr(point, field) for point in points])
-    compact = messages.compact_plan(msg)
-    assert len(msg.trajectory.points) == len(points)
+    compact = plan_message(plan, task, list(arm.joint_names), header, points=False)
     back = deserialize_message(serialize_message(compact), ThrowPlan)
     assert len(back.trajectory.points) == 0 and back.trajectory.header.frame_id == "world"
     assert back.trajectory.joint_names == list(arm.joint_names)
@@ -116,3 +115,37 @@ def test_trajectory_points_are_what_the_generated_constructor_makes(monkeypatch,
     point.time_from_start.sec = 5
     back = deserialize_message(serialize_message(point), JointTrajectoryPoint)
     assert list(back.positions) == [1.0, 2.0, 3.0] and back.time_from_start.sec == 5
+
+
+def same_message(a, b, path: str = "message") -> None:
+    """Two messages equal field by field (arrays by value, NaN equal to NaN)."""
+    if hasattr(a, "get_fields_and_field_types"):
+        for name in a.get_fields_and_field_types():
+            same_message(getattr(a, name), getattr(b, name), f"{path}.{name}")
+    elif isinstance(a, list) and a and hasattr(a[0], "get_fields_and_field_types"):
+        assert len(a) == len(b), f"{path}: {len(a)} against {len(b)} items"
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            same_message(x, y, f"{path}[{k}]")
+    elif isinstance(a, str):
+        assert a == b, path
+    else:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=path)
+
+
+# frame ids of 1, 3 or 8 characters put the points at an offset of 0 modulo 8, of 4 to 6
+# characters at 4 (the shifted first point)
+@pytest.mark.parametrize("frame_id", ["b", "abc", "base_lin", "abcd", "world", "camera"])
+def test_a_serialized_plan_is_the_plan_with_its_points(arm, task, planner_config, uncertainty,
+                                                       frame_id):
+    """The compact message's bytes with the points written in read back (rclpy's own
+    deserializer) as the plan message with its points does; the message stays compact."""
+    plan = plan_throw(arm, task, planner_config, uncertainty)
+    header = Header(frame_id=frame_id)
+    header.stamp.sec, header.stamp.nanosec = 12, 345
+    full = plan_message(plan, task, list(arm.joint_names), header)
+    compact = plan_message(plan, task, list(arm.joint_names), header, points=False)
+    blob = messages.serialized_plan(compact, *messages.plan_samples(plan))
+    assert len(blob) == len(serialize_message(full))
+    same_message(deserialize_message(blob, ThrowPlan),
+                 deserialize_message(serialize_message(full), ThrowPlan))
+    assert len(compact.trajectory.points) == 0

@@ -213,6 +213,8 @@ def test_a_compact_plan_is_the_plan_without_its_points(harness, plan_client, pap
     wait_until(lambda: plans, what="the latched plan")
     assert plans[-1].header.stamp == compact.header.stamp
     assert len(plans[-1].trajectory.points) == len(points)
+    latched = np.array([point.effort for point in plans[-1].trajectory.points]).ravel()
+    np.testing.assert_array_equal(latched, np.array(compact.efforts))
     harness.destroy(subscription)
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import math
 from array import array
 from collections.abc import Mapping
@@ -14,6 +13,7 @@ from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from throw_cell.serialized import with_points
 from throw_interfaces.msg import ModelPerturbation, UncertaintySource
 from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
 from throw_planner.arm import JOINT_COUNT
@@ -88,11 +88,16 @@ def _trajectory(times: np.ndarray, values: np.ndarray,
     # one conversion to Python floats for every point (per point, four would cost a third
     # of building the message), and the stamps rounded as `duration` rounds them
     rows = values.tolist()
-    sec, nanosec = np.divmod(np.rint(times * 1e9).astype(np.int64), 1_000_000_000)
+    sec, nanosec = _point_stamps(times)
     trajectory = JointTrajectory(joint_names=list(joint_names))
     trajectory.points = [_point(row, s, n)
                          for row, s, n in zip(rows, sec.tolist(), nanosec.tolist(), strict=True)]
     return trajectory
+
+
+def _point_stamps(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """sec and nanosec of each time, rounded as `duration` rounds them."""
+    return np.divmod(np.rint(times * 1e9).astype(np.int64), 1_000_000_000)
 
 
 _CHECK_FIELDS = JointTrajectoryPoint()._check_fields  # ROS_PYTHON_CHECK_FIELDS, as read
@@ -224,8 +229,9 @@ def _release(plan: ThrowPlan) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
-                 header: Header) -> ThrowPlanMsg:
-    """The ThrowPlan message of a planned throw."""
+                 header: Header, points: bool = True) -> ThrowPlanMsg:
+    """The ThrowPlan message of a planned throw; without its trajectory points (compact:
+    its samples in the flat arrays alone) unless `points`."""
     summary = plan.summary()
     position, velocity = _release(plan)
     msg = ThrowPlanMsg(header=header, objective=plan.objective, flight=summary["flight"],
@@ -234,7 +240,8 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
                        landing_time=summary["landing_time"], flight_time=summary["flight_time"],
                        source=plan.source)
     times, values = plan_samples(plan)
-    msg.trajectory = _trajectory(times, values, joint_names)
+    msg.trajectory = (_trajectory(times, values, joint_names) if points
+                      else JointTrajectory(joint_names=list(joint_names)))
     msg.trajectory.header = header
     msg.sample_time = float(plan.evaluation.motion.time_step[0])
     for k, name in enumerate(SAMPLE_FIELDS):
@@ -261,13 +268,10 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
     return msg
 
 
-def compact_plan(msg: ThrowPlanMsg) -> ThrowPlanMsg:
-    """A plan message without its trajectory points (its samples stay in the flat
-    arrays); the message given is left as it is."""
-    compact = copy.copy(msg)
-    compact.trajectory = JointTrajectory(header=msg.trajectory.header,
-                                         joint_names=msg.trajectory.joint_names)
-    return compact
+def serialized_plan(msg: ThrowPlanMsg, times: np.ndarray, values: np.ndarray) -> bytes:
+    """A compact plan message serialized with its trajectory points (`plan_samples`'s times
+    and values), as `plan_message` builds them (`serialized.with_points`)."""
+    return with_points(msg, "trajectory", values, *_point_stamps(times))
 
 
 def plan_program(msg: ThrowPlanMsg) -> TorqueProgram:

@@ -13,7 +13,13 @@ from rclpy.service_introspection import ServiceIntrospectionState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from throw_cell.messages import compact_plan, optional, plan_markers, plan_message
+from throw_cell.messages import (
+    optional,
+    plan_markers,
+    plan_message,
+    plan_samples,
+    serialized_plan,
+)
 from throw_cell.node_support import LATCHED, SERVICE_QOS, CellNode, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_cell.plan_tables import PlanTableStore, default_cache_dir
@@ -82,15 +88,16 @@ class PlannerNode(CellNode):
             return response
         header = Header(stamp=self.get_clock().now().to_msg(),
                         frame_id=self.parameters["frame_id"])
-        response.plan = plan_message(plan, task, list(config.arm.joint_names), header)
+        response.plan = plan_message(plan, task, list(config.arm.joint_names), header,
+                                     points=not request.compact)
         response.success = True
         response.message = (f"release x = {plan.release_x:.4f} m, I_init = "
                             f"{response.plan.initial_angle_index:.2f}, dx_l/dmu_c = "
                             f"{response.plan.coulomb_sensitivity:.4f}")
-        self.plan_publisher.publish(response.plan)  # the latched plan has its points
+        # the latched plan has its points: a compact one's are written into its bytes
+        self.plan_publisher.publish(serialized_plan(response.plan, *plan_samples(plan))
+                                    if request.compact else response.plan)
         self.marker_publisher.publish(plan_markers(plan, task, config.arm.gravity, header))
-        if request.compact:
-            response.plan = compact_plan(response.plan)
         self.get_logger().info(f"planned ({plan.objective}, {plan.source}): {response.message} "
                                f"in {plan.planning_time * 1e3:.0f} ms")
         return response

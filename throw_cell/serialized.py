@@ -16,6 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 from rclpy.serialization import serialize_message
+from trajectory_msgs.msg import JointTrajectoryPoint
 
 CDR_LITTLE_ENDIAN = 1  # second byte of the encapsulation header (CDR_LE, PL_CDR_LE = 3)
 KINDS = {"int32": "i4", "uint32": "u4", "float64": "f8"}
@@ -79,3 +80,58 @@ def _sentinel(code: str, length: int) -> np.ndarray:
     base = 0x5A3C_0000 if code == "i4" else 0xA53C_0000
     return np.array([base + 0x1B7 * (k + 1) for k in range(length)],
                     dtype=np.int64).astype("<" + code)
+
+
+# A trajectory_msgs/JointTrajectoryPoint of 3 joints at an offset of its CDR payload that
+# is a multiple of 8: positions, velocities, accelerations, effort (each its uint32 length
+# and 4 bytes of padding before the doubles), then time_from_start (int32 sec, uint32
+# nanosec). 136 bytes, so the next point is at such an offset too. At an offset of 4
+# modulo 8 the doubles of positions follow their length at once (SHIFTED_POINT, 132).
+POINT_FIELDS = ("positions", "velocities", "accelerations", "effort")
+POINT_RECORD = np.dtype({
+    "names": [n for name in POINT_FIELDS for n in (f"{name}_length", name)] + ["sec", "nanosec"],
+    "formats": ["<u4", ("<f8", 3)] * 4 + ["<i4", "<u4"],
+    "offsets": [0, 8, 32, 40, 64, 72, 96, 104, 128, 132], "itemsize": 136})
+SHIFTED_POINT = np.dtype({
+    "names": POINT_RECORD.names, "formats": ["<u4", ("<f8", 3)] * 4 + ["<i4", "<u4"],
+    "offsets": [0, 4, 28, 36, 60, 68, 92, 100, 124, 128], "itemsize": 132})
+ENCAPSULATION = 4  # [bytes] the header before a CDR payload, to which alignments refer
+
+
+def with_points(message, field: str, values: np.ndarray, sec: np.ndarray,
+                nanosec: np.ndarray) -> bytes:
+    """The message serialized with its JointTrajectory `field` (3 joints) holding one
+    point per row of values (12 columns: positions, velocities, accelerations, effort),
+    stamped sec, nanosec: what rclpy sends for it, without building a point (a 235-point
+    plan 0.1 ms against 0.9 to build and 0.6 to convert). The message is not changed.
+
+    rclpy serializes a copy with two points of sentinel values; the first one's doubles
+    show where the points start, which decides their alignment (POINT_RECORD or
+    SHIFTED_POINT first, then POINT_RECORDs, all ending at multiples of 8), so the rest of
+    the message follows the last point as it follows the second there."""
+    template = copy.copy(message)
+    trajectory = copy.copy(getattr(message, field))
+    trajectory.points = [_sentinel_point(0), _sentinel_point(1)]
+    setattr(template, field, trajectory)
+    blob = serialize_message(template)
+    positions = blob.find(_sentinel("f8", 3).astype("<f8").tobytes())
+    # the count, then positions' length and (at an offset of 0 modulo 8) 4 bytes of padding
+    shifted = int.from_bytes(blob[positions - 8:positions - 4], "little") == 2
+    start = positions - (4 if shifted else 8)
+    if (start - ENCAPSULATION) % 8 != (4 if shifted else 0):
+        raise ValueError(f"cannot locate the points of {field} in the serialized message")
+    points = np.zeros(len(values), dtype=POINT_RECORD)
+    for k, name in enumerate(POINT_FIELDS):
+        points[f"{name}_length"] = 3
+        points[name] = values[:, 3 * k:3 * k + 3]
+    points["sec"], points["nanosec"] = sec, nanosec
+    head = points[:1].astype(SHIFTED_POINT) if shifted else points[:1]
+    end = start + head.dtype.itemsize + POINT_RECORD.itemsize  # of the two sentinel points
+    return b"".join((blob[:start - 4], np.uint32(len(values)).astype("<u4").tobytes(),
+                     head.tobytes(), points[1:].tobytes(), blob[end:]))
+
+
+def _sentinel_point(k: int) -> JointTrajectoryPoint:
+    values = _sentinel("f8", 12 * (k + 1))[12 * k:].tolist()
+    return JointTrajectoryPoint(positions=values[0:3], velocities=values[3:6],
+                                accelerations=values[6:9], effort=values[9:12])
