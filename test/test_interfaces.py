@@ -149,3 +149,8 @@ def test_a_serialized_plan_is_the_plan_with_its_points(arm, task, planner_config
     same_message(deserialize_message(blob, ThrowPlan),
                  deserialize_message(serialize_message(full), ThrowPlan))
     assert len(compact.trajectory.points) == 0
+
+
+def test_a_serialized_plan_needs_a_point():
+    with pytest.raises(ValueError, match="one point or more"):
+        messages.serialized_plan(ThrowPlan(), np.empty(0), np.empty((0, 12)))

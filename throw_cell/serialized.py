@@ -101,14 +101,17 @@ ENCAPSULATION = 4  # [bytes] the header before a CDR payload, to which alignment
 def with_points(message, field: str, values: np.ndarray, sec: np.ndarray,
                 nanosec: np.ndarray) -> bytes:
     """The message serialized with its JointTrajectory `field` (3 joints) holding one
-    point per row of values (12 columns: positions, velocities, accelerations, effort),
-    stamped sec, nanosec: what rclpy sends for it, without building a point (a 235-point
-    plan 0.1 ms against 0.9 to build and 0.6 to convert). The message is not changed.
+    point per row of values (one or more; 12 columns: positions, velocities,
+    accelerations, effort), stamped sec, nanosec: what rclpy sends for it, without
+    building a point (a 235-point plan's compact message and its bytes 0.6 ms, against
+    0.9 to build its points and 0.6 to convert them). The message is not changed.
 
     rclpy serializes a copy with two points of sentinel values; the first one's doubles
     show where the points start, which decides their alignment (POINT_RECORD or
     SHIFTED_POINT first, then POINT_RECORDs, all ending at multiples of 8), so the rest of
     the message follows the last point as it follows the second there."""
+    if len(values) == 0:  # the rest of the message would follow the count unaligned
+        raise ValueError("with_points needs one point or more")
     template = copy.copy(message)
     trajectory = copy.copy(getattr(message, field))
     trajectory.points = [_sentinel_point(0), _sentinel_point(1)]
