@@ -474,7 +474,8 @@ class NodeExecutor(MultiThreadedExecutor):
 
 
 def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = None,
-        threads: int = 2, profile: str = "fastdds.xml") -> int:
+        threads: int = 2, profile: str = "fastdds.xml",
+        publication: str = "ASYNCHRONOUS") -> int:
     """init, build the node, spin until Ctrl-C or SIGTERM, shut down cleanly.
 
     rclpy's own signal handlers shut the context down from a thread of theirs at once,
@@ -486,15 +487,18 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     but rclpy makes a timer for it at every wake-up: 5% of a simulator's Python time.)
 
     `profile` is the node's Fast DDS profile in the package's config folder, used unless
-    the user chose one (FASTRTPS_DEFAULT_PROFILES_FILE). Returns the process exit
-    status: 2 when the node cannot start.
+    the user chose one (FASTRTPS_DEFAULT_PROFILES_FILE); `publication` its writers' mode
+    unless RMW_FASTRTPS_PUBLICATION_MODE is set. Returns the process exit status: 2
+    when the node cannot start.
     """
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                           str(default_params_file().parent / profile))
-    # Writers hand samples to Fast DDS's sending thread, which packs the queued ones into
-    # few datagrams, outside the GIL (2900 JointStates: 170-260 UDP datagrams against
-    # 3100); a simulator's trial costs 6 ms of CPU against 7.2-9.4 (README, benchmarks).
-    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
+    # ASYNCHRONOUS: writers hand samples to Fast DDS's sending thread, which packs the
+    # queued ones into few datagrams, outside the GIL (2900 JointStates: 170-260 UDP
+    # datagrams against 3100); a simulator's trial costs 6 ms of CPU against 7.2-9.4
+    # (README, benchmarks). SYNCHRONOUS sends on the calling thread, without waking that
+    # one: for a node that answers requests rather than streams.
+    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", publication)
     keep_freed_memory()  # the kernels' arrays, for their next call (no page faults)
     node = executor = None
     signals = StopSignals()

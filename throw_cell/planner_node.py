@@ -143,7 +143,10 @@ class PlannerNode(CellNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(PlannerNode, "planner_node", args, threads=4)
+    # A plan's response and its two latched messages go out at once, not through Fast
+    # DDS's sending thread: a compact fixed-flight plan's response arrived 1.0 ms after
+    # its callback instead of 1.8-2.2 (README, benchmarks).
+    return run(PlannerNode, "planner_node", args, threads=4, publication="SYNCHRONOUS")
 
 
 if __name__ == "__main__":
