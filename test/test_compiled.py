@@ -8,12 +8,14 @@ import numba
 import numpy as np
 import pytest
 
+import throw_planner.compiled
 from throw_planner import motion_kernel, sensitivity_kernel
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask, free_release_state, release_state
 from throw_planner.compiled import (
     PARALLEL_SAMPLES,
     balanced,
+    launch_from_one_thread,
     run_kernel,
     sincos,
 )
@@ -259,16 +261,22 @@ def test_sincos_is_within_an_ulp_of_libm():
     np.testing.assert_allclose(sine[small], np.sin(angles[small]), rtol=3e-16, atol=0)
 
 
-def test_parallel_kernels_start_from_one_launcher_thread():
-    """A batch of PARALLEL_SAMPLES samples or more runs on the launcher thread, the same
-    whatever thread asks (libgomp keeps one team); a smaller one on the caller's, with
-    one numba thread; a kernel's exception reaches its caller."""
+def test_parallel_kernels_start_from_one_launcher_thread_once_asked(monkeypatch):
+    """A batch of fewer than PARALLEL_SAMPLES samples runs on the caller's thread with
+    one numba thread, a larger one with all, on the caller's thread until
+    `launch_from_one_thread`, then on the launcher thread, the same whatever thread asks
+    (libgomp keeps one team); a kernel's exception reaches its caller."""
     def where(*args):
         return threading.current_thread().name, numba.get_num_threads(), args
 
-    name, threads, args = run_kernel(PARALLEL_SAMPLES - 1, where, 1, 2)
-    assert (name, threads, args) == (threading.current_thread().name, 1, (1, 2))
+    here, everyone = threading.current_thread().name, numba.config.NUMBA_NUM_THREADS
+    assert run_kernel(PARALLEL_SAMPLES - 1, where, 1, 2) == (here, 1, (1, 2))
+    monkeypatch.setattr(throw_planner.compiled, "_launcher", None)  # restored after the test
+    assert run_kernel(PARALLEL_SAMPLES, where) == (here, everyone, ())
+    launch_from_one_thread()
+    assert run_kernel(PARALLEL_SAMPLES - 1, where) == (here, 1, ())
     launchers = set()
+
     def ask() -> None:
         name, threads, _ = run_kernel(PARALLEL_SAMPLES, where)
         launchers.add((name, threads))
@@ -279,7 +287,7 @@ def test_parallel_kernels_start_from_one_launcher_thread():
     for thread in askers:
         thread.join()
     ((name, threads),) = launchers
-    assert name.startswith("throw_kernels") and threads == numba.config.NUMBA_NUM_THREADS
+    assert name.startswith("throw_kernels") and threads == everyone
 
     def failing():
         raise ZeroDivisionError("in the kernel")

@@ -49,7 +49,7 @@ from throw_cell.params import (
     read_params_sections,
 )
 from throw_cell.stop_signals import StopSignals
-from throw_planner.compiled import keep_freed_memory
+from throw_planner.compiled import keep_freed_memory, launch_from_one_thread
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -500,6 +500,7 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     # one: for a node that answers requests rather than streams.
     os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", publication)
     keep_freed_memory()  # the kernels' arrays, for their next call (no page faults)
+    launch_from_one_thread()  # the executor's threads call kernels: one libgomp team
     node = executor = None
     signals = StopSignals()
     try:

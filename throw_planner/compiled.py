@@ -28,19 +28,33 @@ _launcher_lock = threading.Lock()
 
 def run_kernel(samples: int, kernel: Callable, *args):
     """kernel(*args): on the calling thread alone for fewer than PARALLEL_SAMPLES samples,
-    else on all threads, started from the launcher thread (the same for every caller).
+    else on all threads, started from the calling thread or, once
+    `launch_from_one_thread` was called, from the launcher thread (the same for every
+    caller, which waits for it without the GIL and gets the kernel's exceptions)."""
+    if samples < PARALLEL_SAMPLES:
+        _use_threads(1)
+        return kernel(*args)
+    if _launcher is None:
+        return _on_all_threads(kernel, args)
+    return _launcher.submit(_on_all_threads, kernel, args).result()
+
+
+def launch_from_one_thread() -> None:
+    """From now on start every parallel loop from one launcher thread: for a process
+    whose kernels are called from several threads (a node's executor).
 
     libgomp keeps a team of worker threads for each thread that starts parallel loops,
     and while it manages more threads than there are cores its workers stop spinning
     (GOMP_SPINCOUNT throttled to 100) and sleep after every loop. A planner node's four
     executor threads each kept a team: every parallel loop of a plan then waited for
-    its worker to wake, the paper's sweep 3.3 ms against 1.9 in-process. From one
-    launcher the process has one team. The caller waits (without the GIL) and gets
-    the kernel's exceptions."""
-    if samples < PARALLEL_SAMPLES:
-        _use_threads(1)
-        return kernel(*args)
-    return _parallel_launcher().submit(_on_all_threads, kernel, args).result()
+    its worker to wake (the sweep's motion kernel 2.7-3.8 ms, 1.8-1.9 from one launcher).
+    A program that calls from one thread (the CLI, the benchmarks) has one team anyway
+    and is better off without the hand-over, which costs a thread's wake-up each loop
+    (in-process fixed-flight plans, best of 5: 7.6-10.3 ms against 7.5-7.8)."""
+    global _launcher
+    with _launcher_lock:
+        if _launcher is None:
+            _launcher = ThreadPoolExecutor(1, thread_name_prefix="throw_kernels")
 
 
 def _on_all_threads(kernel: Callable, args: tuple):
@@ -55,14 +69,6 @@ def _use_threads(count: int) -> None:
     if getattr(_chosen, "count", None) != count:
         numba.set_num_threads(count)
         _chosen.count = count
-
-
-def _parallel_launcher() -> ThreadPoolExecutor:
-    global _launcher
-    with _launcher_lock:
-        if _launcher is None:
-            _launcher = ThreadPoolExecutor(1, thread_name_prefix="throw_kernels")
-        return _launcher
 
 
 def keep_freed_memory() -> bool:
