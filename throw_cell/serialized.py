@@ -7,6 +7,10 @@ sentinel values into it, and each message of the batch is a copy of the template
 bytes with those fields written in (numpy, all messages at once). Publishing bytes
 (`Publisher.publish` takes a serialized message) then skips the conversion. The layout
 must not change within a batch: strings and sequence lengths come from the template.
+
+The planner's latched plan is one message with a trajectory point per sample; its
+points are written into the bytes of the message without them the same way
+(`with_points`).
 """
 
 from __future__ import annotations
@@ -121,7 +125,7 @@ def with_points(message, field: str, values: np.ndarray, sec: np.ndarray,
     # the count, then positions' length and (at an offset of 0 modulo 8) 4 bytes of padding
     shifted = int.from_bytes(blob[positions - 8:positions - 4], "little") == 2
     start = positions - (4 if shifted else 8)
-    if (start - ENCAPSULATION) % 8 != (4 if shifted else 0):
+    if positions < 0 or (start - ENCAPSULATION) % 8 != (4 if shifted else 0):
         raise ValueError(f"cannot locate the points of {field} in the serialized message")
     points = np.zeros(len(values), dtype=POINT_RECORD)
     for k, name in enumerate(POINT_FIELDS):
