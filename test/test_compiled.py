@@ -294,6 +294,15 @@ def test_parallel_kernels_start_from_one_launcher_thread_once_asked(monkeypatch)
     with pytest.raises(ZeroDivisionError, match="in the kernel"):
         run_kernel(PARALLEL_SAMPLES, failing)
 
+    def nested():  # a large batch asked for on the launcher runs there, not queued
+        return run_kernel(PARALLEL_SAMPLES, where)
+    outcome = []
+    caller = threading.Thread(daemon=True, target=lambda: outcome.append(run_kernel(
+        PARALLEL_SAMPLES, nested)))
+    caller.start()
+    caller.join(10.0)
+    assert outcome and outcome[0][0].startswith("throw_kernels"), "the launcher waited on itself"
+
 
 def test_kept_freed_memory_spares_the_page_faults_of_a_sweep():
     """With glibc's thresholds fixed, a sweep's arrays come back from the heap: another

@@ -30,11 +30,12 @@ def run_kernel(samples: int, kernel: Callable, *args):
     """kernel(*args): on the calling thread alone for fewer than PARALLEL_SAMPLES samples,
     else on all threads, started from the calling thread or, once
     `launch_from_one_thread` was called, from the launcher thread (the same for every
-    caller, which waits for it without the GIL and gets the kernel's exceptions)."""
+    caller, which waits for it without the GIL and gets the kernel's exceptions; a
+    call from the launcher thread itself runs there, not queued behind itself)."""
     if samples < PARALLEL_SAMPLES:
         _use_threads(1)
         return kernel(*args)
-    if _launcher is None:
+    if _launcher is None or getattr(_chosen, "launcher", False):
         return _on_all_threads(kernel, args)
     return _launcher.submit(_on_all_threads, kernel, args).result()
 
@@ -54,7 +55,12 @@ def launch_from_one_thread() -> None:
     global _launcher
     with _launcher_lock:
         if _launcher is None:
-            _launcher = ThreadPoolExecutor(1, thread_name_prefix="throw_kernels")
+            _launcher = ThreadPoolExecutor(1, thread_name_prefix="throw_kernels",
+                                           initializer=_mark_launcher)
+
+
+def _mark_launcher() -> None:
+    _chosen.launcher = True
 
 
 def _on_all_threads(kernel: Callable, args: tuple):
