@@ -329,4 +329,4 @@ def test_kept_freed_memory_spares_the_page_faults_of_a_sweep():
     faults = {mode: float(subprocess.run([sys.executable, "-c", script, mode], check=True,
                                          capture_output=True, text=True).stdout)
               for mode in ("default", "kept")}
-    assert faults["kept"] < 20 < 200 < faults["default"], faults
+    assert faults["kept"] < 20 and faults["default"] > 200, faults
