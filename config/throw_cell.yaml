@@ -87,7 +87,8 @@ monte_carlo_node:
     histogram_bins: 40
     server_timeout: 5.0                 # [s]
     recorder_stop_timeout: 15.0         # [s] above the recorder's max_settle_time
-    goals_per_simulator: 4              # trials sent ahead to each simulator
+    goals_per_simulator: 2              # goals sent ahead to each simulator
+    trials_per_goal: 25                 # trials in each goal (a simulator's execute_trials)
     simulator_timeout: 3.0              # [s] of silence before a simulator's trials move
 recorder_node:
   ros__parameters:

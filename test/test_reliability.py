@@ -167,8 +167,10 @@ def check_output_folder(result) -> dict:
 
 
 # ------------------------------------------------------------- killed simulators
+# Unrecorded campaigns run at several hundred trials a second: these are long enough
+# (seconds) that the kill or the plan comes while they run.
 def test_campaign_completes_on_the_survivor_of_a_killed_simulator(harness, cell, clients):
-    goal = campaign_goal("simulator", trials=300)
+    goal = campaign_goal("simulator", trials=2000)
     campaign = Campaign(harness, clients, goal)
     campaign.wait_for_trials(40)
     cell.process("simulator_node_2").kill()
@@ -176,7 +178,7 @@ def test_campaign_completes_on_the_survivor_of_a_killed_simulator(harness, cell,
         status, result = campaign.result()
         statistics = result.statistics
         assert status == GoalStatus.STATUS_SUCCEEDED, statistics.message
-        assert statistics.complete and statistics.trials_done == 300
+        assert statistics.complete and statistics.trials_done == 2000
         assert "simulator_node_2 lost" in statistics.message
         assert "went to simulator_node" in statistics.message
         # every trial, including the ones in flight on the killed simulator, is right
@@ -189,7 +191,7 @@ def test_campaign_completes_on_the_survivor_of_a_killed_simulator(harness, cell,
 
 def test_killed_only_simulator_fails_the_rest_then_a_restarted_one_works(
         harness, cell, clients, one_simulator):
-    campaign = Campaign(harness, clients, campaign_goal("simulator", trials=400))
+    campaign = Campaign(harness, clients, campaign_goal("simulator", trials=2000))
     campaign.wait_for_trials(20)
     killed = time.monotonic()
     cell.process("simulator_node").kill()
@@ -198,8 +200,8 @@ def test_killed_only_simulator_fails_the_rest_then_a_restarted_one_works(
     statistics = result.statistics
     done = statistics.trials_done
     assert status == GoalStatus.STATUS_ABORTED
-    assert not statistics.complete and 20 <= done < 400
-    assert statistics.message.startswith(f"no simulator left; {done} of 400 trials done; "
+    assert not statistics.complete and 20 <= done < 2000
+    assert statistics.message.startswith(f"no simulator left; {done} of 2000 trials done; "
                                          "simulator_node lost (")
     assert "were not done" in statistics.message
     # the bound is the parameter (the DDS lease, 10 s, is longer), plus slack
@@ -236,7 +238,7 @@ def test_cancel_half_way_keeps_a_consistent_partial_campaign(harness, cell, clie
 
 
 def test_plan_during_a_campaign_is_answered_while_it_runs(harness, cell, clients):
-    campaign = Campaign(harness, clients, campaign_goal("simulator", trials=400))
+    campaign = Campaign(harness, clients, campaign_goal("simulator", trials=4000))
     campaign.wait_for_trials(20)
     response = harness.call(clients["planner_node"], PlanThrow.Request(landing_x=5.0))
     running = not campaign.result_future.done()

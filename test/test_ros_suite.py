@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -43,8 +44,8 @@ from visualization_msgs.msg import MarkerArray
 
 from throw_cell.messages import compact_torques, seconds, torque_program
 from throw_cell.node_support import LockedActionClient
-from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
-from throw_interfaces.msg import ThrowPlan
+from throw_interfaces.action import ExecuteThrow, ExecuteTrials, RunMonteCarlo
+from throw_interfaces.msg import Landing, ThrowPlan
 from throw_interfaces.srv import PlanThrow
 from throw_planner.plan_table import plan_from_table
 from throw_planner.planner import plan_throw
@@ -279,6 +280,91 @@ def test_execute_throw_lands_where_the_batch_engine_says(harness, throw_client, 
                                atol=2e-9)
 
 
+@pytest.fixture(scope="module")
+def trials_client(harness, suite):
+    return LockedActionClient(harness.node, ExecuteTrials, "/simulator_node/execute_trials")
+
+
+def trials_goal(plan: ThrowPlan, offsets: list, frictions: list, models: list = (),
+                first_id: int = 60) -> ExecuteTrials.Goal:
+    """An execute_trials goal of a plan's compact throw, one trial per offset."""
+    program = torque_program(plan.trajectory, plan.release.time)
+    return ExecuteTrials.Goal(**compact_torques(program),
+                              trial_ids=list(range(first_id, first_id + len(offsets))),
+                              initial_offsets=[v for offset in offsets for v in offset],
+                              coulomb_frictions=frictions, models=list(models))
+
+
+def test_execute_trials_throws_each_trial_as_the_plant_says(harness, trials_client, paper_plan,
+                                                           config):
+    """Three trials in one goal, one of them with a wrong arm: each lands where the plant
+    says and is published whole (its joint states, its landing), in the goal's order."""
+    from throw_cell.messages import model_perturbation
+    from throw_sim.model_trials import perturbed_throw
+
+    offsets = [[0.004, -0.003, 0.002], [-0.002, 0.001, 0.0], [0.0, 0.0, 0.003]]
+    frictions, errors = [0.6, 0.0, 0.3], {"link_mass_3": 0.01, "torque_gain_2": 0.01}
+    models = [model_perturbation({}), model_perturbation(errors), model_perturbation({})]
+    states, landings = [], []
+    joints = harness.node.create_subscription(JointState, "joint_states", states.append, 2000)
+    landed = harness.node.create_subscription(Landing, "landing", landings.append, 100)
+    wait_until(lambda: joints.get_publisher_count() >= 1 and landed.get_publisher_count() >= 1,
+               what="joint_states and landing publishers")
+    status, result = harness.run_action(trials_client,
+                                        trials_goal(paper_plan, offsets, frictions, models))
+    assert status == GoalStatus.STATUS_SUCCEEDED
+    assert [landing.trial_id for landing in result.landings] == [60, 61, 62]
+    program = torque_program(paper_plan.trajectory, paper_plan.release.time)
+    for n, landing in enumerate(result.landings):
+        arm, applied, _ = perturbed_throw(config.arm, program, errors if n == 1 else {})
+        plant = simulate_throws(arm, applied, np.array([offsets[n]]), frictions[n],
+                                config.substeps)
+        assert landing.success, landing.message
+        assert abs(landing.landing_x - plant.landing_x[0]) <= 1e-9
+        assert landing.coulomb_friction == frictions[n] and landing.model == models[n]
+    samples = len(paper_plan.trajectory.points) - 1  # all but the resting start, per trial
+
+    def moving() -> list:
+        return [s for s in list(states) if any(v != 0.0 for v in s.velocity)]
+
+    wait_until(lambda: len(moving()) >= 3 * samples and len(landings) >= 3,
+               what="the three trials' joint states and landings")
+    harness.destroy(joints)
+    harness.destroy(landed)
+    assert len(moving()) == 3 * samples
+    assert np.all(np.diff([seconds(s.header.stamp) for s in moving()]) > 0)
+    assert [(landing.trial_id, landing.landing_x) for landing in landings] == [
+        (landing.trial_id, landing.landing_x) for landing in result.landings]
+
+
+def test_a_bad_execute_trials_goal_is_refused_and_nothing_is_thrown(harness, trials_client,
+                                                                    paper_plan):
+    landings = []
+    landed = harness.node.create_subscription(Landing, "landing", landings.append, 100)
+    wait_until(lambda: landed.get_publisher_count() >= 1, what="landing publisher")
+    goal = trials_goal(paper_plan, [[0.0] * 3, [0.0] * 3], [0.0])  # a friction short
+    status, result = harness.run_action(trials_client, goal)
+    assert status == GoalStatus.STATUS_ABORTED
+    assert [landing.trial_id for landing in result.landings] == [60, 61]
+    for landing in result.landings:
+        assert not landing.success
+        assert landing.message == ("bad goal: 2 trial_ids need 6 initial_offsets, 2 "
+                                   "coulomb_frictions and 2 models or none; got 6, 1 and 0")
+    bad_friction = trials_goal(paper_plan, [[0.0] * 3, [0.0] * 3], [0.0, -1.0])
+    status, result = harness.run_action(trials_client, bad_friction)
+    assert status == GoalStatus.STATUS_ABORTED
+    assert result.landings[0].message == ("bad goal: coulomb_friction must be finite and "
+                                          "non-negative, got -1.0")
+    # the node still throws, and only this goal's trial landed
+    status, result = harness.run_action(trials_client, trials_goal(paper_plan, [[0.0] * 3],
+                                                                   [0.0], first_id=70))
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.landings[0].success
+    wait_until(lambda: any(landing.trial_id == 70 for landing in landings),
+               what="the good goal's landing")
+    harness.destroy(landed)
+    assert [landing.trial_id for landing in landings] == [70]
+
+
 def test_the_arm_brakes_while_the_ball_flies(harness, throw_client, paper_plan):
     """One time-ordered stream: joint states through the follow-through to rest, the
     ball from the release, the landing stamped when the ball arrives."""
@@ -408,8 +494,9 @@ def test_up_records_every_simulators_arm(harness, campaign_client, config):
 
     from throw_cell.bag import cell_typestore
 
-    _, result = harness.run_action(campaign_client, campaign_goal("simulator", True),
-                                   timeout=120)
+    # three goals of trials_per_goal (25): the second simulator takes one at once
+    _, result = harness.run_action(campaign_client,
+                                   campaign_goal("simulator", True, trials=60), timeout=120)
     assert result.statistics.complete, result.statistics.message
     typestore = cell_typestore()
     moving: dict[str, int] = {}
@@ -426,7 +513,7 @@ def test_up_records_every_simulators_arm(harness, campaign_client, config):
     samples = len(plan_torques(core))
     assert set(moving) == {"/joint_states", "/simulator_node_2/joint_states"}
     assert min(moving.values()) > 0  # both arms threw
-    assert sum(moving.values()) == 20 * (samples - 1)  # all but each throw's first sample
+    assert sum(moving.values()) == 60 * (samples - 1)  # all but each throw's first sample
 
 
 @pytest.fixture(scope="module")

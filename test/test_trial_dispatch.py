@@ -48,51 +48,89 @@ class FakeClient:
     answers: "all" (accept and land), "accept" (accept, then fall silent: no result),
     "none" (no goal response at all). The first `dropped` goal requests get no answer
     whatever `answers` says, and after `dies_after` requests it answers none (killed).
+    `short` results leave the last trial's landing out.
     """
 
     def __init__(self, answers: str = "all", in_graph: bool = True, offset: float = 0.0,
-                 dropped: int = 0, dies_after: int | None = None):
+                 dropped: int = 0, dies_after: int | None = None, short: bool = False):
         self.answers, self.in_graph, self.offset = answers, in_graph, offset
-        self.dropped, self.dies_after = dropped, dies_after
+        self.dropped, self.dies_after, self.short = dropped, dies_after, short
         self.delay = 0.002  # [s] per goal
-        self.held: list[tuple[int, Future]] = []
-        self.sent: list[int] = []
+        self.held: list[tuple[list[int], Future]] = []
+        self.goals: list[list[int]] = []  # the trials of each goal request, in order
+        self.sent: list[int] = []  # the trials of every request
         self.canceled: list[int] = []  # trials of the goals the dispatcher canceled
 
     def server_is_ready(self) -> bool:
         return self.in_graph
 
     def send_goal_async(self, goal, feedback_callback=None) -> Future:
-        self.sent.append(goal.trial_id)
+        trials = list(goal.trial_ids)
+        self.goals.append(trials)
+        self.sent += trials
         future = Future()
-        dead = self.dies_after is not None and len(self.sent) > self.dies_after
-        if len(self.sent) <= self.dropped or self.answers == "none" or dead:
-            self.held.append((goal.trial_id, future))
+        dead = self.dies_after is not None and len(self.goals) > self.dies_after
+        if len(self.goals) <= self.dropped or self.answers == "none" or dead:
+            self.held.append((trials, future))
         else:
-            threading.Timer(self.delay, future.set_result,
-                            [self.handle(goal.trial_id)]).start()
+            threading.Timer(self.delay, future.set_result, [self.handle(trials)]).start()
         return future
 
-    def handle(self, k: int):
+    def handle(self, trials: list[int]):
         result = Future()
         if self.answers != "accept":
-            landing = Landing(trial_id=k, success=True,
-                              landing_x=5.0 + k / 1000 + self.offset, flight_time=2.3)
-            result.set_result(SimpleNamespace(result=SimpleNamespace(landing=landing)))
+            landings = [Landing(trial_id=k, success=True,
+                                landing_x=5.0 + k / 1000 + self.offset, flight_time=2.3)
+                        for k in trials[:len(trials) - self.short]]
+            result.set_result(SimpleNamespace(result=SimpleNamespace(landings=landings)))
         return SimpleNamespace(accepted=True, get_result_async=lambda: result,
-                               cancel_goal_async=lambda: self.canceled.append(k))
+                               cancel_goal_async=lambda: self.canceled.extend(trials))
 
     def answer_late(self) -> None:
-        for k, future in self.held:
-            future.set_result(self.handle(k))
+        for trials, future in self.held:
+            future.set_result(self.handle(trials))
 
 
-def dispatch(clients: dict[str, FakeClient], trials: int, silence: float = 0.2):
+def dispatch(clients: dict[str, FakeClient], trials: int, silence: float = 0.2,
+             trials_per_goal: int = 1):
     outcome, done = empty_outcome(trials), np.zeros(trials, bool)
     simulators = [Simulator(name, client) for name, client in clients.items()]
-    return TrialDispatch(simulators, lambda k: SimpleNamespace(trial_id=k), outcome, done,
-                         per_simulator=2, silence_limit=silence,
-                         logger=logging.getLogger("test"), progress=lambda: None)
+    return TrialDispatch(simulators, lambda ids: SimpleNamespace(trial_ids=list(ids)),
+                         outcome, done, per_simulator=2, silence_limit=silence,
+                         logger=logging.getLogger("test"), progress=lambda: None,
+                         trials_per_goal=trials_per_goal)
+
+
+def test_trials_go_out_in_goals_of_trials_per_goal():
+    first, second = FakeClient(), FakeClient()
+    campaign = dispatch({"first": first, "second": second}, trials=45, trials_per_goal=10)
+    assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    assert campaign.done.all() and not campaign.outcome.failed.any()
+    np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(45) / 1000)
+    goals = sorted(first.goals + second.goals)
+    assert goals == [list(range(k, min(k + 10, 45))) for k in range(0, 45, 10)]
+    assert first.goals and second.goals  # both threw
+
+
+def test_a_lost_simulators_goals_go_whole_to_the_other():
+    good, silent = FakeClient(), FakeClient(answers="accept")
+    campaign = dispatch({"good": good, "silent": silent}, trials=40, trials_per_goal=5)
+    assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(40) / 1000)
+    assert len(silent.goals) == 2 and all(len(goal) == 5 for goal in silent.goals)
+    assert all(goal in good.goals for goal in silent.goals)  # the same goals, thrown there
+    [note] = campaign.notes
+    assert note.endswith(f"its trials {sorted(silent.sent)} went to good")
+    assert sorted(silent.canceled) == sorted(silent.sent)
+
+
+def test_the_trials_of_a_result_without_a_landing_each_fail():
+    """A result whose landings are not one a trial is not trusted for any of them."""
+    short = FakeClient(short=True)
+    campaign = dispatch({"short": short}, trials=12, trials_per_goal=4)
+    assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    assert campaign.done.all() and campaign.outcome.failed.all()
+    assert np.isnan(campaign.outcome.landing_x).all()
 
 
 def test_a_silent_simulator_is_lost_and_its_trials_go_to_the_other():

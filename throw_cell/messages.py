@@ -158,6 +158,12 @@ def goal_program(goal) -> TorqueProgram:
     one its compact torques; ValueError says what is wrong."""
     if goal.trajectory.points:
         return torque_program(goal.trajectory, goal.release_time)
+    return compact_program(goal)
+
+
+def compact_program(goal) -> TorqueProgram:
+    """The program of a goal's compact fields (`compact_torques`: an ExecuteThrow goal
+    without trajectory, an ExecuteTrials goal); ValueError says what is wrong."""
     efforts = np.asarray(goal.efforts, dtype=float)
     if not _whole_samples(efforts):
         raise ValueError(f"a goal without trajectory needs efforts for 3 or more samples of "
@@ -167,7 +173,7 @@ def goal_program(goal) -> TorqueProgram:
 
 
 def compact_torques(program: TorqueProgram) -> dict:
-    """ExecuteThrow goal fields that carry a program without a trajectory."""
+    """ExecuteThrow (without a trajectory) and ExecuteTrials goal fields of a program."""
     return {"efforts": array("d", program.torque.tobytes()), "time_step": program.time_step,
             "start_positions": program.start_theta.tolist(),
             "release_time": program.release_time}

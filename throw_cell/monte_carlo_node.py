@@ -1,11 +1,11 @@
 """monte_carlo_node: the `run_monte_carlo` action.
 
 Mode `batch` throws every trial in-process with the batch plant; mode `simulator`
-sends every trial to simulator nodes over their `execute_throw` actions,
-`goals_per_simulator` goals ahead on each, so a campaign spreads over processes and
-hosts. Trial k gets the same perturbation in both modes: theta(0) and mu_c as in the
-paper, and with the goal's `model_sources` every other source with a std of the node's
-`uncertainty.*`.
+sends the trials to simulator nodes over their `execute_trials` actions,
+`trials_per_goal` a goal and `goals_per_simulator` goals ahead on each, so a campaign
+spreads over processes and hosts. Trial k gets the same perturbation in both modes:
+theta(0) and mu_c as in the paper, and with the goal's `model_sources` every other
+source with a std of the node's `uncertainty.*`.
 Each campaign writes trials.csv and summary.json to its own folder, and is recorded
 when the goal asks for it.
 """
@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 import traceback
+from array import array
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -40,7 +41,7 @@ from throw_cell.node_support import (
 from throw_cell.params import SPECS, ParameterSpec
 from throw_cell.simulator_node import STREAM_QOS
 from throw_cell.trial_dispatch import Simulator, SimulatorClients, TrialDispatch
-from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+from throw_interfaces.action import ExecuteTrials, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
 from throw_planner.planner import FLIGHTS, compile_ahead, plan_throw
@@ -75,9 +76,13 @@ NODE_PARAMETERS = (
     ParameterSpec("recorder_stop_timeout", 15.0,
                   "how long a recorder's stop may take: it writes what is still arriving "
                   "(its max_settle_time) [s]", 0.1, 600.0),
-    # 1-4 through two simulators (one hour, 400 trials, not recorded): 127, 142-150, 167,
-    # 180 trials/s; recorded, the recorder bounds it (69-86 trials/s for 2, 4 or 8)
-    ParameterSpec("goals_per_simulator", 4, "trials sent ahead to each simulator", 1, 100),
+    # 400 trials through two simulators, not recorded (one hour): a trial a goal, 4 ahead,
+    # 192 trials/s; 10 a goal, 2 ahead, 543/s; 25 or 50, 2 or 4 ahead, 693-700/s.
+    # Recorded, the recorder bounds it: 81, 110 and 113-119/s.
+    ParameterSpec("goals_per_simulator", 2, "goals sent ahead to each simulator", 1, 100),
+    ParameterSpec("trials_per_goal", 25, "trials in each goal to a simulator (its "
+                  "execute_trials action; a lost simulator's goals go whole to the others)",
+                  1, 10_000),
     ParameterSpec("simulator_timeout", 3.0,
                   "a simulator with trials that sends nothing for this long is lost; its "
                   "trials go to the other simulators [s]", 0.1, 3600.0),
@@ -103,7 +108,8 @@ class MonteCarloNode(CellNode):
             MonteCarloStatistics, "monte_carlo_statistics", LATCHED)
         self.landing_publisher = self.create_publisher(Landing, "landing", STREAM_QOS)
         self.simulators = SimulatorClients(lambda name: LockedActionClient(
-            self, ExecuteThrow, f"/{name.strip('/')}/execute_throw", callback_group=self.group))
+            self, ExecuteTrials, f"/{name.strip('/')}/execute_trials",
+            callback_group=self.group))
         for name in self.parameters["simulators"]:  # discovered before the first campaign
             self.simulators.client(name)
         self.create_timer(CLIENT_SETTLE_PERIOD, lambda: self.simulators.settle(time.monotonic()),
@@ -259,7 +265,7 @@ class MonteCarloNode(CellNode):
         return outcome, done, "", []
 
     def run_simulators(self, goal_handle, plan, program, perturbations):
-        """Every trial through a simulator's execute_throw; lost simulators' trials move."""
+        """Every trial through a simulator's execute_trials; lost simulators' trials move."""
         with self.simulators.in_use():
             names = self.parameters["simulators"]
             deadline = time.monotonic() + self.parameters["server_timeout"]
@@ -270,19 +276,22 @@ class MonteCarloNode(CellNode):
                 raise CampaignError("no simulator answered: " + ", ".join(names))
             torques = compact_torques(program)
 
-            def goal_of(k: int) -> ExecuteThrow.Goal:
-                return ExecuteThrow.Goal(**torques, trial_id=k,
-                                         initial_offset=perturbations.initial_offset[k].tolist(),
-                                         coulomb_friction=float(perturbations.coulomb_friction[k]),
-                                         model=trial_model(perturbations, k),
-                                         landing_height=plan.flight.landing_height)
+            def goal_of(trials: list[int]) -> ExecuteTrials.Goal:
+                return ExecuteTrials.Goal(
+                    **torques, landing_height=plan.flight.landing_height, trial_ids=trials,
+                    initial_offsets=array("d", perturbations.initial_offset[trials].tobytes()),
+                    coulomb_frictions=array("d", perturbations.coulomb_friction[
+                        trials].tobytes()),
+                    models=[trial_model(perturbations, k) for k in trials]
+                    if perturbations.model else [])
 
             outcome = empty_outcome(perturbations.trials)
             done = np.zeros(perturbations.trials, bool)
             dispatch = TrialDispatch(ready, goal_of, outcome, done,
                                      self.parameters["goals_per_simulator"],
                                      self.parameters["simulator_timeout"], self.get_logger(),
-                                     lambda: self.feedback(goal_handle, outcome, done))
+                                     lambda: self.feedback(goal_handle, outcome, done),
+                                     self.parameters["trials_per_goal"])
             reason = dispatch.run(lambda: goal_handle.is_cancel_requested)
             notes = [f"{s.name} did not answer within server_timeout; not used"
                      for s in simulators if s not in ready] + dispatch.notes

@@ -1,8 +1,10 @@
-"""simulator_node: the `execute_throw` action over the nonlinear plant.
+"""simulator_node: the `execute_throw` and `execute_trials` actions over the nonlinear plant.
 
 A goal's trajectory runs to its last point (the follow-through brakes the arm to rest)
 while the ball, let go at release_time plus the goal's release delay, flies: joint
-states, ball positions and the landing go out in one time-ordered stream.
+states, ball positions and the landing go out in one time-ordered stream. An
+`execute_trials` goal throws several perturbed trials of one throw like that, one after
+the other (a Monte-Carlo campaign's: one goal per trial cost more than the throws).
 
 Simulated time starts at 0 and advances with every throw (as fast as possible, or
 at `real_time_factor` times wall-clock pace) and with wall-clock time while idle,
@@ -17,6 +19,7 @@ import sys
 import threading
 import time
 from array import array
+from collections.abc import Callable
 
 import numpy as np
 from geometry_msgs.msg import Point, PointStamped, Vector3
@@ -33,6 +36,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from throw_cell.messages import (
     STAMP_FIELDS,
+    compact_program,
     goal_program,
     perturbation_values,
     set_stamp,
@@ -48,7 +52,8 @@ from throw_cell.node_support import (
 )
 from throw_cell.params import ParameterSpec
 from throw_cell.serialized import MessageBatch
-from throw_interfaces.action import ExecuteThrow
+from throw_cell.trial_dispatch import trial_span
+from throw_interfaces.action import ExecuteThrow, ExecuteTrials
 from throw_interfaces.msg import Landing
 from throw_planner.ballistics import MAX_LANDING_HEIGHT
 from throw_planner.motion import start_joint_angles
@@ -98,7 +103,8 @@ NODE_PARAMETERS = (
 
 
 class SimulatorNode(CellNode):
-    """Throws one trial per goal and publishes what a real cell would."""
+    """Throws the trials of its goals (one of execute_throw, several of execute_trials)
+    and publishes what a real cell would."""
 
     def __init__(self) -> None:
         super().__init__("simulator_node")
@@ -132,12 +138,20 @@ class SimulatorNode(CellNode):
             # a second, 600 goals: the Monte-Carlo node spent half its CPU converting them.
             result_timeout=float(self.parameters["result_timeout"]),
             status_timeout=self.parameters["status_timeout"])
+        self.trials_server = LockedActionServer(
+            self, ExecuteTrials, "~/execute_trials", self.execute_trials,
+            goal_callback=lambda _: GoalResponse.ACCEPT,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+            result_timeout=float(self.parameters["result_timeout"]),
+            status_timeout=self.parameters["status_timeout"])
         self.streams = (self.joint_publisher, self.ball_publisher, self.landing_publisher)
         self.readers_waited_for = {publisher.topic_name: 0 for publisher in self.streams}
         self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.idle_timer = self.create_timer(1.0 / self.parameters["idle_rate"], self.idle,
                                             ReentrantCallbackGroup(), clock=self.wall_clock)
-        self.get_logger().info(f"ready: action {self.action_server_name()}, topics "
+        self.get_logger().info(f"ready: actions {self.action_server_name()}, "
+                               f"{self.get_fully_qualified_name()}/execute_trials, topics "
                                "joint_states, ball, landing, sim_markers")
 
     def action_server_name(self) -> str:
@@ -168,9 +182,13 @@ class SimulatorNode(CellNode):
     # ------------------------------------------------------------------ throw
     def execute(self, goal_handle) -> ExecuteThrow.Result:
         # rclpy runs each accepted goal as an executor task, outside callback groups:
-        # goals queue here so that throws never overlap in simulated time.
+        # goals of both actions queue here so that throws never overlap in simulated time.
         with self.throw_lock:
             return self.throw(goal_handle)
+
+    def execute_trials(self, goal_handle) -> ExecuteTrials.Result:
+        with self.throw_lock:
+            return self.throw_trials(goal_handle)
 
     def throw(self, goal_handle) -> ExecuteThrow.Result:
         goal = goal_handle.request
@@ -178,61 +196,118 @@ class SimulatorNode(CellNode):
                           model=goal.model)
         landing.initial_offset = list(goal.initial_offset)
         landing.coulomb_friction = goal.coulomb_friction
-        config = self.parameters.config
         try:
             program = goal_program(goal)
-            offset = np.asarray(goal.initial_offset, dtype=float)
-            if not np.all(np.isfinite(offset)):
-                raise ValueError("initial_offset must be finite")
-            if not math.isfinite(goal.coulomb_friction) or goal.coulomb_friction < 0:
-                raise ValueError(f"coulomb_friction must be finite and non-negative, got "
-                                 f"{goal.coulomb_friction}")
-            if not 0.0 <= goal.landing_height <= MAX_LANDING_HEIGHT:  # NaN included
-                raise ValueError(f"landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, got "
-                                 f"{goal.landing_height}")
-            arm, applied, delay = self.perturbed(program, perturbation_values(goal.model))
-            outcome = simulate_throws(arm, applied, offset[None], goal.coulomb_friction,
-                                      config.substeps, record=True,
-                                      landing_height=goal.landing_height, release_delay=delay)
+            trial = self.simulate(program, landing)
         except ValueError as error:
             landing.success, landing.message = False, f"bad goal: {error}"
             self.get_logger().warning(f"trial {goal.trial_id}: {landing.message}")
             goal_handle.abort()
             return ExecuteThrow.Result(landing=landing)
 
-        failed = bool(outcome.failed[0])
-        release_time = program.release_time + delay
-        flight_time = 0.0 if failed else float(outcome.flight_time[0])
-        landing.release_position = Point(x=float(outcome.release_position[0, 0]),
-                                         y=float(outcome.release_position[0, 1]))
-        landing.release_velocity = Vector3(x=float(outcome.release_velocity[0, 0]),
-                                           y=float(outcome.release_velocity[0, 1]))
-        landing.flight_time = flight_time
-        if failed:
-            landing.success = False
-            landing.landing_x = float("nan")
-            landing.message = ("the simulation diverged" if not np.all(np.isfinite(
-                outcome.release_velocity)) else "the ball was released below the ground")
-            self.get_logger().warning(f"trial {goal.trial_id} failed: {landing.message}")
-        else:
-            landing.success, landing.landing_x = True, float(outcome.landing_x[0])
-        self.wait_for_new_readers()
-        with self.lock:
-            self.busy = True
-            start_time = self.sim_time + program.time_step  # after the last stamp
-        try:  # while busy, only this thread advances sim_time (as it publishes)
-            if self.play(goal_handle, applied, outcome, start_time, release_time, landing):
-                goal_handle.canceled()
-                landing.success, landing.message = False, "canceled"
-                return ExecuteThrow.Result(landing=landing)
-        finally:
-            with self.lock:
-                self.busy = False
+        def feedback(sim_time: float, phase: str) -> None:
+            self.send_feedback(goal_handle, ExecuteThrow.Feedback(sim_time=sim_time,
+                                                                  phase=phase))
+
+        if self.publish_trial(goal_handle, program, *trial, landing, feedback):
+            goal_handle.canceled()
+            landing.success, landing.message = False, "canceled"
+            return ExecuteThrow.Result(landing=landing)
         if landing.success:
             goal_handle.succeed()
         else:
             goal_handle.abort()
         return ExecuteThrow.Result(landing=landing)
+
+    def throw_trials(self, goal_handle) -> ExecuteTrials.Result:
+        """The goal's trials one after the other, each as `throw` would; every trial is
+        simulated before the first is published, so a bad goal publishes nothing."""
+        goal = goal_handle.request
+        landings = trial_landings(goal)
+        try:
+            if len(goal.initial_offsets) != 3 * len(landings) or len(
+                    goal.coulomb_frictions) != len(landings) or (
+                    goal.models and len(goal.models) != len(landings)):
+                raise ValueError(f"{len(landings)} trial_ids need {3 * len(landings)} "
+                                 f"initial_offsets, {len(landings)} coulomb_frictions and "
+                                 f"{len(landings)} models or none; got "
+                                 f"{len(goal.initial_offsets)}, {len(goal.coulomb_frictions)}"
+                                 f" and {len(goal.models)}")
+            if not landings:
+                raise ValueError("no trial_ids")
+            program = compact_program(goal)
+            trials = [self.simulate(program, landing) for landing in landings]
+        except ValueError as error:
+            for landing in landings:
+                landing.success, landing.message = False, f"bad goal: {error}"
+            self.get_logger().warning(f"{trial_span(goal.trial_ids)}: bad goal: "
+                                      f"{error}")
+            goal_handle.abort()
+            return ExecuteTrials.Result(landings=landings)
+        done = 0
+
+        def feedback(sim_time: float, phase: str) -> None:  # at most every FEEDBACK_PERIOD
+            if done == 0 or time.monotonic() - self.last_feedback >= FEEDBACK_PERIOD:
+                self.send_feedback(goal_handle, ExecuteTrials.Feedback(trials_done=done,
+                                                                       sim_time=sim_time))
+
+        for landing, trial in zip(landings, trials, strict=True):
+            if self.publish_trial(goal_handle, program, *trial, landing, feedback):
+                for rest in landings[done:]:
+                    rest.success, rest.message = False, "canceled"
+                goal_handle.canceled()
+                return ExecuteTrials.Result(landings=landings)
+            done += 1
+        goal_handle.succeed()
+        return ExecuteTrials.Result(landings=landings)
+
+    def simulate(self, program, landing: Landing) -> tuple:
+        """One trial of the program, perturbed as `landing` says (initial_offset,
+        coulomb_friction, model, landing_height), its outcome filled into `landing`:
+        (applied torques, outcome, release time); ValueError says what is wrong."""
+        offset = np.asarray(landing.initial_offset, dtype=float)
+        if not np.all(np.isfinite(offset)):
+            raise ValueError("initial_offset must be finite")
+        friction = landing.coulomb_friction
+        if not math.isfinite(friction) or friction < 0:
+            raise ValueError(f"coulomb_friction must be finite and non-negative, got "
+                             f"{friction}")
+        if not 0.0 <= landing.landing_height <= MAX_LANDING_HEIGHT:  # NaN included
+            raise ValueError(f"landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, got "
+                             f"{landing.landing_height}")
+        arm, applied, delay = self.perturbed(program, perturbation_values(landing.model))
+        outcome = simulate_throws(arm, applied, offset[None], friction,
+                                  self.parameters.config.substeps, record=True,
+                                  landing_height=landing.landing_height, release_delay=delay)
+        failed = bool(outcome.failed[0])
+        landing.release_position = Point(x=float(outcome.release_position[0, 0]),
+                                         y=float(outcome.release_position[0, 1]))
+        landing.release_velocity = Vector3(x=float(outcome.release_velocity[0, 0]),
+                                           y=float(outcome.release_velocity[0, 1]))
+        landing.flight_time = 0.0 if failed else float(outcome.flight_time[0])
+        if failed:
+            landing.success = False
+            landing.landing_x = float("nan")
+            landing.message = ("the simulation diverged" if not np.all(np.isfinite(
+                outcome.release_velocity)) else "the ball was released below the ground")
+            self.get_logger().warning(f"trial {landing.trial_id} failed: {landing.message}")
+        else:
+            landing.success, landing.landing_x = True, float(outcome.landing_x[0])
+        return applied, outcome, program.release_time + delay
+
+    def publish_trial(self, goal_handle, program, applied, outcome, release_time: float,
+                      landing: Landing, feedback: Callable[[float, str], None]) -> bool:
+        """Publish a simulated trial after the last stamp (`play`); True if canceled."""
+        self.wait_for_new_readers()
+        with self.lock:
+            self.busy = True
+            start_time = self.sim_time + program.time_step  # after the last stamp
+        try:  # while busy, only this thread advances sim_time (as it publishes)
+            return self.play(goal_handle, applied, outcome, start_time, release_time,
+                             landing, feedback)
+        finally:
+            with self.lock:
+                self.busy = False
 
     def wait_for_new_readers(self) -> None:
         """Until the streams' readers new in the graph have matched this node's writers,
@@ -288,7 +363,7 @@ class SimulatorNode(CellNode):
             raise ValueError(f"model perturbation makes an impossible arm: {error}") from None
 
     def play(self, goal_handle, program, outcome, start_time: float, release_time: float,
-             landing: Landing) -> bool:
+             landing: Landing, feedback: Callable[[float, str], None]) -> bool:
         """Publish the throw as it happens, one time-ordered stream: the arm's samples
         through the follow-through, the ball's flight from the release at ball_rate and
         the landing when the ball arrives; True if the goal was canceled."""
@@ -319,11 +394,11 @@ class SimulatorNode(CellNode):
         theta, trace, phase = history[0, 0, :, 0], None, "throwing"
         logger = self.get_logger()
         wall_start = time.monotonic()
-        self.send_feedback(goal_handle, 0.0, phase)
+        feedback(0.0, phase)
         for n, (t, kind, row) in enumerate(events):
             if n % CANCEL_CHECK_EVENTS == 0 and goal_handle.is_cancel_requested:
                 return True
-            self.pace(goal_handle, wall_start, t, phase)
+            self.pace(feedback, wall_start, t, phase)
             if kind == JOINT:
                 publish_stream(self.joint_publisher, joint_messages[row], logger)
                 index = joints[row]
@@ -332,7 +407,7 @@ class SimulatorNode(CellNode):
             elif kind == BALL:
                 if row == 0:
                     phase = "flight"
-                    self.send_feedback(goal_handle, t, phase)
+                    feedback(t, phase)
                 publish_stream(self.ball_publisher, ball_messages[row], logger)
                 trace = path[: row + 1]
                 show = row % marker_stride == 0 or row == len(flight) - 1
@@ -341,7 +416,7 @@ class SimulatorNode(CellNode):
                                         frame_id=self.parameters["frame_id"])
                 publish_stream(self.landing_publisher, landing, logger)
                 phase = "landed"
-                self.send_feedback(goal_handle, t, phase)
+                feedback(t, phase)
                 show = False
             self.advance(start_time + t)
             if show:
@@ -373,7 +448,8 @@ class SimulatorNode(CellNode):
         ) if len(ball_times) else []
         return joint_messages, ball_messages
 
-    def pace(self, goal_handle, wall_start: float, sim_elapsed: float, phase: str) -> None:
+    def pace(self, feedback: Callable[[float, str], None], wall_start: float,
+             sim_elapsed: float, phase: str) -> None:
         """Wait for the wall clock at real_time_factor, with feedback every FEEDBACK_PERIOD."""
         factor = self.parameters["real_time_factor"]
         if factor <= 0:
@@ -382,10 +458,10 @@ class SimulatorNode(CellNode):
         while (delay := wake - time.monotonic()) > 0:
             time.sleep(min(delay, FEEDBACK_PERIOD))
             if time.monotonic() - self.last_feedback >= FEEDBACK_PERIOD:
-                self.send_feedback(goal_handle, sim_elapsed, phase)
+                feedback(sim_elapsed, phase)
 
-    def send_feedback(self, goal_handle, sim_time: float, phase: str) -> None:
-        goal_handle.publish_feedback(ExecuteThrow.Feedback(sim_time=sim_time, phase=phase))
+    def send_feedback(self, goal_handle, message) -> None:
+        goal_handle.publish_feedback(message)
         self.last_feedback = time.monotonic()
 
     # --------------------------------------------------------------- publish
@@ -440,6 +516,23 @@ class SimulatorNode(CellNode):
             path.points = [Point(x=float(x), y=float(y)) for x, y in trace]
             markers += [ball, path]
         self.marker_publisher.publish(MarkerArray(markers=markers))
+
+
+def trial_landings(goal) -> list[Landing]:
+    """An ExecuteTrials goal's trials as Landings that carry their perturbations (where the
+    goal has them: one that lacks some is refused)."""
+    offsets = np.asarray(goal.initial_offsets, dtype=float)
+    landings = []
+    for n, trial_id in enumerate(goal.trial_ids):
+        landing = Landing(trial_id=int(trial_id), landing_height=goal.landing_height)
+        if len(offsets) >= 3 * n + 3:
+            landing.initial_offset = offsets[3 * n:3 * n + 3]
+        if len(goal.coulomb_frictions) > n:
+            landing.coulomb_friction = float(goal.coulomb_frictions[n])
+        if len(goal.models) > n:
+            landing.model = goal.models[n]
+        landings.append(landing)
+    return landings
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,6 +1,8 @@
 """Trials of a campaign spread over simulator action servers (ROS-free logic).
 
-The Monte-Carlo node hands this dispatcher one action client per simulator; the
+The trials go out in goals of `trials_per_goal` each (a simulator's `execute_trials`
+action), so the cell spends its time on the throws rather than on one goal's exchange
+a trial. The Monte-Carlo node hands this dispatcher one action client per simulator; the
 dispatcher only uses what an rclpy ActionClient offers (send_goal_async with
 feedback, futures with done callbacks, server_is_ready), so it is tested with
 stand-in clients and no DDS (test/test_trial_dispatch.py). Between campaigns the
@@ -82,11 +84,12 @@ class SimulatorClients:
 
 @dataclass(eq=False)
 class Simulator:
-    """One simulator's part in a campaign: its trials in flight and when it last spoke."""
+    """One simulator's part in a campaign: its goals in flight (by their index among the
+    campaign's goals) and when it last spoke."""
 
     name: str
-    client: Any  # an rclpy ActionClient of ExecuteThrow (LockedActionClient)
-    in_flight: set[int] = field(default_factory=set)  # trials sent to it
+    client: Any  # an rclpy ActionClient of ExecuteTrials (LockedActionClient)
+    in_flight: set[int] = field(default_factory=set)  # goals sent to it
     accepted: dict[int, Any] = field(default_factory=dict)  # of those, its goal handles
     # The others, whose goal it has not answered yet: (requests sent, when the last went).
     requested: dict[int, tuple[int, float]] = field(default_factory=dict)
@@ -97,12 +100,14 @@ class Simulator:
 
 
 class TrialDispatch:
-    """Trials spread over simulators, `per_simulator` goals in flight on each.
+    """Trials spread over simulators in goals of `trials_per_goal` trials (`goal_of` makes
+    a goal of trial indices; its result's `landings` are theirs, in order),
+    `per_simulator` goals in flight on each.
 
     A simulator is lost when its action server is out of the ROS graph for GRAPH_GRACE,
     or when it sends nothing (goal response, feedback, result) for `silence_limit`
     seconds while it runs trials it accepted: its trials go back to the queue for the
-    others. A goal request it has not answered within `silence_limit` is sent again if
+    others (whole goals). A goal request it has not answered within `silence_limit` is sent again if
     it has answered none yet (DDS drops the answers of a node that has only just
     started until discovery completes; the node never runs such a goal), and it is
     lost when it answers none of GOAL_ATTEMPTS requests; one that has answered others
@@ -114,14 +119,17 @@ class TrialDispatch:
     flight), or when no simulator is left.
     """
 
-    def __init__(self, simulators: list[Simulator], goal_of: Callable[[int], Any],
+    def __init__(self, simulators: list[Simulator], goal_of: Callable[[list[int]], Any],
                  outcome: ThrowOutcome, done: np.ndarray, per_simulator: int,
-                 silence_limit: float, logger, progress: Callable[[], None]) -> None:
+                 silence_limit: float, logger, progress: Callable[[], None],
+                 trials_per_goal: int = 1) -> None:
         self.simulators, self.goal_of = simulators, goal_of
         self.outcome, self.done = outcome, done
         self.per_simulator, self.silence_limit = per_simulator, silence_limit
         self.logger, self.progress = logger, progress
-        self.pending = deque(range(len(done)))
+        self.goals = [list(range(first, min(first + trials_per_goal, len(done))))
+                      for first in range(0, len(done), trials_per_goal)]
+        self.pending = deque(range(len(self.goals)))
         self.owner: dict[int, Simulator] = {}
         self.lock = threading.Lock()
         self.stopping = False
@@ -166,25 +174,29 @@ class TrialDispatch:
         if simulator.accepted and silent > self.silence_limit:
             self.lose(simulator, f"nothing heard for {silent:.1f} s")
             return []
-        unanswered = [k for k, (_, sent) in simulator.requested.items()
+        unanswered = [u for u, (_, sent) in simulator.requested.items()
                       if now - sent > self.silence_limit]
         if unanswered and simulator.answered:  # past discovery: it is gone (killed)
-            k = unanswered[0]
-            self.lose(simulator, f"no answer to its goal request for trial {k} in "
-                                 f"{now - simulator.requested[k][1]:.1f} s, after it "
+            u = unanswered[0]
+            self.lose(simulator, f"no answer to its goal request for {self.named(u)} in "
+                                 f"{now - simulator.requested[u][1]:.1f} s, after it "
                                  "answered others")
             return []
-        exhausted = [k for k in unanswered if simulator.requested[k][0] >= GOAL_ATTEMPTS]
+        exhausted = [u for u in unanswered if simulator.requested[u][0] >= GOAL_ATTEMPTS]
         if exhausted:
             self.lose(simulator, f"it answered none of {GOAL_ATTEMPTS} goal requests for "
-                                 f"trial {exhausted[0]}")
+                                 f"{self.named(exhausted[0])}")
             return []
-        for k in unanswered:
-            attempts, sent = simulator.requested[k]
-            self.logger.warning(f"trial {k}: {simulator.name} has not answered its goal "
+        for u in unanswered:
+            attempts, sent = simulator.requested[u]
+            self.logger.warning(f"{self.named(u)}: {simulator.name} has not answered its goal "
                                 f"request for {now - sent:.1f} s; sending it again (request "
                                 f"{attempts + 1} of {GOAL_ATTEMPTS})")
         return unanswered
+
+    def named(self, u: int) -> str:
+        """Goal u's trials for a log line."""
+        return trial_span(self.goals[u])
 
     def alive(self) -> list[Simulator]:
         return [s for s in self.simulators if not s.lost]
@@ -195,71 +207,75 @@ class TrialDispatch:
                 pass
 
     def dispatch(self, simulator: Simulator) -> bool:
-        """Send the next trial to the simulator if it has room; whether one was sent."""
+        """Send the next goal to the simulator if it has room; whether one was sent."""
         with self.lock:
             if (self.stopping or not self.pending or simulator.lost
                     or len(simulator.in_flight) >= self.per_simulator):
                 return False
-            k = self.pending.popleft()
+            u = self.pending.popleft()
             if not simulator.accepted:
                 simulator.last_heard = time.monotonic()  # its silence counts from now
-            simulator.in_flight.add(k)
-            self.owner[k] = simulator
-        self.send(simulator, k)
+            simulator.in_flight.add(u)
+            self.owner[u] = simulator
+        self.send(simulator, u)
         return True
 
-    def send(self, simulator: Simulator, k: int) -> None:
-        """A goal request for trial k (again, if an earlier one went unanswered)."""
+    def send(self, simulator: Simulator, u: int) -> None:
+        """A goal request for goal u (again, if an earlier one went unanswered)."""
         with self.lock:
-            if self.owner.get(k) is not simulator or k in simulator.accepted:
+            if self.owner.get(u) is not simulator or u in simulator.accepted:
                 return
-            attempts, _ = simulator.requested.get(k, (0, 0.0))
-            simulator.requested[k] = (attempts + 1, time.monotonic())
+            attempts, _ = simulator.requested.get(u, (0, 0.0))
+            simulator.requested[u] = (attempts + 1, time.monotonic())
         future = simulator.client.send_goal_async(
-            self.goal_of(k), feedback_callback=lambda _: self.heard(simulator))
-        future.add_done_callback(lambda f: self.answered(simulator, k, f))
+            self.goal_of(self.goals[u]), feedback_callback=lambda _: self.heard(simulator))
+        future.add_done_callback(lambda f: self.answered(simulator, u, f))
 
     @staticmethod
     def heard(simulator: Simulator) -> None:
         simulator.last_heard = time.monotonic()
 
-    def answered(self, simulator: Simulator, k: int, future) -> None:
-        """The simulator's goal response for trial k."""
+    def answered(self, simulator: Simulator, u: int, future) -> None:
+        """The simulator's goal response for goal u."""
         handle = future.result()
         with self.lock:
             self.heard(simulator)
             simulator.answered = True
-            late = self.owner.get(k) is not simulator or k in simulator.accepted
+            late = self.owner.get(u) is not simulator or u in simulator.accepted
             if not late:
-                del simulator.requested[k]
+                del simulator.requested[u]
                 if handle.accepted:
-                    simulator.accepted[k] = handle
+                    simulator.accepted[u] = handle
             elif handle.accepted:  # a lost simulator's, or a repeated request's
-                self.logger.warning(f"trial {k}: {simulator.name} accepted a goal request "
-                                    "that was sent again or given up; canceling that goal")
+                self.logger.warning(f"{self.named(u)}: {simulator.name} accepted a goal "
+                                    "request that was sent again or given up; canceling "
+                                    "that goal")
                 self.superfluous.append(handle)
         if late:
             self.cancel_superfluous()
             return
         if not handle.accepted:
-            self.complete(simulator, k, None)
+            self.complete(simulator, u, None)
             return
         handle.get_result_async().add_done_callback(
-            lambda result: self.complete(simulator, k, result.result().result.landing))
+            lambda result: self.complete(simulator, u, result.result().result.landings))
 
-    def complete(self, simulator: Simulator, k: int, landing: Any | None) -> None:
+    def complete(self, simulator: Simulator, u: int, landings: list | None) -> None:
+        """Goal u's landings (None, or not one a trial: its trials failed)."""
+        trials = self.goals[u]
         with self.lock:
-            if self.owner.get(k) is not simulator:
-                return  # a lost simulator's late answer: the trial went elsewhere
-            del self.owner[k]
-            simulator.in_flight.discard(k)
-            simulator.accepted.pop(k, None)
+            if self.owner.get(u) is not simulator:
+                return  # a lost simulator's late answer: the trials went elsewhere
+            del self.owner[u]
+            simulator.in_flight.discard(u)
+            simulator.accepted.pop(u, None)
             self.heard(simulator)
-            if landing is None:
-                self.outcome.failed[k] = True
+            if landings is None or len(landings) != len(trials):
+                self.outcome.failed[trials] = True
             else:
-                store_landing(self.outcome, k, landing)
-            self.done[k] = True
+                for k, landing in zip(trials, landings, strict=True):
+                    store_landing(self.outcome, k, landing)
+            self.done[trials] = True
         self.progress()
         self.dispatch(simulator)
 
@@ -272,21 +288,30 @@ class TrialDispatch:
             handle.cancel_goal_async()
 
     def lose(self, simulator: Simulator, why: str) -> None:
-        """With the lock held: give up on a simulator and queue its trials again."""
-        trials = sorted(simulator.in_flight)
+        """With the lock held: give up on a simulator and queue its goals again."""
+        goals = sorted(simulator.in_flight)
+        trials = [k for u in goals for k in self.goals[u]]
         self.superfluous += simulator.accepted.values()
         simulator.lost = True
         simulator.in_flight.clear()
         simulator.accepted.clear()
         simulator.requested.clear()
-        for k in trials:
-            del self.owner[k]
-        self.pending.extendleft(reversed(trials))
+        for u in goals:
+            del self.owner[u]
+        self.pending.extendleft(reversed(goals))
         others = [s.name for s in self.alive()]
         note = (f"{simulator.name} lost ({why}); its trials {trials} "
                 + (f"went to {', '.join(others)}" if others else "were not done"))
         self.notes.append(note)
         self.logger.warning(note)
+
+
+def trial_span(trial_ids) -> str:
+    """Trial ids for a log line: "trial 7", or "trials 7-26" (the first and the last)."""
+    ids = [int(k) for k in trial_ids]
+    if len(ids) <= 1:
+        return f"trial {ids[0]}" if ids else "no trial"
+    return f"trials {ids[0]}-{ids[-1]}"
 
 
 def store_landing(outcome: ThrowOutcome, k: int, landing: Any) -> None:
