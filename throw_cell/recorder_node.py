@@ -99,15 +99,26 @@ class Recording:
                 **connection_definition(self.typestore, msgtype))
             self.counts[topic] = 0
 
-    def write(self, topic: str, timestamp_ns: int, data: bytes, published_ns: int) -> None:
+    def write(self, topic: str, messages: list[tuple[int, bytes, int]]) -> None:
+        """A topic's messages as taken: (receive time, CDR bytes, publish time) [ns]. A
+        message the bag cannot take (a full disk) is lost, not the others; the first
+        such error is raised after them."""
         with self.lock:
             if self.writer is None:
                 return
             self.last_message = time.monotonic()  # a stop waits for quiet
-            if published_ns >= self.start_ns:  # not a latched sample
-                self.heard.add(topic)
-            self.writer.write(self.connections[topic], timestamp_ns, data)
-            self.counts[topic] += 1
+            if max(published for _, _, published in messages) >= self.start_ns:
+                self.heard.add(topic)  # not only latched samples
+            connection, write = self.connections[topic], self.writer.write
+            error = None
+            for timestamp_ns, data, _ in messages:
+                try:
+                    write(connection, timestamp_ns, data)
+                    self.counts[topic] += 1
+                except Exception as failure:
+                    error = error or failure
+            if error is not None:
+                raise error
 
     def flush(self) -> None:
         """Put what is written so far on disk as a complete MCAP chunk.
@@ -362,7 +373,7 @@ class RecorderNode(CellNode):
                                             throttle_duration_sec=1.0)
 
     def drain(self, topic: str, subscription, limit: int = DRAIN_LIMIT) -> int:
-        """Write what DDS has delivered on a stream; how many.
+        """Write what DDS has delivered on a stream, in one batch; how many.
 
         At most `limit` messages, so that a stream faster than the recorder cannot
         keep the other topics waiting.
@@ -370,26 +381,23 @@ class RecorderNode(CellNode):
         with self.take_lock:
             if self.streams.get(topic, (None,))[0] is not subscription:
                 return 0  # unsubscribed by a stop since the caller looked it up
-            now = self.receive_clock()
-            for count in range(limit):
-                taken = subscription.handle.take_message(subscription.msg_type, True)
+            now, take = self.receive_clock(), subscription.handle.take_message
+            msg_type, messages = subscription.msg_type, []
+            for _ in range(limit):
+                taken = take(msg_type, True)
                 if not taken:
-                    return count
-                self.receive(topic, *taken, now)
-            return limit
+                    break
+                messages.append((now(), taken[0], taken[1]["source_timestamp"]))
+            recording = self.recording
+            if messages and recording is not None and topic in recording.connections:
+                recording.write(topic, messages)
+            return len(messages)
 
     def receive_clock(self) -> Callable[[], int]:
         """The node's time in ns: the system clock's, read directly (0.1 us against
         Clock.now's 5 us), unless use_sim_time has made it simulated time."""
         clock = self.get_clock()
         return (lambda: clock.now().nanoseconds) if clock.ros_time_is_active else time.time_ns
-
-    def receive(self, topic: str, data: bytes, info: dict, now: Callable[[], int]) -> None:
-        """Write a message (its CDR bytes and rmw message info) if it is the recording's,
-        stamped with its receive time."""
-        recording = self.recording
-        if recording is not None and topic in recording.connections:
-            recording.write(topic, now(), data, info["source_timestamp"])
 
     def destroy_node(self) -> None:
         self.stopping.set()
