@@ -44,10 +44,10 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from throw_cell.messages import compact_torques, plan_program, seconds  # noqa: E402
 from throw_cell.node_support import LockedActionClient  # noqa: E402
-from throw_interfaces.action import ExecuteThrow, RunMonteCarlo  # noqa: E402
+from throw_interfaces.action import ExecuteThrow, ExecuteTrials, RunMonteCarlo  # noqa: E402
 from throw_interfaces.srv import PlanThrow  # noqa: E402
 
-TRIALS = 200
+TRIALS = 1000  # a campaign's (200 went through two simulators in 0.3 s)
 CLIENTS = 50
 SIMULATORS = ["simulator_node", "simulator_node_2"]
 
@@ -116,6 +116,7 @@ def run(harness: Harness, cell: Cell) -> None:
               f"states + ball per throw, one goal at a time: {count / elapsed:.1f} throws/s "
               f"({elapsed / count * 1e3:.1f} ms each; goal >= 100/s)")
         print(f"    CPU a throw: {cpu_per(before, node_cpu(cell), count)}")
+    execute_trials(harness, cell, program)
 
     campaigns = LockedActionClient(node, RunMonteCarlo, "run_monte_carlo")
 
@@ -145,10 +146,36 @@ def run(harness: Harness, cell: Cell) -> None:
     recorded = campaign("simulator", 2, record=True)
     print(f"run_monte_carlo, {TRIALS} trials: batch {batch * 1e3:.0f} ms; simulator x1 "
           f"{one:.2f} s ({TRIALS / one:.0f} trials/s, {one / batch:.0f}x batch); simulator x2 "
-          f"{two:.2f} s ({TRIALS / two:.0f} trials/s, speed-up {one / two:.2f}x over x1); "
-          f"x2 recorded {recorded:.2f} s ({TRIALS / recorded:.0f} trials/s; goal >= 150/s)")
+          f"{two:.2f} s ({TRIALS / two:.0f} trials/s, goal >= 150/s; speed-up "
+          f"{one / two:.2f}x over x1); x2 recorded {recorded:.2f} s "
+          f"({TRIALS / recorded:.0f} trials/s)")
     plans_during_campaign(harness, campaigns, plans)
     killed_simulator(harness, campaigns, cell)
+
+
+def execute_trials(harness: Harness, cell: Cell, program, per_goal: int = 25,
+                   count: int = 20) -> None:
+    """One simulator's throughput in execute_trials goals (a campaign's), one at a time."""
+    client = LockedActionClient(harness.node, ExecuteTrials, "/simulator_node/execute_trials")
+
+    def goal(first: int) -> ExecuteTrials.Goal:
+        return ExecuteTrials.Goal(**compact_torques(program),
+                                  trial_ids=list(range(first, first + per_goal)),
+                                  initial_offsets=[0.001] * (3 * per_goal),
+                                  coulomb_frictions=[0.0] * per_goal)
+
+    harness.run_action(client, goal(0))
+    before = node_cpu(cell)
+    started = time.perf_counter()
+    for k in range(count):
+        _, result = harness.run_action(client, goal(k * per_goal))
+        assert all(landing.success for landing in result.landings)
+    elapsed = time.perf_counter() - started
+    throws = count * per_goal
+    print(f"execute_trials, one simulator, {count} goals of {per_goal} trials, one goal at a "
+          f"time: {throws / elapsed:.1f} throws/s (every sample published; goal >= 100/s)")
+    print(f"    CPU a throw: {cpu_per(before, node_cpu(cell), throws)}")
+    harness.destroy(client)
 
 
 def node_cpu(cell: Cell) -> dict[str, float]:
@@ -305,7 +332,7 @@ def killed_simulator(harness: Harness, campaigns, cell: Cell) -> None:
     """SIGKILL one of two simulators 1 s into a campaign; the campaign against none."""
     for kill in (False, True):
         started = time.perf_counter()
-        handle = harness.result(campaigns.send_goal_async(campaign_goal("simulator", 400)))
+        handle = harness.result(campaigns.send_goal_async(campaign_goal("simulator", 4000)))
         result = handle.get_result_async()
         if kill:
             time.sleep(1.0)
@@ -315,7 +342,7 @@ def killed_simulator(harness: Harness, campaigns, cell: Cell) -> None:
         elapsed = time.perf_counter() - started
         if not kill:
             undisturbed = elapsed
-    print(f"run_monte_carlo, 400 trials, simulator_node_2 killed after 1 s: {elapsed:.2f} s "
+    print(f"run_monte_carlo, 4000 trials, simulator_node_2 killed after 1 s: {elapsed:.2f} s "
           f"against {undisturbed:.2f} s undisturbed; {response.result.statistics.message}")
 
 

@@ -17,7 +17,13 @@ from types import SimpleNamespace
 import numpy as np
 
 from throw_cell.monte_carlo_node import empty_outcome
-from throw_cell.trial_dispatch import GOAL_ATTEMPTS, GRAPH_GRACE, Simulator, TrialDispatch
+from throw_cell.trial_dispatch import (
+    GOAL_ATTEMPTS,
+    GRAPH_GRACE,
+    Simulator,
+    TrialDispatch,
+    trial_runs,
+)
 from throw_interfaces.msg import Landing
 
 
@@ -120,8 +126,14 @@ def test_a_lost_simulators_goals_go_whole_to_the_other():
     assert len(silent.goals) == 2 and all(len(goal) == 5 for goal in silent.goals)
     assert all(goal in good.goals for goal in silent.goals)  # the same goals, thrown there
     [note] = campaign.notes
-    assert note.endswith(f"its trials {sorted(silent.sent)} went to good")
+    assert note.endswith(f"its trials {trial_runs(sorted(silent.sent))} went to good"), note
     assert sorted(silent.canceled) == sorted(silent.sent)
+
+
+def test_a_notes_trials_show_runs_of_three_or_more_as_ranges():
+    assert trial_runs([0, 1]) == "[0, 1]"
+    assert trial_runs([0, 1, 2, 5, 7, 8, 9, 10]) == "[0-2, 5, 7-10]"
+    assert trial_runs([]) == "[]"
 
 
 def test_the_trials_of_a_result_without_a_landing_each_fail():

@@ -300,7 +300,7 @@ class TrialDispatch:
             del self.owner[u]
         self.pending.extendleft(reversed(goals))
         others = [s.name for s in self.alive()]
-        note = (f"{simulator.name} lost ({why}); its trials {trials} "
+        note = (f"{simulator.name} lost ({why}); its trials {trial_runs(trials)} "
                 + (f"went to {', '.join(others)}" if others else "were not done"))
         self.notes.append(note)
         self.logger.warning(note)
@@ -312,6 +312,19 @@ def trial_span(trial_ids) -> str:
     if len(ids) <= 1:
         return f"trial {ids[0]}" if ids else "no trial"
     return f"trials {ids[0]}-{ids[-1]}"
+
+
+def trial_runs(trials: list[int]) -> str:
+    """Sorted trial indices for a note, runs of three or more as first-last:
+    "[0, 1, 5-9]"."""
+    runs: list[list[int]] = []
+    for k in trials:
+        if runs and k == runs[-1][-1] + 1:
+            runs[-1].append(k)
+        else:
+            runs.append([k])
+    return "[" + ", ".join(f"{run[0]}-{run[-1]}" if len(run) >= 3 else
+                           ", ".join(map(str, run)) for run in runs) + "]"
 
 
 def store_landing(outcome: ThrowOutcome, k: int, landing: Any) -> None:
