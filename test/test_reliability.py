@@ -380,10 +380,11 @@ def test_a_recorded_campaign_through_two_simulators_keeps_every_sample(harness, 
     assert len(bag_landings(bag)) == 400
 
 
+# Recorded campaigns run at ~125 trials a second: 600 trials outlast the signal or kill.
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_recorder_stopped_by_a_signal_keeps_every_landing(harness, cell, clients, workdir,
                                                          one_simulator, landing_log, signum):
-    campaign = Campaign(harness, clients, campaign_goal("simulator", record=True, trials=300))
+    campaign = Campaign(harness, clients, campaign_goal("simulator", record=True, trials=600))
     campaign.wait_for_trials(40)
     published_before = len(landing_log)
     try:
@@ -396,13 +397,13 @@ def test_recorder_stopped_by_a_signal_keeps_every_landing(harness, cell, clients
     published = [m.trial_id for m in landing_log]
     # closed cleanly: exactly the first landings published, none missing, none extra
     assert in_bag == published[:len(in_bag)]
-    assert published_before <= len(in_bag) < 300
+    assert published_before <= len(in_bag) < 600
 
 
 def test_killed_recorder_leaves_messages_that_recover_into_a_bag(harness, cell, clients,
                                                                 workdir, one_simulator,
                                                                 landing_log):
-    campaign = Campaign(harness, clients, campaign_goal("simulator", record=True, trials=300))
+    campaign = Campaign(harness, clients, campaign_goal("simulator", record=True, trials=600))
     campaign.wait_for_trials(40)
     bag = newest_bag(workdir)
     mcap = bag / f"{bag.name}.mcap"
