@@ -11,14 +11,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from ros_harness import DEADLINE, Cell, action_client, set_parameter, suite_params
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from throw_cell.messages import duration, seconds
-from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
+from throw_cell.messages import compact_torques, duration, seconds, torque_program
+from throw_interfaces.action import ExecuteThrow, ExecuteTrials, RunMonteCarlo
+from throw_interfaces.msg import ModelPerturbation
 from throw_interfaces.srv import PlanThrow, StartRecording, StopRecording
 
 GRAVITY = 9.81
@@ -180,6 +182,60 @@ def test_simulator_survived_the_fuzz(cell, harness, throw_client, paper_trajecto
     assert all_alive(cell)
     goal = ExecuteThrow.Goal(trajectory=paper_trajectory)
     assert harness.run_action(throw_client, goal)[1].landing.success
+
+
+@st.composite
+def trials_goals(draw, trajectory: JointTrajectory) -> ExecuteTrials.Goal:
+    """The paper's compact throw with a few trials, their fields of any length and value."""
+    fields = compact_torques(torque_program(trajectory, 0.0))
+    if draw(st.booleans()):
+        fields["efforts"] = draw(st.lists(numbers, max_size=12))
+        fields["time_step"] = draw(numbers)
+    trials = draw(st.integers(0, 4))
+    sensible = draw(st.booleans())
+    lengths = (3 * trials, trials, draw(st.sampled_from([0, trials]))) if sensible else (
+        draw(st.integers(0, 14)), draw(st.integers(0, 5)), draw(st.integers(0, 5)))
+    values = st.floats(-0.01, 0.01) if sensible else numbers
+    models = [ModelPerturbation(payload_mass_offset=draw(st.one_of(st.just(0.0), numbers)),
+                                release_delay=draw(st.one_of(st.just(0.0), numbers)))
+              for _ in range(lengths[2])]
+    return ExecuteTrials.Goal(
+        **fields, landing_height=draw(st.one_of(st.just(0.0), numbers)),
+        trial_ids=list(range(trials)),
+        initial_offsets=draw(st.lists(values, min_size=lengths[0], max_size=lengths[0])),
+        coulomb_frictions=draw(st.lists(st.floats(0.0, 1.0) if sensible else numbers,
+                                        min_size=lengths[1], max_size=lengths[1])),
+        models=models)
+
+
+@pytest.fixture(scope="module")
+def trials_client(harness, cell):
+    return action_client(harness, ExecuteTrials, "/simulator_node/execute_trials")
+
+
+@fuzz(150)
+@given(data=st.data())
+def test_fuzzed_trial_goals_land_or_say_why(harness, trials_client, paper_trajectory, data):
+    goal = data.draw(trials_goals(paper_trajectory))
+    status, result = harness.run_action(trials_client, goal)
+    assert [landing.trial_id for landing in result.landings] == list(goal.trial_ids)
+    if not goal.trial_ids:
+        assert status == GoalStatus.STATUS_ABORTED  # "no trial_ids", logged
+    for landing in result.landings:
+        if landing.success:
+            assert math.isfinite(landing.landing_x) and landing.flight_time > 0
+        else:
+            assert landing.message.startswith("bad goal: ") or landing.message in (
+                "the simulation diverged", "the ball was released below the ground"), (
+                landing.message)
+
+
+def test_simulator_survived_the_trials_fuzz(cell, harness, trials_client, paper_trajectory):
+    assert all_alive(cell)
+    goal = ExecuteTrials.Goal(**compact_torques(torque_program(paper_trajectory, 0.0)),
+                              trial_ids=[1, 2], initial_offsets=[0.0] * 6,
+                              coulomb_frictions=[0.0, 0.5])
+    assert all(landing.success for landing in harness.run_action(trials_client, goal)[1].landings)
 
 
 # ------------------------------------------------------------ run_monte_carlo

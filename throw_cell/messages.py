@@ -158,16 +158,17 @@ def goal_program(goal) -> TorqueProgram:
     one its compact torques; ValueError says what is wrong."""
     if goal.trajectory.points:
         return torque_program(goal.trajectory, goal.release_time)
-    return compact_program(goal)
+    return compact_program(goal, "a goal without trajectory")
 
 
-def compact_program(goal) -> TorqueProgram:
+def compact_program(goal, kind: str = "a goal") -> TorqueProgram:
     """The program of a goal's compact fields (`compact_torques`: an ExecuteThrow goal
-    without trajectory, an ExecuteTrials goal); ValueError says what is wrong."""
+    without trajectory, an ExecuteTrials goal); ValueError says what is wrong (of
+    `kind`)."""
     efforts = np.asarray(goal.efforts, dtype=float)
     if not _whole_samples(efforts):
-        raise ValueError(f"a goal without trajectory needs efforts for 3 or more samples of "
-                         f"3 joints, got {len(efforts)} values")
+        raise ValueError(f"{kind} needs efforts for 3 or more samples of 3 joints, got "
+                         f"{len(efforts)} values")
     return _flat_program(efforts, goal.time_step, "time_step", goal.start_positions,
                          "start_positions", goal.release_time)
 
