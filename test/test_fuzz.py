@@ -168,8 +168,12 @@ def throw_client(harness, cell):
 def test_fuzzed_throws_land_or_say_why(harness, throw_client, paper_trajectory, data):
     goal = data.draw(throw_goals(paper_trajectory))
     _, result = harness.run_action(throw_client, goal)
-    landing = result.landing
-    assert landing.trial_id == goal.trial_id
+    assert result.landing.trial_id == goal.trial_id
+    check_landing(result.landing)
+
+
+def check_landing(landing) -> None:
+    """A landing, or the reason a throw has none."""
     if landing.success:
         assert math.isfinite(landing.landing_x) and landing.flight_time > 0
     else:
@@ -222,12 +226,7 @@ def test_fuzzed_trial_goals_land_or_say_why(harness, trials_client, paper_trajec
     if not goal.trial_ids:
         assert status == GoalStatus.STATUS_ABORTED  # "no trial_ids", logged
     for landing in result.landings:
-        if landing.success:
-            assert math.isfinite(landing.landing_x) and landing.flight_time > 0
-        else:
-            assert landing.message.startswith("bad goal: ") or landing.message in (
-                "the simulation diverged", "the ball was released below the ground"), (
-                landing.message)
+        check_landing(landing)
 
 
 def test_simulator_survived_the_trials_fuzz(cell, harness, trials_client, paper_trajectory):

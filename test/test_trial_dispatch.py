@@ -170,8 +170,8 @@ def test_a_simulator_that_answered_and_then_answers_no_request_is_lost_after_one
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
     assert campaign.done.all() and not campaign.outcome.failed.any()
     [note] = campaign.notes
-    assert re.fullmatch(rf"killed lost \(no answer to its goal request for trial "
-                        rf"{killed.sent[4]} in 0\.[2-9] s, after it answered others\); its "
+    assert re.fullmatch(rf"killed lost \(no answer to its goal request for trials "
+                        rf"\[{killed.sent[4]}\] in 0\.[2-9] s, after it answered others\); its "
                         rf"trials \[{killed.sent[4]}, {killed.sent[5]}\] went to good", note), note
     assert len(killed.sent) == 6  # its two last requests were not sent again
 
@@ -257,7 +257,7 @@ def test_a_simulator_that_answers_no_goal_request_is_lost_after_the_attempts():
     assert mute.sent == [0, 1] * GOAL_ATTEMPTS
     [note] = campaign.notes
     assert note == (f"mute lost (it answered none of {GOAL_ATTEMPTS} goal requests for "
-                    "trial 0); its trials [0, 1] went to good")
+                    "trials [0]); its trials [0, 1] went to good")
 
 
 class ListeningClient:

@@ -52,7 +52,7 @@ from throw_cell.node_support import (
 )
 from throw_cell.params import ParameterSpec
 from throw_cell.serialized import MessageBatch
-from throw_cell.trial_dispatch import trial_span
+from throw_cell.trial_dispatch import trial_runs
 from throw_interfaces.action import ExecuteThrow, ExecuteTrials
 from throw_interfaces.msg import Landing
 from throw_planner.ballistics import MAX_LANDING_HEIGHT
@@ -128,23 +128,9 @@ class SimulatorNode(CellNode):
         self.batches_for = None  # (frame_id, joint names) of the serialized batches
         self.marker_publisher = self.create_publisher(MarkerArray, "sim_markers", 10)
         self.clock_publisher = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
-        self.action_server = LockedActionServer(
-            self, ExecuteThrow, "~/execute_throw", self.execute,
-            goal_callback=lambda _: GoalResponse.ACCEPT,
-            cancel_callback=lambda _: CancelResponse.ACCEPT,
-            callback_group=MutuallyExclusiveCallbackGroup(),
-            # Finished goals stay in every status message for status_timeout: rclpy's
-            # default 900 s made a campaign's status messages O(N) long; 10 s at 60 throws
-            # a second, 600 goals: the Monte-Carlo node spent half its CPU converting them.
-            result_timeout=float(self.parameters["result_timeout"]),
-            status_timeout=self.parameters["status_timeout"])
-        self.trials_server = LockedActionServer(
-            self, ExecuteTrials, "~/execute_trials", self.execute_trials,
-            goal_callback=lambda _: GoalResponse.ACCEPT,
-            cancel_callback=lambda _: CancelResponse.ACCEPT,
-            callback_group=MutuallyExclusiveCallbackGroup(),
-            result_timeout=float(self.parameters["result_timeout"]),
-            status_timeout=self.parameters["status_timeout"])
+        self.action_server = self.throw_server(ExecuteThrow, "~/execute_throw", self.execute)
+        self.trials_server = self.throw_server(ExecuteTrials, "~/execute_trials",
+                                               self.execute_trials)
         self.streams = (self.joint_publisher, self.ball_publisher, self.landing_publisher)
         self.readers_waited_for = {publisher.topic_name: 0 for publisher in self.streams}
         self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
@@ -153,6 +139,18 @@ class SimulatorNode(CellNode):
         self.get_logger().info(f"ready: actions {self.action_server_name()}, "
                                f"{self.get_fully_qualified_name()}/execute_trials, topics "
                                "joint_states, ball, landing, sim_markers")
+
+    def throw_server(self, action_type, name: str, execute) -> LockedActionServer:
+        """An action server of throws: every goal accepted, each in a group of its own."""
+        return LockedActionServer(
+            self, action_type, name, execute, goal_callback=lambda _: GoalResponse.ACCEPT,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+            # Finished goals stay in every status message for status_timeout: rclpy's
+            # default 900 s made a campaign's status messages O(N) long; 10 s at 60 throws
+            # a second, 600 goals: the Monte-Carlo node spent half its CPU converting them.
+            result_timeout=float(self.parameters["result_timeout"]),
+            status_timeout=self.parameters["status_timeout"])
 
     def action_server_name(self) -> str:
         return f"{self.get_fully_qualified_name()}/execute_throw"
@@ -240,14 +238,16 @@ class SimulatorNode(CellNode):
         except ValueError as error:
             for landing in landings:
                 landing.success, landing.message = False, f"bad goal: {error}"
-            self.get_logger().warning(f"{trial_span(goal.trial_ids)}: bad goal: "
+            self.get_logger().warning(f"trials {trial_runs(goal.trial_ids)}: bad goal: "
                                       f"{error}")
             goal_handle.abort()
             return ExecuteTrials.Result(landings=landings)
-        done = 0
+        done, started = 0, time.monotonic()
 
-        def feedback(sim_time: float, phase: str) -> None:  # at most every FEEDBACK_PERIOD
-            if done == 0 or time.monotonic() - self.last_feedback >= FEEDBACK_PERIOD:
+        def feedback(sim_time: float, phase: str) -> None:  # at once, then at most every
+            # FEEDBACK_PERIOD (a campaign's client hears each; a goal's result says more)
+            if self.last_feedback < started or (
+                    time.monotonic() - self.last_feedback >= FEEDBACK_PERIOD):
                 self.send_feedback(goal_handle, ExecuteTrials.Feedback(trials_done=done,
                                                                        sim_time=sim_time))
 

@@ -106,8 +106,8 @@ class TrialDispatch:
 
     A simulator is lost when its action server is out of the ROS graph for GRAPH_GRACE,
     or when it sends nothing (goal response, feedback, result) for `silence_limit`
-    seconds while it runs trials it accepted: its trials go back to the queue for the
-    others (whole goals). A goal request it has not answered within `silence_limit` is sent again if
+    seconds while it runs trials it accepted: its goals go back, whole, to the queue for
+    the others. A goal request it has not answered within `silence_limit` is sent again if
     it has answered none yet (DDS drops the answers of a node that has only just
     started until discovery completes; the node never runs such a goal), and it is
     lost when it answers none of GOAL_ATTEMPTS requests; one that has answered others
@@ -196,7 +196,7 @@ class TrialDispatch:
 
     def named(self, u: int) -> str:
         """Goal u's trials for a log line."""
-        return trial_span(self.goals[u])
+        return f"trials {trial_runs(self.goals[u])}"
 
     def alive(self) -> list[Simulator]:
         return [s for s in self.simulators if not s.lost]
@@ -306,19 +306,11 @@ class TrialDispatch:
         self.logger.warning(note)
 
 
-def trial_span(trial_ids) -> str:
-    """Trial ids for a log line: "trial 7", or "trials 7-26" (the first and the last)."""
-    ids = [int(k) for k in trial_ids]
-    if len(ids) <= 1:
-        return f"trial {ids[0]}" if ids else "no trial"
-    return f"trials {ids[0]}-{ids[-1]}"
-
-
-def trial_runs(trials: list[int]) -> str:
-    """Sorted trial indices for a note, runs of three or more as first-last:
+def trial_runs(trials) -> str:
+    """Trial indices for a log line or note, runs of three or more as first-last:
     "[0, 1, 5-9]"."""
     runs: list[list[int]] = []
-    for k in trials:
+    for k in map(int, trials):
         if runs and k == runs[-1][-1] + 1:
             runs[-1].append(k)
         else:
