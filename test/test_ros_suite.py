@@ -488,6 +488,21 @@ def test_a_campaign_with_every_model_source_is_the_same_through_the_simulators(
     assert "link_mass_3" in header and "release_delay" in header
 
 
+def test_a_campaign_reports_its_progress_at_every_percent_its_goals_pass(harness,
+                                                                       campaign_client):
+    """230 trials in goals of 25: each goal passes a 1% mark (2.3 trials), so each one's
+    completion is reported, and the last feedback is the whole campaign."""
+    done = []
+    _, result = harness.run_action(
+        campaign_client, campaign_goal("simulator", trials=230),
+        feedback=lambda message: done.append(message.feedback.trials_done))
+    assert result.statistics.complete, result.statistics.message
+    # the goals' 10 completions (nine of 25 trials, one of 5, in any order), each counted
+    # once (before: 50, 100, 150, 200 and 230)
+    assert len(done) == len(set(done)) == 10 and max(done) == 230
+    assert all(count % 25 in (0, 5) for count in done)
+
+
 def test_up_records_every_simulators_arm(harness, campaign_client, config):
     """A recorded campaign through both simulators: both arms' motion is in the bag."""
     from rosbags.rosbag2 import Reader

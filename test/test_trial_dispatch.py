@@ -103,14 +103,21 @@ def dispatch(clients: dict[str, FakeClient], trials: int, silence: float = 0.2,
     simulators = [Simulator(name, client) for name, client in clients.items()]
     return TrialDispatch(simulators, lambda ids: SimpleNamespace(trial_ids=list(ids)),
                          outcome, done, per_simulator=2, silence_limit=silence,
-                         logger=logging.getLogger("test"), progress=lambda: None,
+                         logger=logging.getLogger("test"), progress=lambda count, completed: None,
                          trials_per_goal=trials_per_goal)
 
 
 def test_trials_go_out_in_goals_of_trials_per_goal():
     first, second = FakeClient(), FakeClient()
     campaign = dispatch({"first": first, "second": second}, trials=45, trials_per_goal=10)
+    heard = []
+    campaign.progress = lambda count, completed: heard.append((count, completed))
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    # each goal heard once, its count the trials done with it (counted under the lock)
+    assert sorted(completed for _, completed in heard) == [5, 10, 10, 10, 10]
+    counts = sorted(heard)
+    assert [count for count, _ in counts] == np.cumsum([c for _, c in counts]).tolist()
+    assert counts[-1][0] == 45
     assert campaign.done.all() and not campaign.outcome.failed.any()
     np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(45) / 1000)
     goals = sorted(first.goals + second.goals)

@@ -261,7 +261,7 @@ class MonteCarloNode(CellNode):
             for k in range(part.start, part.stop):
                 publish_stream(self.landing_publisher, self.landing_message(
                     k, outcome, perturbations, plan.flight.landing_height), self.get_logger())
-            self.feedback(goal_handle, outcome, done)
+            self.feedback(goal_handle, outcome, done, part.stop, part.stop - part.start)
         return outcome, done, "", []
 
     def run_simulators(self, goal_handle, plan, program, perturbations):
@@ -290,7 +290,8 @@ class MonteCarloNode(CellNode):
             dispatch = TrialDispatch(ready, goal_of, outcome, done,
                                      self.parameters["goals_per_simulator"],
                                      self.parameters["simulator_timeout"], self.get_logger(),
-                                     lambda: self.feedback(goal_handle, outcome, done),
+                                     lambda count, completed: self.feedback(
+                                         goal_handle, outcome, done, count, completed),
                                      self.parameters["trials_per_goal"])
             reason = dispatch.run(lambda: goal_handle.is_cancel_requested)
             notes = [f"{s.name} did not answer within server_timeout; not used"
@@ -337,9 +338,12 @@ class MonteCarloNode(CellNode):
         return future.result()
 
     # ---------------------------------------------------------------- output
-    def feedback(self, goal_handle, outcome: ThrowOutcome, done: np.ndarray) -> None:
-        count = int(done.sum())
-        if count % max(1, len(done) // 100) and count != len(done):
+    def feedback(self, goal_handle, outcome: ThrowOutcome, done: np.ndarray, count: int,
+                 completed: int) -> None:
+        """Progress when the last `completed` of the `count` trials done pass a 1% mark of
+        the campaign, and at its end."""
+        step = max(1, len(done) // 100)
+        if count // step == (count - completed) // step and count != len(done):
             return
         landed = outcome.landing_x[done & ~outcome.failed]
         goal_handle.publish_feedback(RunMonteCarlo.Feedback(

@@ -102,7 +102,8 @@ class Simulator:
 class TrialDispatch:
     """Trials spread over simulators in goals of `trials_per_goal` trials (`goal_of` makes
     a goal of trial indices; its result's `landings` are theirs, in order),
-    `per_simulator` goals in flight on each.
+    `per_simulator` goals in flight on each; `progress(count, completed)` hears each
+    finished goal: the trials done with it, and how many it completed.
 
     A simulator is lost when its action server is out of the ROS graph for GRAPH_GRACE,
     or when it sends nothing (goal response, feedback, result) for `silence_limit`
@@ -121,7 +122,7 @@ class TrialDispatch:
 
     def __init__(self, simulators: list[Simulator], goal_of: Callable[[list[int]], Any],
                  outcome: ThrowOutcome, done: np.ndarray, per_simulator: int,
-                 silence_limit: float, logger, progress: Callable[[], None],
+                 silence_limit: float, logger, progress: Callable[[int, int], None],
                  trials_per_goal: int = 1) -> None:
         self.simulators, self.goal_of = simulators, goal_of
         self.outcome, self.done = outcome, done
@@ -130,6 +131,7 @@ class TrialDispatch:
         self.goals = [list(range(first, min(first + trials_per_goal, len(done))))
                       for first in range(0, len(done), trials_per_goal)]
         self.pending = deque(range(len(self.goals)))
+        self.finished = 0  # trials done, counted under the lock (done.sum() is not atomic)
         self.owner: dict[int, Simulator] = {}
         self.lock = threading.Lock()
         self.stopping = False
@@ -276,7 +278,9 @@ class TrialDispatch:
                 for k, landing in zip(trials, landings, strict=True):
                     store_landing(self.outcome, k, landing)
             self.done[trials] = True
-        self.progress()
+            self.finished += len(trials)
+            count = self.finished
+        self.progress(count, len(trials))
         self.dispatch(simulator)
 
     def cancel_superfluous(self) -> None:
