@@ -98,7 +98,7 @@ recorder_node:
     autostart: false
     discovery_period: 0.2               # [s]
     match_timeout: 2.0                  # [s]
-    settle_time: 0.2                    # [s] of quiet before a stop closes the bag
+    settle_time: 0.2                    # [s] of quiet after a stop began, then it closes the bag
     max_settle_time: 10.0               # [s] a stop waits at most this long for quiet
     shutdown_grace: 1.0                 # [s] Ctrl-C/SIGTERM still writes what arrives
     drain_period: 0.005                 # [s] the streams are taken this often

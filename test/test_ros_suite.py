@@ -733,6 +733,30 @@ def test_a_recording_is_stamped_with_the_recorders_clock(tmp_path, sim_time):
         assert started <= min(stamps) and max(stamps) <= stopped
 
 
+def test_a_stop_after_a_quiet_spell_still_takes_what_arrives_during_it(tmp_path):
+    """Quiet is counted from the stop on: a recording quiet for longer than settle_time
+    before its stop still takes the messages published as the stop begins (counted
+    from the last message alone, the stop closed the bag at once, without them)."""
+    from rclpy.parameter import Parameter
+
+    topic = "/quiet_probe/landing"
+    with probe_recorder("/quiet_probe", topic, Parameter("settle_time", value=1.0),
+                        Parameter("drain_period", value=0.001)) as (recorder, start, source):
+        start(tmp_path / "bag")
+        time.sleep(1.2)  # the recording quiet for longer than settle_time (not a wait for
+        # discovery: start has matched both sides)
+        stopped: list = []
+        stopping = threading.Thread(target=lambda: stopped.append(recorder.stop()))
+        began = time.monotonic()
+        stopping.start()
+        source.publish(0, 50)
+        stopping.join(DEADLINE)
+        took = time.monotonic() - began
+    [recording] = stopped
+    assert [trial for _, trial in probe_landings(recording.path, topic)] == list(range(50))
+    assert took >= 1.0
+
+
 def test_a_message_the_bag_cannot_take_is_logged_and_the_drain_goes_on(tmp_path):
     """A write that fails (a full disk) loses that message, not the drain thread."""
     from rclpy.parameter import Parameter

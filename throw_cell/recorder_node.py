@@ -60,8 +60,9 @@ NODE_PARAMETERS = (
                   "at start, wait this long for subscriptions to match publishers, and for "
                   "the streams of the nodes a start request names [s]", 0.0, 60.0),
     ParameterSpec("settle_time", 0.2,
-                  "a stop closes the bag once no message came for this long [s] (samples "
-                  "that DDS repairs arrive late)", 0.0, 60.0),
+                  "a stop closes the bag once no message came for this long since the stop "
+                  "began [s] (samples on their way, or that DDS repairs, arrive late)",
+                  0.0, 60.0),
     ParameterSpec("max_settle_time", 10.0, "a stop waits at most this long for quiet [s]",
                   0.0, 600.0),
     ParameterSpec("shutdown_grace", 1.0,
@@ -289,18 +290,21 @@ class RecorderNode(CellNode):
     def stop(self, settle: bool = True) -> Recording:
         """Close the bag with what has arrived; the recording.
 
-        Both wait until the topics are quiet for settle_time (samples that DDS repairs,
-        or that were on their way, come late): a stop request at most max_settle_time,
-        then with a warning; a node shutting down at most shutdown_grace, since a live
-        campaign is never quiet.
+        Both wait until the topics have been quiet for settle_time since the stop began
+        (samples that DDS repairs, or that were on their way, come late: a bag quiet
+        for longer before a stop lost the messages published just before it): a stop
+        request at most max_settle_time, then with a warning; a node shutting down at
+        most shutdown_grace, since a live campaign is never quiet.
         """
         recording = self.recording
         limit = "max_settle_time" if settle else "shutdown_grace"
-        deadline = time.monotonic() + self.parameters[limit]
+        began = time.monotonic()
+        deadline = began + self.parameters[limit]
         while True:
             for topic, (subscription, _, _) in list(self.streams.items()):
                 self.drain(topic, subscription)
-            if time.monotonic() - recording.last_message >= self.parameters["settle_time"]:
+            quiet_since = max(recording.last_message, began)
+            if time.monotonic() - quiet_since >= self.parameters["settle_time"]:
                 break
             if time.monotonic() >= deadline:
                 if settle:
