@@ -131,7 +131,6 @@ class TrialDispatch:
         self.goals = [list(range(first, min(first + trials_per_goal, len(done))))
                       for first in range(0, len(done), trials_per_goal)]
         self.pending = deque(range(len(self.goals)))
-        self.finished = 0  # trials done, counted under the lock (done.sum() is not atomic)
         self.owner: dict[int, Simulator] = {}
         self.lock = threading.Lock()
         self.stopping = False
@@ -278,8 +277,7 @@ class TrialDispatch:
                 for k, landing in zip(trials, landings, strict=True):
                     store_landing(self.outcome, k, landing)
             self.done[trials] = True
-            self.finished += len(trials)
-            count = self.finished
+            count = int(self.done.sum())  # under the lock: each goal's count its own
         self.progress(count, len(trials))
         self.dispatch(simulator)
 
