@@ -207,7 +207,7 @@ class SimulatorNode(CellNode):
             self.send_feedback(goal_handle, ExecuteThrow.Feedback(sim_time=sim_time,
                                                                   phase=phase))
 
-        if self.publish_trial(goal_handle, program, *trial, landing, feedback):
+        if self.publish_trial(goal_handle, *trial, landing, feedback):
             goal_handle.canceled()
             landing.success, landing.message = False, "canceled"
             return ExecuteThrow.Result(landing=landing)
@@ -252,7 +252,7 @@ class SimulatorNode(CellNode):
                                                                        sim_time=sim_time))
 
         for landing, trial in zip(landings, trials, strict=True):
-            if self.publish_trial(goal_handle, program, *trial, landing, feedback):
+            if self.publish_trial(goal_handle, *trial, landing, feedback):
                 for rest in landings[done:]:
                     rest.success, rest.message = False, "canceled"
                 goal_handle.canceled()
@@ -295,13 +295,14 @@ class SimulatorNode(CellNode):
             landing.success, landing.landing_x = True, float(outcome.landing_x[0])
         return applied, outcome, program.release_time + delay
 
-    def publish_trial(self, goal_handle, program, applied, outcome, release_time: float,
+    def publish_trial(self, goal_handle, applied, outcome, release_time: float,
                       landing: Landing, feedback: Callable[[float, str], None]) -> bool:
-        """Publish a simulated trial after the last stamp (`play`); True if canceled."""
+        """Publish a simulated trial (`simulate`'s applied torques, outcome and release
+        time) after the last stamp (`play`); True if canceled."""
         self.wait_for_new_readers()
         with self.lock:
             self.busy = True
-            start_time = self.sim_time + program.time_step  # after the last stamp
+            start_time = self.sim_time + applied.time_step  # after the last stamp
         try:  # while busy, only this thread advances sim_time (as it publishes)
             return self.play(goal_handle, applied, outcome, start_time, release_time,
                              landing, feedback)
