@@ -134,9 +134,11 @@ def main() -> None:
     started = time.perf_counter()
     table = build_plan_table(config.arm, config.task, limited, config.uncertainty, table_range)
     built = time.perf_counter() - started
+    targets = len(table_range.targets)
     print(f"\n(f) plan table over x_l in {table_range.landing_x_range} every "
-          f"{table_range.step} m: built in {built:.1f} s ({built / len(table.landing_x):.2f} s "
-          "a target)")
+          f"{table_range.step} m: built in {built:.1f} s ({built / targets:.2f} s a target; "
+          f"{len(table.landing_x) - targets} entries added where neighbours' plans do not "
+          "carry over)")
     for target in (4.6, 5.1, 5.4):
         task = dataclasses.replace(config.task, landing_x=target)
         from_table = best_of(5, lambda task=task: plan_from_table(

@@ -68,9 +68,10 @@ def test_an_entry_is_its_cold_plan_or_better(config, table):
     """A polished entry is only ever better than its target's cold plan, and its stored
     objective is its stored throw's, evaluated anew."""
     cold = cold_plan(config, 5.0)
-    assert table.values[1] <= cold.search["refined"] * (1 + 1e-12)
-    if table.values[1] == cold.search["refined"]:  # not improved: the cold plan itself
-        np.testing.assert_allclose(table.throws[1], throw_of(cold), rtol=1e-12)
+    (middle,) = np.flatnonzero(table.landing_x == 5.0)
+    assert table.values[middle] <= cold.search["refined"] * (1 + 1e-12)
+    if table.values[middle] == cold.search["refined"]:  # not improved: the cold plan itself
+        np.testing.assert_allclose(table.throws[middle], throw_of(cold), rtol=1e-12)
     assert all(reason == "" for reason in table.reasons)
     for k, x in enumerate(table.landing_x):
         task = config.task.aimed_at(float(x))
@@ -86,6 +87,7 @@ def test_an_entry_is_its_cold_plan_or_better(config, table):
 def test_polishing_replaces_a_bad_entry_from_its_neighbours(config, table):
     """An entry with a far worse throw (the neighbour's, unrefined) is refined from its
     neighbours' throws back to at most its polished objective."""
+    table = table.entries_at(RANGE.targets)
     bad_throws, bad_values = table.throws.copy(), table.values.copy()
     bad_throws[1] = table.throws[0]
     task = config.task.aimed_at(5.0)
@@ -149,6 +151,34 @@ def test_an_interpolated_throw_that_keeps_the_promise_is_the_plan_alone(config, 
     own = landing_expansion(config.arm, plan.evaluation, task.landing_height)
     np.testing.assert_allclose(plan.expansion.gradient, own.gradient, rtol=1e-12)
     np.testing.assert_allclose(plan.expansion.hessian, own.hessian, rtol=1e-9, atol=1e-12)
+
+
+def test_a_split_table_plans_between_neighbours_on_two_branches_without_a_refine(config,
+                                                                                table):
+    """The optima at 4.5 and 5.0 m lie on two branches (0.44 and 0.30 s to the release):
+    without the entries the split added, every target between them refines; with them, a
+    target refines only between entries SPLIT_WIDTH apart (at the branches' switch), and
+    each plan is within REFINE_SHORTFALL of the cold plan or better."""
+    coarse = table.entries_at(RANGE.targets)
+    added = np.setdiff1d(table.landing_x, coarse.landing_x)
+    assert len(added) > 0 and np.all((added > 4.5) & (added < 5.0))
+    assert plan_from_table(coarse, config.arm, config.task.aimed_at(4.6), config.planner,
+                           config.uncertainty).search["table_refine"] is True
+    refined = []
+    for target in np.linspace(4.5, 5.0, 101)[1:-1]:
+        plan = plan_from_table(table, config.arm, config.task.aimed_at(float(target)),
+                               config.planner, config.uncertainty)
+        if plan.search["table_refine"]:
+            refined.append(target)
+            high = np.searchsorted(table.landing_x, target)
+            assert table.landing_x[high] - table.landing_x[high - 1] <= (
+                plan_table_module.SPLIT_WIDTH), f"x_l = {target:.3f} m refined"
+    assert len(refined) <= 1
+    for target in (4.6, 4.8):
+        plan = plan_from_table(table, config.arm, config.task.aimed_at(target),
+                               config.planner, config.uncertainty)
+        assert plan.search["refined"] <= cold_plan(config, target).search["refined"] * (
+            1 + REFINE_SHORTFALL)
 
 
 def test_a_target_outside_the_table_is_refused(config, table):

@@ -109,8 +109,10 @@ class PlanTableStore:
             if self._wanted == key:
                 self._table = table
         missing = [row for row in table.rows() if "reason" in row]
+        added = len(table.landing_x) - targets
         self._info(f"plan table ready: {targets - len(missing)} of {targets} targets planned "
-                   f"in {table.build_time:.1f} s, cached in {path}"
+                   f"and {added} between them (where their neighbours' plans do not carry "
+                   f"over) in {table.build_time:.1f} s, cached in {path}"
                    + (f"; no plan at x_l {[row['landing_x'] for row in missing]}"
                       if missing else ""))
 

@@ -129,8 +129,9 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
     points = []
     for spec in specs:
         table = tables[spec]
-        for x, reason, seconds in zip(table.landing_x, table.reasons, table.planning_times,
-                                      strict=True):
+        targets = table.entries_at(spec.table_range.targets)  # not the split's entries
+        for x, reason, seconds in zip(targets.landing_x, targets.reasons,
+                                      targets.planning_times, strict=True):
             point = {"torque_limit": spec.limit, "torque_limits": list(torque_limits(spec.limit)),
                      "landing_x": float(x), "landing_height": spec.height,
                      "planning_time": float(seconds)}

@@ -12,6 +12,11 @@ The cold search is local, and a neighbour's optimum is often a better start than
 grid: a new table is polished (`polish_table`), each entry refined from its neighbours'
 throws where that lowers its objective (at 100 Nm, `combined`, 1.5-8 m: 5 m from 28.2 to
 16.9 mm, 8 m from 59.0 to 27.5 mm; a table is then only ever better than cold plans).
+Where two neighbours' optima lie on different branches, no interpolation carries over
+and every request between them would refine (30-40 ms); at a torque limit's edge a few
+narrow pockets would. So a new table is split (`split_table`): its intervals are probed
+at their midpoints down to 1/2**SPLIT_DEPTH of a step, and a probe that would refine
+becomes an entry with its refined plan (down to SPLIT_WIDTH at a branch's switch).
 
 A table is valid for one set of parameters: `table_key` hashes every one that changes a
 plan (arm, task but its landing x, planner, uncertainty, the table's range) and the
@@ -28,6 +33,7 @@ import json
 import os
 import tempfile
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -65,6 +71,8 @@ THROW_FIELDS = ("release_x", "release_y", "flight_time", "release_time")  # z [m
 
 POLISH_SWEEPS = 3  # of the neighbours' refines over a new table
 POLISH_GAIN = 1e-3  # relative: a smaller improvement of an entry is not taken
+SPLIT_DEPTH = 4  # `split_table` probes every k / 2**SPLIT_DEPTH between a new table's entries
+SPLIT_WIDTH = 1e-3  # [m] and splits further only where a probe refined, down to this width
 
 
 class CorruptTableError(ValueError):
@@ -174,6 +182,16 @@ class PlanTable:
         usable = np.all(np.isfinite(starts), axis=1)
         return starts[usable], intervals[usable], float(between(self.values))
 
+    def entries_at(self, landing_x: np.ndarray) -> PlanTable:
+        """The table of its entries at these targets alone (a range's, without the ones
+        `split_table` added)."""
+        rows = np.flatnonzero(np.isin(self.landing_x, landing_x))
+        return dataclasses.replace(self, landing_x=self.landing_x[rows],
+                                   throws=self.throws[rows], intervals=self.intervals[rows],
+                                   values=self.values[rows],
+                                   reasons=tuple(self.reasons[k] for k in rows),
+                                   planning_times=self.planning_times[rows])
+
     def rows(self) -> list[dict]:
         """One row per target (the CLI's JSON)."""
         rows = []
@@ -269,8 +287,8 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
                      progress: Callable[[int, int], None] = lambda done, total: None
                      ) -> PlanTable:
     """Cold free-flight plans at the range's targets (task's landing height, planner's
-    objective), then polished (`polish_table`); `stop` is asked before each target
-    (BuildStoppedError)."""
+    objective), then polished (`polish_table`) and split (`split_table`); `stop` is asked
+    before each target (BuildStoppedError)."""
     started = time.perf_counter()
     targets = table_range.targets
     throws, values = np.full((len(targets), 4), np.nan), np.full(len(targets), np.inf)
@@ -292,6 +310,7 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
                       planner.objective, task.landing_height, targets, throws, intervals,
                       values, tuple(reasons), times, 0.0)
     table = polish_table(table, arm, task, planner, uncertainty, stop)
+    table = split_table(table, arm, task, planner, uncertainty, stop)
     return dataclasses.replace(table, build_time=time.perf_counter() - started)
 
 
@@ -345,6 +364,42 @@ def polish_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: Plan
             break
     return dataclasses.replace(table, throws=throws, values=values, intervals=intervals,
                                reasons=tuple(reasons), planning_times=times)
+
+
+def split_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
+                uncertainty: Uncertainty, stop: Callable[[], bool]) -> PlanTable:
+    """Entries added between neighbours whose throws do not carry over. Each interval's
+    midpoint is probed, coarse intervals first: where a request would refine, its refined
+    plan becomes an entry. Halves are probed in turn down to 1/2**SPLIT_DEPTH of the
+    first intervals (a torque limit's narrow pockets), and below that only where the
+    midpoint refined, down to SPLIT_WIDTH (a branch's switch)."""
+    planned = [not why for why in table.reasons]
+    pending = deque((table.landing_x[k], table.landing_x[k + 1], 1)
+                    for k in range(len(planned) - 1) if planned[k] and planned[k + 1])
+    while pending:
+        low, high, level = pending.popleft()
+        if stop():
+            raise BuildStoppedError("stopped while splitting the table")
+        middle = 0.5 * float(low + high)
+        started = time.perf_counter()
+        try:
+            plan = plan_from_table(table, arm, task.aimed_at(middle), planner, uncertainty)
+        except PlanningError:  # nothing to add: a request there says why
+            continue
+        refined = plan.search["table_refine"]
+        if refined:
+            entry = int(np.searchsorted(table.landing_x, middle))
+            table = dataclasses.replace(
+                table, landing_x=np.insert(table.landing_x, entry, middle),
+                throws=np.insert(table.throws, entry, throw_of(plan), axis=0),
+                intervals=np.insert(table.intervals, entry, _intervals(plan.evaluation)),
+                values=np.insert(table.values, entry, plan.search["refined"]),
+                reasons=(*table.reasons[:entry], "", *table.reasons[entry:]),
+                planning_times=np.insert(table.planning_times, entry,
+                                         time.perf_counter() - started))
+        if level < SPLIT_DEPTH or (refined and middle - low > SPLIT_WIDTH):
+            pending.extend([(low, middle, level + 1), (middle, high, level + 1)])
+    return table
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")
