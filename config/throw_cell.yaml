@@ -40,6 +40,7 @@
       table:                               # planner_node's plan table (plan_table: true)
         landing_x_range: [3.0, 7.0]        # targets x_l [m] at task.landing_height
         step: 0.25                         # [m]
+        split: true                        # entries added where a request would refine
     uncertainty:
       initial_angle_std: 0.005             # sigma [rad]
       coulomb_friction: 1.0                # mu_c [Nm]

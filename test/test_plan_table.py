@@ -50,6 +50,16 @@ def table(config) -> PlanTable:
     return build_plan_table(config.arm, config.task, config.planner, config.uncertainty, RANGE)
 
 
+def entries_at(table: PlanTable, landing_x: np.ndarray) -> PlanTable:
+    """The table of its entries at these targets alone (without the split's)."""
+    rows = np.flatnonzero(np.isin(table.landing_x, landing_x))
+    return dataclasses.replace(table, landing_x=table.landing_x[rows],
+                               throws=table.throws[rows], intervals=table.intervals[rows],
+                               values=table.values[rows],
+                               reasons=tuple(table.reasons[k] for k in rows),
+                               planning_times=table.planning_times[rows])
+
+
 def cold_plan(config, target: float):
     return plan_throw(config.arm, config.task.aimed_at(target), config.planner,
                       config.uncertainty, flight="free")
@@ -87,7 +97,7 @@ def test_an_entry_is_its_cold_plan_or_better(config, table):
 def test_polishing_replaces_a_bad_entry_from_its_neighbours(config, table):
     """An entry with a far worse throw (the neighbour's, unrefined) is refined from its
     neighbours' throws back to at most its polished objective."""
-    table = table.entries_at(RANGE.targets)
+    table = entries_at(table, RANGE.targets)
     bad_throws, bad_values = table.throws.copy(), table.values.copy()
     bad_throws[1] = table.throws[0]
     task = config.task.aimed_at(5.0)
@@ -159,7 +169,7 @@ def test_a_split_table_plans_between_neighbours_on_two_branches_without_a_refine
     without the entries the split added, every target between them refines; with them, a
     target refines only between entries SPLIT_WIDTH apart (at the branches' switch), and
     each plan is within REFINE_SHORTFALL of the cold plan or better."""
-    coarse = table.entries_at(RANGE.targets)
+    coarse = entries_at(table, RANGE.targets)
     added = np.setdiff1d(table.landing_x, coarse.landing_x)
     assert len(added) > 0 and np.all((added > 4.5) & (added < 5.0))
     assert plan_from_table(coarse, config.arm, config.task.aimed_at(4.6), config.planner,
@@ -208,6 +218,7 @@ def test_the_key_changes_with_every_parameter_that_changes_a_plan(config):
         key(uncertainty=replace(config.uncertainty, initial_angle_std=0.004)),
         key(uncertainty=replace(config.uncertainty, torque_gain_std=(0.02, 0.01, 0.01))),
         key(table_range=TableRange((4.5, 5.5), 0.25)),
+        key(table_range=TableRange((4.5, 5.5), 0.5, split=False)),
     ]
     assert len({key(), *changed}) == len(changed) + 1
     assert key(task=config.task.aimed_at(7.0)) == key()  # the target is the table's to vary

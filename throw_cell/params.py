@@ -107,6 +107,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "plan_table), at task.landing_height"),
     ParameterSpec("planner.table.step", 0.25, "spacing of the plan table's targets [m]",
                   0.01, 10.0),
+    ParameterSpec("planner.table.split", True,
+                  "add entries between the plan table's targets where a request would "
+                  "refine (a branch's switch, a torque limit's edge): plans there in "
+                  "milliseconds, for a longer build"),
     ParameterSpec("uncertainty.initial_angle_std", 0.005,
                   "sigma of the initial joint angles [rad] (eq. 59)", 0.0, 1.0),
     ParameterSpec("uncertainty.coulomb_friction", 1.0,
@@ -269,7 +273,8 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
         v["uncertainty.initial_angle_std"], v["uncertainty.coulomb_friction"],
         *(tuple(v[f"uncertainty.{kind}_std"]) for kind in PER_JOINT_SOURCES),
         v["uncertainty.payload_mass_std"], v["uncertainty.release_delay_std"])
-    table = TableRange(tuple(v["planner.table.landing_x_range"]), v["planner.table.step"])
+    table = TableRange(tuple(v["planner.table.landing_x_range"]), v["planner.table.step"],
+                       v["planner.table.split"])
     return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],
                       v["montecarlo.trials"], v["montecarlo.seed"], table)
 

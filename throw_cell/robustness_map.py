@@ -113,7 +113,9 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
                 "peak_torque": plan.evaluation.motion.peak_torque[0].tolist(),
                 "release": plan.evaluation.motion.release.position[:, 0].tolist()}
 
-    specs = [_TableSpec(config, limit, height, TableRange(landing_x_range, layout.step))
+    # not split: the map plans its targets alone (`combined` would add 20-50 entries a table)
+    specs = [_TableSpec(config, limit, height, TableRange(landing_x_range, layout.step,
+                                                          split=False))
              for limit in layout.limits for height, landing_x_range in layout.rows]
     tables = {spec: load_cached(spec.path(cache_dir), spec.key, warn) for spec in specs}
     missing = [spec for spec, table in tables.items() if table is None]
@@ -129,9 +131,8 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
     points = []
     for spec in specs:
         table = tables[spec]
-        targets = table.entries_at(spec.table_range.targets)  # not the split's entries
-        for x, reason, seconds in zip(targets.landing_x, targets.reasons,
-                                      targets.planning_times, strict=True):
+        for x, reason, seconds in zip(table.landing_x, table.reasons, table.planning_times,
+                                      strict=True):
             point = {"torque_limit": spec.limit, "torque_limits": list(torque_limits(spec.limit)),
                      "landing_x": float(x), "landing_height": spec.height,
                      "planning_time": float(seconds)}

@@ -85,6 +85,7 @@ class TableRange:
 
     landing_x_range: tuple[float, float] = (3.0, 7.0)  # [m]
     step: float = 0.25  # [m]
+    split: bool = True  # entries added where a request would refine (`split_table`)
 
     def __post_init__(self) -> None:
         low, high = self.landing_x_range
@@ -182,16 +183,6 @@ class PlanTable:
         usable = np.all(np.isfinite(starts), axis=1)
         return starts[usable], intervals[usable], float(between(self.values))
 
-    def entries_at(self, landing_x: np.ndarray) -> PlanTable:
-        """The table of its entries at these targets alone (a range's, without the ones
-        `split_table` added)."""
-        rows = np.flatnonzero(np.isin(self.landing_x, landing_x))
-        return dataclasses.replace(self, landing_x=self.landing_x[rows],
-                                   throws=self.throws[rows], intervals=self.intervals[rows],
-                                   values=self.values[rows],
-                                   reasons=tuple(self.reasons[k] for k in rows),
-                                   planning_times=self.planning_times[rows])
-
     def rows(self) -> list[dict]:
         """One row per target (the CLI's JSON)."""
         rows = []
@@ -287,8 +278,8 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
                      progress: Callable[[int, int], None] = lambda done, total: None
                      ) -> PlanTable:
     """Cold free-flight plans at the range's targets (task's landing height, planner's
-    objective), then polished (`polish_table`) and split (`split_table`); `stop` is asked
-    before each target (BuildStoppedError)."""
+    objective), then polished (`polish_table`) and, if the range says so, split
+    (`split_table`); `stop` is asked before each target (BuildStoppedError)."""
     started = time.perf_counter()
     targets = table_range.targets
     throws, values = np.full((len(targets), 4), np.nan), np.full(len(targets), np.inf)
@@ -310,7 +301,8 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
                       planner.objective, task.landing_height, targets, throws, intervals,
                       values, tuple(reasons), times, 0.0)
     table = polish_table(table, arm, task, planner, uncertainty, stop)
-    table = split_table(table, arm, task, planner, uncertainty, stop)
+    if table_range.split:
+        table = split_table(table, arm, task, planner, uncertainty, stop)
     return dataclasses.replace(table, build_time=time.perf_counter() - started)
 
 
