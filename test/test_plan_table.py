@@ -165,10 +165,11 @@ def test_an_interpolated_throw_that_keeps_the_promise_is_the_plan_alone(config, 
 
 def test_a_split_table_plans_between_neighbours_on_two_branches_without_a_refine(config,
                                                                                 table):
-    """The optima at 4.5 and 5.0 m lie on two branches (0.44 and 0.30 s to the release):
-    without the entries the split added, every target between them refines; with them, a
-    target refines only between entries SPLIT_WIDTH apart (at the branches' switch), and
-    each plan is within REFINE_SHORTFALL of the cold plan or better."""
+    """The optima at 4.5 and 5.0 m lie on two branches (0.35 and 0.27 s to the release):
+    without the entries the split added, a target between them (4.6 m) refines; with
+    them, a target refines only between entries SPLIT_WIDTH apart (at the branches'
+    switch), and at 4.6 and 4.8 m the plan is within REFINE_SHORTFALL of the cold plan's
+    objective or better."""
     coarse = entries_at(table, RANGE.targets)
     added = np.setdiff1d(table.landing_x, coarse.landing_x)
     assert len(added) > 0 and np.all((added > 4.5) & (added < 5.0))

@@ -113,7 +113,7 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
                 "peak_torque": plan.evaluation.motion.peak_torque[0].tolist(),
                 "release": plan.evaluation.motion.release.position[:, 0].tolist()}
 
-    # not split: the map plans its targets alone (`combined` would add 20-50 entries a table)
+    # not split: the map plans its targets alone (`combined` would add 24-53 entries a table)
     specs = [_TableSpec(config, limit, height, TableRange(landing_x_range, layout.step,
                                                           split=False))
              for limit in layout.limits for height, landing_x_range in layout.rows]
