@@ -3,6 +3,7 @@
 import numpy as np
 
 from throw_planner.arm import ArmModel
+from throw_planner.compiled import arm_arguments
 from throw_planner.sensitivity import evaluate
 from throw_sim.kernel import acceleration
 from throw_sim.plant import TorqueProgram, arm_acceleration, integrate_numpy, simulate_throws
@@ -20,8 +21,7 @@ def test_acceleration_equals_forward_dynamics():
         omega[:, :3] = 0.0  # sign(0) = 0: no Coulomb force at rest
         torque = rng.normal(size=3) * 20.0
         mu = rng.uniform(0, 2, lanes)
-        acceleration(theta, omega, torque, mu, arm.coupling, arm.gravity_moment,
-                     np.asarray(arm.viscous_friction), arm.gravity, out)
+        acceleration(theta, omega, torque, mu, *arm_arguments(arm), out)
         expected = arm_acceleration(arm, theta, omega, torque[:, None], mu)
         np.testing.assert_allclose(out, expected, rtol=1e-11, atol=1e-11)
 

@@ -66,30 +66,58 @@ def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ij...,jk...->ik...", a, b)
 
 
-def dynamic_parameters(link_lengths, link_masses, payload_mass: float,
-                       mass_model: str) -> tuple[np.ndarray, np.ndarray]:
-    """The coupling P (3, 3) and gravity moments w (3,) that the dynamics depend on
-    (eq. 17 in absolute angles): M_jk = P_jk cos(alpha_j - alpha_k), w_j = sum_k m_k r_kj.
-    Linear in the masses, quadratic in the lengths."""
+def link_distribution(link_lengths, mass_model: str) -> tuple[np.ndarray, np.ndarray]:
+    """Each link's centre of mass (3, 2: along and across its joint-to-joint line) and
+    squared radius of gyration about its joint axis (3,) for the paper's mass models."""
+    lengths = np.asarray(link_lengths, dtype=float)
+    if mass_model == "uniform_rod":
+        along, gyration = 0.5 * lengths, lengths**2 / 3.0  # I = m l^2/12 + m (l/2)^2
+    else:
+        along, gyration = lengths.copy(), lengths**2
+    return np.stack([along, np.zeros(JOINT_COUNT)], axis=1), gyration
+
+
+def dynamic_parameters(link_lengths, link_masses, payload_mass: float, mass_model: str,
+                       link_com=None, link_gyration=None) -> tuple[np.ndarray, ...]:
+    """The couplings P, Q (3, 3) and gravity moments w, u (3,) that the dynamics depend on
+    (eq. 17 in absolute angles a_j of the links' joint-to-joint lines):
+    M_jk = P_jk cos(a_j - a_k) + Q_jk sin(a_j - a_k), potential g sum_j (w_j sin a_j +
+    u_j cos a_j). With h_k the first moment about joint k of link k and all beyond it
+    (payload included), in link k's frame: w + i u = h, P_jk + i Q_jk = l_j h_k for j < k
+    (P symmetric, Q antisymmetric), P_jj = I_j + l_j^2 (mass beyond link j). The paper's
+    straight links have u = Q = 0. Linear in the masses."""
     lengths = np.asarray(link_lengths, dtype=float)
     masses = np.asarray(link_masses, dtype=float)
-    if mass_model == "uniform_rod":
-        com, inertia = 0.5 * lengths, masses * lengths**2 / 12.0
-    else:
-        com, inertia = lengths.copy(), np.zeros(JOINT_COUNT)
-    # lever[k, j]: distance along link j that moves the centre of mass of link k.
-    lever = np.where(np.arange(3)[:, None] > np.arange(3)[None, :], lengths[None, :], 0.0)
-    lever[np.diag_indices(3)] = com
-    # Inertia in absolute angles: M_jk = P_jk cos(alpha_j - alpha_k) + delta_jk I_j;
-    # a payload at the end-effector is one more point mass, moved by every link.
-    coupling = (np.einsum("k,kj,kl->jl", masses, lever, lever) + np.diag(inertia)
-                + payload_mass * np.outer(lengths, lengths))
-    return coupling, masses @ lever + payload_mass * lengths
+    com, gyration = link_distribution(lengths, mass_model)
+    if link_com is not None:
+        com = np.asarray(link_com, dtype=float).reshape(JOINT_COUNT, 2)
+    if link_gyration is not None:
+        gyration = np.asarray(link_gyration, dtype=float)
+    beyond = np.cumsum(masses[::-1])[::-1] - masses + payload_mass  # mass past link j
+    moment = masses[:, None] * com
+    moment[:, 0] += beyond * lengths  # h_j, (3, 2)
+    upper = np.triu(np.ones((JOINT_COUNT, JOINT_COUNT)), 1)
+    coupling = upper * np.outer(lengths, moment[:, 0])
+    coupling_sine = upper * np.outer(lengths, moment[:, 1])
+    coupling = coupling + coupling.T + np.diag(masses * gyration + beyond * lengths**2)
+    return coupling, coupling_sine - coupling_sine.T, moment[:, 0].copy(), moment[:, 1].copy()
+
+
+UNLIMITED = (float("-inf"), float("inf"))
 
 
 @dataclass(frozen=True)
 class ArmModel:
-    """Physical parameters of the arm (paper Table I) and the model choices."""
+    """Physical parameters of the arm (paper Table I, or a robot description reduced to
+    its three planar joints) and the model choices.
+
+    The planner works in planar joint angles theta: link j's joint-to-joint line (the
+    last link's: joint 3 to the tool point) is at the absolute angle
+    a_j = theta_1 + ... + theta_j from the horizontal throwing direction, in the vertical
+    plane whose origin is the description's root frame. A robot's own joint values are
+    q = joint_signs * (theta - joint_offsets) (`joint_positions`); the paper's arm has
+    q = theta.
+    """
 
     link_lengths: tuple[float, float, float] = (1.0, 1.0, 0.2)
     link_masses: tuple[float, float, float] = (0.5, 0.5, 0.4)
@@ -99,12 +127,27 @@ class ArmModel:
     elbow_up: bool = True  # elbow branch theta2 > 0
     joint_names: tuple[str, str, str] = ("joint1", "joint2", "joint3")
     payload_mass: float = 0.0  # point mass at the end-effector during the throw [kg]
+    # A described link's centre of mass along and across its joint-to-joint line [m] and
+    # its squared radius of gyration about its joint axis (inertia / mass) [m^2]; None:
+    # from mass_model.
+    link_com: tuple | None = None
+    link_gyration: tuple | None = None
+    base_position: tuple[float, float] = (0.0, 0.0)  # joint 1's axis in the plane [m]
+    joint_signs: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    joint_offsets: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position_limits: tuple = (UNLIMITED,) * 3  # [lower, upper] of q per joint [rad]
+    velocity_limits: tuple[float, float, float] = (float("inf"),) * 3  # |q_dot| [rad/s]
+    link_names: tuple[str, str, str] = ("link1", "link2", "link3")
     lengths: np.ndarray = field(init=False, repr=False, compare=False)
+    geometry: np.ndarray = field(init=False, repr=False, compare=False)  # l1..l3, base x, y
     coupling: np.ndarray = field(init=False, repr=False, compare=False)
+    coupling_sine: np.ndarray = field(init=False, repr=False, compare=False)
     gravity_moment: np.ndarray = field(init=False, repr=False, compare=False)
+    gravity_moment_sine: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("link_lengths", "link_masses", "viscous_friction", "joint_names"):
+        for name in ("link_lengths", "link_masses", "viscous_friction", "joint_names",
+                     "joint_signs", "joint_offsets", "velocity_limits", "link_names"):
             if len(getattr(self, name)) != JOINT_COUNT:
                 raise ValueError(f"arm.{name} must have {JOINT_COUNT} entries")
             object.__setattr__(self, name, tuple(getattr(self, name)))  # hashable: cached
@@ -122,17 +165,69 @@ class ArmModel:
         if self.mass_model not in MASS_MODELS:
             raise ValueError(f"arm.mass_model must be one of {', '.join(MASS_MODELS)}, "
                              f"got {self.mass_model!r}")
-        coupling, gravity_moment = dynamic_parameters(self.link_lengths, self.link_masses,
-                                                      self.payload_mass, self.mass_model)
+        for name, size in (("link_com", 2 * JOINT_COUNT), ("link_gyration", JOINT_COUNT)):
+            value = getattr(self, name)
+            if value is not None:
+                flat = tuple(float(v) for v in np.ravel(value))
+                if len(flat) != size or not np.all(np.isfinite(flat)):
+                    raise ValueError(f"arm.{name} must have {size} finite values")
+                object.__setattr__(self, name, flat)
+        if self.link_gyration is not None and min(self.link_gyration) <= 0:
+            raise ValueError(f"arm.link_gyration must be positive, got {self.link_gyration}")
+        if any(abs(s) != 1.0 for s in self.joint_signs):
+            raise ValueError(f"arm.joint_signs must be +1 or -1, got {self.joint_signs}")
+        limits = tuple(tuple(float(v) for v in pair) for pair in self.position_limits)
+        if len(limits) != JOINT_COUNT or any(len(p) != 2 or not p[0] < p[1] for p in limits):
+            raise ValueError(f"arm.position_limits must be {JOINT_COUNT} [lower, upper] pairs "
+                             f"with lower < upper, got {self.position_limits}")
+        object.__setattr__(self, "position_limits", limits)
+        if any(not v > 0 for v in self.velocity_limits):
+            raise ValueError(f"arm.velocity_limits must be positive, got {self.velocity_limits}")
+        object.__setattr__(self, "base_position", tuple(float(v) for v in self.base_position))
+        parameters = dynamic_parameters(self.link_lengths, self.link_masses, self.payload_mass,
+                                        self.mass_model, self.link_com, self.link_gyration)
         object.__setattr__(self, "lengths", np.asarray(self.link_lengths, dtype=float))
-        object.__setattr__(self, "coupling", coupling)
-        object.__setattr__(self, "gravity_moment", gravity_moment)
+        object.__setattr__(self, "geometry", np.array([*self.link_lengths, *self.base_position]))
+        for name, value in zip(("coupling", "coupling_sine", "gravity_moment",
+                                "gravity_moment_sine"), parameters, strict=True):
+            object.__setattr__(self, name, value)
+
+    @property
+    def straight(self) -> bool:
+        """True for links whose centres of mass lie on their joint-to-joint lines."""
+        return not np.any(self.gravity_moment_sine) and not np.any(self.coupling_sine)
+
+    # ------------------------------------------------------------ joint values
+    def joint_positions(self, theta: np.ndarray) -> np.ndarray:
+        """The robot's joint values q of planar angles theta (3, *batch)."""
+        return self._column(np.asarray(self.joint_signs), theta) * (
+            theta - self._column(np.asarray(self.joint_offsets), theta))
+
+    def planar_angles(self, positions: np.ndarray) -> np.ndarray:
+        """Planar angles theta of the robot's joint values q (3, *batch)."""
+        positions = np.asarray(positions, dtype=float)
+        return (self._column(np.asarray(self.joint_signs), positions) * positions
+                + self._column(np.asarray(self.joint_offsets), positions))
+
+    def joint_rates(self, rates: np.ndarray) -> np.ndarray:
+        """Joint velocities, accelerations or torques between planar and robot values (the
+        map is its own inverse)."""
+        rates = np.asarray(rates, dtype=float)
+        return self._column(np.asarray(self.joint_signs), rates) * rates
+
+    @property
+    def planar_position_limits(self) -> np.ndarray:
+        """The position limits as planar angles, (3, 2) [lower, upper]."""
+        lower, upper = np.array(self.position_limits).T
+        return np.sort(np.stack([self.planar_angles(lower), self.planar_angles(upper)]),
+                       axis=0).T
 
     # ----------------------------------------------------------------- kinematics
     def tip_position(self, theta: np.ndarray) -> np.ndarray:
         """End-effector (ball) position x_e = F(theta) (eq. 34), shape (2, *batch)."""
         alpha = cumulative(theta)
-        return _tip_position(self._column(self.lengths, theta), np.cos(alpha), np.sin(alpha))
+        return _tip_position(self._column(self.lengths, theta), np.cos(alpha),
+                             np.sin(alpha)) + self._column(np.asarray(self.base_position), theta)
 
     def tip_jacobian(self, theta: np.ndarray) -> np.ndarray:
         """dF/dtheta, shape (2, 3, *batch)."""
@@ -150,7 +245,8 @@ class ArmModel:
         """tip_position, tip_jacobian and tip_velocity_jacobian from one trigonometry."""
         alpha = cumulative(theta)
         lengths, cos, sin = self._column(self.lengths, theta), np.cos(alpha), np.sin(alpha)
-        return (_tip_position(lengths, cos, sin), _tip_jacobian(lengths, cos, sin),
+        base = self._column(np.asarray(self.base_position), theta)
+        return (_tip_position(lengths, cos, sin) + base, _tip_jacobian(lengths, cos, sin),
                 _tip_velocity_jacobian(lengths, cos, sin, cumulative(theta_dot)))
 
     def pose(self, theta: np.ndarray) -> np.ndarray:
@@ -167,8 +263,8 @@ class ArmModel:
         """Wrist position (x, y) and cos(theta_2) for poses [x, y, phi]."""
         l1, l2, l3 = self.lengths
         alpha3 = pose[2] + 0.5 * np.pi
-        wrist_x = pose[0] - l3 * np.cos(alpha3)
-        wrist_y = pose[1] - l3 * np.sin(alpha3)
+        wrist_x = pose[0] - self.base_position[0] - l3 * np.cos(alpha3)
+        wrist_y = pose[1] - self.base_position[1] - l3 * np.sin(alpha3)
         return wrist_x, wrist_y, (wrist_x**2 + wrist_y**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
 
     def elbow_clearance(self, pose: np.ndarray) -> np.ndarray:
@@ -215,29 +311,32 @@ class ArmModel:
         """Analytic d tau/d theta and d tau/d theta_dot of inverse_dynamics, (3, 3, *batch)."""
         config = _Configuration(theta)
         alpha_dot, alpha_ddot = cumulative(theta_dot), cumulative(theta_ddot)
-        coupling = self._matrix(self.coupling, theta)
-        # E_j = sum_k P_jk [cos(a_j-a_k) a''_k + sin(a_j-a_k) a'_k^2] + g w_j cos(a_j);
-        # d/d a_k of the sums, and -sum over k of the same terms on the diagonal.
-        cross = coupling * (config.sin_diff * alpha_ddot[None]
-                            - config.cos_diff * alpha_dot[None] ** 2)
-        diagonal = -np.sum(cross, axis=1) - self.gravity * self._column(
-            self.gravity_moment, theta) * config.sin
+        inertia, coriolis = self._rotated_couplings(config)
+        # E_j = sum_k [A_jk a''_k + B_jk a'_k^2] + g (w_j cos a_j - u_j sin a_j), with
+        # dA_jk/da_k = B_jk and dB_jk/da_k = -A_jk; on the diagonal minus the row's others.
+        cross = coriolis * alpha_ddot[None] - inertia * alpha_dot[None] ** 2
+        diagonal = -np.sum(cross, axis=1) - self.gravity * (
+            self._column(self.gravity_moment, theta) * config.sin
+            + self._column(self.gravity_moment_sine, theta) * config.cos)
         d_alpha = cross + _diag(diagonal)
-        d_alpha_dot = 2.0 * coupling * config.sin_diff * alpha_dot[None]
+        d_alpha_dot = 2.0 * coriolis * alpha_dot[None]
         friction = _diag(self._friction(theta) * np.ones_like(theta))
         return self._to_joint_space(d_alpha), self._to_joint_space(d_alpha_dot) + friction
 
     def inverse_dynamics_parameter_derivatives(
             self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
-            d_coupling: np.ndarray, d_gravity_moment: np.ndarray) -> np.ndarray:
-        """d tau / dp of inverse_dynamics for parameters p that move P and w by d_coupling
-        (P, 3, 3) and d_gravity_moment (P, 3), (P, 3, *batch): tau is linear in P and w,
-        and its viscous term depends on neither."""
+            derivatives: tuple) -> np.ndarray:
+        """d tau / dp of inverse_dynamics for parameters p that move P, Q, w and u by
+        derivatives = (dP (S, 3, 3), dQ (S, 3, 3), dw (S, 3), du (S, 3)), (S, 3, *batch):
+        tau is linear in them, and its viscous term depends on none."""
         config = _Configuration(theta)
-        force = (np.einsum("pjk,jk...->pj...", np.asarray(d_coupling),
-                           _force_terms(config, theta_dot, theta_ddot))
-                 + self.gravity * np.einsum("pj,j...->pj...", np.asarray(d_gravity_moment),
-                                            config.cos))
+        d_coupling, d_coupling_sine, d_moment, d_moment_sine = (np.asarray(d)
+                                                                 for d in derivatives)
+        terms, sine_terms = _force_terms(config, theta_dot, theta_ddot)
+        force = (np.einsum("pjk,jk...->pj...", d_coupling, terms)
+                 + np.einsum("pjk,jk...->pj...", d_coupling_sine, sine_terms)
+                 + self.gravity * (np.einsum("pj,j...->pj...", d_moment, config.cos)
+                                   - np.einsum("pj,j...->pj...", d_moment_sine, config.sin)))
         return reverse_cumsum(force, axis=1)
 
     def energy(self, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
@@ -246,20 +345,33 @@ class ArmModel:
         kinetic = 0.5 * np.einsum("i...,ij...,j...->...", theta_dot,
                                   self._mass_matrix(config), theta_dot)
         potential = self.gravity * np.sum(
-            self._column(self.gravity_moment, theta) * config.sin, axis=0)
+            self._column(self.gravity_moment, theta) * config.sin
+            + self._column(self.gravity_moment_sine, theta) * config.cos, axis=0)
         return kinetic + potential
 
     # -------------------------------------------------------------------- helpers
+    def _rotated_couplings(self, config: _Configuration) -> tuple[np.ndarray, np.ndarray]:
+        """A = P cos(a_j - a_k) + Q sin(a_j - a_k), the inertia in absolute angles, and
+        B = P sin(a_j - a_k) - Q cos(a_j - a_k), its Coriolis factor, (3, 3, *batch)."""
+        coupling = self._matrix(self.coupling, config.cos)
+        coupling_sine = self._matrix(self.coupling_sine, config.cos)
+        return (coupling * config.cos_diff + coupling_sine * config.sin_diff,
+                coupling * config.sin_diff - coupling_sine * config.cos_diff)
+
     def _mass_matrix(self, config: _Configuration) -> np.ndarray:
-        # Absolute angles: M_jk = P_jk cos(alpha_j - alpha_k); joint space S^T M S.
-        return self._to_joint_space(self._matrix(self.coupling, config.cos) * config.cos_diff)
+        # Absolute angles: M_jk = A_jk; joint space S^T M S.
+        return self._to_joint_space(self._rotated_couplings(config)[0])
 
     def _absolute_force(self, config: _Configuration, theta_dot: np.ndarray,
                         theta_ddot: np.ndarray | None) -> np.ndarray:
         """Generalized force in absolute angles E(alpha, alpha', alpha'')."""
-        coupling = self._matrix(self.coupling, config.cos)
-        return (np.sum(coupling * _force_terms(config, theta_dot, theta_ddot), axis=1)
-                + self.gravity * self._column(self.gravity_moment, config.cos) * config.cos)
+        inertia, coriolis = self._rotated_couplings(config)
+        force = np.sum(coriolis * cumulative(theta_dot)[None] ** 2, axis=1)
+        if theta_ddot is not None:
+            force = force + np.sum(inertia * cumulative(theta_ddot)[None], axis=1)
+        return force + self.gravity * (
+            self._column(self.gravity_moment, config.cos) * config.cos
+            - self._column(self.gravity_moment_sine, config.cos) * config.sin)
 
     def _friction(self, like: np.ndarray) -> np.ndarray:
         return self._column(np.asarray(self.viscous_friction), like)
@@ -290,13 +402,13 @@ class _Configuration:
 
 
 def _force_terms(config: _Configuration, theta_dot: np.ndarray,
-                 theta_ddot: np.ndarray | None) -> np.ndarray:
-    """T (3, 3, *batch) with E_j = sum_k P_jk T_jk + g w_j cos(alpha_j):
-    T_jk = sin(a_j - a_k) a'_k^2 + cos(a_j - a_k) a''_k (without a'' if None)."""
-    terms = config.sin_diff * cumulative(theta_dot)[None] ** 2
-    if theta_ddot is not None:
-        terms = terms + config.cos_diff * cumulative(theta_ddot)[None]
-    return terms
+                 theta_ddot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """T, T' (3, 3, *batch) with E_j = sum_k (P_jk T_jk + Q_jk T'_jk) + g (w_j cos a_j -
+    u_j sin a_j): T_jk = sin(a_j - a_k) a'_k^2 + cos(a_j - a_k) a''_k and
+    T'_jk = sin(a_j - a_k) a''_k - cos(a_j - a_k) a'_k^2."""
+    rate_squared, acceleration = cumulative(theta_dot)[None] ** 2, cumulative(theta_ddot)[None]
+    return (config.sin_diff * rate_squared + config.cos_diff * acceleration,
+            config.sin_diff * acceleration - config.cos_diff * rate_squared)
 
 
 def _tip_position(lengths: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:

@@ -171,9 +171,23 @@ def joint_space(x: tuple) -> tuple:
 
 
 def arm_arguments(arm: ArmModel) -> tuple:
-    """The arm's dynamic parameters as the kernels take them."""
-    return (arm.coupling, arm.gravity_moment, np.asarray(arm.viscous_friction, dtype=float),
-            float(arm.gravity))
+    """The arm's dynamic parameters as the kernels take them: the couplings [P, Q]
+    (2, 3, 3), the gravity moments [w, u] (2, 3), the viscous frictions and g."""
+    return (np.stack([arm.coupling, arm.coupling_sine]),
+            np.stack([arm.gravity_moment, arm.gravity_moment_sine]),
+            np.asarray(arm.viscous_friction, dtype=float), float(arm.gravity))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def rotated_couplings(coupling, c12: float, c13: float, c23: float, s12: float, s13: float,
+                      s23: float) -> tuple:
+    """A_jk = P_jk cos(a_j - a_k) + Q_jk sin(a_j - a_k) (the inertia in absolute angles)
+    and B_jk = P_jk sin(a_j - a_k) - Q_jk cos(a_j - a_k) (its Coriolis factor) of the pairs
+    12, 13, 23 (`ArmModel._rotated_couplings`), from coupling = [P, Q] (2, 3, 3)."""
+    p12, p13, p23 = coupling[0, 0, 1], coupling[0, 0, 2], coupling[0, 1, 2]
+    q12, q13, q23 = coupling[1, 0, 1], coupling[1, 0, 2], coupling[1, 1, 2]
+    return (p12 * c12 + q12 * s12, p13 * c13 + q13 * s13, p23 * c23 + q23 * s23,
+            p12 * s12 - q12 * c12, p13 * s13 - q13 * c13, p23 * s23 - q23 * c23)
 
 
 @njit(cache=True, inline="always", error_model="numpy")

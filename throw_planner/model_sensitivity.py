@@ -84,10 +84,14 @@ def _sensitivities_from_moments(arm: ArmModel, evaluation: ReleaseEvaluation,
         motion, sensitivity_kernel.torque_sensitivity(arm, motion, gradient))
     linear, dynamic = _split_sources(sources)
     out = {}
-    if dynamic:  # -d ID / dp: sum_a G_a (sum_k dP_ak T_ak + g dw_a cos a_a), all at once
-        d_couplings, d_moments = _dynamic_parameter_derivatives(arm, dynamic)
-        values = -(np.einsum("kab,sab->ks", by_force, d_couplings)
-                   + arm.gravity * (by_gravity @ d_moments.T))
+    if dynamic:  # -d ID / dp: sum_a G_a (sum_k (dP_ak T_ak + dQ_ak T'_ak)
+        #            + g (dw_a cos a_a - du_a sin a_a)), all at once
+        d_coupling, d_coupling_sine, d_moment, d_moment_sine = _dynamic_parameter_derivatives(
+            arm, dynamic)
+        (force, force_sine), (weight, weight_sine) = by_force, by_gravity
+        values = -(np.einsum("kab,sab->ks", force, d_coupling)
+                   + np.einsum("kab,sab->ks", force_sine, d_coupling_sine)
+                   + arm.gravity * (weight @ d_moment.T - weight_sine @ d_moment_sine.T))
         out = {source: values[:, s] for s, source in enumerate(dynamic)}
     moments = {"torque_gain": by_torque, "torque_offset": by_unit, "viscous_friction": -by_rate}
     for source, kind, j in linear:
@@ -130,10 +134,9 @@ def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
         else:  # a link mass or length, the payload: -d ID / dp
             dynamic.append(source)
     if dynamic:  # all from one configuration of the motions
-        d_coupling, d_moment = zip(*(_dynamic_parameter_derivative(arm, source)
-                                     for source in dynamic), strict=True)
         derivatives = arm.inverse_dynamics_parameter_derivatives(
-            motion.theta, motion.theta_dot, motion.theta_ddot, d_coupling, d_moment)
+            motion.theta, motion.theta_dot, motion.theta_ddot,
+            _dynamic_parameter_derivatives(arm, tuple(dynamic)))
         patterns.update(zip(dynamic, -derivatives, strict=True))
     return {source: np.ascontiguousarray(patterns[source]) for source in sources}
 
@@ -146,11 +149,11 @@ def _kind_and_joint(source: str) -> tuple[str, int | None]:
 
 @lru_cache(maxsize=64)  # per arm and sources: every evaluation of a search asks
 def _dynamic_parameter_derivatives(arm: ArmModel,
-                                   sources: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """`_dynamic_parameter_derivative` of each source, stacked: (S, 3, 3) and (S, 3)."""
-    d_couplings, d_moments = zip(*(_dynamic_parameter_derivative(arm, source)
-                                   for source in sources), strict=True)
-    stacked = np.array(d_couplings), np.array(d_moments)
+                                   sources: tuple[str, ...]) -> tuple[np.ndarray, ...]:
+    """`_dynamic_parameter_derivative` of each source, stacked: dP, dQ (S, 3, 3) and dw,
+    du (S, 3)."""
+    stacked = tuple(np.array(values) for values in zip(
+        *(_dynamic_parameter_derivative(arm, source) for source in sources), strict=True))
     for values in stacked:  # shared by the cache
         values.flags.writeable = False
     return stacked
@@ -158,22 +161,22 @@ def _dynamic_parameter_derivatives(arm: ArmModel,
 
 @lru_cache(maxsize=64)  # per arm and source; a plan's budget asks for seven
 def _dynamic_parameter_derivative(arm: ArmModel,
-                                  source: str) -> tuple[np.ndarray, np.ndarray]:
-    """dP/dp (3, 3) and dw/dp (3,) of a mass or length source, by central differences:
-    exact for P and w, which are at most quadratic in them."""
+                                  source: str) -> tuple[np.ndarray, ...]:
+    """dP/dp, dQ/dp (3, 3) and dw/dp, du/dp (3,) of a mass or length source, by central
+    differences: exact for P, Q, w and u, which are at most quadratic in them. A mass
+    keeps its link's centre of mass and radius of gyration."""
     kind, joint = _kind_and_joint(source)
 
-    def shifted(delta: float) -> tuple[np.ndarray, np.ndarray]:
+    def shifted(delta: float) -> tuple[np.ndarray, ...]:
         lengths, masses = list(arm.link_lengths), list(arm.link_masses)
         payload = arm.payload_mass + delta if kind == "payload_mass" else arm.payload_mass
         if joint is not None:
             (masses if kind == "link_mass" else lengths)[joint] += delta
-        return dynamic_parameters(lengths, masses, payload, arm.mass_model)
+        return dynamic_parameters(lengths, masses, payload, arm.mass_model, arm.link_com,
+                                  arm.link_gyration)
 
-    (coupling_up, moment_up), (coupling_down, moment_down) = shifted(PARAMETER_STEP), shifted(
-        -PARAMETER_STEP)
-    derivatives = ((coupling_up - coupling_down) / (2 * PARAMETER_STEP),
-                   (moment_up - moment_down) / (2 * PARAMETER_STEP))
+    derivatives = tuple((up - down) / (2 * PARAMETER_STEP) for up, down in zip(
+        shifted(PARAMETER_STEP), shifted(-PARAMETER_STEP), strict=True))
     for values in derivatives:  # shared by the cache
         values.flags.writeable = False
     return derivatives

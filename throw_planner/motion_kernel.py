@@ -21,6 +21,7 @@ from throw_planner.compiled import (
     arm_arguments,
     balanced,
     inverse9,
+    rotated_couplings,
     run_kernel,
     sincos,
 )
@@ -42,19 +43,22 @@ def _joint_torques(s1, c1, s2, c2, s3, c3, v1, v2, v3, u1, u2, u3, coupling, gra
                    viscous, gravity) -> tuple:
     """tau = S^T E + b theta_dot (ArmModel.inverse_dynamics, eq. 17) from the absolute
     angles' sines and cosines and the joint rates v and accelerations u, with
-    E_j = sum_k P_jk [cos(a_j - a_k) a''_k + sin(a_j - a_k) a'_k^2] + g w_j cos a_j."""
+    E_j = sum_k [A_jk a''_k + B_jk a'_k^2] + g (w_j cos a_j - u_j sin a_j) (A, B:
+    `compiled.rotated_couplings`; B_kj = -B_jk)."""
     w1, w2 = v1, v1 + v2  # absolute rates a'_j and accelerations a''_j
     w3 = w2 + v3
     e1, e2 = u1, u1 + u2
     e3 = e2 + u3
     c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
-    p12, p13, p23 = coupling[0, 1], coupling[0, 2], coupling[1, 2]
-    force3 = (gravity * gravity_moment[2] * c3 + p13 * (c13 * e1 - s13 * w1 * w1)
-              + p23 * (c23 * e2 - s23 * w2 * w2) + coupling[2, 2] * e3)
-    force2 = (gravity * gravity_moment[1] * c2 + p12 * (c12 * e1 - s12 * w1 * w1)
-              + coupling[1, 1] * e2 + p23 * (c23 * e3 + s23 * w3 * w3))
-    force1 = (gravity * gravity_moment[0] * c1 + coupling[0, 0] * e1
-              + p12 * (c12 * e2 + s12 * w2 * w2) + p13 * (c13 * e3 + s13 * w3 * w3))
+    a12, a13, a23, b12, b13, b23 = rotated_couplings(
+        coupling, c12, c13, c23, s12, s13, s23)
+    w, u = gravity_moment[0], gravity_moment[1]
+    force3 = (gravity * (w[2] * c3 - u[2] * s3) + a13 * e1 - b13 * w1 * w1
+              + a23 * e2 - b23 * w2 * w2 + coupling[0, 2, 2] * e3)
+    force2 = (gravity * (w[1] * c2 - u[1] * s2) + a12 * e1 - b12 * w1 * w1
+              + coupling[0, 1, 1] * e2 + a23 * e3 + b23 * w3 * w3)
+    force1 = (gravity * (w[0] * c1 - u[0] * s1) + coupling[0, 0, 0] * e1
+              + a12 * e2 + b12 * w2 * w2 + a13 * e3 + b13 * w3 * w3)
     return (force3 + force2 + force1 + viscous[0] * v1, force3 + force2 + viscous[1] * v2,
             force3 + viscous[2] * v3)
 
@@ -207,11 +211,13 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
 def joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,
                   end_velocity: np.ndarray, duration: np.ndarray, intervals: np.ndarray,
                   slots: int, start_theta: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The joint motions of `release_motion` (see `_joint_motions`), compiled."""
+    """The joint motions of `release_motion` (see `_joint_motions`), compiled; the kernel
+    places joint 1's axis at the origin (the dynamics do not depend on where it is)."""
+    base = np.array([*arm.base_position, 0.0])
     return run_kernel(
         len(duration) * slots, _joint_motions,
         *(np.ascontiguousarray(v, dtype=float)
-          for v in (start_pose, end_pose, end_velocity, duration)),
+          for v in (start_pose - base, end_pose - base[:, None], end_velocity, duration)),
         np.ascontiguousarray(intervals, dtype=np.int64), int(slots),
         np.ascontiguousarray(start_theta, dtype=float), arm.lengths, bool(arm.elbow_up),
         *arm_arguments(arm))

@@ -26,6 +26,7 @@ from throw_planner.compiled import (
     balanced,
     inverse9,
     joint_space,
+    rotated_couplings,
     run_kernel,
     sincos,
 )
@@ -72,25 +73,27 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
     s2, c2 = sincos(a2)
     s3, c3 = sincos(a3)
     c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
-    p11, p22, p33 = coupling[0, 0], coupling[1, 1], coupling[2, 2]
-    p12, p13, p23 = coupling[0, 1], coupling[0, 2], coupling[1, 2]
-    m12, m13, m23 = p12 * c12, p13 * c13, p23 * c23  # M_jk in absolute angles
-    mass = joint_space((p11, m12, m13, m12, p22, m23, m13, m23, p33))
-    # d tau / d a: P_jk (sin(a_j - a_k) e_k - cos(a_j - a_k) w_k^2) off the diagonal;
-    # on it -g w_j sin a_j minus the row's others
-    x12 = p12 * (s12 * e2 - c12 * w2 * w2)
-    x13 = p13 * (s13 * e3 - c13 * w3 * w3)
-    x21 = p12 * (-s12 * e1 - c12 * w1 * w1)
-    x23 = p23 * (s23 * e3 - c23 * w3 * w3)
-    x31 = p13 * (-s13 * e1 - c13 * w1 * w1)
-    x32 = p23 * (-s23 * e2 - c23 * w2 * w2)
-    x11 = -gravity * gravity_moment[0] * s1 - x12 - x13
-    x22 = -gravity * gravity_moment[1] * s2 - x21 - x23
-    x33 = -gravity * gravity_moment[2] * s3 - x31 - x32
+    # M_jk in absolute angles: A_jk
+    m12, m13, m23, b12, b13, b23 = rotated_couplings(
+        coupling, c12, c13, c23, s12, s13, s23)
+    mass = joint_space((coupling[0, 0, 0], m12, m13, m12, coupling[0, 1, 1], m23, m13, m23,
+                        coupling[0, 2, 2]))
+    # d tau / d a: B_jk e_k - A_jk w_k^2 off the diagonal (B_kj = -B_jk); on it
+    # -g (w_j sin a_j + u_j cos a_j) minus the row's others
+    x12 = b12 * e2 - m12 * w2 * w2
+    x13 = b13 * e3 - m13 * w3 * w3
+    x21 = -b12 * e1 - m12 * w1 * w1
+    x23 = b23 * e3 - m23 * w3 * w3
+    x31 = -b13 * e1 - m13 * w1 * w1
+    x32 = -b23 * e2 - m23 * w2 * w2
+    w, u = gravity_moment[0], gravity_moment[1]
+    x11 = -gravity * (w[0] * s1 + u[0] * c1) - x12 - x13
+    x22 = -gravity * (w[1] * s2 + u[1] * c2) - x21 - x23
+    x33 = -gravity * (w[2] * s3 + u[2] * c3) - x31 - x32
     by_angle = joint_space((x11, x12, x13, x21, x22, x23, x31, x32, x33))
-    # d tau / d a_dot: 2 P_jk sin(a_j - a_k) w_k, then the viscous term
-    v12, v13, v23 = 2.0 * p12 * s12 * w2, 2.0 * p13 * s13 * w3, 2.0 * p23 * s23 * w3
-    v21, v31, v32 = -2.0 * p12 * s12 * w1, -2.0 * p13 * s13 * w1, -2.0 * p23 * s23 * w2
+    # d tau / d a_dot: 2 B_jk w_k, then the viscous term
+    v12, v13, v23 = 2.0 * b12 * w2, 2.0 * b13 * w3, 2.0 * b23 * w3
+    v21, v31, v32 = -2.0 * b12 * w1, -2.0 * b13 * w1, -2.0 * b23 * w2
     d = joint_space((0.0, v12, v13, v21, 0.0, v23, v31, v32, 0.0))
     by_rate = (d[0] + viscous[0], d[1], d[2], d[3], d[4] + viscous[1], d[5], d[6], d[7],
                d[8] + viscous[2])
@@ -253,20 +256,21 @@ def _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store
 
 
 @njit(cache=True, error_model="numpy")
-def _release_gradients(theta, theta_dot, lengths, gravity, landing_height):
+def _release_gradients(theta, theta_dot, geometry, gravity, landing_height):
+    # geometry (5,) is ArmModel.geometry: the link lengths, then joint 1's axis x, y
     """The predicted landing (K,) and d x_l / d q_N (K, 6) from release states (3, K),
     the scalar form of `sensitivity.release_gradient` (eqs 34-47)."""
     count = theta.shape[1]
     landing = np.empty(count)
     gradient = np.empty((count, 6))
     for k in range(count):
-        landing[k] = _release_gradient(theta[:, k], theta_dot[:, k], lengths, gravity,
+        landing[k] = _release_gradient(theta[:, k], theta_dot[:, k], geometry, gravity,
                                        landing_height, gradient[k])
     return landing, gradient
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _release_gradient(theta, theta_dot, lengths, gravity, landing_height, gradient):
+def _release_gradient(theta, theta_dot, geometry, gravity, landing_height, gradient):
     """The predicted landing of one release state (3,), and d x_l / d q_N into gradient (6,)."""
     angle, rate = 0.0, 0.0
     cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
@@ -278,14 +282,14 @@ def _release_gradient(theta, theta_dot, lengths, gravity, landing_height, gradie
     jacobian, velocity_jacobian = np.empty((2, 3)), np.empty((2, 3))
     jx, jy, vx, vy = 0.0, 0.0, 0.0, 0.0
     for j in range(2, -1, -1):
-        jx -= lengths[j] * sin[j]
-        jy += lengths[j] * cos[j]
-        vx -= lengths[j] * cos[j] * rates[j]
-        vy -= lengths[j] * sin[j] * rates[j]
+        jx -= geometry[j] * sin[j]
+        jy += geometry[j] * cos[j]
+        vx -= geometry[j] * cos[j] * rates[j]
+        vy -= geometry[j] * sin[j] * rates[j]
         jacobian[0, j], jacobian[1, j] = jx, jy
         velocity_jacobian[0, j], velocity_jacobian[1, j] = vx, vy
-    x = lengths[0] * cos[0] + lengths[1] * cos[1] + lengths[2] * cos[2]
-    y = lengths[0] * sin[0] + lengths[1] * sin[1] + lengths[2] * sin[2]
+    x = geometry[3] + geometry[0] * cos[0] + geometry[1] * cos[1] + geometry[2] * cos[2]
+    y = geometry[4] + geometry[0] * sin[0] + geometry[1] * sin[1] + geometry[2] * sin[2]
     x_dot, y_dot = 0.0, 0.0  # eq. 34
     for j in range(3):
         x_dot += jacobian[0, j] * theta_dot[j]
@@ -309,19 +313,19 @@ def _landing_partials(x, y, x_dot, y_dot, gravity, landing_height):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _tip_state(theta, theta_dot, lengths, cos, sin, rates):
+def _tip_state(theta, theta_dot, geometry, cos, sin, rates):
     """The end-effector's x, y, x_dot, y_dot (eq. 34) of one joint state (3,), with the
     absolute angles' cosines and sines and the absolute rates into cos, sin, rates (3,)."""
     angle, rate = 0.0, 0.0
-    x, y, x_dot, y_dot = 0.0, 0.0, 0.0, 0.0
+    x, y, x_dot, y_dot = geometry[3], geometry[4], 0.0, 0.0  # from joint 1's axis
     for j in range(3):
         angle += theta[j]
         rate += theta_dot[j]
         cos[j], sin[j], rates[j] = np.cos(angle), np.sin(angle), rate
-        x += lengths[j] * cos[j]
-        y += lengths[j] * sin[j]
-        x_dot -= lengths[j] * sin[j] * rate
-        y_dot += lengths[j] * cos[j] * rate
+        x += geometry[j] * cos[j]
+        y += geometry[j] * sin[j]
+        x_dot -= geometry[j] * sin[j] * rate
+        y_dot += geometry[j] * cos[j] * rate
     return x, y, x_dot, y_dot
 
 
@@ -347,7 +351,7 @@ def release_delay_slopes(release: ReleaseState, gravity: float,
 
 
 @njit(cache=True, error_model="numpy")
-def _release_length_terms(theta, theta_dot, lengths, gravity, landing_height):
+def _release_length_terms(theta, theta_dot, geometry, gravity, landing_height):
     """d x_l / d l_j (3, K) through the end-effector's release state at fixed joints, from
     release states (3, K): d x_e / d l_j = (cos a_j, sin a_j), d x_e_dot / d l_j =
     a_dot_j (-sin a_j, cos a_j) (eq. 34), weighed by the landing gradient (eqs 41-46)."""
@@ -355,7 +359,7 @@ def _release_length_terms(theta, theta_dot, lengths, gravity, landing_height):
     terms = np.empty((3, count))
     cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
     for k in range(count):
-        x, y, x_dot, y_dot = _tip_state(theta[:, k], theta_dot[:, k], lengths, cos, sin, rates)
+        x, y, x_dot, y_dot = _tip_state(theta[:, k], theta_dot[:, k], geometry, cos, sin, rates)
         _, by_x, by_y, by_x_dot, by_y_dot = _landing_partials(x, y, x_dot, y_dot, gravity,
                                                               landing_height)
         for j in range(3):
@@ -367,7 +371,7 @@ def _release_length_terms(theta, theta_dot, lengths, gravity, landing_height):
 def release_length_terms(arm: ArmModel, motion: ThrowMotion,
                          landing_height: float) -> np.ndarray:
     """`_release_length_terms` of each motion, compiled."""
-    return _release_length_terms(*_release_joints(motion), arm.lengths, float(arm.gravity),
+    return _release_length_terms(*_release_joints(motion), arm.geometry, float(arm.gravity),
                                  float(landing_height))
 
 
@@ -444,7 +448,7 @@ def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, couplin
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates, steps,
-                  directions, lengths, landing_height, coupling, gravity_moment, viscous,
+                  directions, geometry, landing_height, coupling, gravity_moment, viscous,
                   gravity):
     """The Hessian columns of `second_order.landing_expansions` (K, 4, 4), unsymmetrized,
     for the candidates listed (NaN for the others): per candidate, its first-order
@@ -486,7 +490,7 @@ def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidate
         for m in range(8):
             if not directions[m % 4]:
                 continue
-            _release_gradient(moved[0][:, m, last], moved[1][:, m, last], lengths, gravity,
+            _release_gradient(moved[0][:, m, last], moved[1][:, m, last], geometry, gravity,
                               landing_height, gradients[m])
             _adjoint_candidate(m, moved[0], moved[1], moved[2], pattern, False, False, h,
                                first, gradients[m], coupling, gravity_moment, viscous,
@@ -532,16 +536,17 @@ def _source_moments(theta, theta_dot, theta_ddot, torque, torque_sensitivity, fi
     """Sums over each listed candidate's samples of g_i = d x_l / d tau_i against what the
     model sources' torque patterns are linear in (`model_sensitivity`): per joint j,
     sum g_j tau_j, sum g_j and sum g_j theta_dot_j (K, 3); with G = cumulative(g) (the
-    joints' sums of tau = S^T E), sum G_a T_ak (K, 3, 3) and sum G_a cos a_a (K, 3), T the
-    force terms of `arm._force_terms`. NaN for the others."""
+    joints' sums of tau = S^T E), the pair sum G_a T_ak, sum G_a T'_ak (2, K, 3, 3) and the
+    pair sum G_a cos a_a, sum G_a sin a_a (2, K, 3), T and T' the force terms of
+    `arm._force_terms`. NaN for the others."""
     count, slots = theta.shape[1], theta.shape[2]
     by_torque, by_unit, by_rate = (np.full((count, 3), np.nan), np.full((count, 3), np.nan),
                                    np.full((count, 3), np.nan))
-    by_force, by_gravity = np.full((count, 3, 3), np.nan), np.full((count, 3), np.nan)
+    by_force, by_gravity = np.full((2, count, 3, 3), np.nan), np.full((2, count, 3), np.nan)
     for iteration in prange(len(candidates)):
         k = candidates[balanced(iteration, len(candidates))]
         linear, unit, rate = np.zeros(3), np.zeros(3), np.zeros(3)
-        force, weight = np.zeros((3, 3)), np.zeros(3)
+        force, weight = np.zeros((2, 3, 3)), np.zeros((2, 3))
         for i in range(first_slot[k], slots):
             g1, g2, g3 = (torque_sensitivity[0, k, i], torque_sensitivity[1, k, i],
                           torque_sensitivity[2, k, i])
@@ -568,13 +573,19 @@ def _source_moments(theta, theta_dot, theta_ddot, torque, torque_sensitivity, fi
             terms = (e1, s12 * w2 * w2 + c12 * e2, s13 * w3 * w3 + c13 * e3,
                      -s12 * w1 * w1 + c12 * e1, e2, s23 * w3 * w3 + c23 * e3,
                      -s13 * w1 * w1 + c13 * e1, -s23 * w2 * w2 + c23 * e2, e3)
-            cosines = (c1, c2, c3)
+            # T'_jk = sin(a_j - a_k) e_k - cos(a_j - a_k) w_k^2
+            sine_terms = (-w1 * w1, s12 * e2 - c12 * w2 * w2, s13 * e3 - c13 * w3 * w3,
+                          -s12 * e1 - c12 * w1 * w1, -w2 * w2, s23 * e3 - c23 * w3 * w3,
+                          -s13 * e1 - c13 * w1 * w1, -s23 * e2 - c23 * w2 * w2, -w3 * w3)
+            cosines, sines = (c1, c2, c3), (s1, s2, s3)
             for a in range(3):
-                weight[a] += cumulative[a] * cosines[a]
+                weight[0, a] += cumulative[a] * cosines[a]
+                weight[1, a] += cumulative[a] * sines[a]
                 for b in range(3):
-                    force[a, b] += cumulative[a] * terms[3 * a + b]
+                    force[0, a, b] += cumulative[a] * terms[3 * a + b]
+                    force[1, a, b] += cumulative[a] * sine_terms[3 * a + b]
         by_torque[k], by_unit[k], by_rate[k] = linear, unit, rate
-        by_force[k], by_gravity[k] = force, weight
+        by_force[:, k], by_gravity[:, k] = force, weight
     return by_torque, by_unit, by_rate, by_force, by_gravity
 
 
@@ -590,7 +601,7 @@ def source_moments(motion: ThrowMotion, torque_sensitivity: np.ndarray) -> tuple
 def release_gradients(arm: ArmModel, motion: ThrowMotion,
                       landing_height: float) -> tuple[np.ndarray, np.ndarray]:
     """The predicted landing (K,) and d x_l / d q_N (K, 6) of each motion, compiled."""
-    return _release_gradients(*_release_joints(motion), arm.lengths, float(arm.gravity),
+    return _release_gradients(*_release_joints(motion), arm.geometry, float(arm.gravity),
                               float(landing_height))
 
 
@@ -607,13 +618,13 @@ _quintic = njit(cache=True, error_model="numpy")(quintic_rest_to_state)
 
 @njit(cache=True, error_model="numpy")
 def _delayed_landings(delays, start_theta, end_pose, end_velocity, duration, release_theta,
-                      release_theta_dot, release_theta_ddot, braking_duration, lengths, gravity,
+                      release_theta_dot, release_theta_ddot, braking_duration, geometry, gravity,
                       landing_height):
     """x_l of the ball let go at t_r + delay (D,), from the end-effector's planned state
     then: on the quintic (eq. 11) before the release, on the braking path after it (the
     scalar form of `ballistics.landing_x` of `follow_through.nominal_release_state`)."""
     cos, sin, rates = np.empty(3), np.empty(3), np.empty(3)
-    start_x, start_y, _, _ = _tip_state(start_theta, np.zeros(3), lengths, cos, sin, rates)
+    start_x, start_y, _, _ = _tip_state(start_theta, np.zeros(3), geometry, cos, sin, rates)
     start = np.array([start_x, start_y, start_theta.sum() - 0.5 * np.pi])  # [x, y, phi]
     early = (duration + np.minimum(delays, 0.0)) / duration
     pose, pose_rate, _ = _quintic(start.reshape(3, 1), end_pose.reshape(3, 1),
@@ -625,7 +636,7 @@ def _delayed_landings(delays, start_theta, end_pose, end_velocity, duration, rel
     for d in range(len(delays)):
         x, y, x_dot, y_dot = pose[0, d], pose[1, d], pose_rate[0, d], pose_rate[1, d]
         if delays[d] > 0:  # on the braking path
-            x, y, x_dot, y_dot = _tip_state(theta[:, d], theta_dot[:, d], lengths, cos, sin,
+            x, y, x_dot, y_dot = _tip_state(theta[:, d], theta_dot[:, d], geometry, cos, sin,
                                             rates)
         landings[d] = _landing_partials(x, y, x_dot, y_dot, gravity, landing_height)[0]
     return landings
@@ -646,7 +657,7 @@ def delayed_landings(arm: ArmModel, motion: ThrowMotion, braking: FollowThrough,
         np.array([release.velocity[0, 0], release.velocity[1, 0], 0.0]), duration,
         *(np.ascontiguousarray(values[:, 0, -1])
           for values in (motion.theta, motion.theta_dot, motion.theta_ddot)),
-        float(braking.duration), arm.lengths, float(arm.gravity), float(landing_height))
+        float(braking.duration), arm.geometry, float(arm.gravity), float(landing_height))
 
 
 def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray, landing_height: float,
@@ -660,7 +671,7 @@ def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray, landing_
     # asks: with fewer, a thread's share is smaller, and the choice stays the measured one
     return run_kernel(9 * len(candidates) * motion.slot_count, _second_order, theta,
                       theta_dot, theta_ddot, time_step, first_slot, candidates,
-                      np.asarray(steps, dtype=float), directions, arm.lengths,
+                      np.asarray(steps, dtype=float), directions, arm.geometry,
                       float(landing_height), *arm_arguments(arm))
 
 
@@ -687,20 +698,21 @@ def motion_arguments(motion: ThrowMotion, delta: np.ndarray) -> tuple:
 def compile_ahead() -> None:
     """Compile the sweeps for the planner's argument types, or load them from numba's cache."""
     motion = np.zeros((3, 1, 3))
-    eye, zeros = np.eye(3), np.zeros(3)
+    zeros, geometry = np.zeros(3), np.zeros(5)
+    dynamics = arm_arguments(ArmModel())
     first, step = np.zeros(1, dtype=np.int64), np.full(1, 1e-3)
     for store_torque in (False, True):
         _adjoint_sweep(motion, motion, motion, motion[None], True, store_torque, step, first,
-                       np.zeros((1, 6)), np.zeros(1, dtype=np.int64), eye, zeros, zeros, 9.81)
+                       np.zeros((1, 6)), np.zeros(1, dtype=np.int64), *dynamics)
     _source_moments(motion, motion, motion, motion, motion, first, np.zeros(1, dtype=np.int64))
-    _forward_sweep(motion, motion, motion, motion, step, first, eye, zeros, zeros, 9.81)
-    _release_gradients(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
-    _release_length_terms(np.zeros((3, 1)), np.zeros((3, 1)), zeros, 9.81, 0.0)
+    _forward_sweep(motion, motion, motion, motion, step, first, *dynamics)
+    _release_gradients(np.zeros((3, 1)), np.zeros((3, 1)), geometry, 9.81, 0.0)
+    _release_length_terms(np.zeros((3, 1)), np.zeros((3, 1)), geometry, 9.81, 0.0)
     _release_delay_slopes(np.zeros((2, 1)), np.zeros((2, 1)), 9.81, 0.0)
     _second_order(motion, motion, motion, step, first, np.zeros(1, dtype=np.int64),
-                  np.ones(4), np.ones(4, dtype=np.bool_), zeros, 0.0, eye, zeros, zeros, 9.81)
-    _delayed_landings(np.zeros(1), zeros, zeros, zeros, 1.0, zeros, zeros, zeros, 1.0, zeros,
-                      9.81, 0.0)
+                  np.ones(4), np.ones(4, dtype=np.bool_), geometry, 0.0, *dynamics)
+    _delayed_landings(np.zeros(1), zeros, zeros, zeros, 1.0, zeros, zeros, zeros, 1.0,
+                      geometry, 9.81, 0.0)
 
 
 if __name__ == "__main__":

@@ -2,8 +2,8 @@
 
 The plant integrates thousands of short trials; per-trial numpy calls would cost
 more than the arithmetic. This kernel evaluates the same equations as
-`ArmModel.forward_dynamics` (absolute-angle coupling P, gravity moments w, viscous
-b) in scalar form, LANES trials side by side: every trial of a block takes the same
+`ArmModel.forward_dynamics` (absolute-angle couplings P, Q, gravity moments w, u,
+viscous b) in scalar form, LANES trials side by side: every trial of a block takes the same
 steps under the same torques, so the loops over a block's lanes have no branches or
 calls (`sincos` instead of libm) and compile to SIMD. The tests check the kernel
 equals the numpy model.
@@ -14,7 +14,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from throw_planner.compiled import angle_differences, joint_space, sincos
+from throw_planner.arm import ArmModel
+from throw_planner.compiled import (
+    angle_differences,
+    arm_arguments,
+    joint_space,
+    rotated_couplings,
+    sincos,
+)
 
 LANES = 64  # trials of one block: 4 AVX2 lanes x 16, the block's state in L1 cache
 
@@ -27,12 +34,12 @@ def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscou
     theta, omega and out are (3, L): one trial per column, all under torque (3,);
     coulomb (L,) is each trial's mu_c.
     """
-    p = coupling
-    # inertia in absolute angles, symmetric: diagonal, and P_jk cos(a_j - a_k) off it
-    m11, m22, m33 = p[0, 0], p[1, 1], p[2, 2]
-    p12, p13, p23 = p[0, 1], p[0, 2], p[1, 2]
-    g1, g2, g3 = (gravity * gravity_moment[0], gravity * gravity_moment[1],
-                  gravity * gravity_moment[2])
+    # inertia in absolute angles, symmetric: diagonal, and A_jk off it
+    m11, m22, m33 = coupling[0, 0, 0], coupling[0, 1, 1], coupling[0, 2, 2]
+    g1, g2, g3 = (gravity * gravity_moment[0, 0], gravity * gravity_moment[0, 1],
+                  gravity * gravity_moment[0, 2])
+    h1, h2, h3 = (gravity * gravity_moment[1, 0], gravity * gravity_moment[1, 1],
+                  gravity * gravity_moment[1, 2])
     theta1, theta2, theta3 = theta[0], theta[1], theta[2]
     omega1, omega2, omega3 = omega[0], omega[1], omega[2]
     out1, out2, out3 = out[0], out[1], out[2]
@@ -47,11 +54,12 @@ def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscou
         s2, c2 = sincos(a2)
         s3, c3 = sincos(a3)
         c12, c13, c23, s12, s13, s23 = angle_differences(s1, c1, s2, c2, s3, c3)
-        m12, m13, m23 = p12 * c12, p13 * c13, p23 * c23
+        m12, m13, m23, b12, b13, b23 = rotated_couplings(
+            coupling, c12, c13, c23, s12, s13, s23)
         # generalized bias force in absolute angles: centrifugal + gravity
-        e1 = p12 * s12 * w2 * w2 + p13 * s13 * w3 * w3 + g1 * c1
-        e2 = -p12 * s12 * w1 * w1 + p23 * s23 * w3 * w3 + g2 * c2
-        e3 = -p13 * s13 * w1 * w1 - p23 * s23 * w2 * w2 + g3 * c3
+        e1 = b12 * w2 * w2 + b13 * w3 * w3 + g1 * c1 - h1 * s1
+        e2 = -b12 * w1 * w1 + b23 * w3 * w3 + g2 * c2 - h2 * s2
+        e3 = -b13 * w1 * w1 - b23 * w2 * w2 + g3 * c3 - h3 * s3
         # joint space: M_theta = S^T M S (symmetric), bias = S^T E + b theta_dot
         k11, k12, k13, _, k22, k23, _, _, k33 = joint_space(
             (m11, m12, m13, m12, m22, m23, m13, m23, m33))
@@ -191,9 +199,8 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
 
 def compile_ahead() -> None:
     """Compile the kernel for the plant's argument types, or load it from numba's cache."""
-    zeros = np.zeros(3)
     integrate(np.zeros((1, 3)), np.zeros((3, 3)), 1e-3, 1, np.zeros(1), np.full(1, 2e-3),
-              np.eye(3), zeros, zeros, 9.81, np.empty((0, 2, 3, 1)))
+              *arm_arguments(ArmModel()), np.empty((0, 2, 3, 1)))
 
 
 if __name__ == "__main__":
