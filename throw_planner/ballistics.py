@@ -23,6 +23,10 @@ class ThrowTask:
     start_position: tuple[float, float] = (0.0, 0.5)
     start_orientation: float = 0.0
     landing_height: float = 0.0  # y_l: the ball descends through (x_l, y_l)
+    # The cell's floor (a plane y = floor_height; None: none) and the margin that every
+    # joint axis and the tool keep above it along the throw and its follow-through [m].
+    floor_height: float | None = None
+    floor_clearance: float = 0.0
 
     def __post_init__(self) -> None:
         values = [self.landing_x, *self.landing_velocity, self.landing_time,
@@ -40,6 +44,13 @@ class ThrowTask:
                 f"got {self.landing_velocity[1]}")
         if self.landing_time <= 0:
             raise ValueError(f"task.landing_time must be positive, got {self.landing_time}")
+        if self.floor_height is not None and not (
+                np.isfinite(self.floor_height) and self.floor_height <= self.landing_height):
+            raise ValueError(f"cell.floor_height must be finite and at most task.landing_height "
+                             f"({self.landing_height}), got {self.floor_height}")
+        if not (np.isfinite(self.floor_clearance) and self.floor_clearance >= 0):
+            raise ValueError(f"planner.floor_clearance must be non-negative, "
+                             f"got {self.floor_clearance}")
         if not 0.0 <= self.landing_height <= MAX_LANDING_HEIGHT:
             raise ValueError(f"task.landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, "
                              f"got {self.landing_height}")

@@ -15,13 +15,15 @@ does, the one that exceeds them least (a release with large joint accelerations)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
 
 from throw_planner import motion_kernel
 from throw_planner.arm import ArmModel
+from throw_planner.ballistics import ThrowTask
+from throw_planner.limits import constrained, limit_margins
 from throw_planner.motion import ThrowMotion
 from throw_planner.quintic import quintic_rest_to_state
 
@@ -67,21 +69,37 @@ def braking_times(shortest: float, longest: float) -> tuple[float, ...]:
 
 
 def follow_through(arm: ArmModel, motion: ThrowMotion, torque_limits=None,
-                   time_range: tuple[float, float] = BRAKING_TIME_RANGE) -> FollowThrough:
-    """The shortest braking of candidate 0 of a motion (K = 1) within the limits."""
+                   time_range: tuple[float, float] = BRAKING_TIME_RANGE,
+                   task: ThrowTask | None = None) -> FollowThrough:
+    """The shortest braking of candidate 0 of a motion (K = 1) within the torque limits and,
+    given the task, the arm's joint limits and the cell's floor (`limits`). The payload
+    leaves with the ball: the arm brakes without it."""
     limits = np.asarray(torque_limits if torque_limits is not None else (0.0,) * 3, dtype=float)
     peak = motion.peak_torque[0]
     bound = np.where(limits > 0, limits, peak)  # without a limit: the throw's own peak
     step = float(motion.time_step[0])
     release = (motion.theta[:, 0, -1], motion.theta_dot[:, 0, -1], motion.theta_ddot[:, 0, -1])
-    gentlest, needed = None, np.inf
+    unloaded = replace(arm, payload_mass=0.0)
+    checked = task is not None and constrained(arm, task)
+    gentlest, needed, violated = None, np.inf, ""
     for duration in braking_times(*time_range):
-        braking = _braking(arm, release, duration, step)
+        braking = _braking(unloaded, release, duration, step)
+        if checked:
+            times = float(motion.release.time[0]) + step * np.arange(1, braking.theta.shape[1] + 1)
+            why = limit_margins(arm, task, braking.theta[:, None], braking.theta_dot[:, None],
+                                times[None]).reasons[0]
+            if why:
+                violated = violated or why
+                continue
         ratio = float(np.max(braking.peak_torque / bound))
         if ratio <= 1 + 1e-9:
             return braking
         if ratio < needed:
             gentlest, needed = braking, ratio
+    if gentlest is None:
+        raise FollowThroughError(f"the arm cannot brake to rest within its limits in "
+                                 f"{time_range[1]:g} s (planner.braking_time_range): "
+                                 f"braking, {violated}")
     if not np.any(limits > 0):  # no limit to keep: the braking nearest the throw's torques
         return gentlest
     needed = gentlest.peak_torque

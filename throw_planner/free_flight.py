@@ -116,15 +116,23 @@ class _Box:
 def search_box(arm: ArmModel, task: ThrowTask, config: FreeFlightConfig) -> _Box:
     """Release points within the arm's reach, short of the target and above its height."""
     reach = float(np.sum(arm.lengths))
-    x_high = min(reach, task.landing_x - RELEASE_CLEARANCE)
-    y_low = max(-reach, task.landing_height + RELEASE_CLEARANCE)
-    if x_high <= -reach or y_low >= reach:
+    base_x, base_y = arm.base_position
+    x_high = min(base_x + reach, task.landing_x - RELEASE_CLEARANCE)
+    y_low = max(base_y - reach, task.landing_height + RELEASE_CLEARANCE)
+    if x_high <= base_x - reach or y_low >= base_y + reach:
         raise FreeFlightError(f"the target ({task.landing_x}, {task.landing_height}) leaves no "
                               f"release point within the arm's reach ({reach:g} m) that is "
                               "behind it and above it")
     (t_low, t_high), (m_low, m_high) = config.flight_time_range, config.motion_time_range
-    return _Box(np.array([-reach, y_low, np.log(t_low), np.log(m_low)]),
-                np.array([x_high, reach, np.log(t_high), np.log(m_high)]))
+    return _Box(np.array([base_x - reach, y_low, np.log(t_low), np.log(m_low)]),
+                np.array([x_high, base_y + reach, np.log(t_high), np.log(m_high)]))
+
+
+def active_limits(arm: ArmModel, task: ThrowTask) -> np.ndarray:
+    """Which of `ThrowMotion.limit_margins`' columns (position, velocity, floor) the arm
+    and the cell have, (3,) bool."""
+    return np.array([bool(np.isfinite(np.array(arm.position_limits)).any()),
+                     bool(np.isfinite(arm.velocity_limits).any()), task.floor_height is not None])
 
 
 class FreeFlightError(ValueError):
@@ -293,7 +301,8 @@ class _Refinement:
         constraints = np.column_stack([
             1.0 - TORQUE_SLACK - motion.peak_torque[:, limited] / self.torque_limits[limited],
             motion.elbow_clearance - self.config.singularity_margin**2,
-            1.0 - speed / self.config.max_release_speed])
+            1.0 - speed / self.config.max_release_speed,
+            motion.limit_margins[:, active_limits(self.arm, self.task)]])
         finite = np.isfinite(values).reshape(len(units), -1)
         bad = ~np.all(finite, axis=1) | ~np.all(np.isfinite(constraints), axis=1)
         return values, constraints, bad

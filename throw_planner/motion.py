@@ -16,13 +16,14 @@ import numpy as np
 from throw_planner import motion_kernel
 from throw_planner.arm import ArmModel, matmul3, solve3
 from throw_planner.ballistics import ReleaseState, ThrowTask, release_state
+from throw_planner.limits import constrained, limit_margins, start_pose_reason
 from throw_planner.quintic import quintic_rest_to_state
 
 MIN_INTERVALS = 2
 REASONS = ("", "release below the ground", "release time not positive", "motion out of reach",
            "motion within |sin theta_2| < {margin} of a singular configuration",
-           "torque limit exceeded")  # why a candidate is infeasible, by code
-BELOW_GROUND, NOT_POSITIVE, OUT_OF_REACH, NEAR_SINGULAR, OVER_TORQUE = range(1, 6)
+           "torque limit exceeded", "")  # why a candidate is infeasible, by code
+BELOW_GROUND, NOT_POSITIVE, OUT_OF_REACH, NEAR_SINGULAR, OVER_TORQUE, OVER_LIMIT = range(1, 7)
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,7 @@ class ThrowMotion:
     feasible: np.ndarray  # (K,) bool
     reason: tuple[str, ...]  # why a candidate is infeasible ('' when feasible)
     elbow_clearance: np.ndarray  # (K,) min of sin^2(theta_2) over the path; < 0: out of reach
+    limit_margins: np.ndarray  # (K, 3) `limits.LimitMargins.as_constraints`; >= 0: kept
 
     @property
     def slot_count(self) -> int:
@@ -65,7 +67,8 @@ class ThrowMotion:
         return ThrowMotion(self.release_x[pick], self.release.take(k), self.sample_count[pick],
                            self.time_step[pick], self.time[pick, slots], **joints,
                            peak_torque=self.peak_torque[pick], feasible=self.feasible[pick],
-                           reason=(self.reason[k],), elbow_clearance=self.elbow_clearance[pick])
+                           reason=(self.reason[k],), elbow_clearance=self.elbow_clearance[pick],
+                           limit_margins=self.limit_margins[pick])
 
     def candidate(self, k: int) -> dict[str, np.ndarray]:
         """One candidate's samples: time (N,), theta/theta_dot/theta_ddot/torque (N, 3)."""
@@ -79,6 +82,14 @@ class ThrowMotion:
 def start_joint_angles(arm: ArmModel, task: ThrowTask) -> np.ndarray:
     """theta(0) for the task's start pose (3,); raises if the pose is out of reach."""
     return _start_joint_angles(arm, tuple(task.start_position), task.start_orientation).copy()
+
+
+def check_start_pose(arm: ArmModel, task: ThrowTask, singularity_margin: float = 0.0) -> None:
+    """Raise ValueError naming the cause if the task's start pose cannot begin a throw:
+    out of reach or of the joint limits, below the floor or near a singularity."""
+    why = start_pose_reason(arm, task, start_joint_angles(arm, task), singularity_margin)
+    if why:
+        raise ValueError(why)
 
 
 @lru_cache(maxsize=64)  # per arm and start pose: every evaluation of a search asks
@@ -149,10 +160,16 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     if torque_limits is not None:
         limits = np.asarray(torque_limits, dtype=float)
         reason[feasible & ((limits > 0) & (peak > limits)).any(axis=1)] = OVER_TORQUE
+    texts = [REASONS[r].format(margin=singularity_margin) if r == NEAR_SINGULAR else REASONS[r]
+             for r in reason.tolist()]
+    margins = np.full((len(release_x), 3), np.inf)
+    if constrained(arm, task):
+        checked = limit_margins(arm, task, theta, theta_dot, time)
+        margins = checked.as_constraints()
+        for k in np.flatnonzero((reason == 0) & (margins < 0).any(axis=1)).tolist():
+            reason[k], texts[k] = OVER_LIMIT, checked.reasons[k]
     return ThrowMotion(release_x, release, sample_count, time_step, time, theta, theta_dot,
-                       theta_ddot, torque, peak, reason == 0,
-                       tuple(REASONS[r].format(margin=singularity_margin) if r == NEAR_SINGULAR
-                             else REASONS[r] for r in reason.tolist()), clearance)
+                       theta_ddot, torque, peak, reason == 0, tuple(texts), clearance, margins)
 
 
 def _joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,

@@ -26,6 +26,7 @@ from throw_planner.follow_through import (
     follow_through,
 )
 from throw_planner.free_flight import FreeFlightConfig, FreeFlightError, search_free_flight
+from throw_planner.motion import check_start_pose
 from throw_planner.second_order import LandingExpansion, landing_expansion, landing_expansions
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate
 from throw_planner.uncertainty import Uncertainty, UncertaintyBudget
@@ -285,6 +286,10 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         raise ValueError("release_x evaluates a point of the fixed flight; "
                          "it cannot go with flight free")
     flight = check_flight(flight or config.flight)
+    try:
+        check_start_pose(arm, task, config.free.singularity_margin if flight == "free" else 0.0)
+    except ValueError as error:
+        raise PlanningError(f"the start pose cannot begin a throw: {error}") from None
     if release_x is not None:
         if not np.isfinite(release_x):
             raise ValueError(f"release_x must be finite, got {release_x}")
@@ -382,7 +387,7 @@ def finish_plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str
     here) and uncertainty budget."""
     try:
         braking = follow_through(arm, chosen.motion, config.torque_limits,
-                                 config.braking_time_range)
+                                 config.braking_time_range, task)
     except FollowThroughError as error:
         raise PlanningError(f"release x = {float(chosen.motion.release_x[0]):.4f}: "
                             f"{error}") from None

@@ -175,4 +175,4 @@ def _repeat(motion: ThrowMotion, times: int, **joints: np.ndarray) -> ThrowMotio
         time=tile(motion.time, 0), peak_torque=tile(motion.peak_torque, 0),
         feasible=tile(motion.feasible, 0),
         reason=motion.reason * times, elbow_clearance=tile(motion.elbow_clearance, 0),
-        **repeated)
+        limit_margins=tile(motion.limit_margins, 0), **repeated)

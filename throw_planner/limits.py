@@ -1,0 +1,113 @@
+"""The arm's joint limits and the cell's floor along a motion (beyond the paper).
+
+Every sample of a throw and of its follow-through must keep each joint within its
+position limits and under its velocity limit (`ArmModel.position_limits`,
+`velocity_limits`: the URDF's), and every joint axis and the tool frame above the floor
+plus its clearance (`ThrowTask.floor_height`, `floor_clearance`). The margins are
+continuous in the motion, so that the free flight's refine takes them as constraints;
+a violated one is named with its numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from throw_planner.arm import ArmModel, cumulative
+from throw_planner.ballistics import ThrowTask
+
+POINT_NAMES = ("joint 2's axis", "joint 3's axis", "the tool frame")
+
+
+@dataclass(frozen=True)
+class LimitMargins:
+    """Each motion's least margin to a limit, >= 0 where it keeps them, (K,) each."""
+
+    position: np.ndarray  # [rad] inside the position limits
+    velocity: np.ndarray  # 1 - |theta_dot| / limit
+    floor: np.ndarray  # [m] above the floor plus its clearance
+    reasons: tuple[str, ...]  # the first violated limit with its numbers, '' if none
+
+    def as_constraints(self) -> np.ndarray:
+        """(K, 3), >= 0 where feasible."""
+        return np.column_stack([self.position, self.velocity, self.floor])
+
+
+def constrained(arm: ArmModel, task: ThrowTask) -> bool:
+    """Whether the arm has a finite limit or the cell a floor."""
+    return (task.floor_height is not None or bool(np.isfinite(arm.velocity_limits).any())
+            or bool(np.isfinite(np.array(arm.position_limits)).any()))
+
+
+def point_heights(arm: ArmModel, theta: np.ndarray) -> np.ndarray:
+    """Heights of joint 2's and joint 3's axes and of the tool frame, (3, *batch)."""
+    rises = arm.lengths.reshape((-1,) + (1,) * (theta.ndim - 1)) * np.sin(cumulative(theta))
+    return arm.base_position[1] + cumulative(rises)
+
+
+def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: np.ndarray,
+                  time: np.ndarray) -> LimitMargins:
+    """The margins of motions theta, theta_dot (3, K, N) sampled at time (K, N)."""
+    count = theta.shape[1]
+    limits = arm.planar_position_limits  # (3, 2)
+    inside = np.minimum(theta - limits[:, 0, None, None], limits[:, 1, None, None] - theta)
+    speeds = np.abs(theta_dot) / np.asarray(arm.velocity_limits)[:, None, None]
+    if task.floor_height is None:
+        above = np.full((3, *theta.shape[1:]), np.inf)
+    else:
+        above = point_heights(arm, theta) - (task.floor_height + task.floor_clearance)
+    margins = [_least(inside), _least(-speeds), _least(above)]
+    position, velocity, floor = (m[0] for m in margins)
+    velocity = 1.0 + velocity
+    reasons = [""] * count
+    for k in np.flatnonzero((position < 0) | (velocity < 0) | (floor < 0)).tolist():
+        reasons[k] = _reason(arm, task, k, theta, theta_dot, time, margins, velocity[k])
+    return LimitMargins(position, velocity, floor, tuple(reasons))
+
+
+def start_pose_reason(arm: ArmModel, task: ThrowTask, theta: np.ndarray,
+                      singularity_margin: float) -> str:
+    """Why the start pose theta (3,) cannot begin a throw ('' if it can)."""
+    state = theta[:, None, None]
+    margins = limit_margins(arm, task, state, np.zeros_like(state), np.zeros((1, 1)))
+    base_clear = (task.floor_height is None
+                  or arm.base_position[1] >= task.floor_height + task.floor_clearance)
+    where = (f"task.start_position {list(task.start_position)} with orientation "
+             f"{task.start_orientation}")
+    if margins.reasons[0]:
+        return f"{where}: {margins.reasons[0].replace(' at t = 0.000 s', '')}"
+    if not base_clear:
+        return (f"{where}: joint 1's axis at {arm.base_position[1]:.3f} m is below the floor "
+                f"plus clearance {task.floor_height + task.floor_clearance:.3f} m")
+    elbow = abs(float(np.sin(theta[1])))
+    if elbow < singularity_margin:
+        return (f"{where}: the start pose has |sin theta_2| = {elbow:.3g}, within "
+                f"planner.free.singularity_margin {singularity_margin:g} of a singular "
+                "configuration")
+    return ""
+
+
+def _least(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least value over joints and samples per motion (K,), and its joint and sample."""
+    flat = np.moveaxis(values, 0, -1).reshape(values.shape[1], -1)  # (K, N * 3)
+    at = np.argmin(flat, axis=1)
+    return flat[np.arange(len(at)), at], at % values.shape[0], at // values.shape[0]
+
+
+def _reason(arm: ArmModel, task: ThrowTask, k: int, theta: np.ndarray, theta_dot: np.ndarray,
+            time: np.ndarray, margins: list, velocity: float) -> str:
+    (position, pj, pi), (_, vj, vi), (floor, fj, fi) = ((m[0][k], int(m[1][k]), int(m[2][k]))
+                                                         for m in margins)
+    if position < 0:
+        value = float(arm.joint_positions(theta[:, k, pi])[pj])
+        low, high = arm.position_limits[pj]
+        return (f"joint {pj + 1} ({arm.joint_names[pj]}) position {value:.4g} rad outside its "
+                f"[{low:.4g}, {high:.4g}] limits at t = {time[k, pi]:.3f} s")
+    if velocity < 0:
+        return (f"joint {vj + 1} ({arm.joint_names[vj]}) velocity "
+                f"{abs(theta_dot[vj, k, vi]):.3g} rad/s over its {arm.velocity_limits[vj]:.3g} "
+                f"limit at t = {time[k, vi]:.3f} s")
+    height = floor + task.floor_height + task.floor_clearance
+    return (f"{POINT_NAMES[fj]} at {height:.3f} m, below the floor {task.floor_height:g} m "
+            f"plus clearance {task.floor_clearance:g} m at t = {time[k, fi]:.3f} s")
