@@ -13,8 +13,12 @@
       gravity: 9.81                        # [m/s^2]
       mass_model: uniform_rod              # uniform_rod | point_mass
       elbow_up: true                       # IK branch theta2 > 0
-      joint_names: [joint1, joint2, joint3]
+      joints: [joint1, joint2, joint3]     # names in JointState and JointTrajectory
+      description: ""                      # a URDF (config/ur5.yaml, panda.yaml); "" = the paper's arm
       payload_mass: 0.0                    # carried at the end-effector [kg]; the ball is massless
+    cell:
+      floor: true                          # every joint axis and the tool stay above it
+      floor_height: 0.0                    # [m], the landing plane
     task:
       landing_x: 5.0                       # x_l [m]
       landing_velocity: [2.0, -12.0]       # [vx, vy] at landing [m/s]
@@ -28,7 +32,8 @@
       sweep_step: 0.002                    # [m]
       refine_tolerance: 1.0e-06            # [m]
       objective: initial_angle             # initial_angle | coulomb | combined
-      torque_limits: [100.0, 100.0, 20.0]  # [Nm], 0 = no limit; free flight needs them
+      torque_limits: [100.0, 100.0, 20.0]  # [Nm], 0 = no limit (described arm: the URDF's)
+      floor_clearance: 0.02                # [m] above cell.floor_height
       flight: free                         # free (the planner chooses) | fixed (the paper's)
       braking_time_range: [0.1, 1.5]       # follow-through to rest after the release [s]
       free:                                # the free-flight search's bounds

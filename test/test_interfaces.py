@@ -37,7 +37,7 @@ def test_plan_message_points_are_the_plans_samples(arm, task, planner_config, un
     plan = plan_throw(arm, task, planner_config, uncertainty)
     samples = plan.evaluation.motion.candidate(0)
     braking = plan.follow_through
-    points = plan_message(plan, task, list(arm.joint_names), Header()).trajectory.points
+    points = plan_message(plan, task, arm, Header()).trajectory.points
     for field, name in (("positions", "theta"), ("velocities", "theta_dot"),
                         ("accelerations", "theta_ddot"), ("effort", "torque")):
         values = np.array([getattr(point, field) for point in points])
@@ -55,14 +55,14 @@ def test_a_compact_plan_carries_the_same_program(arm, task, planner_config, unce
     serializes without points and gives the program its points give."""
     plan = plan_throw(arm, task, planner_config, uncertainty)
     header = Header(frame_id="world")
-    msg = plan_message(plan, task, list(arm.joint_names), header)
+    msg = plan_message(plan, task, arm, header)
     points = msg.trajectory.points
     assert len(points) > 100
     for field, name in zip(("positions", "velocities", "accelerations", "effort"),
                            messages.SAMPLE_FIELDS, strict=True):
         np.testing.assert_array_equal(np.array(getattr(msg, name)).reshape(-1, 3),
                                       [getattr(point, field) for point in points])
-    compact = plan_message(plan, task, list(arm.joint_names), header, points=False)
+    compact = plan_message(plan, task, arm, header, points=False)
     back = deserialize_message(serialize_message(compact), ThrowPlan)
     assert len(back.trajectory.points) == 0 and back.trajectory.header.frame_id == "world"
     assert back.trajectory.joint_names == list(arm.joint_names)
@@ -142,9 +142,9 @@ def test_a_serialized_plan_is_the_plan_with_its_points(arm, task, planner_config
     plan = plan_throw(arm, task, planner_config, uncertainty)
     header = Header(frame_id=frame_id)
     header.stamp.sec, header.stamp.nanosec = 12, 345
-    full = plan_message(plan, task, list(arm.joint_names), header)
-    compact = plan_message(plan, task, list(arm.joint_names), header, points=False)
-    blob = messages.serialized_plan(compact, *messages.plan_samples(plan))
+    full = plan_message(plan, task, arm, header)
+    compact = plan_message(plan, task, arm, header, points=False)
+    blob = messages.serialized_plan(compact, *messages.plan_samples(plan, arm))
     assert len(blob) == len(serialize_message(full))
     same_message(deserialize_message(blob, ThrowPlan),
                  deserialize_message(serialize_message(full), ThrowPlan))

@@ -267,7 +267,7 @@ def probe_goal() -> ExecuteThrow.Goal:
     config = paper_config()
     plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty,
                       release_x=0.264)
-    return ExecuteThrow.Goal(trajectory=joint_trajectory(plan, list(config.arm.joint_names)),
+    return ExecuteThrow.Goal(trajectory=joint_trajectory(plan, config.arm),
                              release_time=float(plan.evaluation.motion.release.time[0]))
 
 

@@ -16,7 +16,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from throw_cell.serialized import with_points
 from throw_interfaces.msg import ModelPerturbation, UncertaintySource
 from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
-from throw_planner.arm import JOINT_COUNT
+from throw_planner.arm import JOINT_COUNT, ArmModel
 from throw_planner.ballistics import ThrowTask
 from throw_planner.planner import ThrowPlan
 from throw_sim.plant import TorqueProgram, flight_path
@@ -64,23 +64,25 @@ def seconds(value: Duration | Time) -> float:
     return value.sec + value.nanosec * 1e-9
 
 
-def plan_samples(plan: ThrowPlan) -> tuple[np.ndarray, np.ndarray]:
-    """A plan's sample times (N,) and values (N, 12: theta, theta_dot, theta_ddot,
-    torque), its motion's and then its follow-through's (the arm brakes to rest at the
-    last), every motion time step from 0."""
+def plan_samples(plan: ThrowPlan, arm: ArmModel) -> tuple[np.ndarray, np.ndarray]:
+    """A plan's sample times (N,) and values (N, 12: q, q_dot, q_ddot, torque in the
+    robot's own joint values, `ArmModel.joint_positions`), its motion's and then its
+    follow-through's (the arm brakes to rest at the last), every motion time step from 0."""
     samples = plan.evaluation.motion.candidate(0)
     braking = plan.follow_through
     release_time = float(samples["time"][-1])
     times = np.concatenate([samples["time"], release_time + braking.time_step * np.arange(
         1, braking.theta.shape[1] + 1)])
-    values = np.hstack([np.vstack([samples[name], getattr(braking, name).T])
-                        for name in ("theta", "theta_dot", "theta_ddot", "torque")])
+    planar = [np.vstack([samples[name], getattr(braking, name).T]).T
+              for name in ("theta", "theta_dot", "theta_ddot", "torque")]
+    values = np.hstack([arm.joint_positions(planar[0]).T,
+                        *(arm.joint_rates(rates).T for rates in planar[1:])])
     return times, values
 
 
-def joint_trajectory(plan: ThrowPlan, joint_names: list[str]) -> JointTrajectory:
+def joint_trajectory(plan: ThrowPlan, arm: ArmModel) -> JointTrajectory:
     """One point per sample of a plan (`plan_samples`); torques in effort."""
-    return _trajectory(*plan_samples(plan), joint_names)
+    return _trajectory(*plan_samples(plan, arm), list(arm.joint_names))
 
 
 def _trajectory(times: np.ndarray, values: np.ndarray,
@@ -235,8 +237,8 @@ def _release(plan: ThrowPlan) -> tuple[np.ndarray, np.ndarray]:
     return release.position[:, 0], release.velocity[:, 0]
 
 
-def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
-                 header: Header, points: bool = True) -> ThrowPlanMsg:
+def plan_message(plan: ThrowPlan, task: ThrowTask, arm: ArmModel, header: Header,
+                 points: bool = True) -> ThrowPlanMsg:
     """The ThrowPlan message of a planned throw; without its trajectory points (compact:
     its samples in the flat arrays alone) unless `points`."""
     summary = plan.summary()
@@ -246,7 +248,8 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, joint_names: list[str],
                        landing_velocity=summary["landing_velocity"],
                        landing_time=summary["landing_time"], flight_time=summary["flight_time"],
                        source=plan.source)
-    times, values = plan_samples(plan)
+    times, values = plan_samples(plan, arm)
+    joint_names = list(arm.joint_names)
     msg.trajectory = (_trajectory(times, values, joint_names) if points
                       else JointTrajectory(joint_names=list(joint_names)))
     msg.trajectory.header = header

@@ -274,7 +274,7 @@ class MonteCarloNode(CellNode):
                      if s.client.wait_for_server(max(0.0, deadline - time.monotonic()))]
             if not ready:
                 raise CampaignError("no simulator answered: " + ", ".join(names))
-            torques = compact_torques(program)
+            torques = compact_torques(program.in_joint_values(self.parameters.config.arm))
 
             def goal_of(trials: list[int]) -> ExecuteTrials.Goal:
                 return ExecuteTrials.Goal(

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,12 @@ import yaml
 
 from throw_planner.arm import MASS_MODELS, ArmModel
 from throw_planner.ballistics import ThrowTask
+from throw_planner.description import (
+    ArmDescription,
+    effort_limits,
+    planar_arm,
+    resolve_description,
+)
 from throw_planner.free_flight import FreeFlightConfig
 from throw_planner.model_sensitivity import PER_JOINT_SOURCES
 from throw_planner.plan_table import TableRange
@@ -53,11 +59,40 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "uniform_rod: centre of mass mid-link, inertia m l^2/12; point_mass: "
                   "mass at the link's end", choices=MASS_MODELS),
     ParameterSpec("arm.elbow_up", True, "inverse-kinematics branch theta2 > 0"),
-    ParameterSpec("arm.joint_names", ["joint1", "joint2", "joint3"],
-                  "names in JointState and JointTrajectory"),
+    ParameterSpec("arm.joints", ["joint1", "joint2", "joint3"],
+                  "the three planar joints, base to tool: names in JointState and "
+                  "JointTrajectory; with arm.description, the URDF's joints",
+                  fixed_length=True),
+    ParameterSpec("arm.description", "",
+                  "a robot description (URDF) whose arm.joints are the planar chain: a path "
+                  "or package://<package>/<file in its share folder>; '' = the paper's arm "
+                  "of arm.link_lengths, link_masses and mass_model"),
+    ParameterSpec("arm.locked_joints", [""],
+                  "with arm.description: every other joint of the URDF, held at "
+                  "arm.locked_positions ([''] = none)", fixed_length=False),
+    ParameterSpec("arm.locked_positions", [0.0],
+                  "with arm.description: where each of arm.locked_joints is held [rad or m]",
+                  fixed_length=False),
+    ParameterSpec("arm.tool_frame", "tool0",
+                  "with arm.description: the frame whose origin releases the ball"),
+    ParameterSpec("arm.position_limits", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                  "[lower, upper] per joint, 6 values [rad]; a pair with lower == upper "
+                  "takes the description's limits (none for the paper's arm)"),
+    ParameterSpec("arm.velocity_limits", [0.0, 0.0, 0.0],
+                  "|q_dot| limit per joint [rad/s]; 0 = the description's (none for the "
+                  "paper's arm)", 0.0, 1000.0),
     ParameterSpec("arm.payload_mass", 0.0,
                   "point mass carried at the end-effector during the throw [kg]; the "
                   "model's ball is massless", 0.0, 100.0),
+    ParameterSpec("cell.floor", True,
+                  "the cell has a floor at cell.floor_height that every joint axis and the "
+                  "tool stay above along the throw and its follow-through; a plan without "
+                  "torque limits (the paper's mode) has none, as the paper"),
+    ParameterSpec("cell.floor_height", 0.0,
+                  "height of the floor [m] (z in the root frame), at most task.landing_height",
+                  -10.0, 10.0),
+    ParameterSpec("planner.floor_clearance", 0.02,
+                  "margin every joint axis and the tool keep above the floor [m]", 0.0, 1.0),
     ParameterSpec("task.landing_x", 5.0, "target landing point x_l [m] (eq. 55)", -100.0, 100.0),
     ParameterSpec("task.landing_velocity", [2.0, -12.0],
                   "ball velocity at landing [vx > 0, vy < 0] [m/s] (eq. 55)"),
@@ -151,6 +186,7 @@ class CellConfig:
     trials: int
     seed: int
     table: TableRange = field(default_factory=TableRange)
+    description_file: str = ""  # arm.description's URDF file, '' for the paper's arm
 
 
 def default_params_file() -> Path:
@@ -255,19 +291,21 @@ def resolve(overrides: Mapping[str, Any]) -> dict[str, Any]:
 def build_config(values: Mapping[str, Any]) -> CellConfig:
     """The core's dataclasses from a full set of parameter values."""
     v = values
-    arm = ArmModel(tuple(v["arm.link_lengths"]), tuple(v["arm.link_masses"]),
-                   tuple(v["arm.viscous_friction"]), v["arm.gravity"], v["arm.mass_model"],
-                   v["arm.elbow_up"], tuple(v["arm.joint_names"]), v["arm.payload_mass"])
+    arm, effort = build_arm(v)
     task = ThrowTask(v["task.landing_x"], tuple(v["task.landing_velocity"]),
                      v["task.landing_time"], tuple(v["task.start_position"]),
-                     v["task.start_orientation"], v["task.landing_height"])
+                     v["task.start_orientation"], v["task.landing_height"],
+                     v["cell.floor_height"] if v["cell.floor"] else None,
+                     v["planner.floor_clearance"])
     free = FreeFlightConfig(tuple(v["planner.free.motion_time_range"]),
                             tuple(v["planner.free.flight_time_range"]),
                             v["planner.free.max_release_speed"],
                             v["planner.free.singularity_margin"], v["planner.free.refine_starts"])
     planner = PlannerConfig(v["planner.sample_time"], tuple(v["planner.release_x_range"]),
                             v["planner.sweep_step"], v["planner.refine_tolerance"],
-                            v["planner.objective"], tuple(v["planner.torque_limits"]),
+                            v["planner.objective"],
+                            tuple(limit or described for limit, described in
+                                  zip(v["planner.torque_limits"], effort, strict=True)),
                             v["planner.flight"], free, tuple(v["planner.braking_time_range"]))
     uncertainty = Uncertainty(
         v["uncertainty.initial_angle_std"], v["uncertainty.coulomb_friction"],
@@ -275,8 +313,41 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
         v["uncertainty.payload_mass_std"], v["uncertainty.release_delay_std"])
     table = TableRange(tuple(v["planner.table.landing_x_range"]), v["planner.table.step"],
                        v["planner.table.split"])
+    description = (str(resolve_description(v["arm.description"])) if v["arm.description"]
+                   else "")
     return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],
-                      v["montecarlo.trials"], v["montecarlo.seed"], table)
+                      v["montecarlo.trials"], v["montecarlo.seed"], table, description)
+
+
+def build_arm(values: Mapping[str, Any]) -> tuple[ArmModel, tuple[float, ...]]:
+    """The arm of the parameters (the paper's, or arm.description's reduced to arm.joints)
+    and the description's effort limits (zeros for the paper's arm)."""
+    v = values
+    lower, upper = v["arm.position_limits"][0::2], v["arm.position_limits"][1::2]
+    choices = {"viscous_friction": tuple(v["arm.viscous_friction"]), "gravity": v["arm.gravity"],
+               "elbow_up": v["arm.elbow_up"], "payload_mass": v["arm.payload_mass"]}
+    if not v["arm.description"]:
+        arm = ArmModel(tuple(v["arm.link_lengths"]), tuple(v["arm.link_masses"]),
+                       mass_model=v["arm.mass_model"], joint_names=tuple(v["arm.joints"]),
+                       **choices)
+        effort = (0.0,) * 3
+    else:
+        locked = [(n, p) for n, p in zip(v["arm.locked_joints"], v["arm.locked_positions"],
+                                         strict=False) if n]
+        if len([n for n in v["arm.locked_joints"] if n]) != len(locked) or len(
+                v["arm.locked_joints"]) != len(v["arm.locked_positions"]):
+            raise ValueError("parameters 'arm.locked_joints' and 'arm.locked_positions' must "
+                             "be parallel lists")
+        description = ArmDescription(v["arm.description"], tuple(v["arm.joints"]),
+                                     tuple(n for n, _ in locked), tuple(p for _, p in locked),
+                                     v["arm.tool_frame"])
+        arm = planar_arm(description, **choices)
+        effort = effort_limits(description)
+    position = tuple(pair if pair[0] < pair[1] else described for pair, described in
+                     zip(zip(lower, upper, strict=True), arm.position_limits, strict=True))
+    velocity = tuple(limit or described for limit, described in
+                     zip(v["arm.velocity_limits"], arm.velocity_limits, strict=True))
+    return replace(arm, position_limits=position, velocity_limits=velocity), effort
 
 
 def load_config(path: Path | str | None = None) -> CellConfig:

@@ -10,7 +10,7 @@ from pathlib import Path
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.qos import qos_profile_services_default
 from rclpy.service_introspection import ServiceIntrospectionState
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
 
 from throw_cell.messages import (
@@ -53,6 +53,11 @@ class PlannerNode(CellNode):
         compile_ahead()  # before the service is offered
         self.plan_publisher = self.create_publisher(ThrowPlan, "throw_plan", LATCHED)
         self.marker_publisher = self.create_publisher(MarkerArray, "throw_markers", LATCHED)
+        description = self.parameters.config.description_file
+        if description:  # as robot_state_publisher does, for RViz
+            self.description_publisher = self.create_publisher(String, "robot_description",
+                                                               LATCHED)
+            self.description_publisher.publish(String(data=Path(description).read_text()))
         # Reentrant: a slow plan does not hold up a quick one on a multi-threaded executor.
         self.service = self.create_service(PlanThrow, "plan_throw", self.plan_callback,
                                            qos_profile=SERVICE_QOS,
@@ -67,7 +72,8 @@ class PlannerNode(CellNode):
                 Path(self.parameters["table_cache_dir"] or default_cache_dir()).expanduser(),
                 logger.info, logger.warning)
             self.plan_table.prepare(self.parameters.config)
-        self.get_logger().info("ready: service plan_throw, topics throw_plan, throw_markers")
+        self.get_logger().info("ready: service plan_throw, topics throw_plan, throw_markers"
+                               + (", robot_description" if description else ""))
 
     def destroy_node(self) -> None:
         if self.plan_table is not None:
@@ -88,15 +94,16 @@ class PlannerNode(CellNode):
             return response
         header = Header(stamp=self.get_clock().now().to_msg(),
                         frame_id=self.parameters["frame_id"])
-        response.plan = plan_message(plan, task, list(config.arm.joint_names), header,
+        response.plan = plan_message(plan, task, config.arm, header,
                                      points=not request.compact)
         response.success = True
         response.message = (f"release x = {plan.release_x:.4f} m, I_init = "
                             f"{response.plan.initial_angle_index:.2f}, dx_l/dmu_c = "
                             f"{response.plan.coulomb_sensitivity:.4f}")
         # the latched plan has its points: a compact one's are written into its bytes
-        self.plan_publisher.publish(serialized_plan(response.plan, *plan_samples(plan))
-                                    if request.compact else response.plan)
+        self.plan_publisher.publish(
+            serialized_plan(response.plan, *plan_samples(plan, config.arm))
+            if request.compact else response.plan)
         self.marker_publisher.publish(plan_markers(plan, task, config.arm.gravity, header))
         self.get_logger().info(f"planned ({plan.objective}, {plan.source}): {response.message} "
                                f"in {plan.planning_time * 1e3:.0f} ms")

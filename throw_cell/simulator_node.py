@@ -195,7 +195,7 @@ class SimulatorNode(CellNode):
         landing.initial_offset = list(goal.initial_offset)
         landing.coulomb_friction = goal.coulomb_friction
         try:
-            program = goal_program(goal)
+            program = goal_program(goal).in_planar_angles(self.parameters.config.arm)
             trial = self.simulate(program, landing)
         except ValueError as error:
             landing.success, landing.message = False, f"bad goal: {error}"
@@ -233,7 +233,7 @@ class SimulatorNode(CellNode):
                                  f" and {len(goal.models)}")
             if not landings:
                 raise ValueError("no trial_ids")
-            program = compact_program(goal)
+            program = compact_program(goal).in_planar_angles(self.parameters.config.arm)
             trials = [self.simulate(program, landing) for landing in landings]
         except ValueError as error:
             for landing in landings:
@@ -441,9 +441,11 @@ class SimulatorNode(CellNode):
             self.ball_batch = MessageBatch(ball, {**STAMP_FIELDS, "point.x": ("float64", 1),
                                                   "point.y": ("float64", 1)})
             self.batches_for = (frame_id, names)
+        arm = self.parameters.config.arm  # the robot's own joint values
         joint_messages = self.joint_batch.serialize({
-            **stamp_fields(joint_times), "position": joints[:, 0, :, 0],
-            "velocity": joints[:, 1, :, 0], "effort": torque})
+            **stamp_fields(joint_times), "position": arm.joint_positions(joints[:, 0, :, 0].T).T,
+            "velocity": arm.joint_rates(joints[:, 1, :, 0].T).T,
+            "effort": arm.joint_rates(np.asarray(torque).T).T})
         ball_messages = self.ball_batch.serialize({
             **stamp_fields(ball_times), "point.x": path[:, 0], "point.y": path[:, 1]}
         ) if len(ball_times) else []
@@ -472,10 +474,11 @@ class SimulatorNode(CellNode):
         state = self.joint_state
         set_stamp(state.header.stamp, sim_time)
         state.header.frame_id = self.parameters["frame_id"]
-        state.name = self.parameters.config.arm.joint_names
-        state.position = array("d", theta.tobytes())
-        state.velocity = array("d", theta_dot.tobytes())
-        state.effort = array("d", torque.tobytes())
+        arm = self.parameters.config.arm  # the robot's own joint values
+        state.name = arm.joint_names
+        state.position = array("d", arm.joint_positions(theta).tobytes())
+        state.velocity = array("d", arm.joint_rates(theta_dot).tobytes())
+        state.effort = array("d", arm.joint_rates(torque).tobytes())
         publish_stream(self.joint_publisher, state, self.get_logger())
         self.advance(sim_time)
 

@@ -71,15 +71,14 @@ def start_pose_reason(arm: ArmModel, task: ThrowTask, theta: np.ndarray,
     """Why the start pose theta (3,) cannot begin a throw ('' if it can)."""
     state = theta[:, None, None]
     margins = limit_margins(arm, task, state, np.zeros_like(state), np.zeros((1, 1)))
-    base_clear = (task.floor_height is None
-                  or arm.base_position[1] >= task.floor_height + task.floor_clearance)
+    base_clear = task.floor_height is None or arm.base_position[1] >= task.floor_height
     where = (f"task.start_position {list(task.start_position)} with orientation "
              f"{task.start_orientation}")
     if margins.reasons[0]:
         return f"{where}: {margins.reasons[0].replace(' at t = 0.000 s', '')}"
     if not base_clear:
         return (f"{where}: joint 1's axis at {arm.base_position[1]:.3f} m is below the floor "
-                f"plus clearance {task.floor_height + task.floor_clearance:.3f} m")
+                f"at {task.floor_height:g} m")
     elbow = abs(float(np.sin(theta[1])))
     if elbow < singularity_margin:
         return (f"{where}: the start pose has |sin theta_2| = {elbow:.3g}, within "

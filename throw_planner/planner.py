@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -286,6 +286,8 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         raise ValueError("release_x evaluates a point of the fixed flight; "
                          "it cannot go with flight free")
     flight = check_flight(flight or config.flight)
+    if not any(limit > 0 for limit in config.torque_limits):
+        task = replace(task, floor_height=None)  # the paper's mode: no limits, no floor
     try:
         check_start_pose(arm, task, config.free.singularity_margin if flight == "free" else 0.0)
     except ValueError as error:

@@ -10,7 +10,7 @@ flight until the ball descends through the landing height.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -51,6 +51,16 @@ class TorqueProgram:
             raise ValueError(f"release_index must be within the program's samples 1..{last}, "
                              f"got {index}")
         object.__setattr__(self, "release_index", int(index))
+
+    def in_joint_values(self, arm: ArmModel) -> TorqueProgram:
+        """The program in the robot's own joint values (messages) from planar ones."""
+        return replace(self, torque=arm.joint_rates(self.torque.T).T,
+                       start_theta=arm.joint_positions(self.start_theta))
+
+    def in_planar_angles(self, arm: ArmModel) -> TorqueProgram:
+        """The program in planar angles (the plant's) from the robot's joint values."""
+        return replace(self, torque=arm.joint_rates(self.torque.T).T,
+                       start_theta=arm.planar_angles(self.start_theta))
 
     @classmethod
     def from_motion(cls, motion: ThrowMotion, k: int = 0,

@@ -1,0 +1,36 @@
+# A Franka Panda (example-robot-data's URDF) throwing in its x-z plane: panda_joint2, 4
+# and 6 are the planar joints; joints 1, 3 and 5 are held at 0, joint 7 at pi/4 (the
+# hand square to the plane) and the fingers closed. The robot stands on the floor (link0
+# at z = 0); it throws towards +x. Limits are the URDF's: 87/87/12 Nm, 2.175/2.175/2.61
+# rad/s, joint 4 within [-3.07, -0.07] and joint 6 within [-0.02, 3.75] rad.
+/**:
+  ros__parameters:
+    arm:
+      description: package://example-robot-data/robots/panda_description/urdf/panda.urdf
+      joints: [panda_joint2, panda_joint4, panda_joint6]
+      locked_joints: [panda_joint1, panda_joint3, panda_joint5, panda_joint7,
+                      panda_finger_joint1, panda_finger_joint2]
+      locked_positions: [0.0, 0.0, 0.0, 0.785, 0.0, 0.0]
+      tool_frame: panda_hand_tcp
+      viscous_friction: [0.3, 0.3, 0.1]    # [Nms/rad]
+      elbow_up: false
+    cell:
+      floor: true
+      floor_height: 0.0
+    task:
+      landing_x: 0.8
+      landing_height: 0.0
+      start_position: [0.3861, 0.5489]     # panda_hand_tcp at q = (-0.5, -2.0, 1.5)
+      start_orientation: -2.7455
+    planner:
+      flight: free
+      objective: combined
+      torque_limits: [0.0, 0.0, 0.0]
+      floor_clearance: 0.02
+      free:
+        motion_time_range: [0.25, 1.5]     # [s]: a heavy arm under its velocity limits
+        flight_time_range: [0.3, 1.5]
+        max_release_speed: 8.0
+      table:
+        landing_x_range: [1.0, 2.4]
+        step: 0.2

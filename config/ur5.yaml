@@ -1,0 +1,36 @@
+# A UR5 (example-robot-data's URDF) throwing in its x-z plane: shoulder_lift, elbow and
+# wrist_1 are the planar joints; shoulder_pan, wrist_2 and wrist_3 are held at 0. The
+# robot stands on the floor (its base plate at z = 0 of the root frame `base_link`); it
+# throws towards +x. Limits are the URDF's: 150/150/28 Nm, 3.15/3.15/3.2 rad/s.
+# Load after (or instead of) the cell's file: every parameter not set here keeps the
+# default of config/throw_cell.yaml's schema.
+/**:
+  ros__parameters:
+    arm:
+      description: package://example-robot-data/robots/ur_description/urdf/ur5_robot.urdf
+      joints: [shoulder_lift_joint, elbow_joint, wrist_1_joint]
+      locked_joints: [shoulder_pan_joint, wrist_2_joint, wrist_3_joint]
+      locked_positions: [0.0, 0.0, 0.0]
+      tool_frame: tool0
+      viscous_friction: [0.5, 0.5, 0.2]    # [Nms/rad]; the URDF gives none
+      elbow_up: true
+    cell:
+      floor: true
+      floor_height: 0.0                    # [m]: the robot's base plate stands on it
+    task:
+      landing_x: 0.8                       # [m] from the base, along +x
+      landing_height: 0.0
+      start_position: [-0.25, 0.55]        # tool0 in the x-z plane [m]
+      start_orientation: 0.0               # bone wrist_1 -> tool0 pointing up
+    planner:
+      flight: free
+      objective: combined
+      torque_limits: [0.0, 0.0, 0.0]       # 0 = the URDF's effort limits
+      floor_clearance: 0.02
+      free:
+        motion_time_range: [0.25, 1.5]     # [s]: a heavy arm under its velocity limits
+        flight_time_range: [0.3, 1.5]
+        max_release_speed: 8.0
+      table:
+        landing_x_range: [1.2, 2.8]
+        step: 0.2

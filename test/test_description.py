@@ -1,0 +1,129 @@
+"""Described arms (UR5, Panda from example-robot-data) against Pinocchio itself.
+
+The planar model read off the reduced URDF model must give Pinocchio's inverse dynamics
+(RNEA), forward dynamics (ABA) and the tool frame's forward kinematics, in the robot's
+own joint values, along planned throws and at random states.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio
+import pytest
+
+from throw_cell.params import load_config, read_params_file
+from throw_planner.description import ArmDescription, reduced_model
+from throw_planner.planner import plan_throw
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+ROBOTS = ("ur5", "panda")
+
+
+def described(robot: str):
+    config = load_config(CONFIG / f"{robot}.yaml")
+    values = read_params_file(CONFIG / f"{robot}.yaml")
+    description = ArmDescription(values["arm.description"], tuple(values["arm.joints"]),
+                                 tuple(values["arm.locked_joints"]),
+                                 tuple(values["arm.locked_positions"]), values["arm.tool_frame"])
+    model, tool = reduced_model(description)
+    model.gravity.linear = np.array([0.0, 0.0, -config.arm.gravity])
+    return config, model, tool
+
+
+def states_of_a_plan(config):
+    plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty)
+    motion = plan.evaluation.motion
+    return plan, motion.theta[:, 0], motion.theta_dot[:, 0], motion.theta_ddot[:, 0]
+
+
+def random_states(count: int, seed: int):
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(-3, 3, (3, count)), rng.normal(0, 2, (3, count)),
+            rng.normal(0, 10, (3, count)))
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_planar_dynamics_equal_pinocchio(robot):
+    config, model, _ = described(robot)
+    arm = config.arm
+    data = model.createData()
+    _, theta, theta_dot, theta_ddot = states_of_a_plan(config)
+    q_all, v_all, a_all = random_states(20, 7)
+    theta = np.hstack([theta[:, ::10], arm.planar_angles(q_all)])
+    theta_dot = np.hstack([theta_dot[:, ::10], arm.joint_rates(v_all)])
+    theta_ddot = np.hstack([theta_ddot[:, ::10], arm.joint_rates(a_all)])
+    torque = arm.inverse_dynamics(theta, theta_dot, theta_ddot)
+    viscous = np.asarray(arm.viscous_friction)[:, None] * theta_dot
+    for i in range(theta.shape[1]):
+        q = arm.joint_positions(theta[:, i])
+        v, a = arm.joint_rates(theta_dot[:, i]), arm.joint_rates(theta_ddot[:, i])
+        expected = pinocchio.rnea(model, data, q, v, a) + arm.joint_rates(viscous[:, i])
+        ours = arm.joint_rates(torque[:, i])
+        assert np.max(np.abs(ours - expected)) <= 1e-9 * np.max(np.abs(expected)) + 1e-12
+        tau = arm.joint_rates(torque[:, i]) - arm.joint_rates(viscous[:, i])
+        acceleration = pinocchio.aba(model, data, q, v, tau)
+        np.testing.assert_allclose(acceleration, a, rtol=1e-9, atol=1e-9)
+        planar = arm.joint_rates(arm.forward_dynamics(theta[:, i:i + 1], theta_dot[:, i:i + 1],
+                                                      torque[:, i:i + 1])[:, 0])
+        np.testing.assert_allclose(planar, a, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_release_state_equals_pinocchio_kinematics(robot):
+    config, model, tool = described(robot)
+    arm = config.arm
+    data = model.createData()
+    plan, theta, theta_dot, _ = states_of_a_plan(config)
+    q, v = arm.joint_positions(theta[:, -1]), arm.joint_rates(theta_dot[:, -1])
+    pinocchio.forwardKinematics(model, data, q, v)
+    pinocchio.updateFramePlacements(model, data)
+    position = data.oMf[tool].translation[[0, 2]]
+    velocity = pinocchio.getFrameVelocity(model, data, tool,
+                                          pinocchio.LOCAL_WORLD_ALIGNED).linear[[0, 2]]
+    release = plan.evaluation.motion.release
+    np.testing.assert_allclose(position, release.position[:, 0], atol=1e-9)
+    np.testing.assert_allclose(velocity, release.velocity[:, 0], atol=1e-8)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_plan_keeps_the_urdf_limits_and_the_floor(robot):
+    """Every sample of the motion and follow-through, checked with Pinocchio's kinematics
+    and the URDF's limits (not the planner's own functions)."""
+    config, model, tool = described(robot)
+    arm = config.arm
+    data = model.createData()
+    plan, _, _, _ = states_of_a_plan(config)
+    motion, braking = plan.evaluation.motion, plan.follow_through
+    theta = np.hstack([motion.theta[:, 0], braking.theta])
+    theta_dot = np.hstack([motion.theta_dot[:, 0], braking.theta_dot])
+    torque = np.hstack([motion.torque[:, 0], braking.torque])
+    floor = config.task.floor_height + config.task.floor_clearance
+    for i in range(theta.shape[1]):
+        q, v = arm.joint_positions(theta[:, i]), arm.joint_rates(theta_dot[:, i])
+        assert np.all(q >= model.lowerPositionLimit - 1e-9) and np.all(
+            q <= model.upperPositionLimit + 1e-9)
+        assert np.all(np.abs(v) <= model.velocityLimit + 1e-9)
+        assert np.all(np.abs(torque[:, i]) <= model.effortLimit + 1e-9)
+        pinocchio.forwardKinematics(model, data, q)
+        pinocchio.updateFramePlacements(model, data)
+        heights = [data.oMi[j].translation[2] for j in (2, 3)] + [data.oMf[tool].translation[2]]
+        assert min(heights) >= floor - 1e-9
+
+
+def test_a_start_pose_outside_the_limits_is_refused_as_such():
+    config, _, _ = described("panda")
+    task = config.task.__class__(**{**config.task.__dict__, "start_position": (-0.2, 0.7),
+                                    "start_orientation": 0.0})
+    with pytest.raises(ValueError, match=r"start pose.*panda_joint2\) position .* outside"):
+        plan_throw(config.arm, task, config.planner, config.uncertainty)
+
+
+def test_a_description_error_names_the_parameter(tmp_path):
+    with pytest.raises(ValueError, match=r"arm\.description"):
+        reduced_model(ArmDescription(str(tmp_path / "none.urdf"), ("a", "b", "c")))
+    ur5 = described("ur5")[0]
+    assert ur5.arm.joint_names == ("shoulder_lift_joint", "elbow_joint", "wrist_1_joint")
+    values = read_params_file(CONFIG / "ur5.yaml")
+    with pytest.raises(ValueError, match="missing: wrist_3_joint"):
+        reduced_model(ArmDescription(values["arm.description"], tuple(values["arm.joints"]),
+                                     ("shoulder_pan_joint", "wrist_2_joint"), (0.0, 0.0)))
