@@ -99,11 +99,12 @@ def _start_joint_angles(arm: ArmModel, position: tuple[float, float],
     if not np.all(np.isfinite(theta)):
         raise ValueError(f"task.start_position {list(position)} with orientation "
                          f"{orientation} is out of the arm's reach")
-    # the turn of each joint that lies within its position limits, where one does
+    # a joint outside its position limits takes the turn that lies within them, if one does
     limits = arm.planar_position_limits
     turns = np.ceil((limits[:, 0] - theta) / (2 * np.pi))
-    inside = theta + turns * 2 * np.pi <= limits[:, 1]
-    return np.where(np.isfinite(turns) & inside, theta + turns * 2 * np.pi, theta)
+    shifted = theta + np.where(np.isfinite(turns), turns, 0.0) * 2 * np.pi
+    outside = (theta < limits[:, 0]) | (theta > limits[:, 1])
+    return np.where(outside & (shifted <= limits[:, 1]), shifted, theta)
 
 
 def throw_motion(arm: ArmModel, task: ThrowTask, release_x: np.ndarray, sample_time: float,
