@@ -15,6 +15,11 @@
       elbow_up: true                       # IK branch theta2 > 0
       joints: [joint1, joint2, joint3]     # names in JointState and JointTrajectory
       description: ""                      # a URDF (config/ur5.yaml, panda.yaml); "" = the paper's arm
+      locked_joints: [""]                  # with a description: every other joint ([""] = none)
+      locked_positions: [0.0]              # ... held there [rad or m]
+      tool_frame: tool0                    # with a description: where the ball leaves
+      position_limits: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [lower, upper] x 3 [rad]; equal = the URDF's
+      velocity_limits: [0.0, 0.0, 0.0]     # [rad/s]; 0 = the URDF's (none for the paper's arm)
       payload_mass: 0.0                    # carried at the end-effector [kg]; the ball is massless
     cell:
       floor: true                          # every joint axis and the tool stay above it

@@ -42,7 +42,11 @@ RANGE = TableRange((4.5, 5.5), 0.5)
 
 @pytest.fixture(scope="module")
 def config():
-    return dataclasses.replace(load_config(CONFIG), table=RANGE)
+    """The shipped config without its floor: the floorless arm's optima at 4.5 and 5.0 m
+    lie on two branches, which the split's tests need."""
+    shipped = load_config(CONFIG)
+    return dataclasses.replace(shipped, table=RANGE,
+                               task=dataclasses.replace(shipped.task, floor_height=None))
 
 
 @pytest.fixture(scope="module")

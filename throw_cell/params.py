@@ -292,10 +292,13 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
     """The core's dataclasses from a full set of parameter values."""
     v = values
     arm, effort = build_arm(v)
+    torque_limits = tuple(limit or described for limit, described in
+                          zip(v["planner.torque_limits"], effort, strict=True))
     task = ThrowTask(v["task.landing_x"], tuple(v["task.landing_velocity"]),
                      v["task.landing_time"], tuple(v["task.start_position"]),
                      v["task.start_orientation"], v["task.landing_height"],
-                     v["cell.floor_height"] if v["cell.floor"] else None,
+                     v["cell.floor_height"] if v["cell.floor"] and any(torque_limits)
+                     else None,  # the paper's mode (no limits) has none
                      v["planner.floor_clearance"])
     free = FreeFlightConfig(tuple(v["planner.free.motion_time_range"]),
                             tuple(v["planner.free.flight_time_range"]),
@@ -303,9 +306,7 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
                             v["planner.free.singularity_margin"], v["planner.free.refine_starts"])
     planner = PlannerConfig(v["planner.sample_time"], tuple(v["planner.release_x_range"]),
                             v["planner.sweep_step"], v["planner.refine_tolerance"],
-                            v["planner.objective"],
-                            tuple(limit or described for limit, described in
-                                  zip(v["planner.torque_limits"], effort, strict=True)),
+                            v["planner.objective"], torque_limits,
                             v["planner.flight"], free, tuple(v["planner.braking_time_range"]))
     uncertainty = Uncertainty(
         v["uncertainty.initial_angle_std"], v["uncertainty.coulomb_friction"],

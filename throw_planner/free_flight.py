@@ -508,8 +508,8 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
                                method="dogbox", x_scale=1.0,
                                max_nfev=LEAST_SQUARES_EVALUATIONS)
         reached, held = box.point(result.x.copy()), 2.0 * result.cost > REFINE_TOLERANCE
-    except _StalledError:
-        reached, held = box.point(best.unit.copy()), True
+    except (_StalledError, np.linalg.LinAlgError):  # LinAlgError: a step into infeasible
+        reached, held = box.point(best.unit.copy()), True  # throws (inf), as a stall
     if held:  # held up at a constraint: SLSQP follows it
         value, z, evaluation, _ = _refine(arm, task, reached, sample_time, torque_limits,
                                           config, objective, box, ahead=True,
