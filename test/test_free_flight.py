@@ -169,7 +169,7 @@ def test_a_target_too_far_names_the_binding_constraint(arm):
         plan_throw(arm, far, free_config(), Uncertainty())
     faster = dataclasses.replace(free_config(), free=dataclasses.replace(
         free_config().free, max_release_speed=100.0))
-    with pytest.raises(PlanningError, match="torque limit exceeded"):
+    with pytest.raises(PlanningError, match=r"joint \d \(joint\d\) torque over its"):
         plan_throw(arm, far, faster, Uncertainty())
 
 

@@ -80,4 +80,6 @@ def test_infeasible_candidates_say_why(arm, task):
     assert list(motion.feasible) == [False, True, False]
     assert motion.reason == ("release below the ground", "", "motion out of reach")
     limited = throw_motion(arm, task, np.array([0.264]), 1e-3, (100.0, 0.0, 0.0))
-    assert limited.reason == ("torque limit exceeded",)
+    assert limited.peak_torque[0, 0] > 100.0
+    assert limited.reason == (f"joint 1 (joint1) torque over its 100 Nm limit: "
+                              f"{limited.peak_torque[0, 0]:.4g} Nm",)

@@ -91,7 +91,8 @@ def test_torque_limits_make_candidates_infeasible(arm, task, uncertainty):
     limited = plan_throw(arm, task, limited_config, uncertainty)
     assert limited.evaluation.motion.peak_torque[0, 0] <= peak[0] * 0.9
     assert not limited.sweep.feasible.all()
-    assert "torque limit exceeded" in limited.sweep.motion.reason
+    assert any(reason.startswith("joint 1 (joint1) torque over its") for reason in
+               limited.sweep.motion.reason)
 
 
 def test_other_targets_are_planned(arm, planner_config, uncertainty):

@@ -24,6 +24,7 @@ from scipy.optimize import least_squares, minimize
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ReleaseState, ThrowTask, free_release_state
+from throw_planner.limits import reason_kind
 from throw_planner.motion import release_motion
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
 
@@ -128,6 +129,17 @@ def search_box(arm: ArmModel, task: ThrowTask, config: FreeFlightConfig) -> _Box
                 np.array([x_high, base_y + reach, np.log(t_high), np.log(m_high)]))
 
 
+def counted_reasons(reasons) -> str:
+    """'n kind (e.g. detail)' of each kind of reason, most frequent first."""
+    reasons, examples = list(reasons), {}
+    for reason in reasons:
+        examples.setdefault(reason_kind(reason), reason)
+    counts = Counter(reason_kind(reason) for reason in reasons)
+    return ", ".join(f"{n} {kind}" + (f" (e.g. {examples[kind][len(kind) + 2:]})"
+                                       if examples[kind] != kind else "")
+                     for kind, n in counts.most_common())
+
+
 def active_limits(arm: ArmModel, task: ThrowTask) -> np.ndarray:
     """Which of `ThrowMotion.limit_margins`' columns (position, velocity, floor) the arm
     and the cell have, (3,) bool."""
@@ -202,11 +214,9 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
         reasons[chunk] = why
     feasible = np.isfinite(values)
     if not np.any(feasible):
-        counts = Counter(reasons)
         raise FreeFlightError(
             f"no free throw reaches ({task.landing_x}, {task.landing_height}) within the "
-            f"constraints; of {len(grid)} grid throws: "
-            + ", ".join(f"{n} {why}" for why, n in counts.most_common()))
+            f"constraints; of {len(grid)} grid throws: {counted_reasons(reasons)}")
     starts = _distinct_best(grid, values, box, config.refine_starts)
     # The cheap objective from every start; on the grid's coarse time step when a full
     # refine on the planner's follows (a quarter of the samples for the same throws).

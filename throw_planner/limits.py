@@ -101,12 +101,17 @@ def _reason(arm: ArmModel, task: ThrowTask, k: int, theta: np.ndarray, theta_dot
     if position < 0:
         value = float(arm.joint_positions(theta[:, k, pi])[pj])
         low, high = arm.position_limits[pj]
-        return (f"joint {pj + 1} ({arm.joint_names[pj]}) position {value:.4g} rad outside its "
-                f"[{low:.4g}, {high:.4g}] limits at t = {time[k, pi]:.3f} s")
+        return (f"joint {pj + 1} ({arm.joint_names[pj]}) position outside its "
+                f"[{low:.4g}, {high:.4g}] rad limits: {value:.4g} rad at t = {time[k, pi]:.3f} s")
     if velocity < 0:
-        return (f"joint {vj + 1} ({arm.joint_names[vj]}) velocity "
-                f"{abs(theta_dot[vj, k, vi]):.3g} rad/s over its {arm.velocity_limits[vj]:.3g} "
-                f"limit at t = {time[k, vi]:.3f} s")
+        return (f"joint {vj + 1} ({arm.joint_names[vj]}) velocity over its "
+                f"{arm.velocity_limits[vj]:.3g} rad/s limit: {abs(theta_dot[vj, k, vi]):.3g} "
+                f"rad/s at t = {time[k, vi]:.3f} s")
     height = floor + task.floor_height + task.floor_clearance
-    return (f"{POINT_NAMES[fj]} at {height:.3f} m, below the floor {task.floor_height:g} m "
-            f"plus clearance {task.floor_clearance:g} m at t = {time[k, fi]:.3f} s")
+    return (f"{POINT_NAMES[fj]} below the floor {task.floor_height:g} m plus clearance "
+            f"{task.floor_clearance:g} m: {height:.3f} m at t = {time[k, fi]:.3f} s")
+
+
+def reason_kind(reason: str) -> str:
+    """A reason without its numbers (the part before ': '), to count reasons by kind."""
+    return reason.split(": ")[0]

@@ -22,7 +22,7 @@ from throw_planner.quintic import quintic_rest_to_state
 MIN_INTERVALS = 2
 REASONS = ("", "release below the ground", "release time not positive", "motion out of reach",
            "motion within |sin theta_2| < {margin} of a singular configuration",
-           "torque limit exceeded", "")  # why a candidate is infeasible, by code
+           "", "")  # why a candidate is infeasible, by code; the last two with numbers
 BELOW_GROUND, NOT_POSITIVE, OUT_OF_REACH, NEAR_SINGULAR, OVER_TORQUE, OVER_LIMIT = range(1, 7)
 
 
@@ -167,6 +167,10 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
         reason[feasible & ((limits > 0) & (peak > limits)).any(axis=1)] = OVER_TORQUE
     texts = [REASONS[r].format(margin=singularity_margin) if r == NEAR_SINGULAR else REASONS[r]
              for r in reason.tolist()]
+    for k in np.flatnonzero(reason == OVER_TORQUE).tolist():
+        j = int(np.argmax(np.where(limits > 0, peak[k] / np.where(limits > 0, limits, 1), 0)))
+        texts[k] = (f"joint {j + 1} ({arm.joint_names[j]}) torque over its {limits[j]:.4g} Nm "
+                    f"limit: {peak[k, j]:.4g} Nm")
     margins = np.full((len(release_x), 3), np.inf)
     if constrained(arm, task):
         checked = limit_margins(arm, task, theta, theta_dot, time)

@@ -10,7 +10,6 @@ flight and the motion time, and minimizes the second-order prediction.
 from __future__ import annotations
 
 import time
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -25,7 +24,12 @@ from throw_planner.follow_through import (
     FollowThroughError,
     follow_through,
 )
-from throw_planner.free_flight import FreeFlightConfig, FreeFlightError, search_free_flight
+from throw_planner.free_flight import (
+    FreeFlightConfig,
+    FreeFlightError,
+    counted_reasons,
+    search_free_flight,
+)
 from throw_planner.motion import check_start_pose
 from throw_planner.second_order import LandingExpansion, landing_expansion, landing_expansions
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate
@@ -268,8 +272,7 @@ def sweep_releases(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
 
 
 def infeasibility_summary(evaluation: ReleaseEvaluation) -> str:
-    counts = Counter(r for r in evaluation.motion.reason if r)
-    return ", ".join(f"{n} {reason}" for reason, n in counts.most_common())
+    return counted_reasons(r for r in evaluation.motion.reason if r)
 
 
 # Candidates out of reach or with overflowing motions become NaN and are infeasible;
