@@ -3,6 +3,9 @@
 # hand square to the plane) and the fingers closed. The robot stands on the floor (link0
 # at z = 0); it throws towards +x. Limits are the URDF's: 87/87/12 Nm, 2.175/2.175/2.61
 # rad/s, joint 4 within [-3.07, -0.07] and joint 6 within [-0.02, 3.75] rad.
+# Reach: targets 0.4-0.85 m from the base, on the floor or in a bin up to 0.3 m; beyond,
+# the joint velocity limits bind (the quintic motion from rest needs more than the Panda's
+# joint speeds), then the braking within the limits.
 /**:
   ros__parameters:
     arm:
@@ -18,7 +21,7 @@
       floor: true
       floor_height: 0.0
     task:
-      landing_x: 0.8
+      landing_x: 0.7                       # [m]: 0.4-0.85 m reach
       landing_height: 0.0
       start_position: [0.3861, 0.5489]     # panda_hand_tcp at q = (-0.5, -2.0, 1.5)
       start_orientation: -2.7455
@@ -32,5 +35,5 @@
         flight_time_range: [0.3, 1.5]
         max_release_speed: 8.0
       table:
-        landing_x_range: [1.0, 2.4]
-        step: 0.2
+        landing_x_range: [0.4, 0.85]
+        step: 0.05

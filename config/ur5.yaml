@@ -4,6 +4,9 @@
 # throws towards +x. Limits are the URDF's: 150/150/28 Nm, 3.15/3.15/3.2 rad/s.
 # Load after (or instead of) the cell's file: every parameter not set here keeps the
 # default of config/throw_cell.yaml's schema.
+# Reach: targets 0.4-0.85 m from the base, on the floor or in a bin up to 0.3 m; beyond,
+# the joint velocity limits bind (the quintic motion from rest needs more than the UR5's
+# joint speeds), then the braking within the limits.
 /**:
   ros__parameters:
     arm:
@@ -18,7 +21,7 @@
       floor: true
       floor_height: 0.0                    # [m]: the robot's base plate stands on it
     task:
-      landing_x: 0.8                       # [m] from the base, along +x
+      landing_x: 0.7                       # [m] from the base, along +x: 0.4-0.85 m reach
       landing_height: 0.0
       start_position: [-0.25, 0.55]        # tool0 in the x-z plane [m]
       start_orientation: 0.0               # bone wrist_1 -> tool0 pointing up
@@ -32,5 +35,5 @@
         flight_time_range: [0.3, 1.5]
         max_release_speed: 8.0
       table:
-        landing_x_range: [1.2, 2.8]
-        step: 0.2
+        landing_x_range: [0.4, 0.85]
+        step: 0.05

@@ -5,29 +5,14 @@ The planar model read off the reduced URDF model must give Pinocchio's inverse d
 own joint values, along planned throws and at random states.
 """
 
-from pathlib import Path
-
 import numpy as np
 import pinocchio
 import pytest
+from described_arms import CONFIG, ROBOTS, described
 
-from throw_cell.params import load_config, read_params_file
+from throw_cell.params import read_params_file
 from throw_planner.description import ArmDescription, reduced_model
 from throw_planner.planner import plan_throw
-
-CONFIG = Path(__file__).resolve().parents[1] / "config"
-ROBOTS = ("ur5", "panda")
-
-
-def described(robot: str):
-    config = load_config(CONFIG / f"{robot}.yaml")
-    values = read_params_file(CONFIG / f"{robot}.yaml")
-    description = ArmDescription(values["arm.description"], tuple(values["arm.joints"]),
-                                 tuple(values["arm.locked_joints"]),
-                                 tuple(values["arm.locked_positions"]), values["arm.tool_frame"])
-    model, tool = reduced_model(description)
-    model.gravity.linear = np.array([0.0, 0.0, -config.arm.gravity])
-    return config, model, tool
 
 
 def states_of_a_plan(config):
@@ -114,7 +99,8 @@ def test_a_start_pose_outside_the_limits_is_refused_as_such():
     config, _, _ = described("panda")
     task = config.task.__class__(**{**config.task.__dict__, "start_position": (-0.2, 0.7),
                                     "start_orientation": 0.0})
-    with pytest.raises(ValueError, match=r"start pose.*panda_joint2\) position .* outside"):
+    with pytest.raises(ValueError, match=r"start pose.*panda_joint2\) position outside its "
+                                         r"\[-1.763, 1.763\] rad limits: -2.716 rad"):
         plan_throw(config.arm, task, config.planner, config.uncertainty)
 
 

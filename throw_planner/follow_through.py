@@ -1,16 +1,19 @@
 """Follow-through: after the release the arm brakes to rest (beyond the paper).
 
 The paper's trajectory ends at the release with the arm at full speed. Here each joint
-continues from its release state (theta_N, theta_dot_N, theta_ddot_N) along the
-polynomial of lowest degree that reaches rest with zero acceleration after T_b:
+continues from its release state (theta_N, theta_dot_N, theta_ddot_N) along the quintic
+in s = t / T_b that reaches rest with zero acceleration at s = 1, position, velocity and
+acceleration continuous at the release (the end-effector's acceleration there is the
+quintic's, 0 by eq. 12). With travel lambda = 1 it is the polynomial of lowest degree,
 
-    theta_dot(s) = theta_dot_N (1 - 3 s^2 + 2 s^3) + theta_ddot_N T_b s (1 - s)^2,  s = t / T_b
+    theta_dot(s) = theta_dot_N (1 - 3 s^2 + 2 s^3) + theta_ddot_N T_b s (1 - s)^2,
 
-so that position, velocity and acceleration are continuous at the release (the
-end-effector's acceleration there is the quintic's, 0 by eq. 12), and the arm stops
-where it stops. T_b is the shortest braking time in a range whose torques stay within
-the torque limits; without limits, within the throw's own peak torques, or if none
-does, the one that exceeds them least (a release with large joint accelerations).
+and the arm stops where it stops, T_b (theta_dot_N / 2 + theta_ddot_N T_b / 12) on; a
+smaller lambda stops it that fraction of the way, turning it back sooner (away from a
+floor or a joint limit). T_b is the shortest braking time in a range whose torques stay
+within the torque limits, at the longest travel in BRAKING_TRAVELS that keeps the joint
+limits and the floor; without torque limits, within the throw's own peak torques, or if
+none does, the one that exceeds them least (a release with large joint accelerations).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from throw_planner.quintic import quintic_rest_to_state
 
 BRAKING_TIME_RANGE = (0.1, 1.5)  # [s] searched for the shortest feasible T_b
 BRAKING_TIMES = 29  # candidates, geometric in the range
+BRAKING_TRAVELS = (1.0, 0.75, 0.5, 0.25, 0.0)  # lambda, tried in turn where limits bind
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,7 @@ class FollowThrough:
     theta_dot: np.ndarray
     theta_ddot: np.ndarray
     torque: np.ndarray
+    travel: float = 1.0  # lambda: the fraction of the lowest-degree braking's travel
 
     @property
     def peak_torque(self) -> np.ndarray:
@@ -52,13 +57,21 @@ class FollowThroughError(ValueError):
 
 
 def braking_path(theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
-                 duration: float, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position, velocity and acceleration at s = t / T_b in [0, 1] from a release state (3,)."""
+                 duration: float, s: np.ndarray,
+                 travel: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration at s = t / T_b in [0, 1] from a release state (3,),
+    stopping `travel` of the way the lowest-degree braking would (see the module)."""
     v, a, t = theta_dot[:, None], theta_ddot[:, None], duration
-    position = theta[:, None] + t * (v * (s - s**3 + 0.5 * s**4)
-                                     + a * t * (0.5 * s**2 - 2.0 / 3.0 * s**3 + 0.25 * s**4))
-    velocity = v * (1 - 3 * s**2 + 2 * s**3) + a * t * s * (1 - s) ** 2
-    acceleration = (v * (-6 * s + 6 * s**2) + a * t * (1 - 4 * s + 3 * s**2)) / t
+    # theta + T v s + (a T^2 / 2) s^2 + c3 s^3 + c4 s^4 + c5 s^5 with rest at s = 1
+    reach = travel * t * (0.5 * v + a * t / 12.0) - t * v - 0.5 * a * t * t
+    rest_rate, rest_acceleration = -t * v - a * t * t, -a * t * t
+    c3 = 10.0 * reach - 4.0 * rest_rate + 0.5 * rest_acceleration
+    c4 = -15.0 * reach + 7.0 * rest_rate - rest_acceleration
+    c5 = 6.0 * reach - 3.0 * rest_rate + 0.5 * rest_acceleration
+    position = theta[:, None] + t * v * s + 0.5 * a * t * t * s**2 + c3 * s**3 + c4 * s**4 + (
+        c5 * s**5)
+    velocity = (t * v + a * t * t * s + 3.0 * c3 * s**2 + 4.0 * c4 * s**3 + 5.0 * c5 * s**4) / t
+    acceleration = (a * t * t + 6.0 * c3 * s + 12.0 * c4 * s**2 + 20.0 * c5 * s**3) / (t * t)
     return position, velocity, acceleration
 
 
@@ -83,19 +96,22 @@ def follow_through(arm: ArmModel, motion: ThrowMotion, torque_limits=None,
     checked = task is not None and constrained(arm, task)
     gentlest, needed, violated = None, np.inf, ""
     for duration in braking_times(*time_range):
-        braking = _braking(unloaded, release, duration, step)
-        if checked:
-            times = float(motion.release.time[0]) + step * np.arange(1, braking.theta.shape[1] + 1)
-            why = limit_margins(arm, task, braking.theta[:, None], braking.theta_dot[:, None],
-                                times[None]).reasons[0]
-            if why:
-                violated = violated or why
-                continue
-        ratio = float(np.max(braking.peak_torque / bound))
-        if ratio <= 1 + 1e-9:
-            return braking
-        if ratio < needed:
-            gentlest, needed = braking, ratio
+        for travel in BRAKING_TRAVELS if checked else (1.0,):
+            braking = _braking(unloaded, release, duration, step, travel)
+            if checked:
+                times = float(motion.release.time[0]) + step * np.arange(
+                    1, braking.theta.shape[1] + 1)
+                why = limit_margins(arm, task, braking.theta[:, None],
+                                    braking.theta_dot[:, None], times[None]).reasons[0]
+                if why:
+                    violated = violated or why
+                    continue
+            ratio = float(np.max(braking.peak_torque / bound))
+            if ratio <= 1 + 1e-9:
+                return braking
+            if ratio < needed:
+                gentlest, needed = braking, ratio
+            break  # a longer travel within the limits needs the least torque
     if gentlest is None:
         raise FollowThroughError(f"the arm cannot brake to rest within its limits in "
                                  f"{time_range[1]:g} s (planner.braking_time_range): "
@@ -110,13 +126,13 @@ def follow_through(arm: ArmModel, motion: ThrowMotion, torque_limits=None,
 
 
 def _braking(arm: ArmModel, release: tuple[np.ndarray, ...], duration: float,
-             step: float) -> FollowThrough:
+             step: float, travel: float) -> FollowThrough:
     samples = max(2, int(np.ceil(duration / step - 1e-9)))
     duration = samples * step  # a whole number of the throw's time steps
     s = np.arange(1, samples + 1) / samples
-    theta, theta_dot, theta_ddot = braking_path(*release, duration, s)
+    theta, theta_dot, theta_ddot = braking_path(*release, duration, s, travel)
     torque = motion_kernel.inverse_dynamics(arm, theta, theta_dot, theta_ddot)
-    return FollowThrough(duration, step, theta, theta_dot, theta_ddot, torque)
+    return FollowThrough(duration, step, theta, theta_dot, theta_ddot, torque, travel)
 
 
 def nominal_release_state(arm: ArmModel, motion: ThrowMotion, braking: FollowThrough,
@@ -137,7 +153,8 @@ def nominal_release_state(arm: ArmModel, motion: ThrowMotion, braking: FollowThr
                                                (duration + early)[None] / duration)
     theta, theta_dot, _ = braking_path(motion.theta[:, 0, -1], motion.theta_dot[:, 0, -1],
                                        motion.theta_ddot[:, 0, -1], braking.duration,
-                                       np.maximum(delays, 0.0) / braking.duration)
+                                       np.maximum(delays, 0.0) / braking.duration,
+                                       braking.travel)
     late_position = arm.tip_position(theta)
     late_velocity = np.einsum("ij...,j...->i...", arm.tip_jacobian(theta), theta_dot)
     after = delays > 0

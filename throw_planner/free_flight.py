@@ -24,6 +24,7 @@ from scipy.optimize import least_squares, minimize
 
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ReleaseState, ThrowTask, free_release_state
+from throw_planner.follow_through import BRAKING_TIME_RANGE, FollowThroughError, follow_through
 from throw_planner.limits import reason_kind
 from throw_planner.motion import release_motion
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
@@ -50,6 +51,10 @@ STALL_EVALUATIONS, STALL_GAIN = 6, 0.01  # Gauss-Newton held up: its best square
 REFINE_TOLERANCE = 1e-6  # SLSQP ftol, objective scaled to 1 at the start; 1e-9 gave the
 # same plans to 6 digits (targets 3, 5, 7 m; 50 and 100 Nm) in up to 2.6 times the time
 TORQUE_SLACK = 1e-6  # relative margin kept below a torque limit
+# Margin kept inside the joint limits and above the floor [rad, fraction, m]: a refine on
+# the coarse time step ends on an active limit, which the planner's finer step can cross.
+LIMIT_SLACK = 1e-3
+BRAKING_CHECKS = 40  # grid throws whose braking fails, passed over before the search gives up
 CURVATURE_FLOOR = 1e-3  # a preconditioner's least curvature, of its largest
 
 
@@ -62,6 +67,9 @@ class FreeFlightConfig:
     max_release_speed: float = 15.0  # [m/s]
     singularity_margin: float = 0.1  # min |sin theta_2| along the motion
     refine_starts: int = 3
+    # the follow-through's T_b range [s]: PlannerConfig sets its braking_time_range here, so
+    # that a throw is chosen only if the arm can brake after it within the limits
+    braking_time_range: tuple[float, float] = BRAKING_TIME_RANGE
 
     def __post_init__(self) -> None:
         for name in ("motion_time_range", "flight_time_range"):
@@ -127,6 +135,17 @@ def search_box(arm: ArmModel, task: ThrowTask, config: FreeFlightConfig) -> _Box
     (t_low, t_high), (m_low, m_high) = config.flight_time_range, config.motion_time_range
     return _Box(np.array([base_x - reach, y_low, np.log(t_low), np.log(m_low)]),
                 np.array([x_high, base_y + reach, np.log(t_high), np.log(m_high)]))
+
+
+def braking_reason(arm: ArmModel, task: ThrowTask, evaluation: ReleaseEvaluation,
+                   torque_limits, config: FreeFlightConfig) -> str:
+    """Why the arm cannot brake after throw 0 of an evaluation within the limits ('' if
+    it can: `follow_through`)."""
+    try:
+        follow_through(arm, evaluation.motion, torque_limits, config.braking_time_range, task)
+    except FollowThroughError as error:
+        return str(error)
+    return ""
 
 
 def counted_reasons(reasons) -> str:
@@ -217,7 +236,14 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
         raise FreeFlightError(
             f"no free throw reaches ({task.landing_x}, {task.landing_height}) within the "
             f"constraints; of {len(grid)} grid throws: {counted_reasons(reasons)}")
-    starts = _distinct_best(grid, values, box, config.refine_starts)
+    def braking_fault(z: np.ndarray) -> str:
+        evaluation, _ = evaluate_flights(arm, task, z[None], coarse_step, config, torque_limits)
+        return braking_reason(arm, task, evaluation, torque_limits, config)
+
+    starts, fault = _distinct_best(grid, values, box, config.refine_starts, braking_fault)
+    if not starts:
+        raise FreeFlightError(f"no grid throw near the best that reaches ({task.landing_x}, "
+                              f"{task.landing_height}) lets the arm brake: {fault}")
     # The cheap objective from every start; on the grid's coarse time step when a full
     # refine on the planner's follows (a quarter of the samples for the same throws).
     first_step = sample_time if refine_objective is None else coarse_step
@@ -230,7 +256,9 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
     for cheap, z, _, _ in results:
         evaluation, why = evaluate_flights(arm, task, z[None], sample_time, config,
                                            torque_limits)
-        value = float(full(evaluation)[0]) if np.isfinite(cheap) and why[0] == "" else np.inf
+        feasible = why[0] == "" and not braking_reason(arm, task, evaluation, torque_limits,
+                                                        config)
+        value = float(full(evaluation)[0]) if np.isfinite(cheap) and feasible else np.inf
         ranked.append((value, cheap, z, evaluation))
     value, cheap, z, evaluation = min(ranked, key=lambda result: result[:2])
     if not np.isfinite(cheap):
@@ -265,17 +293,25 @@ def _on_grid(arm: ArmModel, task: ThrowTask, z: np.ndarray,
     return evaluate_flights(arm, task, z[None], sample_time, None)[0]
 
 
-def _distinct_best(grid: np.ndarray, values: np.ndarray, box: _Box, count: int) -> list:
-    """The best grid throws, skipping neighbours of one already taken."""
+def _distinct_best(grid: np.ndarray, values: np.ndarray, box: _Box, count: int,
+                   accept: Callable[[np.ndarray], str]) -> tuple[list, str]:
+    """The best grid throws that `accept` finds no fault with ('' for none), skipping
+    neighbours of one already taken, and the first fault found (at most BRAKING_CHECKS
+    faulty throws are passed over)."""
     taken: list[np.ndarray] = []
     unit = box.unit(grid)
     spacing = 1.0 / (np.array([*GRID_POSITIONS, *GRID_TIMES]) - 1)
+    faults: list[str] = []
     for k in np.argsort(values):
-        if not np.isfinite(values[k]) or len(taken) == count:
+        if not np.isfinite(values[k]) or len(taken) == count or len(faults) == BRAKING_CHECKS:
             break
         if all(np.any(np.abs(unit[k] - box.unit(z)) > 1.5 * spacing) for z in taken):
-            taken.append(grid[k])
-    return taken
+            fault = accept(grid[k])
+            if fault:
+                faults.append(fault)
+            else:
+                taken.append(grid[k])
+    return taken, faults[0] if faults else ""
 
 
 @dataclass(frozen=True)
@@ -312,7 +348,7 @@ class _Refinement:
             1.0 - TORQUE_SLACK - motion.peak_torque[:, limited] / self.torque_limits[limited],
             motion.elbow_clearance - self.config.singularity_margin**2,
             1.0 - speed / self.config.max_release_speed,
-            motion.limit_margins[:, active_limits(self.arm, self.task)]])
+            motion.limit_margins[:, active_limits(self.arm, self.task)] - LIMIT_SLACK])
         finite = np.isfinite(values).reshape(len(units), -1)
         bad = ~np.all(finite, axis=1) | ~np.all(np.isfinite(constraints), axis=1)
         return values, constraints, bad
@@ -330,7 +366,9 @@ class _Refinement:
         for z in throws:
             evaluation, why = evaluate_flights(self.arm, self.task, z[None], self.sample_time,
                                                self.config, self.torque_limits, self.intervals)
-            ranked.append((float(objective(evaluation)[0]) if why[0] == "" else np.inf, z,
+            feasible = why[0] == "" and not braking_reason(self.arm, self.task, evaluation,
+                                                           self.torque_limits, self.config)
+            ranked.append((float(objective(evaluation)[0]) if feasible else np.inf, z,
                            evaluation))
         feasible = [throw for throw in ranked if np.isfinite(throw[0])]
         return min(feasible, key=lambda throw: throw[0]) if feasible else ranked[-1]
@@ -507,7 +545,10 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
 
     def jacobian(unit: np.ndarray) -> np.ndarray:
         residual, _ = measured(unit)
-        return _jacobian(residual)
+        slopes = _jacobian(residual)
+        if not np.all(np.isfinite(slopes)):  # a neighbour out of reach: at a constraint
+            raise _StalledError
+        return slopes
 
     unit = np.clip(box.unit(start), 0.0, UNIT_UPPER)
     if not np.all(np.isfinite(values(unit))):  # SLSQP can start outside the constraints
@@ -518,8 +559,8 @@ def _least_squares_refine(arm: ArmModel, task: ThrowTask, start: np.ndarray,
                                method="dogbox", x_scale=1.0,
                                max_nfev=LEAST_SQUARES_EVALUATIONS)
         reached, held = box.point(result.x.copy()), 2.0 * result.cost > REFINE_TOLERANCE
-    except (_StalledError, np.linalg.LinAlgError):  # LinAlgError: a step into infeasible
-        reached, held = box.point(best.unit.copy()), True  # throws (inf), as a stall
+    except _StalledError:
+        reached, held = box.point(best.unit.copy()), True
     if held:  # held up at a constraint: SLSQP follows it
         value, z, evaluation, _ = _refine(arm, task, reached, sample_time, torque_limits,
                                           config, objective, box, ahead=True,

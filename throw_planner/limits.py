@@ -18,6 +18,9 @@ from throw_planner.arm import ArmModel, cumulative
 from throw_planner.ballistics import ThrowTask
 
 POINT_NAMES = ("joint 2's axis", "joint 3's axis", "the tool frame")
+# The throw keeps this fraction of each velocity limit free: the follow-through carries
+# the release's joint accelerations on, and its first samples run faster than the release.
+VELOCITY_RESERVE = 0.02
 
 
 @dataclass(frozen=True)
@@ -47,12 +50,14 @@ def point_heights(arm: ArmModel, theta: np.ndarray) -> np.ndarray:
 
 
 def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: np.ndarray,
-                  time: np.ndarray) -> LimitMargins:
-    """The margins of motions theta, theta_dot (3, K, N) sampled at time (K, N)."""
+                  time: np.ndarray, velocity_reserve: float = 0.0) -> LimitMargins:
+    """The margins of motions theta, theta_dot (3, K, N) sampled at time (K, N), with
+    velocity_reserve of each velocity limit kept free."""
     count = theta.shape[1]
     limits = arm.planar_position_limits  # (3, 2)
     inside = np.minimum(theta - limits[:, 0, None, None], limits[:, 1, None, None] - theta)
-    speeds = np.abs(theta_dot) / np.asarray(arm.velocity_limits)[:, None, None]
+    usable = (1.0 - velocity_reserve) * np.asarray(arm.velocity_limits)
+    speeds = np.abs(theta_dot) / usable[:, None, None]
     if task.floor_height is None:
         above = np.full((3, *theta.shape[1:]), np.inf)
     else:
@@ -62,7 +67,8 @@ def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: 
     velocity = 1.0 + velocity
     reasons = [""] * count
     for k in np.flatnonzero((position < 0) | (velocity < 0) | (floor < 0)).tolist():
-        reasons[k] = _reason(arm, task, k, theta, theta_dot, time, margins, velocity[k])
+        reasons[k] = _reason(arm, task, k, theta, theta_dot, time, margins, velocity[k],
+                             velocity_reserve)
     return LimitMargins(position, velocity, floor, tuple(reasons))
 
 
@@ -95,7 +101,7 @@ def _least(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _reason(arm: ArmModel, task: ThrowTask, k: int, theta: np.ndarray, theta_dot: np.ndarray,
-            time: np.ndarray, margins: list, velocity: float) -> str:
+            time: np.ndarray, margins: list, velocity: float, reserve: float) -> str:
     (position, pj, pi), (_, vj, vi), (floor, fj, fi) = ((m[0][k], int(m[1][k]), int(m[2][k]))
                                                          for m in margins)
     if position < 0:
@@ -104,9 +110,10 @@ def _reason(arm: ArmModel, task: ThrowTask, k: int, theta: np.ndarray, theta_dot
         return (f"joint {pj + 1} ({arm.joint_names[pj]}) position outside its "
                 f"[{low:.4g}, {high:.4g}] rad limits: {value:.4g} rad at t = {time[k, pi]:.3f} s")
     if velocity < 0:
+        kept = f" less the follow-through's {reserve:.0%}" if reserve else ""
         return (f"joint {vj + 1} ({arm.joint_names[vj]}) velocity over its "
-                f"{arm.velocity_limits[vj]:.3g} rad/s limit: {abs(theta_dot[vj, k, vi]):.3g} "
-                f"rad/s at t = {time[k, vi]:.3f} s")
+                f"{arm.velocity_limits[vj]:.3g} rad/s limit{kept}: "
+                f"{abs(theta_dot[vj, k, vi]):.3g} rad/s at t = {time[k, vi]:.3f} s")
     height = floor + task.floor_height + task.floor_clearance
     return (f"{POINT_NAMES[fj]} below the floor {task.floor_height:g} m plus clearance "
             f"{task.floor_clearance:g} m: {height:.3f} m at t = {time[k, fi]:.3f} s")

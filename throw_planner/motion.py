@@ -16,7 +16,12 @@ import numpy as np
 from throw_planner import motion_kernel
 from throw_planner.arm import ArmModel, matmul3, solve3
 from throw_planner.ballistics import ReleaseState, ThrowTask, release_state
-from throw_planner.limits import constrained, limit_margins, start_pose_reason
+from throw_planner.limits import (
+    VELOCITY_RESERVE,
+    constrained,
+    limit_margins,
+    start_pose_reason,
+)
 from throw_planner.quintic import quintic_rest_to_state
 
 MIN_INTERVALS = 2
@@ -173,7 +178,7 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
                     f"limit: {peak[k, j]:.4g} Nm")
     margins = np.full((len(release_x), 3), np.inf)
     if constrained(arm, task):
-        checked = limit_margins(arm, task, theta, theta_dot, time)
+        checked = limit_margins(arm, task, theta, theta_dot, time, VELOCITY_RESERVE)
         margins = checked.as_constraints()
         for k in np.flatnonzero((reason == 0) & (margins < 0).any(axis=1)).tolist():
             reason[k], texts[k] = OVER_LIMIT, checked.reasons[k]

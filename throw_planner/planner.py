@@ -76,6 +76,8 @@ class PlannerConfig:
         if not (np.isfinite(low) and np.isfinite(high) and 0 < low <= high):
             raise ValueError("planner.braking_time_range must be [min, max] with "
                              f"0 < min <= max, got [{low}, {high}]")
+        object.__setattr__(self, "free", replace(self.free,
+                                                 braking_time_range=self.braking_time_range))
         if len(self.torque_limits) != 3 or any(
                 not np.isfinite(v) or v < 0 for v in self.torque_limits):
             raise ValueError("planner.torque_limits must be 3 non-negative values (0: no limit), "

@@ -618,8 +618,8 @@ _quintic = njit(cache=True, error_model="numpy")(quintic_rest_to_state)
 
 @njit(cache=True, error_model="numpy")
 def _delayed_landings(delays, start_theta, end_pose, end_velocity, duration, release_theta,
-                      release_theta_dot, release_theta_ddot, braking_duration, geometry, gravity,
-                      landing_height):
+                      release_theta_dot, release_theta_ddot, braking_duration, braking_travel,
+                      geometry, gravity, landing_height):
     """x_l of the ball let go at t_r + delay (D,), from the end-effector's planned state
     then: on the quintic (eq. 11) before the release, on the braking path after it (the
     scalar form of `ballistics.landing_x` of `follow_through.nominal_release_state`)."""
@@ -631,7 +631,8 @@ def _delayed_landings(delays, start_theta, end_pose, end_velocity, duration, rel
                                   end_velocity.reshape(3, 1), duration, early.reshape(1, -1))
     theta, theta_dot, _ = _braking_path(release_theta, release_theta_dot, release_theta_ddot,
                                         braking_duration,
-                                        np.maximum(delays, 0.0) / braking_duration)
+                                        np.maximum(delays, 0.0) / braking_duration,
+                                        braking_travel)
     landings = np.empty(len(delays))
     for d in range(len(delays)):
         x, y, x_dot, y_dot = pose[0, d], pose[1, d], pose_rate[0, d], pose_rate[1, d]
@@ -657,7 +658,8 @@ def delayed_landings(arm: ArmModel, motion: ThrowMotion, braking: FollowThrough,
         np.array([release.velocity[0, 0], release.velocity[1, 0], 0.0]), duration,
         *(np.ascontiguousarray(values[:, 0, -1])
           for values in (motion.theta, motion.theta_dot, motion.theta_ddot)),
-        float(braking.duration), arm.geometry, float(arm.gravity), float(landing_height))
+        float(braking.duration), float(braking.travel), arm.geometry, float(arm.gravity),
+        float(landing_height))
 
 
 def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray, landing_height: float,
@@ -711,7 +713,7 @@ def compile_ahead() -> None:
     _release_delay_slopes(np.zeros((2, 1)), np.zeros((2, 1)), 9.81, 0.0)
     _second_order(motion, motion, motion, step, first, np.zeros(1, dtype=np.int64),
                   np.ones(4), np.ones(4, dtype=np.bool_), geometry, 0.0, *dynamics)
-    _delayed_landings(np.zeros(1), zeros, zeros, zeros, 1.0, zeros, zeros, zeros, 1.0,
+    _delayed_landings(np.zeros(1), zeros, zeros, zeros, 1.0, zeros, zeros, zeros, 1.0, 1.0,
                       geometry, 9.81, 0.0)
 
 
