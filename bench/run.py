@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from throw_cell.params import load_config
+from throw_cell.params import default_params_file, load_config
 from throw_planner.compiled import keep_freed_memory
 from throw_planner.follow_through import follow_through
 from throw_planner.motion import throw_motion
@@ -30,6 +30,8 @@ from throw_planner.sensitivity import (
 from throw_planner.uncertainty import UncertaintyBudget
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, integrate_numpy
+
+CONFIG = default_params_file().parent
 
 
 def best_of(repeats: int, function) -> float:
@@ -151,6 +153,43 @@ def main() -> None:
               f"{cold_time:5.2f} s   ratio {cold_time / from_table:5.0f}x   objective "
               f"table / cold {plan.search['refined'] / cold.search['refined']:.4f}"
               f"{' (refined)' if plan.search['table_refine'] else ''}")
+
+
+    real_arms(limited, config)
+
+
+def real_arms(limited, config) -> None:
+    """(g) cold free-flight and table plans of the shipped real arms, against the paper
+    arm's cold free plan at 5 m (same objective, same run)."""
+    started = time.perf_counter()
+    plan_throw(config.arm, config.task, limited, config.uncertainty, "combined")
+    reference = time.perf_counter() - started
+    print(f"\n(g) real arms from their URDF (config/ur5.yaml, panda.yaml), combined objective;"
+          f" the paper's arm at 5 m: {reference * 1e3:.0f} ms cold")
+    for robot in ("ur5", "panda"):
+        arm_config = load_config(CONFIG / f"{robot}.yaml")
+        arm, planner, uncertainty = arm_config.arm, arm_config.planner, arm_config.uncertainty
+        cold = []
+        for target, height in ((0.5, 0.0), (0.7, 0.0), (0.6, 0.3)):
+            task = arm_config.task.aimed_at(target, height)
+            started = time.perf_counter()
+            plan = plan_throw(arm, task, planner, uncertainty)
+            cold.append(time.perf_counter() - started)
+            peak = np.max(np.abs(plan.evaluation.motion.theta_dot[:, 0]), axis=1)
+            print(f"    {robot:5} x_l = {target} m, y_l = {height} m: cold "
+                  f"{cold[-1] * 1e3:6.0f} ms (ratio to the paper's arm "
+                  f"{cold[-1] / reference:4.1f}x), predicted std "
+                  f"{plan.second_order_landing_std * 1e3:.1f} mm, peak speed / limit "
+                  f"{np.round(peak / np.array(arm.velocity_limits), 2).tolist()}")
+        table_range = TableRange((0.5, 0.7), 0.1)
+        started = time.perf_counter()
+        table = build_plan_table(arm, arm_config.task, planner, uncertainty, table_range)
+        built = time.perf_counter() - started
+        planned = (table, arm, arm_config.task.aimed_at(0.63), planner, uncertainty)
+        from_table = best_of(5, lambda planned=planned: plan_from_table(*planned))
+        print(f"    {robot:5} plan table {table_range.landing_x_range} every "
+              f"{table_range.step} m built in {built:.1f} s; x_l = 0.63 m from it "
+              f"{from_table * 1e3:.1f} ms")
 
 
 if __name__ == "__main__":

@@ -199,6 +199,10 @@ def string_array(values: list[str]) -> ParameterValue:
     return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=values)
 
 
+def boolean(value: bool) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+
+
 def double_array(values: list[float]) -> ParameterValue:
     return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=values)
 

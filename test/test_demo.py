@@ -18,7 +18,7 @@ FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
            "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",
            "fig9_flight_loci.png", "fig10_coulomb_loci.png", "torques_optimal.png",
            "combined_objective.png", "uncertainty_budgets.png", "beyond_the_paper.png",
-           "robustness_map.png"]
+           "robustness_map.png", "real_arms.png"]
 TRIALS = 40
 
 
@@ -32,7 +32,7 @@ def report(tmp_path_factory) -> Path:
                             capture_output=True, text=True, timeout=300,
                             env={**os.environ, "ROS_HOME": str(folder / "ros_home")})
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "[12/12] writing the report" in result.stderr
+    assert "[13/13] writing the report" in result.stderr
     return out
 
 
@@ -169,3 +169,25 @@ def test_every_model_source_is_checked_and_budgeted(report):
     report_text = (report / "report.md").read_text()
     assert "## Every model uncertainty (beyond the paper)" in report_text
     assert "paper optimum (through the simulators)" in report_text
+
+
+def test_real_arms_are_thrown_within_their_limits_and_name_their_reach(report):
+    """--quick: each robot at 0.55, 0.75 and 1.0 m on the floor and 0.6 m in a 0.3 m bin;
+    1.0 m is beyond both arms' joint speeds."""
+    summary = json.loads((report / "summary.json").read_text())["real_arms"]
+    for robot in ("ur5", "panda"):
+        points = summary["robots"][robot]["points"]
+        assert [(p["landing_x"], p["landing_height"]) for p in points] == [
+            (0.55, 0.0), (0.75, 0.0), (1.0, 0.0), (0.6, 0.3)]
+        for p in points:
+            if p["landing_x"] == 1.0:
+                assert "velocity over its" in p["binding"], p
+                continue
+            assert "reason" not in p, p
+            assert p["std_low"] <= p["simulated_std"] <= p["std_high"]
+            assert abs(p["landing_mean"] - p["landing_x"]) < 3 * p["simulated_std"]
+            assert max(p["speed_fraction"]) <= 1.0 and max(p["torque_fraction"]) <= 1.0
+    assert [row["landing_x"] for row in summary["floor_cost"]] == [3.0, 5.0]
+    report_text = (report / "report.md").read_text()
+    assert "## Real arms" in report_text and "### What the floor costs the paper's arm" in (
+        report_text)

@@ -6,6 +6,7 @@ prediction says (the first-order one is close to zero at these optima).
 """
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -207,12 +208,16 @@ def test_a_refine_evaluating_ahead_takes_the_same_steps(arm):
 
 
 def grid_starts(arm, task, config, objective, count=3):
-    """The search's refine starts: the grid's best distinct throws on its time step."""
+    """The search's refine starts: the grid's best distinct throws on its time step after
+    which the arm can brake."""
     box = free_flight.search_box(arm, task, config.free)
     grid = free_flight.coarse_grid(box)
     evaluation, why = free_flight.evaluate_flights(arm, task, grid, 4e-3, config.free, LIMITS)
     values = np.where(why == "", objective(evaluation), np.inf)
-    return box, free_flight._distinct_best(grid, values, box, count)
+    starts, _ = free_flight._distinct_best(grid, values, box, count, functools.partial(
+        free_flight.throw_braking_reason, arm, task, sample_time=4e-3, torque_limits=LIMITS,
+        config=config.free))
+    return box, starts
 
 
 def counting(function, counts, kind):

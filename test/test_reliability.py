@@ -27,6 +27,7 @@ from ros_harness import (
     SIMULATORS,
     Cell,
     bag_records,
+    boolean,
     campaign_goal,
     double_array,
     paper_config,
@@ -488,6 +489,8 @@ def test_a_quick_plan_is_not_held_up_by_a_slow_one(harness, cell, clients):
     client = clients["planner_node"]
     finished: list[str] = []
     limits = "planner.torque_limits"
+    # no floor: the fixed flight's x_r = 0.3 takes joint 2 below it
+    assert set_parameter(harness, "planner_node", "cell.floor", boolean(False)).successful
     assert set_parameter(harness, "planner_node", limits,
                          double_array([1000.0, 1000.0, 200.0])).successful
     try:
@@ -499,6 +502,7 @@ def test_a_quick_plan_is_not_held_up_by_a_slow_one(harness, cell, clients):
     finally:
         assert set_parameter(harness, "planner_node", limits,
                              double_array([0.0, 0.0, 0.0])).successful
+        assert set_parameter(harness, "planner_node", "cell.floor", boolean(True)).successful
     assert finished == ["quick", "slow"]
 
 

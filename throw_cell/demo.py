@@ -27,8 +27,9 @@ from throw_cell.bringup import (
 )
 from throw_cell.client import ProgressBar, SuiteClient, monte_carlo_summary
 from throw_cell.messages import seconds
-from throw_cell.params import CellConfig, load_config
+from throw_cell.params import CellConfig, default_params_file, load_config
 from throw_cell.plan_tables import default_cache_dir
+from throw_cell.real_arms import floor_cost, real_arms
 from throw_cell.report import write_report
 from throw_cell.robustness_map import FULL, MapLayout, robustness_map
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
@@ -221,7 +222,7 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
     config = load_config(params_file)
     folder = run_folder(out)
     nodes = suite_commands(suite_params(params_file, folder, simulators), simulators)
-    steps = Steps(12, stream)
+    steps = Steps(13, stream)
     stream.write(f"throw-cell demo: {folder} (ROS domain {os.environ['ROS_DOMAIN_ID']})\n")
     steps.begin(f"bringing the suite up ({len(nodes)} nodes, log in suite.log)")
     with open(folder / "suite.log", "w") as log:
@@ -317,11 +318,18 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
 
     robustness = robustness_map(config, layout, trials, cache_dir, say, say)
     steps.end()
+    steps.begin(f"real arms: the UR5 and the Panda from their URDFs, {trials} batch trials "
+                "a target; the paper's arm with and without the floor")
+    quick = layout is not FULL
+    arms = real_arms(default_params_file().parent, trials, config.seed, quick)
+    cost = floor_cost(config, quick)
+    steps.end()
     steps.begin("writing the report: figures, summary.json, report.md")
     write_report(folder, {"gravity": config.arm.gravity, "target": target,
                           "link_lengths": list(config.arm.link_lengths), "plans": plans,
                           "campaigns": campaigns, "friction": friction, "trials": trials,
-                          "model": model, "robustness": robustness})
+                          "model": model, "robustness": robustness, "real_arms": arms,
+                          "floor_cost": cost})
     steps.end()
     stream.write(f"report: {folder / 'report.md'} (the run took {steps.elapsed():.0f} s)\n")
     return folder

@@ -251,6 +251,31 @@ def figure_robustness_map(robustness: dict, path: Path) -> None:
         save(fig, path)
 
 
+def figure_real_arms(arms: dict, path: Path) -> None:
+    """Each robot's planned motions (joint axes and tool, motion and follow-through) over
+    its floor, with the ball's release velocity."""
+    robots = arms["robots"]
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, len(robots), figsize=(5.0 * len(robots), 4.2))
+        for ax, (robot, data) in zip(np.atleast_1d(axes), robots.items(), strict=True):
+            motions = [m for m in data["motions"] if m["landing_height"] == 0.0]
+            for motion, color in zip(motions, plt.cm.viridis(np.linspace(0, 0.9,
+                                                                         len(motions))),
+                                     strict=True):
+                for frame in np.array(motion["points"]):  # (4, 2) per drawn sample
+                    ax.plot(frame[:, 0], frame[:, 1], color=color, alpha=0.35, lw=1)
+                ax.annotate("", xy=np.add(motion["release"], np.multiply(motion["velocity"],
+                                                                         0.08)),
+                            xytext=motion["release"],
+                            arrowprops={"arrowstyle": "->", "color": color})
+                ax.plot([], [], color=color, label=f"x_l = {motion['landing_x']:g} m")
+            ax.axhline(data["floor"], color="0.3", lw=2)
+            ax.set_aspect("equal")
+            labels(ax, "x [m]", "z [m]", f"{robot}: throws over the floor")
+            ax.legend(fontsize=7)
+        save(fig, path)
+
+
 def source_kind(source: str) -> str:
     """initial_angle_2 -> initial_angle; payload_mass -> payload_mass."""
     kind, _, joint = source.rpartition("_")
@@ -324,6 +349,7 @@ def write_report(out: Path, data: dict) -> list[str]:
         "beyond_the_paper.png": lambda p: figure_beyond(
             data["campaigns"]["optimal"], data["campaigns"]["free_flight"], target, p),
         "robustness_map.png": lambda p: figure_robustness_map(data["robustness"], p),
+        "real_arms.png": lambda p: figure_real_arms(data["real_arms"], p),
     }
     for name, draw in figures.items():
         draw(out / name)
@@ -373,6 +399,7 @@ def summarize(data: dict) -> dict:
         "robustness_map": {**data["robustness"],
                            "simulated_over_predicted": _range(check_points(
                                data["robustness"]["points"]))},
+        "real_arms": {**data["real_arms"], "floor_cost": data["floor_cost"]},
     }
 
 
@@ -498,6 +525,48 @@ def model_lines(m: dict, trials: int) -> list[str]:
     return [*lines, ""]
 
 
+def real_arms_lines(a: dict) -> list[str]:
+    """The UR5 and the Panda from their URDFs, and what the floor costs the paper's arm."""
+    lines = ["## Real arms", "",
+             f"Free-flight plans of `config/ur5.yaml` and `config/panda.yaml` (their URDFs "
+             f"through Pinocchio, their limits, the floor), sigma = {a['sigma']} rad, mu_c "
+             f"uniform in [0, 1] Nm, each thrown {a['trials']} times in a batch Monte-Carlo "
+             "(Figure `real_arms.png`). Peaks are over the motion and the follow-through, as "
+             "fractions of the URDF's limits.", ""]
+    for robot, data in a["robots"].items():
+        lines += [f"### {robot} ({', '.join(data['joints'])})", "",
+                  "| target (x_l, y_l) [m] | planned in [s] | predicted std [mm] | simulated "
+                  "std [mm] (95%) | peak speed / limit | peak torque / limit |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for p in data["points"]:
+            target = f"({p['landing_x']:g}, {p['landing_height']:g})"
+            if "reason" in p:
+                lines.append(f"| {target} | | no plan: {p['binding']} | | | |")
+                continue
+            lines.append(
+                f"| {target} | {p['planning_time']:.2f} | {p['predicted_std'] * 1e3:.2f} | "
+                f"{p['simulated_std'] * 1e3:.2f} ({p['std_low'] * 1e3:.2f} - "
+                f"{p['std_high'] * 1e3:.2f}) | "
+                f"{', '.join(f'{v:.2f}' for v in p['speed_fraction'])} | "
+                f"{', '.join(f'{v:.2f}' for v in p['torque_fraction'])} |")
+        lines.append("")
+    lines += ["### What the floor costs the paper's arm", "",
+              "Free-flight `initial_angle` plans of the shipped config with the floor at "
+              "y = 0 (the arm's base on it) and without it.", "",
+              "| target x_l [m] | I_init with the floor | without | second-order std with "
+              "the floor [mm] | without [mm] |", "| --- | --- | --- | --- | --- |"]
+    for row in a["floor_cost"]:
+        cells = []
+        for key, scale, digits in (("initial_angle_index", 1.0, 4),
+                                   ("second_order_std", 1e3, 1)):
+            for name in ("floor", "no_floor"):
+                value = row[name].get(key)
+                cells.append("no plan" if value is None else f"{value * scale:.{digits}f}")
+        lines.append(f"| {row['landing_x']:g} | {cells[0]} | {cells[1]} | {cells[2]} | "
+                     f"{cells[3]} |")
+    return [*lines, ""]
+
+
 def motion_rows(paper: dict, ours: dict, index_label: str, index_digits: int) -> list[str]:
     """Rows of Table II or III: x_r, y_r, t_r and the index of both motions."""
     lines = []
@@ -555,6 +624,7 @@ def markdown(s: dict, figures: list[str]) -> str:
     lines += beyond_lines(s["beyond"])
     lines += robustness_lines(s["robustness_map"])
     lines += model_lines(s["model"], s["trials"])
+    lines += real_arms_lines(s["real_arms"])
     lines += ["## Figures", ""]
     lines += [f"![{name}]({name})" for name in figures]
     lines += ["", "## Files", "", "- `summary.json`: every number above",

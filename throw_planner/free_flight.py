@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from scipy.optimize import least_squares, minimize
@@ -148,6 +149,13 @@ def braking_reason(arm: ArmModel, task: ThrowTask, evaluation: ReleaseEvaluation
     return ""
 
 
+def throw_braking_reason(arm: ArmModel, task: ThrowTask, z: np.ndarray, sample_time: float,
+                         torque_limits, config: FreeFlightConfig) -> str:
+    """`braking_reason` of a throw z (4,) on a time step."""
+    evaluation, _ = evaluate_flights(arm, task, z[None], sample_time, config, torque_limits)
+    return braking_reason(arm, task, evaluation, torque_limits, config)
+
+
 def counted_reasons(reasons) -> str:
     """'n kind (e.g. detail)' of each kind of reason, most frequent first."""
     reasons, examples = list(reasons), {}
@@ -236,11 +244,9 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
         raise FreeFlightError(
             f"no free throw reaches ({task.landing_x}, {task.landing_height}) within the "
             f"constraints; of {len(grid)} grid throws: {counted_reasons(reasons)}")
-    def braking_fault(z: np.ndarray) -> str:
-        evaluation, _ = evaluate_flights(arm, task, z[None], coarse_step, config, torque_limits)
-        return braking_reason(arm, task, evaluation, torque_limits, config)
-
-    starts, fault = _distinct_best(grid, values, box, config.refine_starts, braking_fault)
+    starts, fault = _distinct_best(grid, values, box, config.refine_starts, partial(
+        throw_braking_reason, arm, task, sample_time=coarse_step, torque_limits=torque_limits,
+        config=config))
     if not starts:
         raise FreeFlightError(f"no grid throw near the best that reaches ({task.landing_x}, "
                               f"{task.landing_height}) lets the arm brake: {fault}")

@@ -1,0 +1,123 @@
+"""The report's "Real arms" section, free of ROS: the shipped UR5 and Panda configs
+planned over the targets their limits reach and thrown in batch Monte-Carlo campaigns,
+and what the floor costs the paper's arm."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from throw_cell.params import CellConfig, load_config
+from throw_planner.limits import reason_kind
+from throw_planner.planner import PlanningError, ThrowPlan, plan_throw
+from throw_planner.uncertainty import Uncertainty
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
+from throw_sim.plant import TorqueProgram
+
+ROBOTS = ("ur5", "panda")
+SIGMA = 0.005  # [rad] per joint
+FRICTION = (0.0, 1.0)  # mu_c uniform in [0, 1] Nm
+UNCERTAINTY = Uncertainty(SIGMA, FRICTION[1])  # the paper's two sources, as the campaigns draw
+# a floor row and a bin row of targets [m]; each row's last target is beyond the reach,
+# so that the report names the constraint that binds there
+ROWS = ((0.0, (0.45, 0.55, 0.65, 0.75, 0.85, 1.0)), (0.3, (0.45, 0.55, 0.65, 0.75, 0.9)))
+QUICK_ROWS = ((0.0, (0.55, 0.75, 1.0)), (0.3, (0.6,)))
+PAPER_TARGETS = (2.0, 3.0, 5.0, 7.0)  # [m], the paper's arm with and without the floor
+
+
+def real_arms(config_dir: Path, trials: int, seed: int, quick: bool = False) -> dict:
+    """Every robot's rows (plan, prediction, Monte-Carlo, peaks as fractions of the
+    limits) and its motions for the figure, in plain Python types."""
+    perturbations = draw_perturbations(trials, SIGMA, FRICTION, seed)
+    robots = {}
+    for robot in ROBOTS:
+        config = load_config(config_dir / f"{robot}.yaml")
+        points, motions = [], []
+        for height, targets in QUICK_ROWS if quick else ROWS:
+            for landing_x in targets:
+                point, plan = _thrown(config, landing_x, height, perturbations)
+                points.append(point)
+                if plan is not None:
+                    motions.append(_motion(config, plan))
+        arm = config.arm
+        robots[robot] = {"joints": list(arm.joint_names), "points": points,
+                         "motions": motions, "floor": config.task.floor_height,
+                         "velocity_limits": list(arm.velocity_limits),
+                         "torque_limits": list(config.planner.torque_limits)}
+    return {"sigma": SIGMA, "coulomb_friction": list(FRICTION), "trials": trials,
+            "robots": robots}
+
+
+def floor_cost(config: CellConfig, quick: bool = False) -> list[dict]:
+    """The paper's arm's free-flight initial_angle plans with the floor at y = 0 and
+    without it: I_init and the second-order std, per target."""
+    rows = []
+    for landing_x in PAPER_TARGETS[1:3] if quick else PAPER_TARGETS:
+        row = {"landing_x": landing_x}
+        for name, floor in (("floor", config.task.floor_height or 0.0), ("no_floor", None)):
+            task = dataclasses.replace(config.task, floor_height=floor).aimed_at(landing_x)
+            try:
+                plan = plan_throw(config.arm, task, config.planner, config.uncertainty,
+                                  "initial_angle", flight="free")
+            except PlanningError as error:
+                row[name] = {"reason": str(error)}
+                continue
+            row[name] = {"initial_angle_index": float(plan.evaluation.initial_angle_index[0]),
+                         "second_order_std": plan.second_order_landing_std}
+        rows.append(row)
+    return rows
+
+
+def _thrown(config: CellConfig, landing_x: float, height: float,
+            perturbations) -> tuple[dict, ThrowPlan | None]:
+    point = {"landing_x": landing_x, "landing_height": height}
+    try:
+        plan = plan_throw(config.arm, config.task.aimed_at(landing_x, height), config.planner,
+                          UNCERTAINTY)
+    except PlanningError as error:
+        point["reason"] = str(error)
+        point["binding"] = _binding(str(error))
+        return point, None
+    result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
+                             config.substeps, height)
+    low, high = std_interval(result.succeeded)
+    motion, braking = plan.evaluation.motion, plan.follow_through
+    speeds = np.max(np.abs(np.hstack([motion.theta_dot[:, 0], braking.theta_dot])), axis=1)
+    torques = np.maximum(motion.peak_torque[0], braking.peak_torque)
+    point.update({"planning_time": plan.planning_time,
+                  "predicted_std": plan.second_order_landing_std,
+                  "simulated_std": result.landing_std, "std_low": low, "std_high": high,
+                  "landing_mean": result.landing_mean,
+                  "speed_fraction": (speeds / np.array(config.arm.velocity_limits)).tolist(),
+                  "torque_fraction": (torques / np.array(config.planner.torque_limits)).tolist()})
+    return point, plan
+
+
+def _binding(reason: str) -> str:
+    """The most frequent kind of refusal a search reports (its first kind), or the
+    reason itself."""
+    _, _, counted = reason.partition(" grid throws: ")
+    if not counted:
+        return reason_kind(reason)
+    first = counted.split(", ")[0]
+    return reason_kind(first.split(" ", 1)[1]).split(" (e.g.")[0]
+
+
+def _motion(config: CellConfig, plan: ThrowPlan) -> dict:
+    """Joint 1, 2, 3 axes and the tool in the plane along the motion and follow-through,
+    every 20th sample, for the figure."""
+    arm = config.arm
+    theta = np.hstack([plan.evaluation.motion.theta[:, 0], plan.follow_through.theta])
+    theta = theta[:, ::20]
+    alpha = np.cumsum(theta, axis=0)
+    steps = arm.lengths[:, None] * np.stack([np.cos(alpha), np.sin(alpha)])  # (2, 3, N)
+    points = np.concatenate([np.broadcast_to(np.array(arm.base_position)[:, None, None],
+                                             (2, 1, theta.shape[1])),
+                             np.array(arm.base_position)[:, None, None]
+                             + np.cumsum(steps, axis=1)], axis=1)
+    return {"landing_x": plan.flight.landing_x, "landing_height": plan.flight.landing_height,
+            "points": points.transpose(2, 1, 0).tolist(),  # (N, 4, 2)
+            "release": plan.evaluation.motion.release.position[:, 0].tolist(),
+            "velocity": plan.evaluation.motion.release.velocity[:, 0].tolist()}
