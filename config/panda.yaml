@@ -25,6 +25,9 @@
       landing_height: 0.0
       start_position: [0.3861, 0.5489]     # panda_hand_tcp at q = (-0.5, -2.0, 1.5)
       start_orientation: -2.7455
+    uncertainty:                           # what the plans are robust to
+      initial_angle_std: 0.005             # [rad] per joint
+      coulomb_friction: 0.3                # mu_c [Nm] (a Panda's joint 6 has 12 Nm)
     planner:
       flight: free
       objective: combined

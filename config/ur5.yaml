@@ -25,6 +25,9 @@
       landing_height: 0.0
       start_position: [-0.25, 0.55]        # tool0 in the x-z plane [m]
       start_orientation: 0.0               # bone wrist_1 -> tool0 pointing up
+    uncertainty:                           # what the plans are robust to
+      initial_angle_std: 0.005             # [rad] per joint
+      coulomb_friction: 1.0                # mu_c [Nm] (the paper's)
     planner:
       flight: free
       objective: combined

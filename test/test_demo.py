@@ -173,7 +173,7 @@ def test_every_model_source_is_checked_and_budgeted(report):
 
 def test_real_arms_are_thrown_within_their_limits_and_name_their_reach(report):
     """--quick: each robot at 0.55, 0.75 and 1.0 m on the floor and 0.6 m in a 0.3 m bin;
-    1.0 m is beyond both arms' joint speeds."""
+    1.0 m is beyond both arms' limits."""
     summary = json.loads((report / "summary.json").read_text())["real_arms"]
     for robot in ("ur5", "panda"):
         points = summary["robots"][robot]["points"]
@@ -181,7 +181,7 @@ def test_real_arms_are_thrown_within_their_limits_and_name_their_reach(report):
             (0.55, 0.0), (0.75, 0.0), (1.0, 0.0), (0.6, 0.3)]
         for p in points:
             if p["landing_x"] == 1.0:
-                assert "velocity over its" in p["binding"], p
+                assert " over its " in p["binding"], p
                 continue
             assert "reason" not in p, p
             assert p["std_low"] <= p["simulated_std"] <= p["std_high"]

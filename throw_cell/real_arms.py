@@ -1,6 +1,7 @@
 """The report's "Real arms" section, free of ROS: the shipped UR5 and Panda configs
-planned over the targets their limits reach and thrown in batch Monte-Carlo campaigns,
-and what the floor costs the paper's arm."""
+planned over the targets their limits reach and thrown in batch Monte-Carlo campaigns
+(theta(0) ~ N(0, sigma^2) per joint and mu_c uniform in [0, mu_c], both the config's
+uncertainty.*), and what the floor costs the paper's arm."""
 
 from __future__ import annotations
 
@@ -17,9 +18,8 @@ from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interv
 from throw_sim.plant import TorqueProgram
 
 ROBOTS = ("ur5", "panda")
-SIGMA = 0.005  # [rad] per joint
-FRICTION = (0.0, 1.0)  # mu_c uniform in [0, 1] Nm
-UNCERTAINTY = Uncertainty(SIGMA, FRICTION[1])  # the paper's two sources, as the campaigns draw
+# a kind of refusal that is no limit of the arm's or the cell's
+UNBOUND = ("motion out of reach", "release speed over", "motion within", "release below")
 # a floor row and a bin row of targets [m]; each row's last target is beyond the reach,
 # so that the report names the constraint that binds there
 ROWS = ((0.0, (0.45, 0.55, 0.65, 0.75, 0.85, 1.0)), (0.3, (0.45, 0.55, 0.65, 0.75, 0.9)))
@@ -30,10 +30,14 @@ PAPER_TARGETS = (2.0, 3.0, 5.0, 7.0)  # [m], the paper's arm with and without th
 def real_arms(config_dir: Path, trials: int, seed: int, quick: bool = False) -> dict:
     """Every robot's rows (plan, prediction, Monte-Carlo, peaks as fractions of the
     limits) and its motions for the figure, in plain Python types."""
-    perturbations = draw_perturbations(trials, SIGMA, FRICTION, seed)
     robots = {}
     for robot in ROBOTS:
         config = load_config(config_dir / f"{robot}.yaml")
+        uncertainty = Uncertainty(config.uncertainty.initial_angle_std,
+                                  config.uncertainty.coulomb_friction)  # the two drawn
+        config = dataclasses.replace(config, uncertainty=uncertainty)
+        perturbations = draw_perturbations(trials, uncertainty.initial_angle_std,
+                                           uncertainty.friction_range, seed)
         points, motions = [], []
         for height, targets in QUICK_ROWS if quick else ROWS:
             for landing_x in targets:
@@ -44,15 +48,17 @@ def real_arms(config_dir: Path, trials: int, seed: int, quick: bool = False) -> 
         arm = config.arm
         robots[robot] = {"joints": list(arm.joint_names), "points": points,
                          "motions": motions, "floor": config.task.floor_height,
+                         "sigma": uncertainty.initial_angle_std,
+                         "coulomb_friction": uncertainty.coulomb_friction,
                          "velocity_limits": list(arm.velocity_limits),
                          "torque_limits": list(config.planner.torque_limits)}
-    return {"sigma": SIGMA, "coulomb_friction": list(FRICTION), "trials": trials,
-            "robots": robots}
+    return {"trials": trials, "robots": robots}
 
 
 def floor_cost(config: CellConfig, quick: bool = False) -> list[dict]:
     """The paper's arm's free-flight initial_angle plans with the floor at y = 0 and
-    without it: I_init and the second-order std, per target."""
+    without it: I_init and the second-order std of theta(0) alone, per target."""
+    sigma = config.uncertainty.initial_angle_std
     rows = []
     for landing_x in PAPER_TARGETS[1:3] if quick else PAPER_TARGETS:
         row = {"landing_x": landing_x}
@@ -64,8 +70,9 @@ def floor_cost(config: CellConfig, quick: bool = False) -> list[dict]:
             except PlanningError as error:
                 row[name] = {"reason": str(error)}
                 continue
+            _, variance = plan.expansion.moments(sigma, (0.0, 0.0))
             row[name] = {"initial_angle_index": float(plan.evaluation.initial_angle_index[0]),
-                         "second_order_std": plan.second_order_landing_std}
+                         "second_order_std": float(np.sqrt(variance))}
         rows.append(row)
     return rows
 
@@ -75,7 +82,7 @@ def _thrown(config: CellConfig, landing_x: float, height: float,
     point = {"landing_x": landing_x, "landing_height": height}
     try:
         plan = plan_throw(config.arm, config.task.aimed_at(landing_x, height), config.planner,
-                          UNCERTAINTY)
+                          config.uncertainty)
     except PlanningError as error:
         point["reason"] = str(error)
         point["binding"] = _binding(str(error))
@@ -96,13 +103,13 @@ def _thrown(config: CellConfig, landing_x: float, height: float,
 
 
 def _binding(reason: str) -> str:
-    """The most frequent kind of refusal a search reports (its first kind), or the
-    reason itself."""
+    """The limit a refusal names most often (a search counts its grid throws' reasons,
+    most frequent first), or its first reason if it names no limit."""
     _, _, counted = reason.partition(" grid throws: ")
-    if not counted:
-        return reason_kind(reason)
-    first = counted.split(", ")[0]
-    return reason_kind(first.split(" ", 1)[1]).split(" (e.g.")[0]
+    kinds = [part.split(" ", 1)[1].split(" (e.g.")[0] for part in counted.split(", ")
+             if " " in part] if counted else [reason_kind(reason)]
+    limits = [kind for kind in kinds if not kind.startswith(UNBOUND)]
+    return (limits or kinds)[0]
 
 
 def _motion(config: CellConfig, plan: ThrowPlan) -> dict:

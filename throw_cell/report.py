@@ -528,20 +528,22 @@ def model_lines(m: dict, trials: int) -> list[str]:
 def real_arms_lines(a: dict) -> list[str]:
     """The UR5 and the Panda from their URDFs, and what the floor costs the paper's arm."""
     lines = ["## Real arms", "",
-             f"Free-flight plans of `config/ur5.yaml` and `config/panda.yaml` (their URDFs "
-             f"through Pinocchio, their limits, the floor), sigma = {a['sigma']} rad, mu_c "
-             f"uniform in [0, 1] Nm, each thrown {a['trials']} times in a batch Monte-Carlo "
-             "(Figure `real_arms.png`). Peaks are over the motion and the follow-through, as "
-             "fractions of the URDF's limits.", ""]
+             "Free-flight plans of `config/ur5.yaml` and `config/panda.yaml` (their URDFs "
+             "through Pinocchio, their limits, the floor), each thrown "
+             f"{a['trials']} times in a batch Monte-Carlo (Figure `real_arms.png`). Peaks are "
+             "over the motion and the follow-through, as fractions of the URDF's limits.", ""]
     for robot, data in a["robots"].items():
         lines += [f"### {robot} ({', '.join(data['joints'])})", "",
+                  f"sigma = {data['sigma']} rad per joint, mu_c uniform in [0, "
+                  f"{data['coulomb_friction']:g}] Nm (the config's uncertainty.*).", "",
                   "| target (x_l, y_l) [m] | planned in [s] | predicted std [mm] | simulated "
                   "std [mm] (95%) | peak speed / limit | peak torque / limit |",
                   "| --- | --- | --- | --- | --- | --- |"]
         for p in data["points"]:
             target = f"({p['landing_x']:g}, {p['landing_height']:g})"
             if "reason" in p:
-                lines.append(f"| {target} | | no plan: {p['binding']} | | | |")
+                lines.append(f"| {target} | | no plan; the limit most grid throws break: "
+                             f"{p['binding']} | | | |")
                 continue
             lines.append(
                 f"| {target} | {p['planning_time']:.2f} | {p['predicted_std'] * 1e3:.2f} | "
@@ -553,8 +555,8 @@ def real_arms_lines(a: dict) -> list[str]:
     lines += ["### What the floor costs the paper's arm", "",
               "Free-flight `initial_angle` plans of the shipped config with the floor at "
               "y = 0 (the arm's base on it) and without it.", "",
-              "| target x_l [m] | I_init with the floor | without | second-order std with "
-              "the floor [mm] | without [mm] |", "| --- | --- | --- | --- | --- |"]
+              "| target x_l [m] | I_init with the floor | without | second-order std of "
+              "theta(0) with the floor [mm] | without [mm] |", "| --- | --- | --- | --- | --- |"]
     for row in a["floor_cost"]:
         cells = []
         for key, scale, digits in (("initial_angle_index", 1.0, 4),
