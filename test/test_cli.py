@@ -36,7 +36,9 @@ def test_plan_json_has_every_key():
     assert plan["initial_angle_index"] == pytest.approx(36.1, rel=0.02)
     assert len(plan["initial_angle_sensitivity"]) == 3
     budget = {row["source"]: row for row in plan["uncertainty_budget"]}
-    assert set(budget["link_mass_3"]) == {"source", "sensitivity", "std", "variance", "share"}
+    assert set(budget["link_mass_3"]) == {"source", "label", "sensitivity", "std", "variance",
+                                          "share"}
+    assert budget["link_mass_3"]["label"] == "mass of link3"
     assert budget["link_mass_3"]["std"] == 0.008  # the shipped default
     assert sum(row["share"] for row in budget.values()) == pytest.approx(1.0)
     assert plan["budget_landing_std"] > plan["predicted_landing_std"]
@@ -45,8 +47,11 @@ def test_plan_json_has_every_key():
 def test_plan_text_prints_the_budget_largest_share_first():
     out = run("plan", *PAPER).stdout
     table = out[out.index("uncertainty budget"):].splitlines()[2:]
-    shares = [float(line.split()[-1].rstrip("%")) for line in table]
+    shares = [float(next(word for word in line.split() if word.endswith("%")).rstrip("%"))
+              for line in table]
     assert len(table) == 21 and shares == sorted(shares, reverse=True)  # every source
+    masses = [line for line in table if line.split()[0] == "link_mass_1"]
+    assert masses[0].endswith("mass of link1")  # in the arm's own names
 
 
 def test_plan_fixed_release_text():

@@ -1,5 +1,6 @@
 """The compiled paths (`motion_kernel`, `sensitivity_kernel`) equal the numpy reference to 1e-10."""
 
+import dataclasses
 import subprocess
 import sys
 import threading
@@ -7,11 +8,12 @@ import threading
 import numba
 import numpy as np
 import pytest
+from described_arms import described
 
 import throw_planner.compiled
 from throw_planner import motion_kernel, sensitivity_kernel
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask, free_release_state, release_state
+from throw_planner.arm import UNLIMITED, ArmModel
+from throw_planner.ballistics import ThrowTask, free_release_state
 from throw_planner.compiled import (
     PARALLEL_SAMPLES,
     balanced,
@@ -37,18 +39,31 @@ def relative_difference(compiled: np.ndarray, reference: np.ndarray) -> float:
     return float(np.nanmax(np.abs(compiled - reference)) / scale)
 
 
-@pytest.fixture(params=["paper", "paper_236_slots", "second_arm"])
+@pytest.fixture(params=["paper", "paper_236_slots", "second_arm", "ur5", "panda"])
 def case(request, arm, task):
-    """The paper's whole sweep (235 slots), with one more slot (the sweeps alternate two
-    buffers by the slot's parity), and another arm throwing from its own start pose."""
+    """(arm, motion, task): the paper's whole sweep (235 slots), with one more slot (the
+    sweeps alternate two buffers by the slot's parity), another arm throwing from its own
+    start pose, and the shipped real arms' free releases around their reach (joint
+    limits and the floor among the reasons)."""
     if request.param == "paper":
-        return arm, throw_motion(arm, task, np.arange(0.104, 0.47, 0.002), DT)
+        return arm, throw_motion(arm, task, np.arange(0.104, 0.47, 0.002), DT), task
     if request.param == "paper_236_slots":
         motion = throw_motion(arm, task, np.linspace(0.104, 0.47, 184), DT)
         assert motion.slot_count % 2 == 0
-        return arm, motion
-    second_task = ThrowTask(start_position=(0.3, 0.6), start_orientation=0.4)
-    return SECOND_ARM, throw_motion(SECOND_ARM, second_task, np.linspace(0.15, 0.45, 40), DT)
+        return arm, motion, task
+    if request.param == "second_arm":
+        second_task = ThrowTask(start_position=(0.3, 0.6), start_orientation=0.4)
+        return (SECOND_ARM, throw_motion(SECOND_ARM, second_task, np.linspace(0.15, 0.45, 40),
+                                         DT), second_task)
+    config = described(request.param)[0]  # its dynamics and kinematics, not its limits
+    robot = dataclasses.replace(config.arm, position_limits=(UNLIMITED,) * 3,
+                                velocity_limits=(np.inf,) * 3)
+    robot_task = dataclasses.replace(config.task.aimed_at(0.6), floor_height=None)
+    grid = np.stack(np.meshgrid(np.linspace(-0.1, 0.45, 6), np.linspace(0.45, 0.95, 5),
+                                [0.35, 0.5], [0.45, 0.7], indexing="ij"), -1).reshape(-1, 4)
+    release = free_release_state(robot_task.landing_point, grid[:, :2].T, grid[:, 2],
+                                 grid[:, 3], robot.gravity)
+    return robot, release_motion(robot, robot_task, release, DT), robot_task
 
 
 def releases_over_the_reach(arm, task):
@@ -60,11 +75,9 @@ def releases_over_the_reach(arm, task):
                               arm.gravity)
 
 
-def test_compiled_joint_motions_equal_numpy(case, task):
-    arm, motion = case
-    second = arm is SECOND_ARM
-    start = ThrowTask(start_position=(0.3, 0.6), start_orientation=0.4) if second else task
-    release = release_state(start, motion.release_x, arm.gravity)
+def test_compiled_joint_motions_equal_numpy(case):
+    arm, motion, start = case
+    release = motion.release
     reference = release_motion(arm, start, release, DT, (100.0, 100.0, 20.0), compiled=False)
     compiled = release_motion(arm, start, release, DT, (100.0, 100.0, 20.0))
     assert compiled.reason == reference.reason
@@ -92,7 +105,7 @@ def test_compiled_free_flight_motions_equal_numpy(arm, task):
 
 
 def test_the_compiled_adjoint_sweep_equals_numpy(case):
-    arm, motion = case
+    arm, motion, _ = case
     assert 20 <= motion.feasible.sum() < len(motion.feasible)  # both kinds in the batch
     compiled = evaluate_motion(arm, motion)
     reference = evaluate_motion(arm, motion, compiled=False)
@@ -109,7 +122,7 @@ def assert_release_gradients_equal(arm, motion, landing_height: float) -> None:
 
 @pytest.mark.parametrize("landing_height", [0.0, 0.4])
 def test_the_compiled_release_gradient_equals_numpy(case, landing_height):
-    assert_release_gradients_equal(*case, landing_height)
+    assert_release_gradients_equal(*case[:2], landing_height)
 
 
 def test_the_compiled_release_gradient_is_nan_where_numpys_is(arm, task):
@@ -127,7 +140,7 @@ def test_the_compiled_release_gradient_is_nan_where_numpys_is(arm, task):
 
 
 def test_the_compiled_forward_sweep_equals_numpy(case):
-    arm, motion = case
+    arm, motion, _ = case
     valid = motion.valid[:, None, None, :] & motion.feasible[:, None, None, None]
     for compiled, reference in zip(first_order_responses(arm, motion),
                                    first_order_responses(arm, motion, compiled=False),
@@ -140,7 +153,7 @@ def test_the_compiled_forward_sweep_equals_numpy(case):
 def test_compiled_and_numpy_second_order_expansions_agree(case):
     """The Hessians are central differences of the sensitivities (steps 1e-4 rad and 1e-3 Nm),
     so 1e-10 of the sensitivities become about 1e-7 of the Hessian's largest entry."""
-    arm, motion = case
+    arm, motion, _ = case
     feasible = np.flatnonzero(motion.feasible)[::8]
     evaluation = evaluate_motion(arm, motion)
     picked = [evaluation.take(int(k)) for k in feasible]
@@ -156,7 +169,7 @@ def test_expansions_of_some_directions_give_their_objectives_moments(case, direc
     """theta(0) alone (initial_angle) or mu_c alone (coulomb): the formed rows are the full
     Hessian's, the rest 0, compiled as numpy; the moments with the other's std or range
     0 equal the full expansion's to the last bit."""
-    arm, motion = case
+    arm, motion, _ = case
     evaluation = evaluate_motion(arm, motion)
     picked = [evaluation.take(int(k)) for k in np.flatnonzero(motion.feasible)[::12]]
     formed = np.array([directions[0]] * 3 + [directions[1]])
@@ -187,13 +200,16 @@ def test_a_custom_friction_pattern_is_used(arm, task):
 def test_one_compiled_sweep_of_many_torque_patterns_equals_numpy(case):
     """The model sources' patterns go through one compiled sweep; each equals its own numpy
     sweep (the reference runs one per pattern)."""
-    arm, motion = case
+    arm, motion, _ = case
     evaluation = evaluate_motion(arm, motion)
     patterns = torque_patterns(arm, evaluation)
     compiled = pattern_sensitivities(arm, motion, patterns)
     reference = pattern_sensitivities(arm, motion, patterns, compiled=False)
     assert list(compiled) == list(SOURCES)
     for source in SOURCES:
+        if not np.nanmax(np.abs(reference[source])):  # a described arm's tool length moves
+            np.testing.assert_array_equal(compiled[source], reference[source])  # no mass
+            continue
         assert relative_difference(compiled[source], reference[source]) < 1e-10, source
     friction = pattern_sensitivities(arm, motion, {"coulomb": -np.sign(motion.theta_dot)})
     np.testing.assert_array_equal(friction["coulomb"], evaluation.coulomb_sensitivity)
@@ -211,7 +227,7 @@ def test_compiled_inverse_dynamics_equals_numpy(arm):
 
 def test_the_torque_sensitivity_weighs_any_pattern_as_its_numpy_sweep(case):
     """sum_i d x_l / d tau_i . pattern_i equals the numpy adjoint of that pattern."""
-    arm, motion = case
+    arm, motion, _ = case
     _, gradient = release_gradient(arm, motion, compiled=True)
     per_torque = sensitivity_kernel.torque_sensitivity(arm, motion, gradient)
     assert per_torque.shape == motion.theta.shape
@@ -227,7 +243,7 @@ def test_the_torque_sensitivity_weighs_any_pattern_as_its_numpy_sweep(case):
 
 
 def test_model_sources_from_the_torque_moments_equal_their_pattern_sweeps(case):
-    arm, motion = case
+    arm, motion, _ = case
     evaluation = evaluate_motion(arm, motion)
     compiled = parameter_sensitivities(arm, evaluation, landing_height=0.3)
     reference = parameter_sensitivities(arm, evaluation, landing_height=0.3, compiled=False)
@@ -311,7 +327,7 @@ def test_kept_freed_memory_spares_the_page_faults_of_a_sweep():
     script = (
         "import resource, sys\n"
         "import numpy as np\n"
-        "from throw_planner.arm import ArmModel\n"
+        "from throw_planner.arm import UNLIMITED, ArmModel\n"
         "from throw_planner.compiled import keep_freed_memory\n"
         "from throw_planner.motion import throw_motion\n"
         "from throw_planner.sensitivity import evaluate_motion\n"

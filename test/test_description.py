@@ -113,3 +113,14 @@ def test_a_description_error_names_the_parameter(tmp_path):
     with pytest.raises(ValueError, match="missing: wrist_3_joint"):
         reduced_model(ArmDescription(values["arm.description"], tuple(values["arm.joints"]),
                                      ("shoulder_pan_joint", "wrist_2_joint"), (0.0, 0.0)))
+
+
+def test_the_budget_names_its_sources_by_the_urdfs_links_and_joints():
+    config, _, _ = described("ur5")
+    plan = plan_throw(config.arm, config.task, config.planner, config.uncertainty)
+    labels = {row["source"]: row["label"] for row in plan.budget.rows()}
+    assert config.arm.link_names == ("upper_arm_link", "forearm_link", "wrist_1_link")
+    assert labels["link_mass_2"] == "mass of forearm_link"
+    assert labels["viscous_friction_1"] == "viscous friction of shoulder_lift_joint"
+    assert labels["initial_angle_3"] == "initial angle of wrist_1_joint"
+    assert labels["release_delay"] == "release delay"

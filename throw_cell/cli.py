@@ -379,9 +379,10 @@ def format_budget(p: dict) -> str:
     rows = sorted(p["uncertainty_budget"], key=lambda r: -r["share"])
     lines = [f"uncertainty budget (landing std over all sources "
              f"{p['budget_landing_std']:.4f} m)",
-             f"  {'source':<20} {'d x_l / d p':>12} {'std':>10} {'std of x_l':>11} {'share':>7}"]
+             f"  {'source':<20} {'d x_l / d p':>12} {'std':>10} {'std of x_l':>11} {'share':>7}"
+             "  in the arm's names"]
     lines += [f"  {r['source']:<20} {r['sensitivity']:12.4g} {r['std']:10.4g} "
-              f"{np.sqrt(r['variance']):9.5f} m {r['share']:6.1%}" for r in rows]
+              f"{np.sqrt(r['variance']):9.5f} m {r['share']:6.1%}  {r['label']}" for r in rows]
     return "\n".join(lines)
 
 

@@ -168,7 +168,8 @@ def plan_response_summary(response: PlanThrow.Response) -> dict:
         "second_order_landing_std": plan.second_order_landing_std,
         "peak_torque": list(plan.peak_torque),
         "points": len(plan.efforts) // 3, "planning_time": seconds(plan.planning_time),
-        "uncertainty_budget": [{"source": s.source, "sensitivity": s.sensitivity, "std": s.std,
+        "uncertainty_budget": [{"source": s.source, "label": s.label,
+                                "sensitivity": s.sensitivity, "std": s.std,
                                 "variance": s.variance, "share": s.share}
                                for s in plan.uncertainty_budget],
         "budget_landing_std": plan.budget_landing_std,

@@ -99,6 +99,23 @@ class Uncertainty:
         return stds
 
 
+SOURCE_WORDS = {"initial_angle": ("initial angle", "joint"), "link_mass": ("mass", "link"),
+                "link_length": ("length", "link"),
+                "viscous_friction": ("viscous friction", "joint"),
+                "torque_gain": ("torque gain", "joint"),
+                "torque_offset": ("torque offset", "joint")}
+
+
+def source_label(arm: ArmModel, source: str) -> str:
+    """A source in the arm's own names: link_mass_2 of a UR5 is 'mass of forearm_link'."""
+    kind, _, joint = source.rpartition("_")
+    if not joint.isdigit() or kind not in SOURCE_WORDS:
+        return source.replace("_", " ")
+    quantity, of = SOURCE_WORDS[kind]
+    names = arm.link_names if of == "link" else arm.joint_names
+    return f"{quantity} of {names[int(joint) - 1]}"
+
+
 @dataclass(frozen=True)
 class BudgetEntry:
     """One source of the budget: d x_l / dp, the std of p and the variance of x_l."""
@@ -107,10 +124,12 @@ class BudgetEntry:
     sensitivity: float
     std: float
     variance: float
+    label: str = ""  # the source in the arm's own link and joint names
 
     @classmethod
-    def linear(cls, source: str, sensitivity: float, std: float) -> BudgetEntry:
-        return cls(source, sensitivity, std, (sensitivity * std) ** 2)
+    def linear(cls, source: str, sensitivity: float, std: float,
+               label: str = "") -> BudgetEntry:
+        return cls(source, sensitivity, std, (sensitivity * std) ** 2, label)
 
 
 @dataclass(frozen=True)
@@ -129,7 +148,8 @@ class UncertaintyBudget:
         sensitivities.update({source: values[0] for source, values in
                               parameter_sensitivities(arm, evaluation, landing_height).items()})
         stds = uncertainty.source_stds()
-        entries = [BudgetEntry.linear(source, float(sensitivities[source]), stds[source])
+        entries = [BudgetEntry.linear(source, float(sensitivities[source]), stds[source],
+                                      source_label(arm, source))
                    for source in BUDGET_SOURCES[:-1]]
         entries.append(release_delay_entry(arm, evaluation, braking, stds["release_delay"],
                                            landing_height))
@@ -151,9 +171,9 @@ class UncertaintyBudget:
     def rows(self) -> list[dict]:
         """source, sensitivity, std, variance and share of every entry (plain types)."""
         total = self.variance
-        return [{"source": e.source, "sensitivity": e.sensitivity, "std": e.std,
-                 "variance": e.variance, "share": e.variance / total if total > 0 else 0.0}
-                for e in self.entries]
+        return [{"source": e.source, "label": e.label, "sensitivity": e.sensitivity,
+                 "std": e.std, "variance": e.variance,
+                 "share": e.variance / total if total > 0 else 0.0} for e in self.entries]
 
 
 def release_delay_slope(arm: ArmModel, evaluation: ReleaseEvaluation,
@@ -191,4 +211,4 @@ def release_delay_entry(arm: ArmModel, evaluation: ReleaseEvaluation, braking: F
         weights = weights[within] / weights[within].sum()
         values = landing(std * nodes[within])
         variance = float(weights @ (values - weights @ values) ** 2)
-    return BudgetEntry("release_delay", float(slope), std, variance)
+    return BudgetEntry("release_delay", float(slope), std, variance, "release delay")
