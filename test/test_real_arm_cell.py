@@ -104,4 +104,4 @@ def test_a_campaign_through_the_simulator_lands_as_the_batch_does(harness, ur5_c
     batch = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan),
                             draw_perturbations(TRIALS, 0.005, (0.0, 1.0), 5),
                             config.substeps, config.task.landing_height)
-    np.testing.assert_allclose(result.landings, batch.landing_x, atol=1e-6)
+    np.testing.assert_allclose(result.landings, batch.landings, atol=1e-6)
