@@ -24,6 +24,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>pinocchio</exec_depend>  <!-- arm.description: a URDF's planar chain -->
+  <exec_depend>example-robot-data</exec_depend>  <!-- config/ur5.yaml, config/panda.yaml -->
 
   <test_depend>python3-pytest</test_depend>
 
