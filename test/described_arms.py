@@ -4,6 +4,7 @@ planar model and its plans to Pinocchio (not to the planner's own functions)."""
 from pathlib import Path
 
 import numpy as np
+import pinocchio
 
 from throw_cell.params import CellConfig, load_config, read_params_file
 from throw_planner.description import ArmDescription, reduced_model
@@ -23,3 +24,13 @@ def described(robot: str) -> tuple[CellConfig, object, int]:
     model, tool = reduced_model(description)
     model.gravity.linear = np.array([0.0, 0.0, -config.arm.gravity])
     return config, model, tool
+
+
+def tool_state(model, tool: int, q: np.ndarray,
+               v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The tool frame's (x, z) position and velocity by Pinocchio's kinematics."""
+    data = model.createData()
+    pinocchio.forwardKinematics(model, data, q, np.zeros(len(q)) if v is None else v)
+    pinocchio.updateFramePlacements(model, data)
+    velocity = pinocchio.getFrameVelocity(model, data, tool, pinocchio.LOCAL_WORLD_ALIGNED)
+    return data.oMf[tool].translation[[0, 2]], velocity.linear[[0, 2]]

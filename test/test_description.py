@@ -2,13 +2,14 @@
 
 The planar model read off the reduced URDF model must give Pinocchio's inverse dynamics
 (RNEA), forward dynamics (ABA) and the tool frame's forward kinematics, in the robot's
-own joint values, along planned throws and at random states.
+own joint values, along planned throws and at random states (`test_real_arms` checks
+plans against the URDF's limits and the floor).
 """
 
 import numpy as np
 import pinocchio
 import pytest
-from described_arms import CONFIG, ROBOTS, described
+from described_arms import CONFIG, ROBOTS, described, tool_state
 
 from throw_cell.params import read_params_file
 from throw_planner.description import ArmDescription, reduced_model
@@ -57,42 +58,12 @@ def test_planar_dynamics_equal_pinocchio(robot):
 def test_release_state_equals_pinocchio_kinematics(robot):
     config, model, tool = described(robot)
     arm = config.arm
-    data = model.createData()
     plan, theta, theta_dot, _ = states_of_a_plan(config)
-    q, v = arm.joint_positions(theta[:, -1]), arm.joint_rates(theta_dot[:, -1])
-    pinocchio.forwardKinematics(model, data, q, v)
-    pinocchio.updateFramePlacements(model, data)
-    position = data.oMf[tool].translation[[0, 2]]
-    velocity = pinocchio.getFrameVelocity(model, data, tool,
-                                          pinocchio.LOCAL_WORLD_ALIGNED).linear[[0, 2]]
+    position, velocity = tool_state(model, tool, arm.joint_positions(theta[:, -1]),
+                                    arm.joint_rates(theta_dot[:, -1]))
     release = plan.evaluation.motion.release
     np.testing.assert_allclose(position, release.position[:, 0], atol=1e-9)
     np.testing.assert_allclose(velocity, release.velocity[:, 0], atol=1e-8)
-
-
-@pytest.mark.parametrize("robot", ROBOTS)
-def test_plan_keeps_the_urdf_limits_and_the_floor(robot):
-    """Every sample of the motion and follow-through, checked with Pinocchio's kinematics
-    and the URDF's limits (not the planner's own functions)."""
-    config, model, tool = described(robot)
-    arm = config.arm
-    data = model.createData()
-    plan, _, _, _ = states_of_a_plan(config)
-    motion, braking = plan.evaluation.motion, plan.follow_through
-    theta = np.hstack([motion.theta[:, 0], braking.theta])
-    theta_dot = np.hstack([motion.theta_dot[:, 0], braking.theta_dot])
-    torque = np.hstack([motion.torque[:, 0], braking.torque])
-    floor = config.task.floor_height + config.task.floor_clearance
-    for i in range(theta.shape[1]):
-        q, v = arm.joint_positions(theta[:, i]), arm.joint_rates(theta_dot[:, i])
-        assert np.all(q >= model.lowerPositionLimit - 1e-9) and np.all(
-            q <= model.upperPositionLimit + 1e-9)
-        assert np.all(np.abs(v) <= model.velocityLimit + 1e-9)
-        assert np.all(np.abs(torque[:, i]) <= model.effortLimit + 1e-9)
-        pinocchio.forwardKinematics(model, data, q)
-        pinocchio.updateFramePlacements(model, data)
-        heights = [data.oMi[j].translation[2] for j in (2, 3)] + [data.oMf[tool].translation[2]]
-        assert min(heights) >= floor - 1e-9
 
 
 def test_a_start_pose_outside_the_limits_is_refused_as_such():

@@ -9,10 +9,9 @@ lands where the in-process batch of the same draws does.
 import threading
 
 import numpy as np
-import pinocchio
 import pytest
 import yaml
-from described_arms import CONFIG, described
+from described_arms import CONFIG, described, tool_state
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import DEADLINE, action_client, start_suite, stop_suite, wait_until
 from sensor_msgs.msg import JointState
@@ -78,10 +77,7 @@ def test_plans_and_joint_states_are_in_the_urdfs_joints(harness, ur5_cell):
         plan = response.plan
         assert list(plan.trajectory.joint_names) == list(config.arm.joint_names)
         start = np.array(plan.trajectory.points[0].positions)
-        data = model.createData()
-        pinocchio.forwardKinematics(model, data, start)
-        pinocchio.updateFramePlacements(model, data)
-        np.testing.assert_allclose(data.oMf[tool].translation[[0, 2]],
+        np.testing.assert_allclose(tool_state(model, tool, start)[0],
                                    config.task.start_position, atol=1e-9)
         wait_until(lambda: states, what="a joint state")  # the resting state, matched
         with lock:

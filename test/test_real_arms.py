@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 import pinocchio
 import pytest
-from described_arms import ROBOTS, described
+from described_arms import ROBOTS, described, tool_state
 
 from throw_planner.planner import PlanningError, plan_throw
 
@@ -64,12 +64,8 @@ def violations(config, model, tool, plan) -> list[str]:
         if min(heights) < floor - SLACK:
             found.append(f"sample {i}: heights {np.round(heights, 4)} below {floor}")
     release = motion.sample_count[0] - 1
-    q, v = arm.joint_positions(theta[:, release]), arm.joint_rates(theta_dot[:, release])
-    pinocchio.forwardKinematics(model, data, q, v)
-    pinocchio.updateFramePlacements(model, data)
-    position = data.oMf[tool].translation[[0, 2]]
-    velocity = pinocchio.getFrameVelocity(model, data, tool,
-                                          pinocchio.LOCAL_WORLD_ALIGNED).linear[[0, 2]]
+    position, velocity = tool_state(model, tool, arm.joint_positions(theta[:, release]),
+                                    arm.joint_rates(theta_dot[:, release]))
     landed = landing(position, velocity, task.landing_height, arm.gravity)
     if abs(landed - task.landing_x) > LANDING_TOLERANCE:
         found.append(f"lands at {landed:.4f} m, not {task.landing_x:.4f} m")
