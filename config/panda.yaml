@@ -5,7 +5,7 @@
 # rad/s, joint 4 within [-3.07, -0.07] and joint 6 within [-0.02, 3.75] rad.
 # Reach: targets 0.4-0.85 m from the base, on the floor or in a bin up to 0.3 m; beyond,
 # the joint velocity limits bind (the quintic motion from rest needs more than the Panda's
-# joint speeds), then the braking within the limits.
+# joint speeds).
 /**:
   ros__parameters:
     arm:

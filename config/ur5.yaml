@@ -6,7 +6,7 @@
 # default of config/throw_cell.yaml's schema.
 # Reach: targets 0.4-0.85 m from the base, on the floor or in a bin up to 0.3 m; beyond,
 # the joint velocity limits bind (the quintic motion from rest needs more than the UR5's
-# joint speeds), then the braking within the limits.
+# joint speeds).
 /**:
   ros__parameters:
     arm:

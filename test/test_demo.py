@@ -181,7 +181,8 @@ def test_real_arms_are_thrown_within_their_limits_and_name_their_reach(report):
             (0.55, 0.0), (0.75, 0.0), (1.0, 0.0), (0.6, 0.3)]
         for p in points:
             if p["landing_x"] == 1.0:
-                assert " over its " in p["binding"], p
+                assert "the nearest grid throw needs" in p["binding"], p
+                assert float(p["binding"].split("needs ")[1].split()[0]) > 1.0, p
                 continue
             assert "reason" not in p, p
             assert p["std_low"] <= p["simulated_std"] <= p["std_high"]

@@ -11,15 +11,19 @@ from pathlib import Path
 import numpy as np
 
 from throw_cell.params import CellConfig, load_config
-from throw_planner.limits import reason_kind
+from throw_planner.free_flight import (
+    COARSE_SAMPLE_TIME,
+    coarse_grid,
+    evaluate_flights,
+    search_box,
+)
+from throw_planner.limits import VELOCITY_RESERVE
 from throw_planner.planner import PlanningError, ThrowPlan, plan_throw
 from throw_planner.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
 from throw_sim.plant import TorqueProgram
 
 ROBOTS = ("ur5", "panda")
-# a kind of refusal that is no limit of the arm's or the cell's
-UNBOUND = ("motion out of reach", "release speed over", "motion within", "release below")
 # a floor row and a bin row of targets [m]; each row's last target is beyond the reach,
 # so that the report names the constraint that binds there
 ROWS = ((0.0, (0.45, 0.55, 0.65, 0.75, 0.85, 1.0)), (0.3, (0.45, 0.55, 0.65, 0.75, 0.9)))
@@ -85,7 +89,7 @@ def _thrown(config: CellConfig, landing_x: float, height: float,
                           config.uncertainty)
     except PlanningError as error:
         point["reason"] = str(error)
-        point["binding"] = _binding(str(error))
+        point["binding"] = binding_limit(config, config.task.aimed_at(landing_x, height))
         return point, None
     result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
                              config.substeps, height)
@@ -102,14 +106,29 @@ def _thrown(config: CellConfig, landing_x: float, height: float,
     return point, plan
 
 
-def _binding(reason: str) -> str:
-    """The limit a refusal names most often (a search counts its grid throws' reasons,
-    most frequent first), or its first reason if it names no limit."""
-    _, _, counted = reason.partition(" grid throws: ")
-    kinds = [part.split(" ", 1)[1].split(" (e.g.")[0] for part in counted.split(", ")
-             if " " in part] if counted else [reason_kind(reason)]
-    limits = [kind for kind in kinds if not kind.startswith(UNBOUND)]
-    return (limits or kinds)[0]
+def binding_limit(config: CellConfig, task) -> str:
+    """What binds at a target beyond the reach: over the free flight's grid, the throw
+    within the position limits and above the floor whose peak joint speed and torque are
+    the smallest fractions of their limits, and the larger of those two."""
+    arm, planner = config.arm, config.planner
+    box = search_box(arm, task, planner.free)
+    evaluation, why = evaluate_flights(arm, task, coarse_grid(box),
+                                       max(planner.sample_time, COARSE_SAMPLE_TIME), None)
+    motion = evaluation.motion
+    kept = np.array([not w or w.startswith("joint") for w in why]) & (
+        motion.limit_margins[:, 0] >= 0) & (motion.limit_margins[:, 2] >= 0)
+    if not np.any(kept):
+        return "the position limits or the floor (no grid throw keeps both)"
+    usable = (1.0 - VELOCITY_RESERVE) * np.asarray(arm.velocity_limits)
+    speed = np.max(np.abs(motion.theta_dot[:, kept]), axis=2).T / usable  # (K, 3)
+    torque = motion.peak_torque[kept] / np.asarray(planner.torque_limits)
+    best = int(np.argmin(np.maximum(speed.max(axis=1), torque.max(axis=1))))
+    kind, ratios = (("velocity", speed[best]) if speed[best].max() >= torque[best].max()
+                    else ("torque", torque[best]))
+    j = int(np.argmax(ratios))
+    limit = "limit less the follow-through's reserve" if kind == "velocity" else "limit"
+    return (f"joint {j + 1} ({arm.joint_names[j]}) {kind}: the nearest grid throw needs "
+            f"{ratios[j]:.2f} of its {limit}")
 
 
 def _motion(config: CellConfig, plan: ThrowPlan) -> dict:

@@ -542,8 +542,7 @@ def real_arms_lines(a: dict) -> list[str]:
         for p in data["points"]:
             target = f"({p['landing_x']:g}, {p['landing_height']:g})"
             if "reason" in p:
-                lines.append(f"| {target} | | no plan; the limit most grid throws break: "
-                             f"{p['binding']} | | | |")
+                lines.append(f"| {target} | | no plan; binding: {p['binding']} | | | |")
                 continue
             lines.append(
                 f"| {target} | {p['planning_time']:.2f} | {p['predicted_std'] * 1e3:.2f} | "
