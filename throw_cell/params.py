@@ -20,7 +20,6 @@ from throw_planner.arm import MASS_MODELS, ArmModel
 from throw_planner.ballistics import ThrowTask
 from throw_planner.description import (
     ArmDescription,
-    effort_limits,
     planar_arm,
     resolve_description,
 )
@@ -342,8 +341,7 @@ def build_arm(values: Mapping[str, Any]) -> tuple[ArmModel, tuple[float, ...]]:
         description = ArmDescription(v["arm.description"], tuple(v["arm.joints"]),
                                      tuple(n for n, _ in locked), tuple(p for _, p in locked),
                                      v["arm.tool_frame"])
-        arm = planar_arm(description, **choices)
-        effort = effort_limits(description)
+        arm, effort = planar_arm(description, **choices)
     position = tuple(pair if pair[0] < pair[1] else described for pair, described in
                      zip(zip(lower, upper, strict=True), arm.position_limits, strict=True))
     velocity = tuple(limit or described for limit, described in

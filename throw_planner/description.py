@@ -110,9 +110,11 @@ def reduced_model(arm: ArmDescription):
     return reduced, reduced.getFrameId(arm.tool_frame)
 
 
-def planar_arm(arm: ArmDescription, **model_choices) -> ArmModel:
-    """The ArmModel of a described arm; model_choices are ArmModel's own (viscous friction,
-    gravity, elbow branch, payload), and limits given there override the URDF's."""
+def planar_arm(arm: ArmDescription,
+               **model_choices) -> tuple[ArmModel, tuple[float, float, float]]:
+    """The ArmModel of a described arm and the URDF's effort limits of its joints [Nm];
+    model_choices are ArmModel's own (viscous friction, gravity, elbow branch, payload),
+    and limits given there override the URDF's."""
     import pinocchio
 
     model, tool = reduced_model(arm)
@@ -156,18 +158,14 @@ def planar_arm(arm: ArmDescription, **model_choices) -> ArmModel:
                                      model.upperPositionLimit.tolist(), strict=True)),
         "velocity_limits": tuple(model.velocityLimit.tolist()),
     }
-    return ArmModel(link_lengths=tuple(lengths), link_masses=tuple(masses),
-                    joint_names=tuple(arm.joints), link_names=tuple(bodies),
-                    link_com=tuple(coms), link_gyration=tuple(gyrations),
-                    base_position=tuple(points[0].tolist()), joint_signs=tuple(signs),
-                    joint_offsets=(directions[0], directions[1] - directions[0],
-                                   directions[2] - directions[1]),
-                    **{**limits, **model_choices})
-
-
-def effort_limits(arm: ArmDescription) -> tuple[float, float, float]:
-    """The URDF's effort limits of the three joints [Nm]."""
-    return tuple(reduced_model(arm)[0].effortLimit.tolist())
+    planar = ArmModel(link_lengths=tuple(lengths), link_masses=tuple(masses),
+                      joint_names=tuple(arm.joints), link_names=tuple(bodies),
+                      link_com=tuple(coms), link_gyration=tuple(gyrations),
+                      base_position=tuple(points[0].tolist()), joint_signs=tuple(signs),
+                      joint_offsets=(directions[0], directions[1] - directions[0],
+                                     directions[2] - directions[1]),
+                      **{**limits, **model_choices})
+    return planar, tuple(model.effortLimit.tolist())
 
 
 def _in_plane(point: np.ndarray) -> np.ndarray:
