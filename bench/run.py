@@ -18,7 +18,7 @@ from throw_planner.compiled import keep_freed_memory
 from throw_planner.follow_through import follow_through
 from throw_planner.motion import throw_motion
 from throw_planner.plan_table import TableRange, build_plan_table, plan_from_table
-from throw_planner.planner import plan_throw, sweep_releases
+from throw_planner.planner import plan_throw, planning_task, sweep_releases
 from throw_planner.second_order import landing_expansion, landing_expansions
 from throw_planner.sensitivity import (
     chain,
@@ -47,7 +47,8 @@ def per_point_sweep(config, candidates: np.ndarray) -> np.ndarray:
     """One candidate at a time, with the products of eqs 31-33 formed literally."""
     indices = []
     for x in candidates:
-        motion = throw_motion(config.arm, config.task, np.array([x]), config.planner.sample_time)
+        motion = throw_motion(config.arm, planning_task(config.task, config.planner),
+                              np.array([x]), config.planner.sample_time)
         if not motion.feasible[0]:
             indices.append(np.nan)
             continue

@@ -64,6 +64,10 @@ def test_release_state_equals_pinocchio_kinematics(robot):
     release = plan.evaluation.motion.release
     np.testing.assert_allclose(position, release.position[:, 0], atol=1e-9)
     np.testing.assert_allclose(velocity, release.velocity[:, 0], atol=1e-8)
+    data = model.createData()  # every joint axis and the tool, as the floor check takes them
+    pinocchio.forwardKinematics(model, data, arm.joint_positions(theta[:, -1]))
+    axes = [data.oMi[j].translation[[0, 2]] for j in (1, 2, 3)]
+    np.testing.assert_allclose(arm.joint_points(theta[:, -1]).T, [*axes, position], atol=1e-12)
 
 
 def test_a_start_pose_outside_the_limits_is_refused_as_such():

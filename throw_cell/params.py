@@ -296,8 +296,7 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
     task = ThrowTask(v["task.landing_x"], tuple(v["task.landing_velocity"]),
                      v["task.landing_time"], tuple(v["task.start_position"]),
                      v["task.start_orientation"], v["task.landing_height"],
-                     v["cell.floor_height"] if v["cell.floor"] and any(torque_limits)
-                     else None,  # the paper's mode (no limits) has none
+                     v["cell.floor_height"] if v["cell.floor"] else None,
                      v["planner.floor_clearance"])
     free = FreeFlightConfig(tuple(v["planner.free.motion_time_range"]),
                             tuple(v["planner.free.flight_time_range"]),

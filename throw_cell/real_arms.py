@@ -134,15 +134,8 @@ def binding_limit(config: CellConfig, task) -> str:
 def _motion(config: CellConfig, plan: ThrowPlan) -> dict:
     """Joint 1, 2, 3 axes and the tool in the plane along the motion and follow-through,
     every 20th sample, for the figure."""
-    arm = config.arm
     theta = np.hstack([plan.evaluation.motion.theta[:, 0], plan.follow_through.theta])
-    theta = theta[:, ::20]
-    alpha = np.cumsum(theta, axis=0)
-    steps = arm.lengths[:, None] * np.stack([np.cos(alpha), np.sin(alpha)])  # (2, 3, N)
-    points = np.concatenate([np.broadcast_to(np.array(arm.base_position)[:, None, None],
-                                             (2, 1, theta.shape[1])),
-                             np.array(arm.base_position)[:, None, None]
-                             + np.cumsum(steps, axis=1)], axis=1)
+    points = config.arm.joint_points(theta[:, ::20])  # (2, 4, N)
     return {"landing_x": plan.flight.landing_x, "landing_height": plan.flight.landing_height,
             "points": points.transpose(2, 1, 0).tolist(),  # (N, 4, 2)
             "release": plan.evaluation.motion.release.position[:, 0].tolist(),

@@ -192,11 +192,6 @@ class ArmModel:
                                 "gravity_moment_sine"), parameters, strict=True):
             object.__setattr__(self, name, value)
 
-    @property
-    def straight(self) -> bool:
-        """True for links whose centres of mass lie on their joint-to-joint lines."""
-        return not np.any(self.gravity_moment_sine) and not np.any(self.coupling_sine)
-
     # ------------------------------------------------------------ joint values
     def joint_positions(self, theta: np.ndarray) -> np.ndarray:
         """The robot's joint values q of planar angles theta (3, *batch)."""
@@ -228,6 +223,15 @@ class ArmModel:
         alpha = cumulative(theta)
         return _tip_position(self._column(self.lengths, theta), np.cos(alpha),
                              np.sin(alpha)) + self._column(np.asarray(self.base_position), theta)
+
+    def joint_points(self, theta: np.ndarray) -> np.ndarray:
+        """Joint 1's, 2's and 3's axes and the tool point in the plane, (2, 4, *batch)."""
+        alpha = cumulative(theta)
+        lengths = self._column(self.lengths, theta)
+        steps = np.stack([lengths * np.cos(alpha), lengths * np.sin(alpha)])  # (2, 3, ...)
+        base = np.asarray(self.base_position).reshape((2, 1) + (1,) * (theta.ndim - 1))
+        return base + np.concatenate([np.zeros_like(steps[:, :1]),
+                                      np.cumsum(steps, axis=1)], axis=1)
 
     def tip_jacobian(self, theta: np.ndarray) -> np.ndarray:
         """dF/dtheta, shape (2, 3, *batch)."""

@@ -16,6 +16,7 @@ from +x towards -z, so its planar angle turns by -q (`ArmModel.joint_signs`).
 from __future__ import annotations
 
 import os
+import sysconfig
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,8 +74,6 @@ def resolve_description(description: str) -> Path:
 
 
 def _site_packages() -> list[str]:
-    import sysconfig
-
     return sorted({sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]})
 
 

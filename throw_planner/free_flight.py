@@ -26,7 +26,7 @@ from scipy.optimize import least_squares, minimize
 from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ReleaseState, ThrowTask, free_release_state
 from throw_planner.follow_through import BRAKING_TIME_RANGE, FollowThroughError, follow_through
-from throw_planner.limits import reason_kind
+from throw_planner.limits import active_limits, reason_kind
 from throw_planner.motion import release_motion
 from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
 
@@ -165,13 +165,6 @@ def counted_reasons(reasons) -> str:
     return ", ".join(f"{n} {kind}" + (f" (e.g. {examples[kind][len(kind) + 2:]})"
                                        if examples[kind] != kind else "")
                      for kind, n in counts.most_common())
-
-
-def active_limits(arm: ArmModel, task: ThrowTask) -> np.ndarray:
-    """Which of `ThrowMotion.limit_margins`' columns (position, velocity, floor) the arm
-    and the cell have, (3,) bool."""
-    return np.array([bool(np.isfinite(np.array(arm.position_limits)).any()),
-                     bool(np.isfinite(arm.velocity_limits).any()), task.floor_height is not None])
 
 
 class FreeFlightError(ValueError):

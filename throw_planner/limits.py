@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from throw_planner.arm import ArmModel, cumulative
+from throw_planner.arm import ArmModel
 from throw_planner.ballistics import ThrowTask
 
 POINT_NAMES = ("joint 2's axis", "joint 3's axis", "the tool frame")
@@ -37,16 +37,15 @@ class LimitMargins:
         return np.column_stack([self.position, self.velocity, self.floor])
 
 
+def active_limits(arm: ArmModel, task: ThrowTask) -> np.ndarray:
+    """Which of the margins (position, velocity, floor) the arm and the cell have, (3,)."""
+    return np.array([bool(np.isfinite(np.array(arm.position_limits)).any()),
+                     bool(np.isfinite(arm.velocity_limits).any()), task.floor_height is not None])
+
+
 def constrained(arm: ArmModel, task: ThrowTask) -> bool:
     """Whether the arm has a finite limit or the cell a floor."""
-    return (task.floor_height is not None or bool(np.isfinite(arm.velocity_limits).any())
-            or bool(np.isfinite(np.array(arm.position_limits)).any()))
-
-
-def point_heights(arm: ArmModel, theta: np.ndarray) -> np.ndarray:
-    """Heights of joint 2's and joint 3's axes and of the tool frame, (3, *batch)."""
-    rises = arm.lengths.reshape((-1,) + (1,) * (theta.ndim - 1)) * np.sin(cumulative(theta))
-    return arm.base_position[1] + cumulative(rises)
+    return bool(active_limits(arm, task).any())
 
 
 def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: np.ndarray,
@@ -61,7 +60,8 @@ def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: 
     if task.floor_height is None:
         above = np.full((3, *theta.shape[1:]), np.inf)
     else:
-        above = point_heights(arm, theta) - (task.floor_height + task.floor_clearance)
+        # joint 2's and joint 3's axes and the tool frame
+        above = arm.joint_points(theta)[1, 1:] - (task.floor_height + task.floor_clearance)
     margins = [_least(inside), _least(-speeds), _least(above)]
     position, velocity, floor = (m[0] for m in margins)
     velocity = 1.0 + velocity

@@ -104,7 +104,7 @@ def _split_sources(sources: tuple[str, ...]) -> tuple[tuple, tuple[str, ...]]:
     """(source, kind, joint) of the sources whose pattern is tau_j, 1 or -theta_dot_j on
     their joint (gains, offsets, viscous friction), and the names of the others (masses,
     lengths: -d ID / dp)."""
-    kinds = [(source, *_kind_and_joint(source)) for source in sources]
+    kinds = [(source, *kind_and_joint(source)) for source in sources]
     linear = tuple(row for row in kinds
                    if row[1] in ("torque_gain", "torque_offset", "viscous_friction"))
     return linear, tuple(row[0] for row in kinds if row not in linear)
@@ -124,7 +124,7 @@ def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
     unit = np.eye(JOINT_COUNT)[:, :, None, None]  # unit[j] is e_j, broadcast over (K, N)
     patterns, dynamic = {}, []
     for source in sources:
-        kind, j = _kind_and_joint(source)
+        kind, j = kind_and_joint(source)
         if kind == "torque_gain":
             patterns[source] = unit[j] * motion.torque[j]
         elif kind == "torque_offset":
@@ -141,7 +141,7 @@ def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
     return {source: np.ascontiguousarray(patterns[source]) for source in sources}
 
 
-def _kind_and_joint(source: str) -> tuple[str, int | None]:
+def kind_and_joint(source: str) -> tuple[str, int | None]:
     """("link_mass", 0) for link_mass_1; ("payload_mass", None) for the payload."""
     kind, _, joint = source.rpartition("_")
     return (kind, int(joint) - 1) if joint.isdigit() else (source, None)
@@ -165,7 +165,7 @@ def _dynamic_parameter_derivative(arm: ArmModel,
     """dP/dp, dQ/dp (3, 3) and dw/dp, du/dp (3,) of a mass or length source, by central
     differences: exact for P, Q, w and u, which are at most quadratic in them. A mass
     keeps its link's centre of mass and radius of gyration."""
-    kind, joint = _kind_and_joint(source)
+    kind, joint = kind_and_joint(source)
 
     def shifted(delta: float) -> tuple[np.ndarray, ...]:
         lengths, masses = list(arm.link_lengths), list(arm.link_masses)

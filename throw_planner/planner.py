@@ -270,7 +270,15 @@ def sweep_releases(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
         raise ValueError(f"sweep step must be positive, got {step}")
     count = int(np.floor((high - low) / step + 1e-9)) + 1
     candidates = low + step * np.arange(count)
-    return evaluate(arm, task, candidates, config.sample_time, config.torque_limits)
+    return evaluate(arm, planning_task(task, config), candidates, config.sample_time,
+                    config.torque_limits)
+
+
+def planning_task(task: ThrowTask, config: PlannerConfig) -> ThrowTask:
+    """The task as planned: the paper's mode (no torque limits) has no floor, as the paper."""
+    if any(limit > 0 for limit in config.torque_limits):
+        return task
+    return replace(task, floor_height=None)
 
 
 def infeasibility_summary(evaluation: ReleaseEvaluation) -> str:
@@ -291,8 +299,7 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         raise ValueError("release_x evaluates a point of the fixed flight; "
                          "it cannot go with flight free")
     flight = check_flight(flight or config.flight)
-    if not any(limit > 0 for limit in config.torque_limits):
-        task = replace(task, floor_height=None)  # the paper's mode: no limits, no floor
+    task = planning_task(task, config)
     try:
         check_start_pose(arm, task, config.free.singularity_margin if flight == "free" else 0.0)
     except ValueError as error:

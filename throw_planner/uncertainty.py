@@ -21,7 +21,12 @@ from throw_planner import sensitivity_kernel
 from throw_planner.arm import JOINT_COUNT, ArmModel
 from throw_planner.ballistics import landing_gradient, landing_x
 from throw_planner.follow_through import FollowThrough, nominal_release_state
-from throw_planner.model_sensitivity import PER_JOINT_SOURCES, SOURCES, parameter_sensitivities
+from throw_planner.model_sensitivity import (
+    PER_JOINT_SOURCES,
+    SOURCES,
+    kind_and_joint,
+    parameter_sensitivities,
+)
 from throw_planner.sensitivity import ReleaseEvaluation
 
 PAPER_SOURCES = (*(f"initial_angle_{j + 1}" for j in range(JOINT_COUNT)), "coulomb_friction")
@@ -108,12 +113,11 @@ SOURCE_WORDS = {"initial_angle": ("initial angle", "joint"), "link_mass": ("mass
 
 def source_label(arm: ArmModel, source: str) -> str:
     """A source in the arm's own names: link_mass_2 of a UR5 is 'mass of forearm_link'."""
-    kind, _, joint = source.rpartition("_")
-    if not joint.isdigit() or kind not in SOURCE_WORDS:
+    kind, joint = kind_and_joint(source)
+    if joint is None or kind not in SOURCE_WORDS:
         return source.replace("_", " ")
     quantity, of = SOURCE_WORDS[kind]
-    names = arm.link_names if of == "link" else arm.joint_names
-    return f"{quantity} of {names[int(joint) - 1]}"
+    return f"{quantity} of {(arm.link_names if of == 'link' else arm.joint_names)[joint]}"
 
 
 @dataclass(frozen=True)
@@ -211,4 +215,5 @@ def release_delay_entry(arm: ArmModel, evaluation: ReleaseEvaluation, braking: F
         weights = weights[within] / weights[within].sum()
         values = landing(std * nodes[within])
         variance = float(weights @ (values - weights @ values) ** 2)
-    return BudgetEntry("release_delay", float(slope), std, variance, "release delay")
+    return BudgetEntry("release_delay", float(slope), std, variance,
+                       source_label(arm, "release_delay"))
