@@ -44,6 +44,9 @@ class ThrowTask:
                 f"got {self.landing_velocity[1]}")
         if self.landing_time <= 0:
             raise ValueError(f"task.landing_time must be positive, got {self.landing_time}")
+        if not 0.0 <= self.landing_height <= MAX_LANDING_HEIGHT:
+            raise ValueError(f"task.landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, "
+                             f"got {self.landing_height}")
         if self.floor_height is not None and not (
                 np.isfinite(self.floor_height) and self.floor_height <= self.landing_height):
             raise ValueError(f"cell.floor_height must be finite and at most task.landing_height "
@@ -51,9 +54,6 @@ class ThrowTask:
         if not (np.isfinite(self.floor_clearance) and self.floor_clearance >= 0):
             raise ValueError(f"planner.floor_clearance must be non-negative, "
                              f"got {self.floor_clearance}")
-        if not 0.0 <= self.landing_height <= MAX_LANDING_HEIGHT:
-            raise ValueError(f"task.landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, "
-                             f"got {self.landing_height}")
 
     @property
     def landing_point(self) -> tuple[float, float]:
