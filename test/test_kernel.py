@@ -1,9 +1,12 @@
 """The compiled plant kernel against the numpy arm model it must equal."""
 
+from dataclasses import replace
+
 import numpy as np
 
 from throw_planner.arm import ArmModel
 from throw_planner.compiled import arm_arguments
+from throw_planner.follow_through import follow_through
 from throw_planner.sensitivity import evaluate
 from throw_sim.kernel import acceleration
 from throw_sim.plant import TorqueProgram, arm_acceleration, integrate_numpy, simulate_throws
@@ -45,3 +48,43 @@ def test_batch_size_does_not_change_a_trial(arm, task):
     alone = [simulate_throws(arm, program, offsets[k:k + 1], 0.3).landing_x[0]
              for k in (0, 17, 63)]
     np.testing.assert_allclose(batch[[0, 17, 63]], alone, rtol=0, atol=1e-12)
+
+
+def test_the_payload_leaves_with_the_ball(task):
+    """After the release the plant carries on without the payload: the recorded
+    follow-through equals a numpy RK4 that drops it at the release sample, and the arm
+    brakes to rest as its (payload-free) follow-through was planned to."""
+    arm = ArmModel(payload_mass=0.4)
+    motion = evaluate(arm, task, np.array([0.3]), 1e-3).motion
+    program = TorqueProgram.from_motion(motion, 0, follow_through(arm, motion))
+    offsets = np.array([[0.0, 0.0, 0.0], [0.004, -0.003, 0.002]])
+    coulomb = np.array([0.0, 0.5])
+    outcome = simulate_throws(arm, program, offsets, coulomb, substeps=2, record=True)
+    theta, omega = integrate_numpy(arm, program, offsets, coulomb, 2)
+    np.testing.assert_allclose(outcome.joint_trajectory[-1, 0], theta, atol=1e-10)
+    np.testing.assert_allclose(outcome.joint_trajectory[-1, 1], omega, atol=1e-8)
+    assert np.abs(outcome.joint_trajectory[-1, 1, :, 0]).max() < 1e-2  # at rest as planned
+    kept = integrate_numpy(arm, replace(program, release_index=len(program.torque) - 1),
+                           offsets[:1], coulomb[:1], 2)[1]
+    assert np.abs(kept).max() > 1.0  # braked with the payload still on, it would not stop
+
+
+def test_a_late_release_switches_arms_within_its_interval(task):
+    """A release delay between samples: the history up to it is the loaded arm's, and the
+    release state the same whether or not the run is recorded."""
+    arm = ArmModel(payload_mass=0.4)
+    motion = evaluate(arm, task, np.array([0.3]), 1e-3).motion
+    program = TorqueProgram.from_motion(motion, 0, follow_through(arm, motion))
+    delays = np.array([0.0, 0.4e-3, 1.7e-3])
+    offsets = np.zeros((3, 3))
+    recorded = simulate_throws(arm, program, offsets, 0.2, record=True, release_delay=delays)
+    plain = simulate_throws(arm, program, offsets, 0.2, release_delay=delays)
+    np.testing.assert_allclose(recorded.release_velocity, plain.release_velocity, atol=1e-13)
+    history = recorded.joint_trajectory
+    r = program.release_index
+    np.testing.assert_allclose(history[:r + 1, :, :, 1], history[:r + 1, :, :, 0], atol=0)
+    np.testing.assert_allclose(history[:r + 1, :, :, 2], history[:r + 1, :, :, 0], atol=0)
+    # later releases move the follow-through a little; had a lane kept its payload it would
+    # end ~4.7 rad/s away from the others (the test above)
+    assert np.abs(history[r + 3, 1, :, 1] - history[r + 3, 1, :, 0]).max() > 0
+    assert np.abs(history[-1, 1, :, 1:] - history[-1, 1, :, :1]).max() < 0.01

@@ -114,15 +114,15 @@ def _rk4_step(theta, omega, h, tau0, tau_half, tau1, mu, coupling, gravity_momen
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _integrate_interval(theta, omega, torque_now, torque_next, fraction, substeps, time_step,
-                        mu, coupling, gravity_moment, viscous, gravity, taus, scratch):
-    """RK4 over the first `fraction` of one sample interval, torques linear in time."""
-    h = fraction * time_step / substeps
+def _integrate_span(theta, omega, torque_start, torque_end, duration, substeps, mu, coupling,
+                    gravity_moment, viscous, gravity, taus, scratch):
+    """RK4 over `duration` [s] in `substeps` steps, torques linear from start to end."""
+    h = duration / substeps
     tau0, tau_half, tau1 = taus[0], taus[1], taus[2]
     for sub in range(substeps):
         for j in range(3):
-            slope = (torque_next[j] - torque_now[j]) * fraction / substeps
-            tau0[j] = torque_now[j] + slope * sub
+            slope = (torque_end[j] - torque_start[j]) / substeps
+            tau0[j] = torque_start[j] + slope * sub
             tau_half[j] = tau0[j] + 0.5 * slope
             tau1[j] = tau0[j] + slope
         _rk4_step(theta, omega, h, tau0, tau_half, tau1, mu, coupling, gravity_moment,
@@ -140,14 +140,16 @@ def _release_sample(release_time, time_step, samples):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupling,
-              gravity_moment, viscous, gravity, history):
+              gravity_moment, viscous, gravity, released_coupling, released_gravity_moment,
+              history):
     """Classical RK4 of every trial from rest at theta0 (K, 3) under torques (N, 3).
 
     Torques are linearly interpolated between samples; `substeps` RK4 steps per sample
     interval. Returns theta and theta_dot at each trial's release_time (K,) [s], within
     the program (a time between samples is reached by a shorter last interval), each
     (K, 3); when history has shape (N, 2, 3, K) it receives every sample's state (else
-    pass (0, 2, 3, K)), and the trials run to the program's end.
+    pass (0, 2, 3, K)), and the trials run to the program's end, after each one's release
+    with the released arm's couplings and gravity moments (the payload gone with the ball).
     """
     trials = theta0.shape[0]
     samples = torque.shape[0]
@@ -158,6 +160,8 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
         first = block * LANES
         lanes = min(LANES, trials - first)
         theta, omega = np.empty((3, lanes)), np.zeros((3, lanes))
+        # after a lane's release (recording only): its state on the released arm
+        free_theta, free_omega = np.zeros((3, lanes)), np.zeros((3, lanes))
         mu = coulomb[first:first + lanes].copy()
         bases, fractions = np.empty(lanes, dtype=np.int64), np.empty(lanes)
         for k in range(lanes):
@@ -165,42 +169,67 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
                 theta[j, k] = theta0[first + k, j]
             bases[k], fractions[k] = _release_sample(release_time[first + k], time_step,
                                                      samples)
-        last = samples - 1 if record else bases.max()
+        first_release, last_release = bases.min(), bases.max()
+        last = samples - 1 if record else last_release
         scratch, taus = np.empty((8, 3, lanes)), np.empty((3, 3))
         # one lane's release within its interval, which the others do not share
         alone_theta, alone_omega = np.empty((3, 1)), np.empty((3, 1))
         alone_mu, alone_scratch = np.empty(1), np.empty((8, 3, 1))
+        at_release, pending = np.empty(3), np.empty((2, 3, lanes))
         for i in range(last + 1):
             if record:
                 for j in range(3):
                     for k in range(lanes):
-                        history[i, 0, j, first + k] = theta[j, k]
-                        history[i, 1, j, first + k] = omega[j, k]
+                        released = i > bases[k]
+                        history[i, 0, j, first + k] = free_theta[j, k] if released else theta[j, k]
+                        history[i, 1, j, first + k] = free_omega[j, k] if released else omega[j, k]
             for k in range(lanes):
                 if bases[k] != i:
                     continue
                 for j in range(3):
                     alone_theta[j, 0], alone_omega[j, 0] = theta[j, k], omega[j, k]
-                if fractions[k] > 0.0:
-                    alone_mu[0] = mu[k]
-                    _integrate_interval(alone_theta, alone_omega, torque[i], torque[i + 1],
-                                        fractions[k], substeps, time_step, alone_mu, coupling,
-                                        gravity_moment, viscous, gravity, taus, alone_scratch)
+                alone_mu[0] = mu[k]
+                fraction = fractions[k]
+                for j in range(3):
+                    at_release[j] = torque[i, j]
+                if fraction > 0.0:
+                    for j in range(3):
+                        at_release[j] += fraction * (torque[i + 1, j] - torque[i, j])
+                    _integrate_span(alone_theta, alone_omega, torque[i], at_release,
+                                    fraction * time_step, substeps, alone_mu, coupling,
+                                    gravity_moment, viscous, gravity, taus, alone_scratch)
                 for j in range(3):
                     release_theta[first + k, j] = alone_theta[j, 0]
                     release_omega[first + k, j] = alone_omega[j, 0]
+                if record and i < last:  # the rest of the interval without the payload
+                    _integrate_span(alone_theta, alone_omega, at_release, torque[i + 1],
+                                    (1.0 - fraction) * time_step, substeps, alone_mu,
+                                    released_coupling, released_gravity_moment, viscous,
+                                    gravity, taus, alone_scratch)
+                    for j in range(3):
+                        pending[0, j, k], pending[1, j, k] = alone_theta[j, 0], alone_omega[j, 0]
             if i == last:
                 break
-            _integrate_interval(theta, omega, torque[i], torque[i + 1], 1.0, substeps,
-                                time_step, mu, coupling, gravity_moment, viscous, gravity,
-                                taus, scratch)
+            if i <= last_release:
+                _integrate_span(theta, omega, torque[i], torque[i + 1], time_step, substeps,
+                                mu, coupling, gravity_moment, viscous, gravity, taus, scratch)
+            if record and i >= first_release:
+                if i > first_release:
+                    _integrate_span(free_theta, free_omega, torque[i], torque[i + 1],
+                                    time_step, substeps, mu, released_coupling,
+                                    released_gravity_moment, viscous, gravity, taus, scratch)
+                for k in range(lanes):
+                    if bases[k] == i:
+                        for j in range(3):
+                            free_theta[j, k], free_omega[j, k] = pending[0, j, k], pending[1, j, k]
     return release_theta, release_omega
 
 
 def compile_ahead() -> None:
     """Compile the kernel for the plant's argument types, or load it from numba's cache."""
+    arm = arm_arguments(ArmModel())
     integrate(np.zeros((1, 3)), np.zeros((3, 3)), 1e-3, 1, np.zeros(1), np.full(1, 2e-3),
-              *arm_arguments(ArmModel()), np.empty((0, 2, 3, 1)))
+              *arm, *arm[:2], np.empty((0, 2, 3, 1)))
 
 
 if __name__ == "__main__":

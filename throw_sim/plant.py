@@ -140,7 +140,7 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     final_theta, final_omega = run_kernel(  # one throw: on this thread, no wake-ups
         trials * len(program.torque), integrate, theta0, program.torque, program.time_step,
         substeps, coulomb, np.clip(release_time, 0.0, program.end_time), *arm_arguments(arm),
-        history)
+        *arm_arguments(replace(arm, payload_mass=0.0))[:2], history)
     theta, theta_dot = final_theta.T, final_omega.T
     with np.errstate(all="ignore"):
         position = arm.tip_position(theta)
@@ -161,26 +161,26 @@ def arm_acceleration(arm: ArmModel, theta: np.ndarray, theta_dot: np.ndarray,
 
 def integrate_numpy(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
                     coulomb_friction: np.ndarray, substeps: int = 1) -> tuple[np.ndarray, ...]:
-    """The kernel's RK4 in plain vectorized numpy, as a reference: (theta, theta_dot) (3, K)."""
+    """The kernel's RK4 in plain vectorized numpy, as a reference: (theta, theta_dot) (3, K)
+    at the program's end, the arm without its payload after the release sample."""
     theta = program.start_theta[:, None] + np.atleast_2d(initial_offset).T
     omega = np.zeros_like(theta)
     coulomb = np.asarray(coulomb_friction, dtype=float)
     h = program.time_step / substeps
-
-    def f(th, om, tau):
-        return arm_acceleration(arm, th, om, tau[:, None], coulomb)
-
+    released = replace(arm, payload_mass=0.0)
     for i in range(len(program.torque) - 1):
+        carrier = arm if i < program.release_index else released
         slope = (program.torque[i + 1] - program.torque[i]) / substeps
         for sub in range(substeps):
             tau0 = program.torque[i] + slope * sub
-            k1v = f(theta, omega, tau0)
+            tau_half, tau1 = (tau0 + 0.5 * slope)[:, None], (tau0 + slope)[:, None]
+            k1v = arm_acceleration(carrier, theta, omega, tau0[:, None], coulomb)
             k2x = omega + 0.5 * h * k1v
-            k2v = f(theta + 0.5 * h * omega, k2x, tau0 + 0.5 * slope)
+            k2v = arm_acceleration(carrier, theta + 0.5 * h * omega, k2x, tau_half, coulomb)
             k3x = omega + 0.5 * h * k2v
-            k3v = f(theta + 0.5 * h * k2x, k3x, tau0 + 0.5 * slope)
+            k3v = arm_acceleration(carrier, theta + 0.5 * h * k2x, k3x, tau_half, coulomb)
             k4x = omega + h * k3v
-            k4v = f(theta + h * k3x, k4x, tau0 + slope)
+            k4v = arm_acceleration(carrier, theta + h * k3x, k4x, tau1, coulomb)
             theta = theta + h / 6 * (omega + 2 * k2x + 2 * k3x + k4x)
             omega = omega + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
     return theta, omega
