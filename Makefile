@@ -8,7 +8,7 @@ STAMPS := $(VENV)/.stamps
 BUILD := build/throw_interfaces
 INTERFACE_SOURCES := $(shell find throw_interfaces -type f)
 PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/throw_cell $(wildcard config/*.yaml config/*.xml) \
-  $(wildcard launch/*.py) $(wildcard throw_sim/kernel.py throw_planner/*kernel.py throw_planner/compiled.py)
+  $(wildcard launch/*.py) $(wildcard throw_sim/kernel.py throw_planner/*/kernel.py throw_planner/model/compiled.py)
 
 .PHONY: setup demo test lint bench clean
 

@@ -23,16 +23,17 @@ DATA_FILES = [
 
 # numba kernels, compiled into their package's __pycache__ (20-45 s cold); a process
 # that finds them there loads them in about a second.
-KERNELS = ("throw_sim.kernel", "throw_planner.sensitivity_kernel", "throw_planner.motion_kernel")
+KERNELS = ("throw_sim.kernel", "throw_planner.sensitivity.kernel", "throw_planner.motion.kernel")
 
 
 def compile_kernels(package_dir: str) -> None:
     """Compile every kernel of the packages in package_dir, side by side, from scratch:
     numba checks a cached kernel against its own file only, not against the functions
-    it inlines from throw_planner/compiled.py."""
+    it inlines from throw_planner/model/compiled.py."""
     for module in KERNELS:
-        package, name = module.split(".")
-        for cached in Path(package_dir, package, "__pycache__").glob(f"{name}.*.nb[ic]"):
+        package, name = module.rsplit(".", 1)
+        for cached in Path(package_dir, *package.split("."), "__pycache__").glob(
+                f"{name}.*.nb[ic]"):
             cached.unlink()
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         filter(None, [package_dir, os.environ.get("PYTHONPATH")])))
@@ -73,7 +74,8 @@ if __name__ == "__main__":
     setup(
         name=PACKAGE,
         version="0.1.0",
-        packages=find_packages(include=["throw_planner", "throw_sim", "throw_cell"]),
+        packages=find_packages(include=["throw_planner", "throw_planner.*", "throw_sim",
+                                         "throw_cell"]),
         data_files=DATA_FILES,
         install_requires=["setuptools", "numpy", "pyyaml"],
         zip_safe=True,

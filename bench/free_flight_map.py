@@ -17,8 +17,8 @@ import sys
 import numpy as np
 
 from throw_cell.params import load_config
-from throw_planner.planner import plan_throw
-from throw_planner.uncertainty import Uncertainty
+from throw_planner.search.planner import plan_throw
+from throw_planner.sensitivity.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 

@@ -14,20 +14,20 @@ import time
 import numpy as np
 
 from throw_cell.params import default_params_file, load_config
-from throw_planner.compiled import keep_freed_memory
-from throw_planner.follow_through import follow_through
-from throw_planner.motion import throw_motion
-from throw_planner.plan_table import TableRange, build_plan_table, plan_from_table
-from throw_planner.planner import plan_throw, planning_task, sweep_releases
-from throw_planner.second_order import landing_expansion, landing_expansions
-from throw_planner.sensitivity import (
+from throw_planner.model.compiled import keep_freed_memory
+from throw_planner.motion.follow_through import follow_through
+from throw_planner.motion.trajectory import throw_motion
+from throw_planner.search.plan_table import TableRange, build_plan_table, plan_from_table
+from throw_planner.search.planner import plan_throw, planning_task, sweep_releases
+from throw_planner.sensitivity.linearization import (
     chain,
     discretize,
     evaluate_motion,
     friction_pattern,
     release_gradient,
 )
-from throw_planner.uncertainty import UncertaintyBudget
+from throw_planner.sensitivity.second_order import landing_expansion, landing_expansions
+from throw_planner.sensitivity.uncertainty import UncertaintyBudget
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, integrate_numpy
 

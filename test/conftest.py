@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from throw_cell.ros_domain import claim_domain
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask
-from throw_planner.planner import PlannerConfig, Uncertainty
+from throw_planner.model.arm import ArmModel
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.planner import PlannerConfig, Uncertainty
 
 
 @pytest.fixture(scope="session")

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio
 
 from throw_cell.params import CellConfig, load_config, read_params_file
-from throw_planner.description import ArmDescription, reduced_model
+from throw_planner.model.description import ArmDescription, reduced_model
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 ROBOTS = ("ur5", "panda")

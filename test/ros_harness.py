@@ -29,7 +29,7 @@ from throw_cell.node_support import LockedActionClient
 from throw_cell.params import CellConfig, load_config
 from throw_cell.plan_tables import config_key, table_file
 from throw_interfaces.action import RunMonteCarlo
-from throw_planner.plan_table import PlanTable, build_plan_table
+from throw_planner.search.plan_table import PlanTable, build_plan_table
 
 DEADLINE = 20.0  # [s] for anything a test waits on
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"

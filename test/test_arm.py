@@ -6,8 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from throw_planner.arm import ArmModel, inverse3, solve3
-from throw_planner.model_sensitivity import torque_patterns
+from throw_planner.model.arm import ArmModel, inverse3, solve3
+from throw_planner.sensitivity.model_sensitivity import torque_patterns
 from throw_sim.plant import TorqueProgram, simulate_throws
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from throw_planner.arm import inverse3, matmul3
-from throw_planner.ballistics import (
+from throw_planner.model.arm import inverse3, matmul3
+from throw_planner.motion.ballistics import (
     ThrowTask,
     landing_gradient,
     landing_x,

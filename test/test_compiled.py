@@ -10,21 +10,30 @@ import numpy as np
 import pytest
 from described_arms import described
 
-import throw_planner.compiled
-from throw_planner import motion_kernel, sensitivity_kernel
-from throw_planner.arm import UNLIMITED, ArmModel
-from throw_planner.ballistics import ThrowTask, free_release_state
-from throw_planner.compiled import (
+import throw_planner.model.compiled
+from throw_planner.model.arm import UNLIMITED, ArmModel
+from throw_planner.model.compiled import (
     PARALLEL_SAMPLES,
     balanced,
     launch_from_one_thread,
     run_kernel,
     sincos,
 )
-from throw_planner.model_sensitivity import SOURCES, parameter_sensitivities, torque_patterns
-from throw_planner.motion import release_motion, throw_motion
-from throw_planner.second_order import first_order_responses, landing_expansions
-from throw_planner.sensitivity import evaluate_motion, pattern_sensitivities, release_gradient
+from throw_planner.motion import kernel as motion_kernel
+from throw_planner.motion.ballistics import ThrowTask, free_release_state
+from throw_planner.motion.trajectory import release_motion, throw_motion
+from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.linearization import (
+    evaluate_motion,
+    pattern_sensitivities,
+    release_gradient,
+)
+from throw_planner.sensitivity.model_sensitivity import (
+    SOURCES,
+    parameter_sensitivities,
+    torque_patterns,
+)
+from throw_planner.sensitivity.second_order import first_order_responses, landing_expansions
 
 DT = 1e-3
 SECOND_ARM = ArmModel(link_lengths=(0.8, 1.1, 0.3), link_masses=(0.9, 0.35, 0.15),
@@ -287,7 +296,7 @@ def test_parallel_kernels_start_from_one_launcher_thread_once_asked(monkeypatch)
 
     here, everyone = threading.current_thread().name, numba.config.NUMBA_NUM_THREADS
     assert run_kernel(PARALLEL_SAMPLES - 1, where, 1, 2) == (here, 1, (1, 2))
-    monkeypatch.setattr(throw_planner.compiled, "_launcher", None)  # restored after the test
+    monkeypatch.setattr(throw_planner.model.compiled, "_launcher", None)  # restored after the test
     assert run_kernel(PARALLEL_SAMPLES, where) == (here, everyone, ())
     launch_from_one_thread()
     assert run_kernel(PARALLEL_SAMPLES - 1, where) == (here, 1, ())
@@ -327,11 +336,11 @@ def test_kept_freed_memory_spares_the_page_faults_of_a_sweep():
     script = (
         "import resource, sys\n"
         "import numpy as np\n"
-        "from throw_planner.arm import UNLIMITED, ArmModel\n"
-        "from throw_planner.compiled import keep_freed_memory\n"
-        "from throw_planner.motion import throw_motion\n"
-        "from throw_planner.sensitivity import evaluate_motion\n"
-        "from throw_planner.ballistics import ThrowTask\n"
+        "from throw_planner.model.arm import UNLIMITED, ArmModel\n"
+        "from throw_planner.model.compiled import keep_freed_memory\n"
+        "from throw_planner.motion.trajectory import throw_motion\n"
+        "from throw_planner.sensitivity.linearization import evaluate_motion\n"
+        "from throw_planner.motion.ballistics import ThrowTask\n"
         "if sys.argv[1] == 'kept':\n"
         "    assert keep_freed_memory()\n"
         "arm, task = ArmModel(), ThrowTask()\n"

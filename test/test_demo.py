@@ -12,7 +12,7 @@ import yaml
 from ros_harness import CONFIG, paper_config, plan_torques
 
 from throw_cell.params import load_config
-from throw_planner.planner import plan_throw
+from throw_planner.search.planner import plan_throw
 
 FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
            "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",

@@ -12,8 +12,8 @@ import pytest
 from described_arms import CONFIG, ROBOTS, described, tool_state
 
 from throw_cell.params import read_params_file
-from throw_planner.description import ArmDescription, reduced_model
-from throw_planner.planner import plan_throw
+from throw_planner.model.description import ArmDescription, reduced_model
+from throw_planner.search.planner import plan_throw
 
 
 def states_of_a_plan(config):

@@ -5,17 +5,21 @@ import dataclasses
 import numpy as np
 import pytest
 
-from throw_planner import sensitivity_kernel
-from throw_planner.ballistics import ThrowTask, landing_x
-from throw_planner.follow_through import (
+from throw_planner.motion.ballistics import ThrowTask, landing_x
+from throw_planner.motion.follow_through import (
     FollowThroughError,
     braking_path,
     follow_through,
     nominal_release_state,
 )
-from throw_planner.planner import PlannerConfig, PlanningError, plan_throw
-from throw_planner.sensitivity import evaluate
-from throw_planner.uncertainty import Uncertainty, release_delay_entry, release_delay_slope
+from throw_planner.search.planner import PlannerConfig, PlanningError, plan_throw
+from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.linearization import evaluate
+from throw_planner.sensitivity.uncertainty import (
+    Uncertainty,
+    release_delay_entry,
+    release_delay_slope,
+)
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 

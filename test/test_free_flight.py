@@ -11,15 +11,15 @@ import functools
 import numpy as np
 import pytest
 
-from throw_planner import free_flight
-from throw_planner.ballistics import (
+from throw_planner.motion.ballistics import (
     ThrowTask,
     flight_time,
     free_release_state,
     landing_gradient,
     landing_x,
 )
-from throw_planner.planner import (
+from throw_planner.search import free_flight
+from throw_planner.search.planner import (
     PlannerConfig,
     PlanningError,
     Uncertainty,
@@ -30,8 +30,12 @@ from throw_planner.planner import (
     objective_value,
     plan_throw,
 )
-from throw_planner.second_order import LandingExpansion, landing_expansion, landing_expansions
-from throw_planner.sensitivity import evaluate
+from throw_planner.sensitivity.linearization import evaluate
+from throw_planner.sensitivity.second_order import (
+    LandingExpansion,
+    landing_expansion,
+    landing_expansions,
+)
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 

@@ -11,7 +11,7 @@ from throw_cell import messages
 from throw_cell.messages import plan_message, seconds
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner.planner import plan_throw
+from throw_planner.search.planner import plan_throw
 
 
 def test_plan_request_round_trips():

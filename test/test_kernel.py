@@ -4,10 +4,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from throw_planner.arm import ArmModel
-from throw_planner.compiled import arm_arguments
-from throw_planner.follow_through import follow_through
-from throw_planner.sensitivity import evaluate
+from throw_planner.model.arm import ArmModel
+from throw_planner.model.compiled import arm_arguments
+from throw_planner.motion.follow_through import follow_through
+from throw_planner.sensitivity.linearization import evaluate
 from throw_sim.kernel import acceleration
 from throw_sim.plant import TorqueProgram, arm_acceleration, integrate_numpy, simulate_throws
 

@@ -6,11 +6,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from throw_planner.ballistics import ThrowTask
-from throw_planner.model_sensitivity import SOURCES, parameter_sensitivities
-from throw_planner.planner import PlannerConfig, plan_throw
-from throw_planner.sensitivity import evaluate
-from throw_planner.uncertainty import (
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.planner import PlannerConfig, plan_throw
+from throw_planner.sensitivity.linearization import evaluate
+from throw_planner.sensitivity.model_sensitivity import SOURCES, parameter_sensitivities
+from throw_planner.sensitivity.uncertainty import (
     BUDGET_SOURCES,
     PAPER_SOURCES,
     Uncertainty,

@@ -7,7 +7,7 @@ import pytest
 from ros_harness import CONFIG
 
 from throw_cell.params import load_config
-from throw_planner.planner import PlannerConfig, plan_throw
+from throw_planner.search.planner import PlannerConfig, plan_throw
 from throw_sim.model_trials import draw_model_perturbations, perturbed_throw
 from throw_sim.montecarlo import (
     campaign_summary,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from throw_planner.sensitivity import evaluate
+from throw_planner.sensitivity.linearization import evaluate
 from throw_sim.montecarlo import draw_perturbations, predicted_landing_spread, run_monte_carlo
 from throw_sim.plant import TorqueProgram
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from throw_planner.motion import throw_motion
-from throw_planner.quintic import quintic_rest_to_state
+from throw_planner.motion.quintic import quintic_rest_to_state
+from throw_planner.motion.trajectory import throw_motion
 
 
 def test_quintic_boundary_conditions():

@@ -17,10 +17,10 @@ from throw_cell.cli import main
 from throw_cell.params import load_config
 from throw_cell.plan_tables import PlanTableStore, config_key, table_file
 from throw_cell.robustness_map import MapLayout, robustness_map
-from throw_planner import plan_table as plan_table_module
-from throw_planner.ballistics import landing_x
-from throw_planner.free_flight import evaluate_flights
-from throw_planner.plan_table import (
+from throw_planner.motion.ballistics import landing_x
+from throw_planner.search import plan_table as plan_table_module
+from throw_planner.search.free_flight import evaluate_flights
+from throw_planner.search.plan_table import (
     REFINE_SHORTFALL,
     CorruptTableError,
     PlanTable,
@@ -31,9 +31,9 @@ from throw_planner.plan_table import (
     table_key,
     throw_of,
 )
-from throw_planner.planner import PlanningError, free_flight_objective, plan_throw
-from throw_planner.second_order import landing_expansion
-from throw_planner.uncertainty import Uncertainty
+from throw_planner.search.planner import PlanningError, free_flight_objective, plan_throw
+from throw_planner.sensitivity.second_order import landing_expansion
+from throw_planner.sensitivity.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
 

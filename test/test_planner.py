@@ -6,15 +6,15 @@ import re
 import numpy as np
 import pytest
 
-from throw_planner.ballistics import ThrowTask
-from throw_planner.planner import (
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.planner import (
     PlannerConfig,
     PlanningError,
     Uncertainty,
     objective_value,
     plan_throw,
 )
-from throw_planner.sensitivity import evaluate
+from throw_planner.sensitivity.linearization import evaluate
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from std_msgs.msg import String
 
 from throw_interfaces.action import RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
-from throw_planner.planner import plan_throw
+from throw_planner.search.planner import plan_throw
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
 

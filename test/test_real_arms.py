@@ -15,7 +15,7 @@ import pinocchio
 import pytest
 from described_arms import ROBOTS, described, tool_state
 
-from throw_planner.planner import PlanningError, plan_throw
+from throw_planner.search.planner import PlanningError, plan_throw
 
 TARGETS = 50
 TARGET_SEED = 8_675_309  # not a seed of any planning code path

@@ -44,7 +44,7 @@ from throw_cell.node_support import SERVICE_QOS, LockedActionClient
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.msg import Landing
 from throw_interfaces.srv import PlanThrow, StartRecording, StopRecording
-from throw_planner.planner import plan_throw
+from throw_planner.search.planner import plan_throw
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
 

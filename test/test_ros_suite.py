@@ -47,8 +47,8 @@ from throw_cell.node_support import LockedActionClient
 from throw_interfaces.action import ExecuteThrow, ExecuteTrials, RunMonteCarlo
 from throw_interfaces.msg import Landing, ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner.plan_table import plan_from_table
-from throw_planner.planner import plan_throw
+from throw_planner.search.plan_table import plan_from_table
+from throw_planner.search.planner import plan_throw
 from throw_sim.plant import simulate_throws
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from throw_planner.motion import throw_motion
-from throw_planner.planner import sweep_releases
-from throw_planner.sensitivity import (
+from throw_planner.motion.trajectory import throw_motion
+from throw_planner.search.planner import sweep_releases
+from throw_planner.sensitivity.linearization import (
     chain,
     discretize,
     evaluate,

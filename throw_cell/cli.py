@@ -21,8 +21,8 @@ import numpy as np
 from throw_cell.bringup import suite_commands, supervise
 from throw_cell.params import CellConfig, default_params_file, load_config
 from throw_cell.ros_domain import claim_domain
-from throw_planner.compiled import keep_freed_memory
-from throw_planner.planner import FLIGHTS, OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
+from throw_planner.model.compiled import keep_freed_memory
+from throw_planner.search.planner import FLIGHTS, OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
 from throw_sim.montecarlo import (
     campaign_summary,
     draw_perturbations,
@@ -253,7 +253,7 @@ def run_recover(config: CellConfig, args: argparse.Namespace) -> dict:
 
 def run_table(config: CellConfig, args: argparse.Namespace) -> dict:
     from throw_cell.plan_tables import config_key, default_cache_dir, table_file
-    from throw_planner.plan_table import CorruptTableError, PlanTable, build_plan_table
+    from throw_planner.search.plan_table import CorruptTableError, PlanTable, build_plan_table
 
     key = config_key(config)
     path = args.file or table_file(args.cache_dir or default_cache_dir(), key)

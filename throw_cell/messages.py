@@ -16,9 +16,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from throw_cell.serialized import with_points
 from throw_interfaces.msg import ModelPerturbation, UncertaintySource
 from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
-from throw_planner.arm import JOINT_COUNT, ArmModel
-from throw_planner.ballistics import ThrowTask
-from throw_planner.planner import ThrowPlan
+from throw_planner.model.arm import JOINT_COUNT, ArmModel
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.planner import ThrowPlan
 from throw_sim.plant import TorqueProgram, flight_path
 
 STEP_TOLERANCE = 1e-6  # [s]: time_from_start carries nanoseconds

@@ -44,7 +44,7 @@ from throw_cell.trial_dispatch import Simulator, SimulatorClients, TrialDispatch
 from throw_interfaces.action import ExecuteTrials, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
-from throw_planner.planner import FLIGHTS, compile_ahead, plan_throw
+from throw_planner.search.planner import FLIGHTS, compile_ahead, plan_throw
 from throw_sim import kernel
 from throw_sim.model_trials import check_model_draws
 from throw_sim.montecarlo import (

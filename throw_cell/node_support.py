@@ -49,7 +49,7 @@ from throw_cell.params import (
     read_params_sections,
 )
 from throw_cell.stop_signals import StopSignals
-from throw_planner.compiled import keep_freed_memory, launch_from_one_thread
+from throw_planner.model.compiled import keep_freed_memory, launch_from_one_thread
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

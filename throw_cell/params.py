@@ -16,17 +16,17 @@ from typing import Any
 
 import yaml
 
-from throw_planner.arm import MASS_MODELS, ArmModel
-from throw_planner.ballistics import ThrowTask
-from throw_planner.description import (
+from throw_planner.model.arm import MASS_MODELS, ArmModel
+from throw_planner.model.description import (
     ArmDescription,
     planar_arm,
     resolve_description,
 )
-from throw_planner.free_flight import FreeFlightConfig
-from throw_planner.model_sensitivity import PER_JOINT_SOURCES
-from throw_planner.plan_table import TableRange
-from throw_planner.planner import FLIGHTS, OBJECTIVES, PlannerConfig, Uncertainty
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.free_flight import FreeFlightConfig
+from throw_planner.search.plan_table import TableRange
+from throw_planner.search.planner import FLIGHTS, OBJECTIVES, PlannerConfig, Uncertainty
+from throw_planner.sensitivity.model_sensitivity import PER_JOINT_SOURCES
 
 PACKAGE = "throw_cell"
 

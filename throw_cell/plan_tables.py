@@ -15,8 +15,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from throw_cell.params import CellConfig
-from throw_planner.ballistics import ThrowTask
-from throw_planner.plan_table import (
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.plan_table import (
     BuildStoppedError,
     CorruptTableError,
     PlanTable,
@@ -24,7 +24,7 @@ from throw_planner.plan_table import (
     plan_from_table,
     table_key,
 )
-from throw_planner.planner import PlanningError, ThrowPlan
+from throw_planner.search.planner import PlanningError, ThrowPlan
 
 
 def default_cache_dir() -> Path:

@@ -25,7 +25,7 @@ from throw_cell.params import ParameterSpec
 from throw_cell.plan_tables import PlanTableStore, default_cache_dir
 from throw_interfaces.msg import ThrowPlan
 from throw_interfaces.srv import PlanThrow
-from throw_planner.planner import FLIGHTS, PlanningError, compile_ahead, plan_throw
+from throw_planner.search.planner import FLIGHTS, PlanningError, compile_ahead, plan_throw
 
 INTROSPECTION = {"off": ServiceIntrospectionState.OFF,
                  "metadata": ServiceIntrospectionState.METADATA,

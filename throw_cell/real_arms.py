@@ -11,15 +11,15 @@ from pathlib import Path
 import numpy as np
 
 from throw_cell.params import CellConfig, load_config
-from throw_planner.free_flight import (
+from throw_planner.motion.limits import VELOCITY_RESERVE
+from throw_planner.search.free_flight import (
     COARSE_SAMPLE_TIME,
     coarse_grid,
     evaluate_flights,
     search_box,
 )
-from throw_planner.limits import VELOCITY_RESERVE
-from throw_planner.planner import PlanningError, ThrowPlan, plan_throw
-from throw_planner.uncertainty import Uncertainty
+from throw_planner.search.planner import PlanningError, ThrowPlan, plan_throw
+from throw_planner.sensitivity.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
 from throw_sim.plant import TorqueProgram
 

@@ -21,17 +21,17 @@ import numpy as np
 
 from throw_cell.params import CellConfig
 from throw_cell.plan_tables import load_cached, table_file
-from throw_planner.ballistics import ThrowTask
-from throw_planner.compiled import keep_freed_memory
-from throw_planner.plan_table import (
+from throw_planner.model.compiled import keep_freed_memory
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.plan_table import (
     PlanTable,
     TableRange,
     build_plan_table,
     plan_from_table,
     table_key,
 )
-from throw_planner.planner import PlannerConfig, PlanningError, ThrowPlan, plan_throw
-from throw_planner.uncertainty import Uncertainty
+from throw_planner.search.planner import PlannerConfig, PlanningError, ThrowPlan, plan_throw
+from throw_planner.sensitivity.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
 from throw_sim.plant import TorqueProgram
 

@@ -55,8 +55,8 @@ from throw_cell.serialized import MessageBatch
 from throw_cell.trial_dispatch import trial_runs
 from throw_interfaces.action import ExecuteThrow, ExecuteTrials
 from throw_interfaces.msg import Landing
-from throw_planner.ballistics import MAX_LANDING_HEIGHT
-from throw_planner.motion import start_joint_angles
+from throw_planner.motion.ballistics import MAX_LANDING_HEIGHT
+from throw_planner.motion.trajectory import start_joint_angles
 from throw_sim.kernel import compile_ahead
 from throw_sim.model_trials import perturbed_throw
 from throw_sim.plant import flight_path, simulate_throws

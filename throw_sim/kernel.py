@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from throw_planner.arm import ArmModel
-from throw_planner.compiled import (
+from throw_planner.model.arm import ArmModel
+from throw_planner.model.compiled import (
     angle_differences,
     arm_arguments,
     joint_space,

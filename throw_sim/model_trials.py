@@ -16,8 +16,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from throw_planner.arm import JOINT_COUNT, ArmModel
-from throw_planner.uncertainty import MODEL_SOURCES, Uncertainty
+from throw_planner.model.arm import JOINT_COUNT, ArmModel
+from throw_planner.sensitivity.uncertainty import MODEL_SOURCES, Uncertainty
 from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
 
 MODEL_STREAM = 1  # the model draws come from (seed, MODEL_STREAM), apart from eq. 59's

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from throw_planner.arm import ArmModel
-from throw_planner.uncertainty import MODEL_SOURCES, Uncertainty
+from throw_planner.model.arm import ArmModel
+from throw_planner.sensitivity.uncertainty import MODEL_SOURCES, Uncertainty
 from throw_sim.model_trials import draw_model_perturbations, simulate_model_trials
 from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
 

@@ -14,12 +14,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import flight_time as descent_time
-from throw_planner.compiled import arm_arguments, run_kernel
-from throw_planner.follow_through import FollowThrough
-from throw_planner.motion import ThrowMotion
-from throw_planner.planner import ThrowPlan
+from throw_planner.model.arm import ArmModel
+from throw_planner.model.compiled import arm_arguments, run_kernel
+from throw_planner.motion.ballistics import flight_time as descent_time
+from throw_planner.motion.follow_through import FollowThrough
+from throw_planner.motion.trajectory import ThrowMotion
+from throw_planner.search.planner import ThrowPlan
 from throw_sim.kernel import integrate
 
 

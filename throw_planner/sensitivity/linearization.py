@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from throw_planner import sensitivity_kernel
-from throw_planner.arm import ArmModel, inverse3, matmul3
-from throw_planner.ballistics import ThrowTask, landing_gradient, landing_x
-from throw_planner.motion import ThrowMotion, throw_motion
+from throw_planner.model.arm import ArmModel, inverse3, matmul3
+from throw_planner.motion.ballistics import ThrowTask, landing_gradient, landing_x
+from throw_planner.motion.trajectory import ThrowMotion, throw_motion
+from throw_planner.sensitivity import kernel as sensitivity_kernel
 
 
 @dataclass(frozen=True)
@@ -201,7 +201,7 @@ def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 
     """Landing sensitivities of each candidate motion (eqs 47-54), NaN if infeasible.
 
     `friction` is the pattern delta_i (3, K, Nmax); by default -sign(theta_dot). The
-    compiled sweep (`sensitivity_kernel`) and the numpy one (`adjoint_sensitivities`, the
+    compiled sweep (`sensitivity.kernel`) and the numpy one (`adjoint_sensitivities`, the
     reference) agree to 1e-10.
     """
     predicted_landing, gradient = release_gradient(arm, motion, landing_height, compiled)

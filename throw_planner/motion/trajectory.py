@@ -13,16 +13,16 @@ from functools import lru_cache
 
 import numpy as np
 
-from throw_planner import motion_kernel
-from throw_planner.arm import ArmModel, matmul3, solve3
-from throw_planner.ballistics import ReleaseState, ThrowTask, release_state
-from throw_planner.limits import (
+from throw_planner.model.arm import ArmModel, matmul3, solve3
+from throw_planner.motion import kernel as motion_kernel
+from throw_planner.motion.ballistics import ReleaseState, ThrowTask, release_state
+from throw_planner.motion.limits import (
     VELOCITY_RESERVE,
     constrained,
     limit_margins,
     start_pose_reason,
 )
-from throw_planner.quintic import quintic_rest_to_state
+from throw_planner.motion.quintic import quintic_rest_to_state
 
 MIN_INTERVALS = 2
 REASONS = ("", "release below the ground", "release time not positive", "motion out of reach",
@@ -128,7 +128,7 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     `intervals` fixes each candidate's number of time steps (else t_r / sample_time,
     rounded), so that the grid changes continuously with t_r. A candidate is
     infeasible where |sin theta_2| falls below `singularity_margin` on the way. The
-    compiled joint motions (`motion_kernel`) and the numpy ones (compiled=False, the
+    compiled joint motions (`motion.kernel`) and the numpy ones (compiled=False, the
     reference) agree to 1e-10.
     """
     release_x = release.position[0]

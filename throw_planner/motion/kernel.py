@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from throw_planner.arm import ArmModel
-from throw_planner.compiled import (
+from throw_planner.model.arm import ArmModel
+from throw_planner.model.compiled import (
     angle_differences,
     arm_arguments,
     balanced,
@@ -25,7 +25,7 @@ from throw_planner.compiled import (
     run_kernel,
     sincos,
 )
-from throw_planner.quintic import quintic_rest_to_state
+from throw_planner.motion.quintic import quintic_rest_to_state
 
 _quintic = njit(cache=True, inline="always", error_model="numpy")(quintic_rest_to_state)
 

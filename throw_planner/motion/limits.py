@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask
+from throw_planner.model.arm import ArmModel
+from throw_planner.motion.ballistics import ThrowTask
 
 POINT_NAMES = ("joint 2's axis", "joint 3's axis", "the tool frame")
 # The throw keeps this fraction of each velocity limit free: the follow-through carries

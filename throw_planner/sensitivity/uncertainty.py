@@ -17,17 +17,17 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from throw_planner import sensitivity_kernel
-from throw_planner.arm import JOINT_COUNT, ArmModel
-from throw_planner.ballistics import landing_gradient, landing_x
-from throw_planner.follow_through import FollowThrough, nominal_release_state
-from throw_planner.model_sensitivity import (
+from throw_planner.model.arm import JOINT_COUNT, ArmModel
+from throw_planner.motion.ballistics import landing_gradient, landing_x
+from throw_planner.motion.follow_through import FollowThrough, nominal_release_state
+from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.linearization import ReleaseEvaluation
+from throw_planner.sensitivity.model_sensitivity import (
     PER_JOINT_SOURCES,
     SOURCES,
     kind_and_joint,
     parameter_sensitivities,
 )
-from throw_planner.sensitivity import ReleaseEvaluation
 
 PAPER_SOURCES = (*(f"initial_angle_{j + 1}" for j in range(JOINT_COUNT)), "coulomb_friction")
 MODEL_SOURCES = (*SOURCES, "release_delay")  # beyond the paper's two

@@ -23,12 +23,16 @@ from functools import partial
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ReleaseState, ThrowTask, free_release_state
-from throw_planner.follow_through import BRAKING_TIME_RANGE, FollowThroughError, follow_through
-from throw_planner.limits import active_limits, reason_kind
-from throw_planner.motion import release_motion
-from throw_planner.sensitivity import ReleaseEvaluation, evaluate_motion
+from throw_planner.model.arm import ArmModel
+from throw_planner.motion.ballistics import ReleaseState, ThrowTask, free_release_state
+from throw_planner.motion.follow_through import (
+    BRAKING_TIME_RANGE,
+    FollowThroughError,
+    follow_through,
+)
+from throw_planner.motion.limits import active_limits, reason_kind
+from throw_planner.motion.trajectory import release_motion
+from throw_planner.sensitivity.linearization import ReleaseEvaluation, evaluate_motion
 
 Objective = Callable[[ReleaseEvaluation], np.ndarray]
 """Values to minimize per candidate (non-negative), +inf where infeasible: a cheap one

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from throw_planner.arm import JOINT_COUNT, ArmModel
+from throw_planner.model.arm import JOINT_COUNT, ArmModel
 
 PACKAGE_PREFIX = "package://"
 AXIS_TOLERANCE = 1e-9

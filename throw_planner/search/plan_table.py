@@ -41,11 +41,11 @@ from pathlib import Path
 
 import numpy as np
 
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask
-from throw_planner.follow_through import FollowThroughError, follow_through
-from throw_planner.free_flight import evaluate_flights, refine_throw
-from throw_planner.planner import (
+from throw_planner.model.arm import ArmModel
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.motion.follow_through import FollowThroughError, follow_through
+from throw_planner.search.free_flight import evaluate_flights, refine_throw
+from throw_planner.search.planner import (
     PlannerConfig,
     PlanningError,
     ThrowPlan,
@@ -55,9 +55,9 @@ from throw_planner.planner import (
     free_flight_values,
     plan_throw,
 )
-from throw_planner.second_order import landing_expansions
-from throw_planner.sensitivity import ReleaseEvaluation
-from throw_planner.uncertainty import Uncertainty
+from throw_planner.sensitivity.linearization import ReleaseEvaluation
+from throw_planner.sensitivity.second_order import landing_expansions
+from throw_planner.sensitivity.uncertainty import Uncertainty
 
 FORMAT = 1  # of the table file; a new format is a new key
 REFINE_SHORTFALL = 0.01  # relative: a start this much worse than the neighbours' promise
@@ -107,8 +107,10 @@ class TableRange:
 def method_digest() -> str:
     """A hash of the method's source (throw_planner): a changed planner changes plans."""
     digest = hashlib.sha256()
-    for source in sorted(Path(__file__).parent.glob("*.py")):
-        digest.update(source.name.encode() + b"\0" + source.read_bytes())
+    method = Path(__file__).parents[1]
+    for source in sorted(method.rglob("*.py")):
+        digest.update(source.relative_to(method).as_posix().encode() + b"\0"
+                      + source.read_bytes())
     return digest.hexdigest()
 
 

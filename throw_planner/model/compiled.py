@@ -1,4 +1,4 @@
-"""What the numba kernels (`motion_kernel`, `sensitivity_kernel`, `throw_sim.kernel`) share."""
+"""What the numba kernels (`motion.kernel`, `sensitivity.kernel`, `throw_sim.kernel`) share."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from throw_planner.arm import ArmModel
+from throw_planner.model.arm import ArmModel
 
 PARALLEL_SAMPLES = 20_000  # a batch with fewer samples runs on one thread: waking the
 # others costs more than they save, and on a loaded machine far more

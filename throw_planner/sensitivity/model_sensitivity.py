@@ -35,10 +35,14 @@ from functools import lru_cache
 
 import numpy as np
 
-from throw_planner import sensitivity_kernel
-from throw_planner.arm import JOINT_COUNT, ArmModel, cumulative, dynamic_parameters
-from throw_planner.ballistics import landing_gradient
-from throw_planner.sensitivity import ReleaseEvaluation, pattern_sensitivities, release_gradient
+from throw_planner.model.arm import JOINT_COUNT, ArmModel, cumulative, dynamic_parameters
+from throw_planner.motion.ballistics import landing_gradient
+from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.linearization import (
+    ReleaseEvaluation,
+    pattern_sensitivities,
+    release_gradient,
+)
 
 PER_JOINT_SOURCES = ("link_mass", "link_length", "viscous_friction", "torque_gain",
                      "torque_offset")

@@ -1,7 +1,7 @@
 """The 5th-order end-effector path from rest to the release state (paper eqs 11, 12).
 
 Plain arithmetic on numpy arrays or on scalars, so that the batched motion planner
-and the compiled one (`motion_kernel`) evaluate the same function.
+and the compiled one (`motion.kernel`) evaluate the same function.
 """
 
 from __future__ import annotations

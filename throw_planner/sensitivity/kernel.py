@@ -18,9 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ReleaseState
-from throw_planner.compiled import (
+from throw_planner.model.arm import ArmModel
+from throw_planner.model.compiled import (
     angle_differences,
     arm_arguments,
     balanced,
@@ -30,9 +29,10 @@ from throw_planner.compiled import (
     run_kernel,
     sincos,
 )
-from throw_planner.follow_through import FollowThrough, braking_path
-from throw_planner.motion import ThrowMotion
-from throw_planner.quintic import quintic_rest_to_state
+from throw_planner.motion.ballistics import ReleaseState
+from throw_planner.motion.follow_through import FollowThrough, braking_path
+from throw_planner.motion.quintic import quintic_rest_to_state
+from throw_planner.motion.trajectory import ThrowMotion
 
 
 @njit(cache=True, inline="always", error_model="numpy")

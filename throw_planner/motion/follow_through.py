@@ -23,12 +23,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from throw_planner import motion_kernel
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask
-from throw_planner.limits import constrained, limit_margins
-from throw_planner.motion import ThrowMotion
-from throw_planner.quintic import quintic_rest_to_state
+from throw_planner.model.arm import ArmModel
+from throw_planner.motion import kernel as motion_kernel
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.motion.limits import constrained, limit_margins
+from throw_planner.motion.quintic import quintic_rest_to_state
+from throw_planner.motion.trajectory import ThrowMotion
 
 BRAKING_TIME_RANGE = (0.1, 1.5)  # [s] searched for the shortest feasible T_b
 BRAKING_TIMES = 29  # candidates, geometric in the range

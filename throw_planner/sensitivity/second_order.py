@@ -16,10 +16,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from throw_planner import sensitivity_kernel
-from throw_planner.arm import ArmModel, matmul3
-from throw_planner.motion import ThrowMotion
-from throw_planner.sensitivity import (
+from throw_planner.model.arm import ArmModel, matmul3
+from throw_planner.motion.trajectory import ThrowMotion
+from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.linearization import (
     ReleaseEvaluation,
     discretize,
     evaluate_motion,

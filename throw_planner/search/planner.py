@@ -3,7 +3,7 @@
 Fixed flight, paper Sec. V: sweep candidate release x along the task's parabola, then
 refine around the best candidate by repeated finer sweeps. Infeasible candidates (out
 of reach, released below the ground, over a torque limit) are skipped, not errors.
-Free flight (`throw_planner.free_flight`): the planner chooses the release point, the
+Free flight (`throw_planner.search.free_flight`): the planner chooses the release point, the
 flight and the motion time, and minimizes the second-order prediction.
 """
 
@@ -15,25 +15,30 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from throw_planner import motion_kernel, sensitivity_kernel
-from throw_planner.arm import ArmModel
-from throw_planner.ballistics import ThrowTask, flight_time
-from throw_planner.follow_through import (
+from throw_planner.model.arm import ArmModel
+from throw_planner.motion import kernel as motion_kernel
+from throw_planner.motion.ballistics import ThrowTask, flight_time
+from throw_planner.motion.follow_through import (
     BRAKING_TIME_RANGE,
     FollowThrough,
     FollowThroughError,
     follow_through,
 )
-from throw_planner.free_flight import (
+from throw_planner.motion.trajectory import check_start_pose
+from throw_planner.search.free_flight import (
     FreeFlightConfig,
     FreeFlightError,
     counted_reasons,
     search_free_flight,
 )
-from throw_planner.motion import check_start_pose
-from throw_planner.second_order import LandingExpansion, landing_expansion, landing_expansions
-from throw_planner.sensitivity import ReleaseEvaluation, evaluate
-from throw_planner.uncertainty import Uncertainty, UncertaintyBudget
+from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.linearization import ReleaseEvaluation, evaluate
+from throw_planner.sensitivity.second_order import (
+    LandingExpansion,
+    landing_expansion,
+    landing_expansions,
+)
+from throw_planner.sensitivity.uncertainty import Uncertainty, UncertaintyBudget
 
 OBJECTIVES = ("initial_angle", "coulomb", "combined")
 FLIGHTS = ("fixed", "free")
