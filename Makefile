@@ -10,15 +10,22 @@ INTERFACE_SOURCES := $(shell find throw_interfaces -type f)
 PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/throw_cell $(wildcard config/*.yaml config/*.xml) \
   $(wildcard launch/*.py) $(wildcard throw_sim/kernel.py throw_planner/*/kernel.py throw_planner/model/compiled.py)
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup dev demo test check lint bench clean
 
 setup: $(STAMPS)/package
+
+# The development tools, for the tests, lint and benchmarks; the demo needs none of them.
+dev: $(STAMPS)/dev
 
 $(STAMPS)/deps: requirements.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r requirements.txt
 	mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/dev: $(STAMPS)/deps requirements-dev.txt
+	$(BIN)/python -m pip install --quiet -r requirements-dev.txt
+	touch $@
 
 # The interface package builds with CMake against the venv, which is its ament prefix.
 $(STAMPS)/interfaces: $(STAMPS)/deps $(INTERFACE_SOURCES)
@@ -42,14 +49,19 @@ $(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
 demo: setup
 	$(BIN)/throw-cell demo $(DEMO_ARGS)
 
+# The whole suite (CI's command): lint, then every test, DDS ones included.
 test: setup lint
 	$(BIN)/python -m pytest
 
-lint: setup
+# The quick tier for a change to the core: lint and the tests that need no DDS.
+check: setup lint
+	$(BIN)/python -m pytest -q -m "not dds and not slow"
+
+lint: setup dev
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports --no-cache
 
-bench: setup
+bench: setup dev
 	$(BIN)/python bench/run.py
 	@echo
 	$(BIN)/python bench/ros_suite.py

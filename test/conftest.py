@@ -59,6 +59,13 @@ def pytest_runtest_makereport(item, call):
     return report
 
 
+def pytest_collection_modifyitems(items) -> None:
+    """A test that talks to nodes (it takes `harness`) is a DDS test, marked or not."""
+    for item in items:
+        if "harness" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.dds)
+
+
 @pytest.fixture(scope="module")
 def harness(request):
     """A ROS client node of the test module's own, spinning in the background."""

@@ -230,7 +230,7 @@ def start_suite(params_file: Path, simulators: int = 1, log: Path | None = None,
 
 def stop_suite(process: subprocess.Popen, timeout: float = DEADLINE) -> int:
     """Ctrl-C the suite and its exit status; one that does not stop in time is killed
-    with all its nodes (its own session), so that none answers in a later test."""
+    with all its nodes (its own process group), so that none answers in a later test."""
     process.send_signal(2)  # SIGINT, as Ctrl-C
     try:
         return process.wait(timeout)

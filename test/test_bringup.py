@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 from ros_harness import CONFIG, DEADLINE, start_suite, stop_suite, wait_until
 
+pytestmark = pytest.mark.dds
+
 NODES = {"/planner_node", "/simulator_node", "/monte_carlo_node", "/recorder_node"}
 
 

@@ -23,7 +23,7 @@ from throw_interfaces.srv import PlanThrow
 
 # The build compiles the interfaces and the numba kernels (1-2 min idle, up to 5 min on a
 # loaded machine): the module's hang guard is the build's own timeout.
-pytestmark = pytest.mark.timeout(900)
+pytestmark = [pytest.mark.dds, pytest.mark.timeout(900)]
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)

@@ -14,6 +14,8 @@ from ros_harness import CONFIG, paper_config, plan_torques
 from throw_cell.params import load_config
 from throw_planner.search.planner import plan_throw
 
+pytestmark = pytest.mark.dds
+
 FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
            "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",
            "fig9_flight_loci.png", "fig10_coulomb_loci.png", "torques_optimal.png",

@@ -23,6 +23,8 @@ from throw_interfaces.action import ExecuteThrow, ExecuteTrials, RunMonteCarlo
 from throw_interfaces.msg import ModelPerturbation
 from throw_interfaces.srv import PlanThrow, StartRecording, StopRecording
 
+pytestmark = pytest.mark.dds
+
 GRAVITY = 9.81
 
 

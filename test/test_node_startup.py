@@ -12,6 +12,8 @@ import sys
 import pytest
 from ros_harness import DEADLINE
 
+pytestmark = pytest.mark.dds
+
 NODES = {"planner_node": "throw_cell.planner_node",
          "simulator_node": "throw_cell.simulator_node",
          "monte_carlo_node": "throw_cell.monte_carlo_node",

@@ -403,3 +403,18 @@ def test_a_table_throw_that_cannot_brake_is_refused_with_the_reason(config, tabl
     with pytest.raises(PlanningError, match=r"cannot brake to rest within 0\.015 s"):
         plan_from_table(table, config.arm, config.task.aimed_at(4.75), planner,
                         config.uncertainty)
+
+
+def test_a_table_that_cannot_be_saved_says_why_to_every_request(one_target, tmp_path):
+    cache = tmp_path / "cache"
+    cache.write_text("a file where the cache folder should be")
+    log = Log()
+    store = store_of(cache, log)
+    store.prepare(one_target)
+    deadline = time.monotonic() + 120.0
+    while not store.failure:
+        assert time.monotonic() < deadline, "the failed build was not reported"
+        time.sleep(0.05)
+    store.close()
+    assert store.failure.startswith("the plan table was not built:") and store.table is None
+    assert any("plan table not built" in line for line in log.warnings), log.warnings

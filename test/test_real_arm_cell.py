@@ -23,6 +23,8 @@ from throw_planner.search.planner import plan_throw
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
 
+pytestmark = pytest.mark.dds
+
 TARGET = 0.6  # [m]
 TRIALS = 60
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,

@@ -10,6 +10,7 @@ import dataclasses
 import itertools
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -21,6 +22,7 @@ import numpy as np
 import pytest
 import yaml
 from action_msgs.msg import GoalStatus
+from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import (
     DEADLINE,
@@ -47,6 +49,8 @@ from throw_interfaces.srv import PlanThrow, StartRecording, StopRecording
 from throw_planner.search.planner import plan_throw
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram
+
+pytestmark = pytest.mark.dds
 
 SIMULATOR_TIMEOUT = 3.0  # the shipped monte_carlo_node.simulator_timeout [s]
 
@@ -522,3 +526,74 @@ def test_a_waiting_client_learns_that_the_monte_carlo_node_died(harness, cell, c
         restart(cell, clients, "monte_carlo_node")
     assert client.returncode == 1
     assert "the server went away before it answered" in errors
+
+
+# ------------------------------------------------------------- a full disk
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 1 MiB filesystem (tmpfs), unmounted however the test ends."""
+    mount = tmp_path / "small_disk"
+    mount.mkdir()
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)],
+                          capture_output=True, text=True)
+    if made.returncode:
+        pytest.skip(f"cannot mount a small filesystem here: {made.stderr.strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def readable_part(bag: Path, copy: Path) -> list[int]:
+    """The trial ids of the landings a cut-off bag holds, read from a copy off the full
+    disk (recovered into a complete bag when the recorder could not close it)."""
+    shutil.copytree(bag, copy)
+    if not (copy / "metadata.yaml").exists():
+        recover(copy)
+    return [m.trial_id for _, m in bag_records(copy, "/landing")]
+
+
+def test_a_bag_the_disk_cannot_hold_is_reported_not_claimed(harness, cell, clients,
+                                                             small_disk, tmp_path):
+    stop = harness.node.create_client(StopRecording, "/recorder_node/stop")
+    bag = small_disk / "bag"
+    started = harness.call(clients["recorder_node"], StartRecording.Request(
+        bag_path=str(bag), publishers=list(SIMULATORS)))
+    assert started.success, started.message
+    status, result = Campaign(harness, clients, campaign_goal("simulator", trials=400)).result()
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.statistics.message
+    stopped = harness.call(stop, StopRecording.Request())
+    harness.destroy(stop)
+    assert not stopped.success
+    assert "bag incomplete" in stopped.message and "No space left on device" in stopped.message
+    landings = readable_part(bag, tmp_path / "copy")
+    assert stopped.message_count > 0 and len(landings) <= 400
+    assert landings == sorted(set(landings))  # what was written is intact, once each
+
+    # the recorder records the next bag, on a disk with room, completely
+    status, result = Campaign(harness, clients,
+                              campaign_goal("simulator", record=True, trials=20)).result()
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.bag_complete, result.bag_message
+    assert len(bag_landings(Path(result.bag_path))) == 20
+
+
+def test_a_campaign_whose_files_fill_the_disk_says_so_and_the_cli_exits_1(
+        harness, cell, clients, small_disk, tmp_path):
+    folder = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(small_disk))
+    kept = ParameterValue(type=ParameterType.PARAMETER_STRING,
+                          string_value=str(tmp_path / "montecarlo"))
+    assert set_parameter(harness, "monte_carlo_node", "output_dir", folder).successful
+    try:
+        status, result = Campaign(harness, clients,
+                                  campaign_goal("simulator", record=True, trials=400)).result()
+        assert status == GoalStatus.STATUS_ABORTED
+        assert not result.bag_complete and "No space left on device" in result.bag_message
+        assert "not written: No space left on device" in result.statistics.message
+        called = subprocess.run(
+            [sys.executable, "-m", "throw_cell.cli", "call", "montecarlo", "--mode",
+             "simulator", "--record", "--trials", "50", "--json"],
+            capture_output=True, text=True, timeout=120)
+        assert called.returncode == 1, called.stderr
+        assert "No space left on device" in called.stderr
+    finally:
+        assert set_parameter(harness, "monte_carlo_node", "output_dir", kept).successful

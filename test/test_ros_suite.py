@@ -51,6 +51,8 @@ from throw_planner.search.plan_table import plan_from_table
 from throw_planner.search.planner import plan_throw
 from throw_sim.plant import simulate_throws
 
+pytestmark = pytest.mark.dds
+
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 

@@ -460,8 +460,10 @@ def format_fields(result: dict) -> str:
 
 REFUSAL = {
     "call plan": lambda r: None if r["success"] else f"plan_throw refused: {r['message']}",
-    "call montecarlo": lambda r: None if r["complete"] else (
-        f"run_monte_carlo did not complete: {r['message'] or 'no reason given'}"),
+    "call montecarlo": lambda r: (
+        f"run_monte_carlo did not complete: {r['message'] or 'no reason given'}"
+        if not r["complete"] else f"the campaign's {r['bag_message']}"
+        if not r.get("bag_complete", True) else None),
     "table": lambda r: (f"plan table not usable: {r['reason']}" if not r["valid"] else None
                         if r["matches_parameters"] else
                         "the plan table was built for other parameters"),

@@ -186,4 +186,6 @@ STATISTICS_FIELDS = (
 def monte_carlo_summary(result) -> dict:
     statistics = result.statistics
     return {**{name: getattr(statistics, name) for name in STATISTICS_FIELDS},
-            "output_dir": result.output_dir, "bag_path": result.bag_path}
+            "output_dir": result.output_dir, "bag_path": result.bag_path,
+            **({"bag_complete": result.bag_complete, "bag_message": result.bag_message}
+               if result.bag_path else {})}

@@ -255,6 +255,8 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                     if not result.statistics.complete:
                         raise RuntimeError(f"campaign {label} incomplete: "
                                            f"{result.statistics.message}")
+                    if record and not result.bag_complete:
+                        raise RuntimeError(f"campaign {label}'s {result.bag_message}")
                     steps.end(f"(std {result.statistics.landing_std:.4f} m)")
                     return campaign_data(result)
 

@@ -165,15 +165,16 @@ class MonteCarloNode(CellNode):
             program = TorqueProgram.of_plan(plan)
             if goal.model_sources:
                 check_model_draws(config.arm, program, perturbations.model)
-        except ValueError as error:
-            statistics.message = f"refused: {error}"
+            folder = Path(self.parameters["output_dir"]) / campaign_id
+            folder.mkdir(parents=True, exist_ok=True)
+        except (ValueError, OSError) as error:
+            statistics.message = (f"refused: {error}" if isinstance(error, ValueError) else
+                                  f"cannot create {error.filename}: {error.strerror}")
             self.get_logger().warning(f"{campaign_id}: {statistics.message}")
             goal_handle.abort()
             result.statistics = statistics
             return result
 
-        folder = Path(self.parameters["output_dir"]) / campaign_id
-        folder.mkdir(parents=True, exist_ok=True)
         result.output_dir = str(folder.resolve())
         self.get_logger().info(f"{campaign_id}: {goal.trials} trials, mode {mode}, release x "
                                f"{plan.release_x:.4f} m ({plan.objective})")
@@ -199,7 +200,13 @@ class MonteCarloNode(CellNode):
         result.landings = (outcome.landing_x.tolist() if outcome
                            else [math.nan] * goal.trials)
         if finished is not None:
-            self.write_outputs(folder, finished, summary, done, statistics)
+            try:
+                self.write_outputs(folder, finished, summary, done, statistics)
+            except OSError as error:  # a full disk: the campaign's files are not complete
+                statistics.complete = False
+                statistics.message = "; ".join(filter(None, [
+                    statistics.message, f"trials.csv and summary.json in {folder} not "
+                    f"written: {error.strerror or error}"]))
         self.statistics_publisher.publish(statistics)
         self.stop_recording_of(result)  # after the statistics, so that the bag has them
         self.get_logger().info(
@@ -315,16 +322,18 @@ class MonteCarloNode(CellNode):
         return response.bag_path
 
     def stop_recording_of(self, result: RunMonteCarlo.Result) -> None:
+        """Close the campaign's bag; the result says whether it holds everything."""
         if not result.bag_path:
             return
         try:
             response = self.call(self.stop_client, StopRecording.Request(),
                                  self.parameters["recorder_stop_timeout"])
+            result.bag_complete, result.bag_message = response.success, (
+                "" if response.success else response.message)
         except CampaignError as error:
-            self.get_logger().error(f"recording {result.bag_path} not closed: {error}")
-            return
-        if not response.success:
-            self.get_logger().warning(f"recorder stop: {response.message}")
+            result.bag_complete, result.bag_message = False, f"bag not closed: {error}"
+        if not result.bag_complete:
+            self.get_logger().error(f"recording {result.bag_path}: {result.bag_message}")
 
     def call(self, client, request, timeout: float | None = None):
         if not client.service_is_ready():

@@ -62,6 +62,7 @@ class PlanTableStore:
         self._wanted: str | None = None  # key of the table loaded or being built
         self._stop = threading.Event()
         self._builder: threading.Thread | None = None
+        self.failure = ""  # why the current parameters' table could not be built
 
     @property
     def table(self) -> PlanTable | None:
@@ -73,7 +74,7 @@ class PlanTableStore:
         with self._lock:
             if self._wanted == key or self._stop.is_set():
                 return
-            self._wanted = key
+            self._wanted, self.failure = key, ""
             path = table_file(self.cache_dir, key)
             cached = load_cached(path, key, self._warn)
             if cached is not None:
@@ -102,6 +103,9 @@ class PlanTableStore:
         except BuildStoppedError:
             return
         except Exception as error:  # a full disk, a bad parameter set, a bug: say so
+            with self._lock:
+                if self._wanted == key:  # every answer says so too (planner_node)
+                    self.failure = f"the plan table was not built: {error}"
             self._warn(f"plan table not built ({type(error).__name__}): {error}; requests "
                        "are planned cold")
             return

@@ -100,6 +100,8 @@ class PlannerNode(CellNode):
         response.message = (f"release x = {plan.release_x:.4f} m, I_init = "
                             f"{response.plan.initial_angle_index:.2f}, dx_l/dmu_c = "
                             f"{response.plan.coulomb_sensitivity:.4f}")
+        if self.plan_table is not None and self.plan_table.failure:
+            response.message += f"; planned cold: {self.plan_table.failure}"
         # the latched plan has its points: a compact one's are written into its bytes
         self.plan_publisher.publish(
             serialized_plan(response.plan, *plan_samples(plan, config.arm))

@@ -19,6 +19,7 @@ cost more than taking and writing the messages.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import sys
 import threading
@@ -91,7 +92,28 @@ class Recording:
         self.counts: dict[str, int] = {}
         self.heard: set[str] = set()  # topics with a message published after the start
         self.last_message = time.monotonic()
+        self.lost = 0  # messages taken but not written
+        self.failure = ""  # the first write, flush or close that failed, and why
         self.lock = threading.Lock()
+
+    @property
+    def complete(self) -> bool:
+        """Everything taken is in the bag, and the bag is closed (or open) intact."""
+        return not self.failure
+
+    def fail(self, action: str, error: Exception) -> None:
+        """Keep the first failure; later ones follow from it (a full disk stays full)."""
+        if not self.failure:
+            reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+            self.failure = f"{action} failed: {reason}"
+
+    def problem(self) -> str:
+        """What the bag lacks, for a stop's answer and the log; empty when complete."""
+        if self.complete:
+            return ""
+        lost = f"{self.lost} messages not written, " if self.lost else ""
+        return (f"bag incomplete: {lost}{self.failure}; what was written before it is "
+                "readable (throw-cell recover BAG, if it has no metadata.yaml)")
 
     def add(self, topic: str, msgtype: str, offered: list[Qos]) -> None:
         with self.lock:
@@ -100,26 +122,28 @@ class Recording:
                 **connection_definition(self.typestore, msgtype))
             self.counts[topic] = 0
 
-    def write(self, topic: str, messages: list[tuple[int, bytes, int]]) -> None:
-        """A topic's messages as taken: (receive time, CDR bytes, publish time) [ns]. A
-        message the bag cannot take (a full disk) is lost, not the others; the first
-        such error is raised after them."""
+    def write(self, topic: str, messages: list[tuple[int, bytes, int]]) -> int:
+        """A topic's messages as taken: (receive time, CDR bytes, publish time) [ns]; how
+        many the bag could not take (a full disk): those are lost and counted, not the
+        others, and the first failure is kept (`failure`)."""
         with self.lock:
-            if self.writer is None:
-                return
+            if self.writer is None or not self.complete:  # the storage failed: it is left
+                self.lost += len(messages)                # as it was, readable
+                return len(messages)
             self.last_message = time.monotonic()  # a stop waits for quiet
             if max(published for _, _, published in messages) >= self.start_ns:
                 self.heard.add(topic)  # not only latched samples
             connection, write = self.connections[topic], self.writer.write
-            error = None
+            lost = 0
             for timestamp_ns, data, _ in messages:
                 try:
                     write(connection, timestamp_ns, data)
                     self.counts[topic] += 1
-                except Exception as failure:
-                    error = error or failure
-            if error is not None:
-                raise error
+                except Exception as error:
+                    lost += 1
+                    self.fail(f"writing {topic}", error)
+            self.lost += lost
+            return lost
 
     def flush(self) -> None:
         """Put what is written so far on disk as a complete MCAP chunk.
@@ -129,17 +153,28 @@ class Recording:
         (see throw_cell.bag.recover) although the file has no summary.
         """
         with self.lock:
-            if self.writer is None:
-                return
+            if self.writer is None or not self.complete:
+                return  # after a failure the chunk may be half written: leave the file
             storage = self.writer.storage  # rosbags' McapWriter: no public flush
-            if storage.chunk.bio.tell():
-                storage.close_chunk()
-            storage.bio.flush()
+            try:
+                if storage.chunk.bio.tell():
+                    storage.close_chunk()
+                storage.bio.flush()
+            except Exception as error:
+                self.fail("writing to disk", error)
 
     def close(self) -> int:
+        """Close the bag (its summary, metadata.yaml); the messages written."""
         with self.lock:
             if self.writer is not None:
-                self.writer.close()
+                if self.complete:
+                    try:
+                        self.writer.close()
+                    except Exception as error:
+                        self.fail("closing the bag", error)
+                if not self.complete:  # no summary, no metadata.yaml: recover reads the rest
+                    with contextlib.suppress(OSError):  # its buffer cannot go to disk either
+                        self.writer.storage.bio.close()
                 self.writer = None
             return sum(self.counts.values())
 
@@ -202,9 +237,11 @@ class RecorderNode(CellNode):
             response.success, response.message = False, "not recording"
             return response
         recording = self.stop()
-        response.success, response.bag_path = True, str(recording.path.resolve())
+        response.success, response.bag_path = recording.complete, str(recording.path.resolve())
         response.message_count = sum(recording.counts.values())
-        response.message = ", ".join(f"{topic}: {n}" for topic, n in recording.counts.items())
+        counts = ", ".join(f"{topic}: {n}" for topic, n in recording.counts.items())
+        problem = recording.problem()
+        response.message = f"{problem}; written {counts}" if problem else counts
         return response
 
     # ------------------------------------------------------------- recording
@@ -317,9 +354,12 @@ class RecorderNode(CellNode):
         self.recording = None
         count = recording.close()
         self.unsubscribe()
-        self.get_logger().info(
-            f"closed {recording.path}: {count} messages "
-            f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})")
+        closed = (f"closed {recording.path}: {count} messages "
+                  f"({', '.join(f'{t} {n}' for t, n in recording.counts.items())})")
+        if recording.complete:
+            self.get_logger().info(closed)
+        else:
+            self.get_logger().error(f"{closed}; {recording.problem()}")
         return recording
 
     def unsubscribe(self) -> None:
@@ -370,11 +410,7 @@ class RecorderNode(CellNode):
         while not self.stopping.wait(self.parameters["drain_period"]):
             self.subscribed.wait()
             for topic, (subscription, _, _) in list(self.streams.items()):
-                try:
-                    self.drain(topic, subscription)
-                except Exception as error:  # a bag it cannot write (disk full): say so
-                    self.get_logger().error(f"{topic}: cannot record a message: {error!r}",
-                                            throttle_duration_sec=1.0)
+                self.drain(topic, subscription)
 
     def drain(self, topic: str, subscription, limit: int = DRAIN_LIMIT) -> int:
         """Write what DDS has delivered on a stream, in one batch; how many.
@@ -393,8 +429,10 @@ class RecorderNode(CellNode):
                     break
                 messages.append((now(), taken[0], taken[1]["source_timestamp"]))
             recording = self.recording
-            if messages and recording is not None and topic in recording.connections:
-                recording.write(topic, messages)
+            if (messages and recording is not None and topic in recording.connections
+                    and recording.write(topic, messages)):  # a bag it cannot write (disk full)
+                self.get_logger().error(f"{topic}: cannot record: {recording.failure}",
+                                        throttle_duration_sec=1.0)
             return len(messages)
 
     def receive_clock(self) -> Callable[[], int]:

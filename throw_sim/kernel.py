@@ -129,6 +129,15 @@ def _integrate_span(theta, omega, torque_start, torque_end, duration, substeps, 
                   viscous, gravity, scratch)
 
 
+@njit(cache=True, error_model="numpy")
+def _integrate_apart(theta, omega, torque_start, torque_end, duration, substeps, mu, coupling,
+                    gravity_moment, viscous, gravity, taus, scratch):
+    """`_integrate_span` compiled once, not inlined, for the release's lanes and the
+    recorded follow-through (inlined where every trial runs: the block before release)."""
+    _integrate_span(theta, omega, torque_start, torque_end, duration, substeps, mu, coupling,
+                    gravity_moment, viscous, gravity, taus, scratch)
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def _release_sample(release_time, time_step, samples):
     """The sample a release falls after and the fraction of its interval it lies in."""
@@ -195,14 +204,14 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
                 if fraction > 0.0:
                     for j in range(3):
                         at_release[j] += fraction * (torque[i + 1, j] - torque[i, j])
-                    _integrate_span(alone_theta, alone_omega, torque[i], at_release,
+                    _integrate_apart(alone_theta, alone_omega, torque[i], at_release,
                                     fraction * time_step, substeps, alone_mu, coupling,
                                     gravity_moment, viscous, gravity, taus, alone_scratch)
                 for j in range(3):
                     release_theta[first + k, j] = alone_theta[j, 0]
                     release_omega[first + k, j] = alone_omega[j, 0]
                 if record and i < last:  # the rest of the interval without the payload
-                    _integrate_span(alone_theta, alone_omega, at_release, torque[i + 1],
+                    _integrate_apart(alone_theta, alone_omega, at_release, torque[i + 1],
                                     (1.0 - fraction) * time_step, substeps, alone_mu,
                                     released_coupling, released_gravity_moment, viscous,
                                     gravity, taus, alone_scratch)
@@ -215,7 +224,7 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
                                 mu, coupling, gravity_moment, viscous, gravity, taus, scratch)
             if record and i >= first_release:
                 if i > first_release:
-                    _integrate_span(free_theta, free_omega, torque[i], torque[i + 1],
+                    _integrate_apart(free_theta, free_omega, torque[i], torque[i + 1],
                                     time_step, substeps, mu, released_coupling,
                                     released_gravity_moment, viscous, gravity, taus, scratch)
                 for k in range(lanes):

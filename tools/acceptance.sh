@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Issue #9's acceptance: 10 consecutive `make test` runs from a fresh clone (even runs
+# The reliability acceptance: 10 consecutive `make test` runs from a fresh clone (even runs
 # beside a busy-loop process), then the DDS tests alone 20 more times (even runs busy). Results go to
 # WORKDIR/summary.txt, logs and pytest basetemps (node logs) beside it.
 # Usage: tools/acceptance.sh [WORKDIR] (default /tmp/accept); about 1 h 45 min at
 # 5-6 min a full run. FULL_RUNS and DDS_RUNS change the counts (10, 20); BUSY=all puts
-# a busy core beside every run (session 15: DDS_RUNS=5 FULL_RUNS=0 BUSY=all, ~15 min).
+# a busy core beside every run (DDS_RUNS=5 FULL_RUNS=0 BUSY=all: about 15 min).
 # Each log keeps pytest's summary of failed tests (-rfE).
 set -u
 repo="$(cd "$(dirname "$0")/.." && pwd)"

@@ -4,10 +4,9 @@ which action servers and services the observer still does not see after the resu
 A participant that hears nothing from another for that one's lease drops it; one that
 was dropped but did not drop the others in turn is not sent their endpoints again
 (Fast DDS issues #155, #457), and stays unseen. config/fastdds.xml's lease is what this
-measures (session 20, freezes of 3 s: with every lease 2 s, 2 of 12 freezes here and 3
-of 28 in the first probes left servers unseen for 15 s and more, though none of 31 with
-the observer made before the nodes; with 10 s and the recorder's 2 s, 0 of 15, and 0 of
-9 freezes of 5 s).
+measures: with every lease 2 s, freezes of 3 s can leave servers unseen for 15 s and
+more; with the shipped 10 s (the recorder's 2 s), none of 15 freezes of 3 s and none of 9
+of 5 s did.
 
 usage: .venv/bin/python tools/freeze_cell.py [--freeze S] [--cells N] [--repeats N]
        [--profile XML] [--node-profile XML] [--watch S]   (about 1 min a cell)
