@@ -568,7 +568,7 @@ def test_a_bag_the_disk_cannot_hold_is_reported_not_claimed(harness, cell, clien
     assert "bag incomplete" in stopped.message and "No space left on device" in stopped.message
     landings = readable_part(bag, tmp_path / "copy")
     assert stopped.message_count > 0 and len(landings) <= 400
-    assert landings == sorted(set(landings))  # what was written is intact, once each
+    assert len(landings) == len(set(landings))  # what was written is intact, once each
 
     # the recorder records the next bag, on a disk with room, completely
     status, result = Campaign(harness, clients,

@@ -157,6 +157,19 @@ def test_a_client_in_another_process_gets_the_plan(suite, paper_plan):
     assert "link_mass_3" in text.stdout
 
 
+def test_the_readmes_python_client_plans_and_runs_a_campaign(suite, paper_plan):
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("### From a ROS 2 Python program", 1)[1]
+    program = section.split("```python\n", 1)[1].split("```", 1)[0]
+    ran = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                         timeout=120)
+    assert ran.returncode == 0, ran.stderr
+    lines = ran.stdout.splitlines()
+    assert lines[0].startswith("True release x = 0.2")
+    assert f"predicted std {paper_plan.predicted_landing_std}" in lines[1]
+    assert lines[2].startswith("200 trials, landing std 0.")
+
+
 def test_a_refused_plan_call_exits_1_with_the_reason_on_stderr(suite):
     out = throw_cell_call("plan", "--release-x", "5.0")  # far out of reach
     assert out.returncode == 1, out.stderr
@@ -759,30 +772,36 @@ def test_a_stop_after_a_quiet_spell_still_takes_what_arrives_during_it(tmp_path)
     assert took >= 1.0
 
 
-def test_a_message_the_bag_cannot_take_is_logged_and_the_drain_goes_on(tmp_path):
-    """A write that fails (a full disk) loses that message, not the drain thread."""
+def test_a_message_the_bag_cannot_take_stops_the_bag_where_it_is_readable(tmp_path):
+    """A write that fails (a full disk): the messages before it stay readable, the later
+    ones are counted as lost (not written after a torn chunk), the drain thread goes on
+    and the recording says it is incomplete and why."""
     from rclpy.parameter import Parameter
+
+    from throw_cell.bag import recover
 
     topic, failures = "/fault_probe/landing", []
     with probe_recorder("/fault_probe", topic,
                         Parameter("drain_period", value=0.001)) as (recorder, start, source):
         start(tmp_path / "bag")
-        writer = recorder.recording.writer
-        write = writer.write
-
-        def failing_once(*args):
-            if not failures:
-                failures.append(threading.current_thread().name)
-                raise OSError(28, "No space left on device")
-            return write(*args)
-
-        writer.write = failing_once
-        source.publish(0, 10)
         recording = recorder.recording
-        wait_until(lambda: recording.counts[topic] == 9, what="the drain thread's writes")
+        source.publish(0, 5)
+        wait_until(lambda: recording.counts[topic] == 5, what="the first writes")
+        recorder.flush()  # on disk, as the flush timer would put them
+        def failing(*args):
+            failures.append(threading.current_thread().name)
+            raise OSError(28, "No space left on device")
+
+        recording.writer.write = failing
+        source.publish(5, 5)
+        wait_until(lambda: recording.lost == 5, what="the lost messages counted")
+        assert recorder.drainer.is_alive()
         recorder.stop()
-    assert failures == ["drain"]
-    assert [trial for _, trial in probe_landings(recording.path, topic)] == list(range(1, 10))
+    assert failures == ["drain"]  # tried once, then the bag is left as it was
+    assert not recording.complete and "No space left on device" in recording.problem()
+    assert not (recording.path / "metadata.yaml").exists()
+    recover(recording.path)
+    assert [trial for _, trial in probe_landings(recording.path, topic)] == list(range(5))
 
 
 @contextlib.contextmanager

@@ -183,10 +183,11 @@ class MonteCarloNode(CellNode):
                 result.bag_path = self.start_recording(
                     folder / "bag", self.parameters["simulators"] if mode == "simulator" else [])
             run_trials = self.run_batch if mode == "batch" else self.run_simulators
-            outcome, done, reason, notes = run_trials(goal_handle, plan, program,
+            outcome, done, reason, notes, thrown_by = run_trials(goal_handle, plan, program,
                                                       perturbations)
         except CampaignError as error:
             outcome, done, reason, notes = None, np.zeros(goal.trials, bool), str(error), []
+            thrown_by = []
         except BaseException:
             self.stop_recording_of(result)
             raise
@@ -201,7 +202,8 @@ class MonteCarloNode(CellNode):
                            else [math.nan] * goal.trials)
         if finished is not None:
             try:
-                self.write_outputs(folder, finished, summary, done, statistics)
+                self.write_outputs(folder, finished, summary, done, statistics,
+                                   [thrown_by[k] for k in np.flatnonzero(done)])
             except OSError as error:  # a full disk: the campaign's files are not complete
                 statistics.complete = False
                 statistics.message = "; ".join(filter(None, [
@@ -259,7 +261,7 @@ class MonteCarloNode(CellNode):
         done = np.zeros(trials, bool)
         for start in range(0, trials, chunk):
             if goal_handle.is_cancel_requested:
-                return outcome, done, "canceled", []
+                return outcome, done, "canceled", [], ["batch"] * trials
             part = slice(start, min(start + chunk, trials))
             piece = run_monte_carlo(arm, program, perturbations.subset(part), substeps,
                                     plan.flight.landing_height)
@@ -269,7 +271,7 @@ class MonteCarloNode(CellNode):
                 publish_stream(self.landing_publisher, self.landing_message(
                     k, outcome, perturbations, plan.flight.landing_height), self.get_logger())
             self.feedback(goal_handle, outcome, done, part.stop, part.stop - part.start)
-        return outcome, done, "", []
+        return outcome, done, "", [], ["batch"] * trials
 
     def run_simulators(self, goal_handle, plan, program, perturbations):
         """Every trial through a simulator's execute_trials; lost simulators' trials move."""
@@ -305,7 +307,7 @@ class MonteCarloNode(CellNode):
                      for s in simulators if s not in ready] + dispatch.notes
             if goal_handle.is_cancel_requested:
                 reason = "canceled"
-            return outcome, done, reason, notes
+            return outcome, done, reason, notes, dispatch.thrown_by
 
     # ------------------------------------------------------------- recording
     def start_recording(self, bag: Path, simulators: list[str]) -> str:
@@ -379,8 +381,9 @@ class MonteCarloNode(CellNode):
             statistics.histogram_counts = counts.tolist()
             statistics.histogram_edges = edges.tolist()
 
-    def write_outputs(self, folder: Path, finished, summary, done, statistics) -> None:
-        write_trials_csv(folder / "trials.csv", finished, np.flatnonzero(done))
+    def write_outputs(self, folder: Path, finished, summary, done, statistics,
+                      thrown_by: list[str]) -> None:
+        write_trials_csv(folder / "trials.csv", finished, np.flatnonzero(done), thrown_by)
         summary = {**summary, "campaign_id": statistics.campaign_id, "mode": statistics.mode,
                    "trials_requested": statistics.trials_requested,
                    "trials_done": statistics.trials_done, "complete": statistics.complete,

@@ -101,8 +101,8 @@ class CellNode(Node):
 
     rclpy gives every publisher two by default (incompatible QoS and type, which log a
     warning), and each is a waitable that its executor adds to the wait set it rebuilds
-    at every wake-up: a simulator's 12 made a wake-up cost 0.56-0.94 ms instead of
-    0.31-0.60 (in-process, README). A reader with incompatible QoS or type is still
+    at every wake-up: a simulator's 12 nearly doubled the cost of a wake-up. A reader
+    with incompatible QoS or type is still
     reported: by the reader's node, whose subscription warns the same way.
     """
 
@@ -134,7 +134,8 @@ class LockedActionClient(ActionClient):
 
     `listen(False)` takes the client out of its node's wait set: every client of a
     server gets the status and feedback of every goal, its own or not, and an idle
-    Monte-Carlo node spent 11-12 ms of CPU on each throw another client sent (README).
+    Monte-Carlo node spent more CPU on each throw another client sent than the
+    simulator spent throwing it.
     Out of it, DDS keeps only the last of those (keep-last topics), and rmw drops the
     answers to other clients' requests without waking anyone, as before.
     """
@@ -228,8 +229,8 @@ class LockedActionServer(ActionServer):
     set.
 
     Every status message lists each goal that rcl has not expired yet, and every client
-    of the server converts each one (three a goal): a simulator's status messages held
-    ~150 goals at 50 throws/s with a result_timeout of 3 s, 3.2 ms to convert each. Here
+    of the server converts each one (three a goal): with a result_timeout of seconds a
+    busy simulator's status messages hold hundreds of goals, each costly to convert. Here
     rcl expires a goal status_timeout after its end, and its result is kept for
     result_timeout from the end all the same (at least: it is forgotten at a later
     expiry), since result requests are answered from this server's own registry.
@@ -302,7 +303,7 @@ class LockedActionServer(ActionServer):
 class HexGoalId(np.ndarray):
     """A goal id's uint8[16] array that formats as hex. rclpy's ActionServer formats a
     request's goal id for a debug message whether debug is enabled or not, five times a
-    goal, and numpy's str of the array takes 0.14 ms (3% of a simulator's Python time);
+    goal, and numpy's str of the array is slow (a few % of a simulator's Python time);
     LockedActionServer views the ids of the requests it takes as this."""
 
     def __format__(self, spec: str) -> str:
@@ -494,9 +495,9 @@ def run(node_factory: Callable[[], Node], name: str, args: list[str] | None = No
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                           str(default_params_file().parent / profile))
     # ASYNCHRONOUS: writers hand samples to Fast DDS's sending thread, which packs the
-    # queued ones into few datagrams, outside the GIL (2900 JointStates: 170-260 UDP
-    # datagrams against 3100); a simulator's trial costs 6 ms of CPU against 7.2-9.4
-    # (README, benchmarks). SYNCHRONOUS sends on the calling thread, without waking that
+    # queued ones into few datagrams, outside the GIL (a throw's joint states in a tenth
+    # as many datagrams as samples), which makes a simulator's trial cheaper. SYNCHRONOUS
+    # sends on the calling thread, without waking that
     # one: for a node that answers requests rather than streams.
     os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", publication)
     keep_freed_memory()  # the kernels' arrays, for their next call (no page faults)

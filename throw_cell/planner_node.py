@@ -153,8 +153,8 @@ class PlannerNode(CellNode):
 
 def main(args: list[str] | None = None) -> int:
     # A plan's response and its two latched messages go out at once, not through Fast
-    # DDS's sending thread: a compact fixed-flight plan's response arrived 1.0 ms after
-    # its callback instead of 1.8-2.2 (README, benchmarks).
+    # DDS's sending thread, which a response would wait to wake (about half the round trip
+    # of a compact plan).
     return run(PlannerNode, "planner_node", args, threads=4, publication="SYNCHRONOUS")
 
 

@@ -124,8 +124,9 @@ class Recording:
 
     def write(self, topic: str, messages: list[tuple[int, bytes, int]]) -> int:
         """A topic's messages as taken: (receive time, CDR bytes, publish time) [ns]; how
-        many the bag could not take (a full disk): those are lost and counted, not the
-        others, and the first failure is kept (`failure`)."""
+        many the bag could not take. After a failed write (a full disk) nothing more is
+        written, so that what is on disk stays readable: the rest is counted as lost,
+        and the first failure is kept (`failure`)."""
         with self.lock:
             if self.writer is None or not self.complete:  # the storage failed: it is left
                 self.lost += len(messages)                # as it was, readable
@@ -134,16 +135,15 @@ class Recording:
             if max(published for _, _, published in messages) >= self.start_ns:
                 self.heard.add(topic)  # not only latched samples
             connection, write = self.connections[topic], self.writer.write
-            lost = 0
-            for timestamp_ns, data, _ in messages:
+            for written, (timestamp_ns, data, _) in enumerate(messages):
                 try:
                     write(connection, timestamp_ns, data)
-                    self.counts[topic] += 1
-                except Exception as error:
-                    lost += 1
+                except Exception as error:  # this one and the rest are lost
                     self.fail(f"writing {topic}", error)
-            self.lost += lost
-            return lost
+                    self.lost += len(messages) - written
+                    return len(messages) - written
+                self.counts[topic] += 1
+            return 0
 
     def flush(self) -> None:
         """Put what is written so far on disk as a complete MCAP chunk.

@@ -107,8 +107,8 @@ def with_points(message, field: str, values: np.ndarray, sec: np.ndarray,
     """The message serialized with its JointTrajectory `field` (3 joints) holding one
     point per row of values (one or more; 12 columns: positions, velocities,
     accelerations, effort), stamped sec, nanosec: what rclpy sends for it, without
-    building a point (a 235-point plan's compact message and its bytes 0.6 ms, against
-    0.9 to build its points and 0.6 to convert them). The message is not changed.
+    building a point (building the points and converting them costs more than twice as
+    much). The message is not changed.
 
     rclpy serializes a copy with two points of sentinel values; the first one's doubles
     show where the points start, which decides their alignment (POINT_RECORD or

@@ -326,7 +326,7 @@ class SimulatorNode(CellNode):
         come and go with its recordings; a stop and a start with no throw between leave
         the count as it was, and there the recorder's start has waited for this node's
         streams (`joint_reader_matched`) if it was named. A query of the readers' endpoint
-        ids would see that too, but costs 0.5 ms a topic a throw against 0.04.
+        ids would see that too, at ten times the cost a topic a throw.
         """
         deadline = time.monotonic() + self.parameters["match_timeout"]
         grown = False

@@ -36,10 +36,10 @@ class SimulatorClients:
     and until their last requests are answered.
 
     A client that listens is in its node's wait set, and every client of a server gets
-    the status and feedback of every goal: an idle Monte-Carlo node spent 11-12 ms of
-    CPU on each throw that another client sent. Each client is made once (by `make`,
-    an rclpy ActionClient with LockedActionClient's `listen` and `quiet`), so that it is
-    discovered long before its campaign; `settle` is called periodically.
+    the status and feedback of every goal: an idle Monte-Carlo node spent more CPU on
+    each throw that another client sent than the simulator did. Each client is made once
+    (by `make`, an rclpy ActionClient with LockedActionClient's `listen` and `quiet`), so
+    that it is discovered long before its campaign; `settle` is called periodically.
     """
 
     def __init__(self, make: Callable[[str], Any]) -> None:
@@ -132,6 +132,7 @@ class TrialDispatch:
                       for first in range(0, len(done), trials_per_goal)]
         self.pending = deque(range(len(self.goals)))
         self.owner: dict[int, Simulator] = {}
+        self.thrown_by = [""] * len(done)  # the simulator whose landing of a trial counts
         self.lock = threading.Lock()
         self.stopping = False
         self.notes: list[str] = []
@@ -276,6 +277,8 @@ class TrialDispatch:
             else:
                 for k, landing in zip(trials, landings, strict=True):
                     store_landing(self.outcome, k, landing)
+            for k in trials:
+                self.thrown_by[k] = simulator.name
             self.done[trials] = True
             count = int(self.done.sum())  # under the lock: each goal's count its own
         self.progress(count, len(trials))

@@ -68,8 +68,8 @@ def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscou
         r1 = torque[0] - mu * ((v1 > 0.0) - (v1 < 0.0)) - (e1 + e2 + e3) - viscous[0] * v1
         r2 = torque[1] - mu * ((v2 > 0.0) - (v2 < 0.0)) - (e2 + e3) - viscous[1] * v2
         r3 = torque[2] - mu * ((v3 > 0.0) - (v3 < 0.0)) - e3 - viscous[2] * v3
-        # symmetric 3x3 solve by the adjugate: its 6 cofactors, where compiled.inverse9's 9
-        # cost the Monte-Carlo 7% (2000 trials 9.6 -> 10.3 ms)
+        # symmetric 3x3 solve by the adjugate: its 6 cofactors (compiled.inverse9's 9
+        # make the Monte-Carlo measurably slower)
         d11 = k22 * k33 - k23 * k23
         d12 = k13 * k23 - k12 * k33
         d13 = k12 * k23 - k13 * k22

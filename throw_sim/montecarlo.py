@@ -176,19 +176,24 @@ def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Pertur
 
 
 def write_trials_csv(path: Path, result: MonteCarloResult,
-                     trial_ids: np.ndarray | None = None) -> None:
-    """One row per trial: the perturbation applied and where the ball landed."""
+                     trial_ids: np.ndarray | None = None,
+                     thrown_by: list[str] | None = None) -> None:
+    """One row per trial: the perturbation applied, where the ball landed and, given
+    thrown_by, which simulator threw it (the landing that counts, where a trial was
+    thrown twice)."""
     ids = np.arange(result.perturbations.trials) if trial_ids is None else trial_ids
     p, o = result.perturbations, result.outcome
     with open(path, "w", newline="") as stream:
         writer = csv.writer(stream)
         writer.writerow(["trial", "theta1_offset", "theta2_offset", "theta3_offset",
                          "coulomb_friction", *p.model, "release_x", "release_y",
-                         "release_vx", "release_vy", "flight_time", "landing_x", "failed"])
+                         "release_vx", "release_vy", "flight_time", "landing_x", "failed",
+                         *(["thrown_by"] if thrown_by is not None else [])])
         for k in range(p.trials):
             writer.writerow([int(ids[k]), *p.initial_offset[k].tolist(),
                              float(p.coulomb_friction[k]),
                              *(float(values[k]) for values in p.model.values()),
                              *o.release_position[k].tolist(), *o.release_velocity[k].tolist(),
                              float(o.flight_time[k]), float(o.landing_x[k]),
-                             int(o.failed[k])])
+                             int(o.failed[k]),
+                             *([thrown_by[k]] if thrown_by is not None else [])])

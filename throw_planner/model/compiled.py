@@ -48,10 +48,10 @@ def launch_from_one_thread() -> None:
     and while it manages more threads than there are cores its workers stop spinning
     (GOMP_SPINCOUNT throttled to 100) and sleep after every loop. A planner node's four
     executor threads each kept a team: every parallel loop of a plan then waited for
-    its worker to wake (the sweep's motion kernel 2.7-3.8 ms, 1.8-1.9 from one launcher).
-    A program that calls from one thread (the CLI, the benchmarks) has one team anyway
-    and is better off without the hand-over, which costs a thread's wake-up each loop
-    (in-process fixed-flight plans, best of 5: 7.6-10.3 ms against 7.5-7.8)."""
+    its worker to wake (the sweep's motion kernel about 1.5-2x slower than from one
+    launcher). A program that calls from one thread (the CLI, the benchmarks) has one
+    team anyway and is better off without the hand-over, which costs a thread's wake-up
+    each loop."""
     global _launcher
     with _launcher_lock:
         if _launcher is None:
@@ -83,7 +83,8 @@ def keep_freed_memory() -> bool:
     A fixed-flight plan allocates ~10 MB of arrays and frees them. By default glibc maps
     blocks above a dynamic threshold (128 kB, raised up to 32 MB as mapped blocks are
     freed) afresh and returns the top of its heap to the kernel once more than twice
-    that is free: each plan then took ~1100 page faults, 1.7 ms of its 9. Fixed
+    that is free: each plan then took about a thousand page faults, a fifth of its
+    time. Fixed
     thresholds (blocks up to 32 MB from the heap, up to 256 MB of free heap kept) leave
     none. Process-wide, so entry points call it (the nodes, the CLI, the benchmarks),
     not imports. False where the C library has no mallopt (not glibc)."""

@@ -13,7 +13,8 @@ grid: a new table is polished (`polish_table`), each entry refined from its neig
 throws where that lowers its objective (at 100 Nm, `combined`, 1.5-8 m: 5 m from 28.2 to
 16.9 mm, 8 m from 59.0 to 27.5 mm; a table is then only ever better than cold plans).
 Where two neighbours' optima lie on different branches, no interpolation carries over
-and every request between them would refine (30-40 ms); at a torque limit's edge a few
+and every request between them would refine (tens of times a table plan's time); at a
+torque limit's edge a few
 narrow pockets would. So a new table is split (`split_table`): its intervals are probed
 at their midpoints down to 1/2**SPLIT_DEPTH of a step, and a probe that would refine
 becomes an entry with its refined plan (down to SPLIT_WIDTH at a branch's switch).
