@@ -65,6 +65,8 @@ bench: setup dev
 	$(BIN)/python bench/run.py
 	@echo
 	$(BIN)/python bench/ros_suite.py
+	@echo
+	$(BIN)/python bench/multi_host.py
 
 clean:
 	rm -rf $(VENV) build
