@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # each test runs the CLI in a process of its own
+
 THROW_CELL = Path(sys.executable).parent / "throw-cell"
 PAPER = ("--flight", "fixed", "--torque-limits", "0", "0", "0")  # the paper's mode
 

@@ -17,6 +17,8 @@ from described_arms import ROBOTS, described, tool_state
 
 from throw_planner.search.planner import PlanningError, plan_throw
 
+pytestmark = pytest.mark.slow  # 50 targets a robot, each checked with Pinocchio
+
 TARGETS = 50
 TARGET_SEED = 8_675_309  # not a seed of any planning code path
 TARGET_BOX = ((0.4, 0.85), (0.0, 0.3))  # landing x and height [m] the configs reach
