@@ -7,24 +7,42 @@ BIN := $(VENV)/bin
 STAMPS := $(VENV)/.stamps
 BUILD := build/throw_interfaces
 INTERFACE_SOURCES := $(shell find throw_interfaces -type f)
+KERNEL_SOURCES := $(wildcard throw_sim/kernel.py throw_planner/*/kernel.py throw_planner/model/compiled.py)
 PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/throw_cell $(wildcard config/*.yaml config/*.xml) \
-  $(wildcard launch/*.py) $(wildcard throw_sim/kernel.py throw_planner/*/kernel.py throw_planner/model/compiled.py)
+  $(wildcard launch/*.py)
+PIP := $(BIN)/python -m pip install --quiet --no-compile
 
 .PHONY: setup dev demo test check lint bench clean
 
-setup: $(STAMPS)/package
+# Three jobs at once: the kernels compile while the wheels install and the interfaces build.
+setup:
+	@$(MAKE) --no-print-directory --jobs=3 --output-sync=target $(STAMPS)/package
 
 # The development tools, for the tests, lint and benchmarks; the demo needs none of them.
 dev: $(STAMPS)/dev
 
-$(STAMPS)/deps: requirements.txt
+$(STAMPS)/venv:
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -r requirements.txt
 	mkdir -p $(STAMPS) && touch $@
 
+# What compiling the kernels needs, first (setup.py needs setuptools); the same pins as
+# requirements.txt, so that its install leaves them alone while the kernels compile.
+$(STAMPS)/numba: $(STAMPS)/venv requirements.txt
+	$(PIP) $$(grep -oE '^(numpy|numba|setuptools)==[^ ]+' requirements.txt)
+	touch $@
+
+$(STAMPS)/deps: $(STAMPS)/numba requirements.txt
+	$(PIP) -r requirements.txt
+	touch $@
+
 $(STAMPS)/dev: $(STAMPS)/deps requirements-dev.txt
-	$(BIN)/python -m pip install --quiet -r requirements-dev.txt
+	$(PIP) -r requirements-dev.txt
+	touch $@
+
+# The numba kernels, compiled into the source tree's caches (the editable install's).
+$(STAMPS)/kernels: $(STAMPS)/numba $(KERNEL_SOURCES)
+	$(BIN)/python setup.py --quiet compile_kernels
 	touch $@
 
 # The interface package builds with CMake against the venv, which is its ament prefix.
@@ -38,11 +56,10 @@ $(STAMPS)/interfaces: $(STAMPS)/deps $(INTERFACE_SOURCES)
 	  || { tail -40 cmake.log build.log install.log 2>/dev/null; exit 1; }
 	touch $@
 
-$(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
+$(STAMPS)/package: $(STAMPS)/interfaces $(STAMPS)/kernels $(PACKAGE_SOURCES)
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e . \
 	  --config-settings editable_mode=compat
 	$(BIN)/python tools/link_data_files.py $(VENV)
-	$(BIN)/python setup.py --quiet compile_kernels
 	touch $@
 
 # The main job: the paper's experiment through the cell, into results/<time>/.
