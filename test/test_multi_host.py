@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import threading
 from collections import Counter
 from pathlib import Path
@@ -68,11 +69,12 @@ def test_a_campaign_survives_a_host_cut_off_and_the_host_rejoins(hosts, cell):
     cut = threading.Event()
 
     def cut_host_c(line: str) -> None:
-        if not cut.is_set() and f"{TRIALS // 5}/{TRIALS} trials" in line:
+        progress = re.search(r"(\d+)/\d+ trials", line)
+        if not cut.is_set() and progress and int(progress.group(1)) >= TRIALS // 5:
             hosts.link("c", up=False)  # a fifth of the way through
             cut.set()
 
-    result = campaign(hosts, TRIALS, cut_host_c)
+    result = campaign(hosts, TRIALS, on_progress=cut_host_c)
     assert cut.is_set()
     assert result["complete"] and result["trials_done"] == TRIALS, result["message"]
     assert "simulator_node_2 lost" in result["message"]
