@@ -13,9 +13,11 @@ import re
 import threading
 import time
 from types import SimpleNamespace
+from unittest import mock
 
 import numpy as np
 
+from throw_cell import trial_dispatch
 from throw_cell.monte_carlo_node import empty_outcome
 from throw_cell.trial_dispatch import (
     GOAL_ATTEMPTS,
@@ -177,10 +179,29 @@ def test_a_simulator_that_answered_and_then_answers_no_request_is_lost_after_one
     assert campaign.run(canceled=lambda: False, poll=0.01) == ""
     assert campaign.done.all() and not campaign.outcome.failed.any()
     [note] = campaign.notes
+    # its two unanswered goals, and the four it finished just before it fell silent: what
+    # it published for those may not have left it (DELIVERY_WINDOW)
     assert re.fullmatch(rf"killed lost \(no answer to its goal request for trials "
                         rf"\[{killed.sent[4]}\] in 0\.[2-9] s, after it answered others\); its "
-                        rf"trials \[{killed.sent[4]}, {killed.sent[5]}\] went to good", note), note
+                        rf"trials {re.escape(trial_runs(sorted(killed.sent)))} went to good",
+                        note), note
     assert len(killed.sent) == 6  # its two last requests were not sent again
+    assert all([k] in good.goals for k in killed.sent)  # all six thrown by good
+    assert {campaign.thrown_by[k] for k in killed.sent} == {"good"}
+    np.testing.assert_allclose(campaign.outcome.landing_x, 5.0 + np.arange(40) / 1000)
+
+
+def test_only_the_goals_finished_just_before_the_silence_are_thrown_again():
+    """A simulator that finished goals long before it fell silent keeps those."""
+    good, killed = FakeClient(), FakeClient(dies_after=4)
+    good.delay = 0.05
+    campaign = dispatch({"good": good, "killed": killed}, trials=40, silence=0.2)
+    with mock.patch.object(trial_dispatch, "DELIVERY_WINDOW", 0.0):
+        assert campaign.run(canceled=lambda: False, poll=0.01) == ""
+    assert campaign.done.all()
+    thrown_again = [k for k in killed.sent[:4] if [k] in good.goals]
+    assert len(thrown_again) <= 1  # at most the one whose result was the last it sent
+    assert {campaign.thrown_by[k] for k in killed.sent[4:]} == {"good"}
 
 
 def test_a_simulator_out_of_the_graph_for_graph_grace_is_lost():

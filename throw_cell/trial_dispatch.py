@@ -24,6 +24,10 @@ import numpy as np
 
 from throw_sim.plant import ThrowOutcome
 
+# [s] a lost simulator's goals that finished this long before it was last heard are thrown
+# again: their results came, but what it published just before them (landings, joint
+# states, sent after the result by DDS's sending thread) may not have left its host
+DELIVERY_WINDOW = 1.0
 GOAL_ATTEMPTS = 3  # requests for a trial's goal before a simulator that answers none is lost
 GRAPH_GRACE = 1.0  # [s] a simulator whose action server is out of the graph this long is
 # lost (discovery can hide a live server for a moment: a machine that stalled every node)
@@ -96,6 +100,7 @@ class Simulator:
     last_heard: float = 0.0
     answered: bool = False  # it has answered a goal request of this campaign
     out_of_graph_since: float | None = None  # [monotonic s] while its server is not seen
+    finished: dict[int, float] = field(default_factory=dict)  # goal: when its result came
     lost: bool = False
 
 
@@ -279,6 +284,7 @@ class TrialDispatch:
                     store_landing(self.outcome, k, landing)
             for k in trials:
                 self.thrown_by[k] = simulator.name
+            simulator.finished[u] = simulator.last_heard
             self.done[trials] = True
             count = int(self.done.sum())  # under the lock: each goal's count its own
         self.progress(count, len(trials))
@@ -293,16 +299,22 @@ class TrialDispatch:
             handle.cancel_goal_async()
 
     def lose(self, simulator: Simulator, why: str) -> None:
-        """With the lock held: give up on a simulator and queue its goals again."""
-        goals = sorted(simulator.in_flight)
+        """With the lock held: give up on a simulator and queue its goals again, with those
+        it finished within DELIVERY_WINDOW of falling silent."""
+        recent = sorted(u for u, at in simulator.finished.items()
+                        if at >= simulator.last_heard - DELIVERY_WINDOW
+                        and self.thrown_by[self.goals[u][0]] == simulator.name)
+        for u in recent:
+            self.done[self.goals[u]] = False
+        for u in simulator.in_flight:
+            del self.owner[u]
+        goals = sorted([*simulator.in_flight, *recent])
         trials = [k for u in goals for k in self.goals[u]]
         self.superfluous += simulator.accepted.values()
         simulator.lost = True
         simulator.in_flight.clear()
         simulator.accepted.clear()
         simulator.requested.clear()
-        for u in goals:
-            del self.owner[u]
         self.pending.extendleft(reversed(goals))
         others = [s.name for s in self.alive()]
         note = (f"{simulator.name} lost ({why}); its trials {trial_runs(trials)} "
