@@ -1078,7 +1078,7 @@ def test_a_goal_held_up_past_result_timeout_still_gets_its_result(server):
     has expired (result_timeout from its end; here 1 s): the task waits, after
     succeed(), until the expiry has run. rclpy's own forgets the goal, and the late
     result ends the executor's spin with a KeyError (ros2/rclpy#1667): a node would
-    exit, as a simulator held up by a blocked publish could (README, known gaps). Once
+    exit, as a simulator held up by a blocked publish could. Once
     that case fails, rclpy keeps such results and LockedActionServer can go."""
     from action_msgs.msg import GoalStatus
     from rclpy.action import ActionServer

@@ -6,7 +6,7 @@ does. As there, a recording subscribes at its start and unsubscribes at its stop
 bag holds what is published after its start, and the last samples of latched topics
 (the plan being thrown); topics that appear later are picked up while recording. An
 idle recorder has no subscriptions, so the simulators send it nothing (a subscribed
-one took a sixth of their throws a second, README). The bag is closed on stop, on
+one slowed their throws measurably). The bag is closed on stop, on
 SIGINT/SIGTERM and when the node is destroyed; while recording, what has arrived is put
 on disk every `flush_period`, so that a recorder killed outright leaves a file
 `throw-cell recover` turns into a complete bag.

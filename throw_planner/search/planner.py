@@ -125,7 +125,7 @@ def objective_value(evaluation: ReleaseEvaluation, objective: str,
 def objective_residuals(objective: str) -> Callable[[ReleaseEvaluation], np.ndarray] | None:
     """Residuals whose norm is objective_value, for a Gauss-Newton refine: I_init's (eq.
     57). The objectives that weigh mu_c get none: their Coulomb pattern jumps as a throw
-    moves (see the README), and Gauss-Newton's longer steps found worse optima there
+    moves (its sign pattern), and Gauss-Newton's longer steps found worse optima there
     (`combined` at 5 m 0.105 against SLSQP's 0.068; `coulomb` at 3 m 7 times worse)."""
     if objective == "initial_angle":
         return lambda evaluation: evaluation.initial_angle_sensitivity
