@@ -331,16 +331,19 @@ def test_parallel_kernels_start_from_one_launcher_thread_once_asked(monkeypatch)
 
 def test_kept_freed_memory_spares_the_page_faults_of_a_sweep():
     """With glibc's thresholds fixed, a sweep's arrays come back from the heap: another
-    sweep of the same size takes (almost) no page faults. A fresh process shows how
-    many it takes without."""
+    sweep of the same size takes (almost) no page faults. The control gives the memory
+    back to the kernel after each sweep (malloc_trim), as glibc's defaults may: then each
+    sweep faults its arrays in again. (Whether the defaults do depends on the heap's
+    layout, which differs from process to process.)"""
     script = (
-        "import resource, sys\n"
+        "import ctypes, ctypes.util, resource, sys\n"
         "import numpy as np\n"
         "from throw_planner.model.arm import UNLIMITED, ArmModel\n"
         "from throw_planner.model.compiled import keep_freed_memory\n"
         "from throw_planner.motion.trajectory import throw_motion\n"
         "from throw_planner.sensitivity.linearization import evaluate_motion\n"
         "from throw_planner.motion.ballistics import ThrowTask\n"
+        "trim = ctypes.CDLL(ctypes.util.find_library('c')).malloc_trim\n"
         "if sys.argv[1] == 'kept':\n"
         "    assert keep_freed_memory()\n"
         "arm, task = ArmModel(), ThrowTask()\n"
@@ -350,8 +353,10 @@ def test_kept_freed_memory_spares_the_page_faults_of_a_sweep():
         "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
         "for _ in range(5):\n"
         "    evaluate_motion(arm, throw_motion(arm, task, candidates, 1e-3))\n"
+        "    if sys.argv[1] == 'trimmed':\n"
+        "        trim(0)\n"
         "print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 5)\n")
     faults = {mode: float(subprocess.run([sys.executable, "-c", script, mode], check=True,
                                          capture_output=True, text=True).stdout)
-              for mode in ("default", "kept")}
-    assert faults["kept"] < 20 and faults["default"] > 200, faults
+              for mode in ("trimmed", "kept")}
+    assert faults["kept"] < 20 and faults["trimmed"] > 200, faults

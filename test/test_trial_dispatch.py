@@ -324,3 +324,15 @@ def test_simulator_clients_listen_only_while_a_campaign_uses_them():
     assert not second.listening
     with clients.in_use():
         assert first.listening and second.listening
+
+
+def test_the_last_simulator_keeps_its_finished_goals_when_lost():
+    """With no simulator left to throw them again, the trials whose results came stay
+    done: the campaign reports them, and only the unanswered ones as not done."""
+    killed = FakeClient(dies_after=4)
+    campaign = dispatch({"killed": killed}, trials=40, silence=0.2)
+    assert campaign.run(canceled=lambda: False, poll=0.01) != ""
+    done = np.flatnonzero(campaign.done).tolist()
+    assert done == sorted(killed.sent[:4])
+    np.testing.assert_allclose(campaign.outcome.landing_x[done], 5.0 + np.array(done) / 1000)
+    assert np.isnan(np.delete(campaign.outcome.landing_x, done)).all()

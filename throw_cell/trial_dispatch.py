@@ -301,10 +301,12 @@ class TrialDispatch:
     def lose(self, simulator: Simulator, why: str) -> None:
         """With the lock held: give up on a simulator and queue its goals again, with those
         it finished within DELIVERY_WINDOW of falling silent."""
+        survivors = [s for s in self.alive() if s is not simulator]
         recent = sorted(u for u, at in simulator.finished.items()
-                        if at >= simulator.last_heard - DELIVERY_WINDOW
+                        if survivors and at >= simulator.last_heard - DELIVERY_WINDOW
                         and self.thrown_by[self.goals[u][0]] == simulator.name)
-        for u in recent:
+        for u in recent:  # not done until another simulator has thrown them
+            forget_trials(self.outcome, self.goals[u])
             self.done[self.goals[u]] = False
         for u in simulator.in_flight:
             del self.owner[u]
@@ -334,6 +336,15 @@ def trial_runs(trials) -> str:
             runs.append([k])
     return "[" + ", ".join(f"{run[0]}-{run[-1]}" if len(run) >= 3 else
                            ", ".join(map(str, run)) for run in runs) + "]"
+
+
+def forget_trials(outcome: ThrowOutcome, trials: list[int]) -> None:
+    """The trials' results back to not known (NaN, not failed)."""
+    outcome.release_position[trials] = math.nan
+    outcome.release_velocity[trials] = math.nan
+    outcome.landing_x[trials] = math.nan
+    outcome.flight_time[trials] = math.nan
+    outcome.failed[trials] = False
 
 
 def store_landing(outcome: ThrowOutcome, k: int, landing: Any) -> None:
