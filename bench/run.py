@@ -1,5 +1,6 @@
 """Benchmarks of the core (not tests): the paper's sweep, a 2000-trial Monte-Carlo,
-free-flight plans and plans from a plan table.
+free-flight plans, plans from a plan table, real arms and the identification of an arm
+from its recorded throws.
 
 Each is timed side by side with a straightforward implementation (the sweep one
 candidate at a time with the eq. 31-33 products formed literally; the Monte-Carlo as
@@ -15,6 +16,7 @@ import numpy as np
 
 from throw_cell.params import default_params_file, load_config
 from throw_planner.model.compiled import keep_freed_memory
+from throw_planner.model.identification import RecordedThrow, identify
 from throw_planner.motion.follow_through import follow_through
 from throw_planner.motion.trajectory import throw_motion
 from throw_planner.search.plan_table import TableRange, build_plan_table, plan_from_table
@@ -29,7 +31,8 @@ from throw_planner.sensitivity.linearization import (
 from throw_planner.sensitivity.second_order import landing_expansion, landing_expansions
 from throw_planner.sensitivity.uncertainty import UncertaintyBudget
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
-from throw_sim.plant import TorqueProgram, integrate_numpy
+from throw_sim.plant import TorqueProgram, integrate_numpy, simulate_throws
+from throw_sim.plant_error import PlantError
 
 CONFIG = default_params_file().parent
 
@@ -157,6 +160,35 @@ def main() -> None:
 
 
     real_arms(limited, config)
+    identification(limited, config)
+
+
+def identification(limited, config) -> None:
+    """20 recorded throws of an arm off the model (0.02-0.03 kg, 0.2-0.3 Nm s/rad, 2-3%
+    gains, 0.1 Nm offsets, 0.5 Nm Coulomb), identified."""
+    targets = (3.0, 5.0, 7.0, 4.0)
+    plant = PlantError({"link_mass_1": 0.03, "link_mass_2": -0.025, "link_mass_3": 0.02,
+                        "viscous_friction_1": 0.3, "viscous_friction_2": -0.2,
+                        "viscous_friction_3": 0.25, "torque_gain_1": 0.02,
+                        "torque_gain_2": -0.03, "torque_gain_3": 0.025, "torque_offset_1": 0.1,
+                        "torque_offset_2": -0.1, "torque_offset_3": 0.1}, (0.5, 0.5, 0.5))
+    rng = np.random.default_rng(0)
+    throws = []
+    for target in targets:
+        plan = plan_throw(config.arm, config.task.aimed_at(target), limited, config.uncertainty)
+        program = TorqueProgram.of_plan(plan)
+        arm, applied, _ = plant.true_throw(config.arm, program)
+        for _ in range(5):
+            history = simulate_throws(arm, applied, rng.normal(0, 0.005, (1, 3)),
+                                      plant.coulomb(0.0), record=True).joint_trajectory[..., 0]
+            throws.append(RecordedThrow(program.time_step, history[:, 0], history[:, 1],
+                                        program.torque, program.release_time))
+    elapsed = best_of(5, lambda: identify(config.arm, throws))
+    result = identify(config.arm, throws)
+    print(f"\n(h) identification of {len(throws)} recorded throws ({result.samples} samples, "
+          f"{len(result.estimate)} parameters): {elapsed * 1e3:.0f} ms (goal <= 2 s); torque "
+          f"residual {np.max(result.residual_rms):.2g} Nm against the nominal model's "
+          f"{np.max(result.nominal_residual_rms):.2g}")
 
 
 def real_arms(limited, config) -> None:

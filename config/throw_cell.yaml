@@ -65,6 +65,20 @@
       release_delay_std: 0.001             # the gripper lets go this late or early [s]
     simulation:
       substeps: 1                          # RK4 steps per torque sample
+    # The emulated robot: how the simulated arm differs from the model above (the
+    # planner does not know). Zeros: the model's arm. Identify it from recorded throws:
+    # throw-cell identify BAG... --out arm.yaml
+    plant:
+      link_mass_offset: [0.0, 0.0, 0.0]         # [kg]
+      link_length_offset: [0.0, 0.0, 0.0]       # [m]
+      viscous_friction_offset: [0.0, 0.0, 0.0]  # [Nm s/rad]
+      torque_gain: [0.0, 0.0, 0.0]              # applied = (1 + k) commanded + offset
+      torque_offset: [0.0, 0.0, 0.0]            # [Nm]
+      payload_mass_offset: 0.0                  # [kg]
+      coulomb_friction: [0.0, 0.0, 0.0]         # [Nm] per joint (eq. 50)
+      release_delay: 0.0                        # [s] mean, after the planned release
+      release_delay_jitter: 0.0                 # [s] std from throw to throw
+      seed: 0                                   # of the jitter
     montecarlo:
       trials: 2000
       seed: 0

@@ -23,7 +23,7 @@ def test_acceleration_equals_forward_dynamics():
         omega = rng.normal(size=(3, lanes)) * 5.0
         omega[:, :3] = 0.0  # sign(0) = 0: no Coulomb force at rest
         torque = rng.normal(size=3) * 20.0
-        mu = rng.uniform(0, 2, lanes)
+        mu = rng.uniform(0, 2, (3, lanes))  # each joint's own
         acceleration(theta, omega, torque, mu, *arm_arguments(arm), out)
         expected = arm_acceleration(arm, theta, omega, torque[:, None], mu)
         np.testing.assert_allclose(out, expected, rtol=1e-11, atol=1e-11)
@@ -31,14 +31,18 @@ def test_acceleration_equals_forward_dynamics():
 
 def test_integration_equals_a_numpy_rk4(arm, task):
     program = TorqueProgram.from_motion(evaluate(arm, task, np.array([0.3]), 1e-3).motion)
-    offsets = np.array([[0.0, 0.0, 0.0], [0.01, -0.02, 0.005]])
-    coulomb = np.array([0.0, 0.7])
+    offsets = np.array([[0.0, 0.0, 0.0], [0.01, -0.02, 0.005], [0.0, 0.01, 0.0]])
+    coulomb = np.array([[0.0, 0.0, 0.0], [0.7, 0.7, 0.7], [0.2, 0.9, 0.05]])  # per joint
     outcome = simulate_throws(arm, program, offsets, coulomb, substeps=2, record=True)
     theta, omega = integrate_numpy(arm, program, offsets, coulomb, 2)
     np.testing.assert_allclose(outcome.joint_trajectory[-1, 0], theta, atol=1e-11)
     np.testing.assert_allclose(outcome.joint_trajectory[-1, 1], omega, atol=1e-9)
     np.testing.assert_allclose(outcome.joint_trajectory[0, 0].T,
                                program.start_theta + offsets, atol=0)
+    same = simulate_throws(arm, program, offsets[:2], coulomb[:2, 0], substeps=2)
+    np.testing.assert_array_equal(same.landing_x, outcome.landing_x[:2])  # mu_c on every joint
+    assert abs(outcome.landing_x[2] - simulate_throws(arm, program, offsets[2:], 0.9,
+                                                      substeps=2).landing_x[0]) > 1e-3
 
 
 def test_batch_size_does_not_change_a_trial(arm, task):

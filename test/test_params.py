@@ -55,10 +55,28 @@ def write(tmp_path, parameters) -> Path:
     ({"task": {"landing_velocity": [2.0, 3.0]}}, "v_y must be negative"),
     ({"uncertainty": {"initial_angle_std": -0.1}}, "'uncertainty.initial_angle_std' = -0.1"),
     ({"montecarlo": {"trials": 0}}, "'montecarlo.trials' = 0 is outside"),
+    ({"plant": {"link_mass_offset": [-0.6, 0.0, 0.0]}},
+     r"plant\.\* makes an impossible arm: arm\.link_masses must be positive"),
+    ({"plant": {"coulomb_friction": [0.1, -0.1, 0.0]}}, "'plant.coulomb_friction' = -0.1"),
 ])
 def test_bad_values_name_the_parameter(tmp_path, parameters, message):
     with pytest.raises(ValueError, match=message):
         load_config(write(tmp_path, parameters))
+
+
+def test_plant_parameters_make_the_simulated_arm(tmp_path):
+    """plant.* in the /** section: the simulators' arm, which the planner's model lacks."""
+    config = load_config(write(tmp_path, {"plant": {
+        "link_mass_offset": [0.03, -0.025, 0.02], "torque_gain": [0.02, 0.0, 0.0],
+        "coulomb_friction": [0.4, 0.3, 0.2], "release_delay": 0.001,
+        "release_delay_jitter": 0.0002, "seed": 7}}))
+    assert config.plant.errors == {"link_mass_1": 0.03, "link_mass_2": -0.025,
+                                   "link_mass_3": 0.02, "torque_gain_1": 0.02,
+                                   "release_delay": 0.001}
+    assert config.plant.coulomb_friction == (0.4, 0.3, 0.2)
+    assert (config.plant.release_delay_jitter, config.plant.seed) == (0.0002, 7)
+    assert config.arm == load_config(CONFIG).arm  # the planner's model is unchanged
+    assert load_config(CONFIG).plant.nominal
 
 
 def test_partial_file_keeps_other_defaults(tmp_path):

@@ -2,7 +2,8 @@
 
 plan, sweep and montecarlo use the core without ROS; up starts the ROS 2 suite and
 call talks to a running one (both import ROS only when used); recover mends a bag
-whose recorder was killed; table builds or inspects the planner node's plan table.
+whose recorder was killed; table builds or inspects the planner node's plan table;
+identify fits the arm to the throws of recorded bags.
 """
 
 from __future__ import annotations
@@ -106,6 +107,13 @@ def build_parser() -> argparse.ArgumentParser:
                       "(metadata.yaml and an indexed MCAP file, as `ros2 bag reindex`)")
     recover.add_argument("bag", type=Path, help="the bag folder")
 
+    identify = command("identify", "identify the arm from recorded throws (bags of the "
+                       "cell): masses, frictions, actuators, with 95%% intervals")
+    identify.add_argument("bags", type=Path, nargs="+", metavar="BAG", help="bag folders")
+    identify.add_argument("--out", type=Path, help="write the identified arm as a parameter "
+                          "file to load after the cell's own (--params-file ... --params-file "
+                          "OUT)")
+
     up = command("up", "start the ROS 2 suite (planner, simulator, Monte-Carlo, recorder)")
     up.add_argument("--simulators", type=int, default=1, help="simulator nodes to start")
     up.add_argument("--respawn", type=float, nargs="?", const=3.0, default=None,
@@ -160,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         print(f"{PROG}: {error}", file=sys.stderr)
         return 2
-    except RuntimeError as error:  # the suite did not answer
+    except RuntimeError as error:  # the suite did not answer, a bag with nothing to identify
         print(f"{PROG}: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
@@ -251,6 +259,42 @@ def run_recover(config: CellConfig, args: argparse.Namespace) -> dict:
             "damaged_file_kept_as": str(recovered.damaged_file)}
 
 
+def run_identify(config: CellConfig, args: argparse.Namespace) -> dict:
+    from throw_cell.calibration import (
+        identification_summary,
+        parameter_file_text,
+        recorded_throws,
+    )
+    from throw_planner.model.identification import identify
+
+    try:
+        identification = identify(config.arm, recorded_throws(config.arm, args.bags))
+    except ValueError as error:  # a bag it cannot read or use, data that determine nothing
+        raise RuntimeError(f"identify: {error}") from None
+    summary = identification_summary(identification)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(parameter_file_text(identification, args.bags))
+        summary["parameter_file"] = str(args.out)
+    return summary
+
+
+def format_identification(r: dict) -> str:
+    lines = [f"throws               {r['throws']} ({r['samples']} samples used)",
+             "torque residual rms  " + ", ".join(
+                 f"{new:.4g} Nm (nominal model {old:.4g})" for new, old in zip(
+                     r["residual_rms"], r["nominal_residual_rms"], strict=True)),
+             f"  {'parameter':<22} {'value':>12} {'std':>10}  95% interval"]
+    lines += [f"  {p['name']:<22} {p['value']:12.6g} {p['std']:10.3g}  "
+              f"[{p['interval_95'][0]:.6g}, {p['interval_95'][1]:.6g}] {p['unit']}"
+              for p in r["parameters"]]
+    lines += [f"  {name:<22} not in the data: its joint moved one way only"
+              for name in r["one_way"]]
+    if "parameter_file" in r:
+        lines.append(f"parameter file       {r['parameter_file']}")
+    return "\n".join(lines)
+
+
 def run_table(config: CellConfig, args: argparse.Namespace) -> dict:
     from throw_cell.plan_tables import config_key, default_cache_dir, table_file
     from throw_planner.search.plan_table import CorruptTableError, PlanTable, build_plan_table
@@ -322,7 +366,8 @@ def run_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
     program = TorqueProgram.of_plan(plan)
     started = time.perf_counter()
     height = plan.flight.landing_height
-    result = run_monte_carlo(config.arm, program, perturbations, config.substeps, height)
+    result = run_monte_carlo(config.arm, program, perturbations, config.substeps, height,
+                             config.plant)
     elapsed = time.perf_counter() - started
     nominal = simulate_throws(config.arm, program, np.zeros((1, 3)), 0.0, config.substeps,
                               landing_height=height)
@@ -471,10 +516,10 @@ REFUSAL = {
 """What a call's answer says went wrong (None: it succeeded)."""
 COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo,
             "call plan": run_call_plan, "call montecarlo": run_call_montecarlo,
-            "recover": run_recover, "table": run_table}
+            "recover": run_recover, "table": run_table, "identify": run_identify}
 TEXT = {"plan": format_plan, "sweep": format_sweep, "montecarlo": format_montecarlo,
         "call plan": format_call_plan, "call montecarlo": format_fields,
-        "recover": format_fields, "table": format_table}
+        "recover": format_fields, "table": format_table, "identify": format_identification}
 
 
 if __name__ == "__main__":

@@ -34,9 +34,9 @@ from throw_cell.report import write_report
 from throw_cell.robustness_map import FULL, MapLayout, robustness_map
 from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
+from throw_planner.model.perturbation import PER_JOINT_SOURCES
 from throw_planner.search.plan_table import TableRange
 from throw_planner.search.planner import plan_throw
-from throw_planner.sensitivity.model_sensitivity import PER_JOINT_SOURCES
 from throw_planner.sensitivity.uncertainty import MODEL_SOURCES, Uncertainty
 from throw_sim.model_trials import plant_sensitivity
 from throw_sim.montecarlo import campaign_summary, draw_perturbations, run_monte_carlo

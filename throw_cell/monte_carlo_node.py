@@ -264,7 +264,8 @@ class MonteCarloNode(CellNode):
                 return outcome, done, "canceled", [], ["batch"] * trials
             part = slice(start, min(start + chunk, trials))
             piece = run_monte_carlo(arm, program, perturbations.subset(part), substeps,
-                                    plan.flight.landing_height)
+                                    plan.flight.landing_height, self.parameters.config.plant,
+                                    np.arange(part.start, part.stop))
             store(outcome, part, piece.outcome)
             done[part] = True
             for k in range(part.start, part.stop):

@@ -22,11 +22,12 @@ from throw_planner.model.description import (
     planar_arm,
     resolve_description,
 )
+from throw_planner.model.perturbation import PER_JOINT_SOURCES
 from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.free_flight import FreeFlightConfig
 from throw_planner.search.plan_table import TableRange
 from throw_planner.search.planner import FLIGHTS, OBJECTIVES, PlannerConfig, Uncertainty
-from throw_planner.sensitivity.model_sensitivity import PER_JOINT_SOURCES
+from throw_sim.plant_error import PlantError
 
 PACKAGE = "throw_cell"
 
@@ -167,6 +168,31 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("uncertainty.release_delay_std", 0.001,
                   "std of the moment the gripper lets go [s] (budget)", 0.0, 0.1),
     ParameterSpec("simulation.substeps", 1, "RK4 steps per torque sample", 1, 1000),
+    # The emulated robot: what the simulated arm has that the planner's model does not
+    # (throw_sim.plant_error); every simulated throw, on top of its goal's perturbation.
+    ParameterSpec("plant.link_mass_offset", [0.0, 0.0, 0.0],
+                  "the simulated arm's link masses minus the model's [kg]", -100.0, 100.0),
+    ParameterSpec("plant.link_length_offset", [0.0, 0.0, 0.0],
+                  "the simulated arm's link lengths minus the model's [m]", -10.0, 10.0),
+    ParameterSpec("plant.viscous_friction_offset", [0.0, 0.0, 0.0],
+                  "the simulated arm's viscous friction minus the model's [Nms/rad]",
+                  -100.0, 100.0),
+    ParameterSpec("plant.torque_gain", [0.0, 0.0, 0.0],
+                  "the simulated actuators' gains k: they apply (1 + k) commanded + offset",
+                  -0.9, 10.0),
+    ParameterSpec("plant.torque_offset", [0.0, 0.0, 0.0],
+                  "the simulated actuators' torque offsets [Nm]", -1000.0, 1000.0),
+    ParameterSpec("plant.payload_mass_offset", 0.0,
+                  "the simulated payload's mass minus arm.payload_mass [kg]", -100.0, 100.0),
+    ParameterSpec("plant.coulomb_friction", [0.0, 0.0, 0.0],
+                  "the simulated arm's Coulomb friction per joint [Nm] (eq. 50), besides a "
+                  "goal's mu_c", 0.0, 1000.0),
+    ParameterSpec("plant.release_delay", 0.0,
+                  "the simulated gripper's mean delay after the planned release [s]",
+                  -1.0, 1.0),
+    ParameterSpec("plant.release_delay_jitter", 0.0,
+                  "std of the simulated gripper's delay from throw to throw [s]", 0.0, 1.0),
+    ParameterSpec("plant.seed", 0, "seed of the release jitter's draws", 0, 2**31 - 1),
     ParameterSpec("montecarlo.trials", 2000, "Monte-Carlo trials per campaign", 1, 10_000_000),
     ParameterSpec("montecarlo.seed", 0, "seed of the Monte-Carlo perturbations", 0, 2**31 - 1),
 )
@@ -186,6 +212,7 @@ class CellConfig:
     seed: int
     table: TableRange = field(default_factory=TableRange)
     description_file: str = ""  # arm.description's URDF file, '' for the paper's arm
+    plant: PlantError = field(default_factory=PlantError)  # the simulators' arm's own errors
 
 
 def default_params_file() -> Path:
@@ -314,8 +341,26 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
                        v["planner.table.split"])
     description = (str(resolve_description(v["arm.description"])) if v["arm.description"]
                    else "")
+    plant = build_plant_error(v)
+    plant.check(arm)
     return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],
-                      v["montecarlo.trials"], v["montecarlo.seed"], table, description)
+                      v["montecarlo.trials"], v["montecarlo.seed"], table, description, plant)
+
+
+PLANT_FIELDS = {"link_mass": "plant.link_mass_offset", "link_length": "plant.link_length_offset",
+                "viscous_friction": "plant.viscous_friction_offset",
+                "torque_gain": "plant.torque_gain", "torque_offset": "plant.torque_offset"}
+"""The plant.* per-joint parameters by the budget's source kinds."""
+
+
+def build_plant_error(values: Mapping[str, Any]) -> PlantError:
+    """The simulated arm's own errors of the plant.* parameters."""
+    model = {f"{kind}_{j + 1}": value for kind, name in PLANT_FIELDS.items()
+             for j, value in enumerate(values[name])}
+    model["payload_mass"] = values["plant.payload_mass_offset"]
+    model["release_delay"] = values["plant.release_delay"]
+    return PlantError(model, tuple(values["plant.coulomb_friction"]),
+                      values["plant.release_delay_jitter"], values["plant.seed"])
 
 
 def build_arm(values: Mapping[str, Any]) -> tuple[ArmModel, tuple[float, ...]]:

@@ -58,7 +58,6 @@ from throw_interfaces.msg import Landing
 from throw_planner.motion.ballistics import MAX_LANDING_HEIGHT
 from throw_planner.motion.trajectory import start_joint_angles
 from throw_sim.kernel import compile_ahead
-from throw_sim.model_trials import perturbed_throw
 from throw_sim.plant import flight_path, simulate_throws
 
 # Keep-all, so that a writer holds back its next sample rather than drop one a reader
@@ -263,8 +262,10 @@ class SimulatorNode(CellNode):
 
     def simulate(self, program, landing: Landing) -> tuple:
         """One trial of the program, perturbed as `landing` says (initial_offset,
-        coulomb_friction, model, landing_height), its outcome filled into `landing`:
-        (applied torques, outcome, release time); ValueError says what is wrong."""
+        coulomb_friction, model, landing_height) on the arm of plant.*, its outcome
+        filled into `landing`: (the commanded program, which joint_states' efforts carry
+        as an effort interface reports them, outcome, release time); ValueError says what
+        is wrong."""
         offset = np.asarray(landing.initial_offset, dtype=float)
         if not np.all(np.isfinite(offset)):
             raise ValueError("initial_offset must be finite")
@@ -275,8 +276,10 @@ class SimulatorNode(CellNode):
         if not 0.0 <= landing.landing_height <= MAX_LANDING_HEIGHT:  # NaN included
             raise ValueError(f"landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, got "
                              f"{landing.landing_height}")
-        arm, applied, delay = self.perturbed(program, perturbation_values(landing.model))
-        outcome = simulate_throws(arm, applied, offset[None], friction,
+        arm, applied, delay = self.perturbed(program, perturbation_values(landing.model),
+                                             landing.trial_id)
+        outcome = simulate_throws(arm, applied, offset[None],
+                                  self.parameters.config.plant.coulomb(friction),
                                   self.parameters.config.substeps, record=True,
                                   landing_height=landing.landing_height, release_delay=delay)
         failed = bool(outcome.failed[0])
@@ -293,18 +296,18 @@ class SimulatorNode(CellNode):
             self.get_logger().warning(f"trial {landing.trial_id} failed: {landing.message}")
         else:
             landing.success, landing.landing_x = True, float(outcome.landing_x[0])
-        return applied, outcome, program.release_time + delay
+        return program, outcome, program.release_time + delay
 
-    def publish_trial(self, goal_handle, applied, outcome, release_time: float,
+    def publish_trial(self, goal_handle, program, outcome, release_time: float,
                       landing: Landing, feedback: Callable[[float, str], None]) -> bool:
-        """Publish a simulated trial (`simulate`'s applied torques, outcome and release
-        time) after the last stamp (`play`); True if canceled."""
+        """Publish a simulated trial (`simulate`'s program, outcome and release time)
+        after the last stamp (`play`); True if canceled."""
         self.wait_for_new_readers()
         with self.lock:
             self.busy = True
-            start_time = self.sim_time + applied.time_step  # after the last stamp
+            start_time = self.sim_time + program.time_step  # after the last stamp
         try:  # while busy, only this thread advances sim_time (as it publishes)
-            return self.play(goal_handle, applied, outcome, start_time, release_time,
+            return self.play(goal_handle, program, outcome, start_time, release_time,
                              landing, feedback)
         finally:
             with self.lock:
@@ -353,13 +356,14 @@ class SimulatorNode(CellNode):
                     f"resting state within match_timeout ({self.parameters['match_timeout']} "
                     "s): its first samples may be missing there")
 
-    def perturbed(self, program, values: dict[str, float]):
-        """The simulated arm, its applied torques and its release delay for a goal's model
-        errors; ValueError says which is wrong."""
+    def perturbed(self, program, values: dict[str, float], trial_id: int):
+        """The simulated arm (plant.*'s) with a goal's model errors, its applied torques
+        and its release delay; ValueError says which is wrong."""
         if not all(math.isfinite(v) for v in values.values()):
             raise ValueError("model perturbation fields must be finite")
         try:
-            return perturbed_throw(self.parameters.config.arm, program, values)
+            return self.parameters.config.plant.trial_throw(self.parameters.config.arm,
+                                                            program, values, trial_id)
         except ValueError as error:
             raise ValueError(f"model perturbation makes an impossible arm: {error}") from None
 

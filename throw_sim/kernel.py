@@ -32,7 +32,7 @@ def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscou
     """theta_ddot = M^-1 (tau - mu_c sign(theta_dot) - C - K - b theta_dot) into out.
 
     theta, omega and out are (3, L): one trial per column, all under torque (3,);
-    coulomb (L,) is each trial's mu_c.
+    coulomb (3, L) is each trial's mu_c per joint.
     """
     # inertia in absolute angles, symmetric: diagonal, and A_jk off it
     m11, m22, m33 = coupling[0, 0, 0], coupling[0, 1, 1], coupling[0, 2, 2]
@@ -43,6 +43,7 @@ def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscou
     theta1, theta2, theta3 = theta[0], theta[1], theta[2]
     omega1, omega2, omega3 = omega[0], omega[1], omega[2]
     out1, out2, out3 = out[0], out[1], out[2]
+    mu1, mu2, mu3 = coulomb[0], coulomb[1], coulomb[2]
     for k in range(theta.shape[1]):
         a1 = theta1[k]
         a2 = a1 + theta2[k]
@@ -63,11 +64,10 @@ def acceleration(theta, omega, torque, coulomb, coupling, gravity_moment, viscou
         # joint space: M_theta = S^T M S (symmetric), bias = S^T E + b theta_dot
         k11, k12, k13, _, k22, k23, _, _, k33 = joint_space(
             (m11, m12, m13, m12, m22, m23, m13, m23, m33))
-        mu = coulomb[k]
         v1, v2, v3 = omega1[k], omega2[k], omega3[k]
-        r1 = torque[0] - mu * ((v1 > 0.0) - (v1 < 0.0)) - (e1 + e2 + e3) - viscous[0] * v1
-        r2 = torque[1] - mu * ((v2 > 0.0) - (v2 < 0.0)) - (e2 + e3) - viscous[1] * v2
-        r3 = torque[2] - mu * ((v3 > 0.0) - (v3 < 0.0)) - e3 - viscous[2] * v3
+        r1 = torque[0] - mu1[k] * ((v1 > 0.0) - (v1 < 0.0)) - (e1 + e2 + e3) - viscous[0] * v1
+        r2 = torque[1] - mu2[k] * ((v2 > 0.0) - (v2 < 0.0)) - (e2 + e3) - viscous[1] * v2
+        r3 = torque[2] - mu3[k] * ((v3 > 0.0) - (v3 < 0.0)) - e3 - viscous[2] * v3
         # symmetric 3x3 solve by the adjugate: its 6 cofactors (compiled.inverse9's 9
         # make the Monte-Carlo measurably slower)
         d11 = k22 * k33 - k23 * k23
@@ -151,7 +151,8 @@ def _release_sample(release_time, time_step, samples):
 def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupling,
               gravity_moment, viscous, gravity, released_coupling, released_gravity_moment,
               history):
-    """Classical RK4 of every trial from rest at theta0 (K, 3) under torques (N, 3).
+    """Classical RK4 of every trial from rest at theta0 (K, 3) under torques (N, 3),
+    with Coulomb friction coulomb (3, K) per joint and trial.
 
     Torques are linearly interpolated between samples; `substeps` RK4 steps per sample
     interval. Returns theta and theta_dot at each trial's release_time (K,) [s], within
@@ -171,7 +172,7 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
         theta, omega = np.empty((3, lanes)), np.zeros((3, lanes))
         # after a lane's release (recording only): its state on the released arm
         free_theta, free_omega = np.zeros((3, lanes)), np.zeros((3, lanes))
-        mu = coulomb[first:first + lanes].copy()
+        mu = coulomb[:, first:first + lanes].copy()
         bases, fractions = np.empty(lanes, dtype=np.int64), np.empty(lanes)
         for k in range(lanes):
             for j in range(3):
@@ -183,7 +184,7 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
         scratch, taus = np.empty((8, 3, lanes)), np.empty((3, 3))
         # one lane's release within its interval, which the others do not share
         alone_theta, alone_omega = np.empty((3, 1)), np.empty((3, 1))
-        alone_mu, alone_scratch = np.empty(1), np.empty((8, 3, 1))
+        alone_mu, alone_scratch = np.empty((3, 1)), np.empty((8, 3, 1))
         at_release, pending = np.empty(3), np.empty((2, 3, lanes))
         for i in range(last + 1):
             if record:
@@ -197,7 +198,8 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
                     continue
                 for j in range(3):
                     alone_theta[j, 0], alone_omega[j, 0] = theta[j, k], omega[j, k]
-                alone_mu[0] = mu[k]
+                for j in range(3):
+                    alone_mu[j, 0] = mu[j, k]
                 fraction = fractions[k]
                 for j in range(3):
                     at_release[j] = torque[i, j]
@@ -237,7 +239,7 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
 def compile_ahead() -> None:
     """Compile the kernel for the plant's argument types, or load it from numba's cache."""
     arm = arm_arguments(ArmModel())
-    integrate(np.zeros((1, 3)), np.zeros((3, 3)), 1e-3, 1, np.zeros(1), np.full(1, 2e-3),
+    integrate(np.zeros((1, 3)), np.zeros((3, 3)), 1e-3, 1, np.zeros((3, 1)), np.full(1, 2e-3),
               *arm, *arm[:2], np.empty((0, 2, 3, 1)))
 
 

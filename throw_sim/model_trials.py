@@ -79,17 +79,21 @@ def perturbed_throw(arm: ArmModel, program: TorqueProgram,
 
 def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
                           coulomb_friction: np.ndarray, draws: Mapping[str, np.ndarray],
-                          substeps: int = 1, landing_height: float = 0.0) -> ThrowOutcome:
-    """Every trial with its theta(0) offset (K, 3), its mu_c (K,) and its model draws,
-    one trial at a time (each trial's arm is its own dynamics)."""
+                          substeps: int = 1, landing_height: float = 0.0,
+                          release_delay: np.ndarray | float = 0.0) -> ThrowOutcome:
+    """Every trial with its theta(0) offset (K, 3), its mu_c ((K,) or per joint (K, 3))
+    and its model draws, one trial at a time (each trial's arm is its own dynamics);
+    release_delay (K,) is added to the draws'."""
     check_model_draws(arm, program, draws)
+    extra_delay = np.broadcast_to(np.asarray(release_delay, dtype=float), (len(initial_offset),))
     outcomes = []
     for k in range(len(initial_offset)):
         trial_arm, applied, delay = perturbed_throw(
             arm, program, {source: values[k] for source, values in draws.items()})
         outcomes.append(simulate_throws(trial_arm, applied, initial_offset[k:k + 1],
-                                        coulomb_friction[k], substeps,
-                                        landing_height=landing_height, release_delay=delay))
+                                        coulomb_friction[k:k + 1], substeps,
+                                        landing_height=landing_height,
+                                        release_delay=delay + extra_delay[k]))
     return ThrowOutcome.concatenate(outcomes)
 
 

@@ -13,6 +13,7 @@ from throw_planner.model.arm import ArmModel
 from throw_planner.sensitivity.uncertainty import MODEL_SOURCES, Uncertainty
 from throw_sim.model_trials import draw_model_perturbations, simulate_model_trials
 from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
+from throw_sim.plant_error import PlantError
 
 
 @dataclass(frozen=True)
@@ -161,17 +162,25 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
 
 
 def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Perturbations,
-                    substeps: int = 1, landing_height: float = 0.0) -> MonteCarloResult:
-    """Throw every perturbed trial through the nonlinear plant: in one batch, or one
-    trial at a time when each trial has its own arm (model draws)."""
+                    substeps: int = 1, landing_height: float = 0.0,
+                    plant: PlantError | None = None,
+                    trial_ids: np.ndarray | None = None) -> MonteCarloResult:
+    """Throw every perturbed trial through the nonlinear plant, on the arm of `plant`
+    (default: the model's) with its release jitter by trial id (default 0..K-1): in one
+    batch, or one trial at a time when each trial has its own arm (model draws)."""
+    plant = plant or PlantError()
+    ids = np.arange(perturbations.trials) if trial_ids is None else trial_ids
+    true_arm, true_program, delay = plant.true_throw(arm, program)
+    delays = delay + plant.release_jitter(ids)
+    coulomb = plant.coulomb(perturbations.coulomb_friction)
     if perturbations.model:
-        outcome = simulate_model_trials(arm, program, perturbations.initial_offset,
-                                        perturbations.coulomb_friction, perturbations.model,
-                                        substeps, landing_height)
+        outcome = simulate_model_trials(true_arm, true_program, perturbations.initial_offset,
+                                        coulomb, perturbations.model, substeps,
+                                        landing_height, delays)
     else:
-        outcome = simulate_throws(arm, program, perturbations.initial_offset,
-                                  perturbations.coulomb_friction, substeps,
-                                  landing_height=landing_height)
+        outcome = simulate_throws(true_arm, true_program, perturbations.initial_offset,
+                                  coulomb, substeps, landing_height=landing_height,
+                                  release_delay=delays)
     return MonteCarloResult(perturbations, outcome)
 
 

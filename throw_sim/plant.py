@@ -119,14 +119,14 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
                     record: bool = False, landing_height: float = 0.0,
                     release_delay: np.ndarray | float = 0.0) -> ThrowOutcome:
     """Integrate K throws from theta(0) = start + offset (K, 3) and fly the balls, each
-    let go release_delay [s] after the program's release (negative: early)."""
+    let go release_delay [s] after the program's release (negative: early); Coulomb
+    friction mu_c per trial on every joint (a number or (K,)) or per trial and joint
+    (K, 3)."""
     if substeps < 1:
         raise ValueError(f"substeps must be at least 1, got {substeps}")
     offset = np.atleast_2d(np.asarray(initial_offset, dtype=float))
     trials = offset.shape[0]
-    coulomb = np.array(np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (trials,)))
-    if np.any(coulomb < 0) or not np.all(np.isfinite(coulomb)):
-        raise ValueError("coulomb_friction must be finite and non-negative")
+    coulomb = joint_coulomb(coulomb_friction, trials)
     release_time = program.release_time + np.array(
         np.broadcast_to(np.asarray(release_delay, dtype=float), (trials,)))
     tolerance = 1e-9 * program.time_step
@@ -139,8 +139,8 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     history = np.empty((len(program.torque) if record else 0, 2, 3, trials))
     final_theta, final_omega = run_kernel(  # one throw: on this thread, no wake-ups
         trials * len(program.torque), integrate, theta0, program.torque, program.time_step,
-        substeps, coulomb, np.clip(release_time, 0.0, program.end_time), *arm_arguments(arm),
-        *arm_arguments(replace(arm, payload_mass=0.0))[:2], history)
+        substeps, np.ascontiguousarray(coulomb.T), np.clip(release_time, 0.0, program.end_time),
+        *arm_arguments(arm), *arm_arguments(replace(arm, payload_mass=0.0))[:2], history)
     theta, theta_dot = final_theta.T, final_omega.T
     with np.errstate(all="ignore"):
         position = arm.tip_position(theta)
@@ -153,9 +153,25 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
                         failed, history if record else None)
 
 
+def joint_coulomb(coulomb_friction: np.ndarray | float, trials: int) -> np.ndarray:
+    """Each trial's mu_c per joint (K, 3) from a number, (K,) or (K, 3); checked."""
+    coulomb = np.asarray(coulomb_friction, dtype=float)
+    if coulomb.ndim < 2:
+        coulomb = np.broadcast_to(coulomb, (trials,))[:, None]
+    try:
+        coulomb = np.array(np.broadcast_to(coulomb, (trials, 3)))
+    except ValueError:
+        raise ValueError(f"coulomb_friction must be a number, one per trial or (trials, 3), "
+                         f"got shape {coulomb.shape} for {trials} trials") from None
+    if np.any(coulomb < 0) or not np.all(np.isfinite(coulomb)):
+        raise ValueError("coulomb_friction must be finite and non-negative")
+    return coulomb
+
+
 def arm_acceleration(arm: ArmModel, theta: np.ndarray, theta_dot: np.ndarray,
                      torque: np.ndarray, coulomb: np.ndarray | float) -> np.ndarray:
-    """theta_ddot with Coulomb friction -mu_c sign(theta_dot) (eqs 18, 50), in numpy."""
+    """theta_ddot with Coulomb friction -mu_c sign(theta_dot) (eqs 18, 50), in numpy;
+    coulomb broadcasts against theta_dot (3, K)."""
     return arm.forward_dynamics(theta, theta_dot, torque - coulomb * np.sign(theta_dot))
 
 
@@ -165,7 +181,7 @@ def integrate_numpy(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     at the program's end, the arm without its payload after the release sample."""
     theta = program.start_theta[:, None] + np.atleast_2d(initial_offset).T
     omega = np.zeros_like(theta)
-    coulomb = np.asarray(coulomb_friction, dtype=float)
+    coulomb = joint_coulomb(coulomb_friction, theta.shape[1]).T
     h = program.time_step / substeps
     released = replace(arm, payload_mass=0.0)
     for i in range(len(program.torque) - 1):

@@ -35,7 +35,14 @@ from functools import lru_cache
 
 import numpy as np
 
-from throw_planner.model.arm import JOINT_COUNT, ArmModel, cumulative, dynamic_parameters
+from throw_planner.model.arm import JOINT_COUNT, ArmModel, cumulative
+from throw_planner.model.perturbation import (
+    SOURCES,
+    check_sources,
+    dynamic_parameter_derivatives,
+    kind_and_joint,
+    torque_patterns_along,
+)
 from throw_planner.motion.ballistics import landing_gradient
 from throw_planner.sensitivity import kernel as sensitivity_kernel
 from throw_planner.sensitivity.linearization import (
@@ -43,14 +50,6 @@ from throw_planner.sensitivity.linearization import (
     pattern_sensitivities,
     release_gradient,
 )
-
-PER_JOINT_SOURCES = ("link_mass", "link_length", "viscous_friction", "torque_gain",
-                     "torque_offset")
-SOURCES = (*(f"{kind}_{j + 1}" for kind in PER_JOINT_SOURCES for j in range(JOINT_COUNT)),
-           "payload_mass")
-"""Model parameters beyond the paper's two, by the names of the uncertainty budget."""
-
-PARAMETER_STEP = 1e-3  # [kg or m] central differences of P and w in a mass or a length
 
 
 def parameter_sensitivities(arm: ArmModel, evaluation: ReleaseEvaluation,
@@ -79,7 +78,7 @@ def _sensitivities_from_moments(arm: ArmModel, evaluation: ReleaseEvaluation,
                                 sources: tuple[str, ...],
                                 landing_height: float) -> dict[str, np.ndarray]:
     """d x_l / d p = sum_i g_i . pattern_i through the moments of g (see the module)."""
-    _check_sources(sources)
+    check_sources(sources)
     if not sources:
         return {}
     motion = evaluation.motion
@@ -90,7 +89,7 @@ def _sensitivities_from_moments(arm: ArmModel, evaluation: ReleaseEvaluation,
     out = {}
     if dynamic:  # -d ID / dp: sum_a G_a (sum_k (dP_ak T_ak + dQ_ak T'_ak)
         #            + g (dw_a cos a_a - du_a sin a_a)), all at once
-        d_coupling, d_coupling_sine, d_moment, d_moment_sine = _dynamic_parameter_derivatives(
+        d_coupling, d_coupling_sine, d_moment, d_moment_sine = dynamic_parameter_derivatives(
             arm, dynamic)
         (force, force_sine), (weight, weight_sine) = by_force, by_gravity
         values = -(np.einsum("kab,sab->ks", force, d_coupling)
@@ -114,76 +113,12 @@ def _split_sources(sources: tuple[str, ...]) -> tuple[tuple, tuple[str, ...]]:
     return linear, tuple(row[0] for row in kinds if row not in linear)
 
 
-def _check_sources(sources: tuple[str, ...]) -> None:
-    unknown = set(sources) - set(SOURCES)
-    if unknown:
-        raise ValueError(f"unknown model sources {sorted(unknown)}; known: {', '.join(SOURCES)}")
-
-
 def torque_patterns(arm: ArmModel, evaluation: ReleaseEvaluation,
                     sources: tuple[str, ...] = SOURCES) -> dict[str, np.ndarray]:
     """pattern_i of each source along each motion, (3, K, Nmax)."""
-    _check_sources(sources)
     motion = evaluation.motion
-    unit = np.eye(JOINT_COUNT)[:, :, None, None]  # unit[j] is e_j, broadcast over (K, N)
-    patterns, dynamic = {}, []
-    for source in sources:
-        kind, j = kind_and_joint(source)
-        if kind == "torque_gain":
-            patterns[source] = unit[j] * motion.torque[j]
-        elif kind == "torque_offset":
-            patterns[source] = unit[j] + np.zeros(motion.torque.shape)
-        elif kind == "viscous_friction":
-            patterns[source] = -unit[j] * motion.theta_dot[j]
-        else:  # a link mass or length, the payload: -d ID / dp
-            dynamic.append(source)
-    if dynamic:  # all from one configuration of the motions
-        derivatives = arm.inverse_dynamics_parameter_derivatives(
-            motion.theta, motion.theta_dot, motion.theta_ddot,
-            _dynamic_parameter_derivatives(arm, tuple(dynamic)))
-        patterns.update(zip(dynamic, -derivatives, strict=True))
-    return {source: np.ascontiguousarray(patterns[source]) for source in sources}
-
-
-def kind_and_joint(source: str) -> tuple[str, int | None]:
-    """("link_mass", 0) for link_mass_1; ("payload_mass", None) for the payload."""
-    kind, _, joint = source.rpartition("_")
-    return (kind, int(joint) - 1) if joint.isdigit() else (source, None)
-
-
-@lru_cache(maxsize=64)  # per arm and sources: every evaluation of a search asks
-def _dynamic_parameter_derivatives(arm: ArmModel,
-                                   sources: tuple[str, ...]) -> tuple[np.ndarray, ...]:
-    """`_dynamic_parameter_derivative` of each source, stacked: dP, dQ (S, 3, 3) and dw,
-    du (S, 3)."""
-    stacked = tuple(np.array(values) for values in zip(
-        *(_dynamic_parameter_derivative(arm, source) for source in sources), strict=True))
-    for values in stacked:  # shared by the cache
-        values.flags.writeable = False
-    return stacked
-
-
-@lru_cache(maxsize=64)  # per arm and source; a plan's budget asks for seven
-def _dynamic_parameter_derivative(arm: ArmModel,
-                                  source: str) -> tuple[np.ndarray, ...]:
-    """dP/dp, dQ/dp (3, 3) and dw/dp, du/dp (3,) of a mass or length source, by central
-    differences: exact for P, Q, w and u, which are at most quadratic in them. A mass
-    keeps its link's centre of mass and radius of gyration."""
-    kind, joint = kind_and_joint(source)
-
-    def shifted(delta: float) -> tuple[np.ndarray, ...]:
-        lengths, masses = list(arm.link_lengths), list(arm.link_masses)
-        payload = arm.payload_mass + delta if kind == "payload_mass" else arm.payload_mass
-        if joint is not None:
-            (masses if kind == "link_mass" else lengths)[joint] += delta
-        return dynamic_parameters(lengths, masses, payload, arm.mass_model, arm.link_com,
-                                  arm.link_gyration)
-
-    derivatives = tuple((up - down) / (2 * PARAMETER_STEP) for up, down in zip(
-        shifted(PARAMETER_STEP), shifted(-PARAMETER_STEP), strict=True))
-    for values in derivatives:  # shared by the cache
-        values.flags.writeable = False
-    return derivatives
+    return torque_patterns_along(arm, motion.theta, motion.theta_dot, motion.theta_ddot,
+                                 motion.torque, sources)
 
 
 def _release_length_terms(arm: ArmModel, evaluation: ReleaseEvaluation,

@@ -2,7 +2,7 @@
 
 The paper's two sources (initial joint angles, Coulomb friction; eqs 49, 54, 59) make
 the predicted landing std that the objectives weigh and the Monte-Carlo checks. The
-arm's other model parameters (`model_sensitivity.SOURCES`) and the moment the gripper
+arm's other model parameters (`perturbation.SOURCES`) and the moment the gripper
 lets go get a std each; the budget lists, per source, d x_l / dp, its std, the
 variance it contributes and its share of the landing variance over all sources. The
 variance is the linear (d x_l / dp std)^2, except for the release delay: the landing
@@ -18,16 +18,12 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from throw_planner.model.arm import JOINT_COUNT, ArmModel
+from throw_planner.model.perturbation import PER_JOINT_SOURCES, SOURCES, kind_and_joint
 from throw_planner.motion.ballistics import landing_gradient, landing_x
 from throw_planner.motion.follow_through import FollowThrough, nominal_release_state
 from throw_planner.sensitivity import kernel as sensitivity_kernel
 from throw_planner.sensitivity.linearization import ReleaseEvaluation
-from throw_planner.sensitivity.model_sensitivity import (
-    PER_JOINT_SOURCES,
-    SOURCES,
-    kind_and_joint,
-    parameter_sensitivities,
-)
+from throw_planner.sensitivity.model_sensitivity import parameter_sensitivities
 
 PAPER_SOURCES = (*(f"initial_angle_{j + 1}" for j in range(JOINT_COUNT)), "coulomb_friction")
 MODEL_SOURCES = (*SOURCES, "release_delay")  # beyond the paper's two

@@ -1,0 +1,179 @@
+"""Identification of the arm from recorded throws, against arms whose truth is known.
+
+The true arms are drawn at three times the budget's default stds (seeds of their own);
+their throws are the nonlinear plant's (`throw_sim`), which integrates what the
+identification only differentiates.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from throw_planner.model.arm import ArmModel
+from throw_planner.model.identification import (
+    PARAMETERS,
+    RecordedThrow,
+    identifiable_truth,
+    identify,
+)
+from throw_planner.model.perturbation import SOURCES
+from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.planner import PlannerConfig, Uncertainty, plan_throw
+from throw_sim.montecarlo import Perturbations, run_monte_carlo
+from throw_sim.plant import TorqueProgram, simulate_throws
+from throw_sim.plant_error import PlantError
+
+TARGETS = (3.0, 5.0, 7.0)  # [m]: the excitation, the planner's own throws
+THROWS_PER_TARGET = 7
+TRUE_ARM_SEEDS = (101, 102, 103, 104, 105)
+DEFAULT_STDS = Uncertainty(link_mass_std=(0.01, 0.01, 0.008), link_length_std=(0.001,) * 3,
+                           viscous_friction_std=(0.1,) * 3, torque_gain_std=(0.01,) * 3,
+                           torque_offset_std=(0.05,) * 3, payload_mass_std=0.005,
+                           release_delay_std=0.001)  # config/throw_cell.yaml's uncertainty.*
+
+
+@pytest.fixture(scope="module")
+def programs(arm):
+    free = PlannerConfig(flight="free", torque_limits=(100.0, 100.0, 20.0))
+    return [TorqueProgram.of_plan(plan_throw(arm, ThrowTask(landing_x=x), free,
+                                             Uncertainty(0.005, 0.0), "initial_angle"))
+            for x in TARGETS]
+
+
+def true_arm(seed: int) -> PlantError:
+    """An arm off the model by three times the default stds, with Coulomb friction."""
+    rng = np.random.default_rng(seed)
+    stds = DEFAULT_STDS.source_stds()
+    model = {source: 3 * rng.normal(0.0, stds[source]) for source in SOURCES
+             if not source.startswith("link_length") and source != "payload_mass"}
+    model["payload_mass"] = abs(3 * rng.normal(0.0, stds["payload_mass"]))
+    return PlantError(model, tuple(rng.uniform(0.2, 1.0, 3)))
+
+
+def recorded(arm: ArmModel, programs, plant: PlantError, seed: int) -> list[RecordedThrow]:
+    """The throws of the programs on the true arm, from slightly different starts, as a
+    bag records them: the commanded torques and the states at every sample."""
+    rng = np.random.default_rng(seed)
+    throws = []
+    for program in programs:
+        arm_true, applied, delay = plant.true_throw(arm, program)
+        for _ in range(THROWS_PER_TARGET):
+            outcome = simulate_throws(arm_true, applied, rng.normal(0, 0.005, (1, 3)),
+                                      plant.coulomb(0.0), record=True, release_delay=delay)
+            history = outcome.joint_trajectory[:, :, :, 0]
+            throws.append(RecordedThrow(program.time_step, history[:, 0], history[:, 1],
+                                        program.torque, program.release_time + delay))
+    return throws
+
+
+def truth_of(arm: ArmModel, plant: PlantError) -> np.ndarray:
+    values = {**plant.errors, **{f"coulomb_friction_{j + 1}": mu
+                                for j, mu in enumerate(plant.coulomb_friction)}}
+    truth = identifiable_truth(arm, values)
+    return np.array([truth[name] for name in PARAMETERS])
+
+
+def test_five_true_arms_lie_within_their_intervals(arm, programs):
+    """At least 90% of the 95% intervals hold the truth, over five arms; the estimates
+    are a hundred times closer to it than the prior's std."""
+    inside, total = 0, 0
+    for seed in TRUE_ARM_SEEDS:
+        plant = true_arm(seed)
+        identification = identify(arm, recorded(arm, programs, plant, seed))
+        truth = truth_of(arm, plant)
+        low, high = np.array(list(identification.intervals().values())).T
+        inside += int(np.sum((low <= truth) & (truth <= high)))
+        total += len(truth)
+        values = np.array(list(identification.values().values()))
+        masses = [PARAMETERS.index(f"link_mass_{j + 1}") for j in range(3)]
+        stds = DEFAULT_STDS.link_mass_std
+        assert np.all(np.abs(values[masses] - truth[masses]) < 0.01 * 3 * np.array(stds))
+        assert identification.throws == len(TARGETS) * THROWS_PER_TARGET
+        assert np.all(identification.residual_rms < 0.01 * identification.nominal_residual_rms)
+    assert inside >= 0.9 * total, f"{inside} of {total} intervals hold the truth"
+
+
+def test_the_nominal_arm_is_identified_as_nominal(arm, programs):
+    """No error in the plant: every parameter's interval holds its nominal value."""
+    identification = identify(arm, recorded(arm, programs, PlantError(), 7))
+    truth = truth_of(arm, PlantError())
+    low, high = np.array(list(identification.intervals().values())).T
+    assert np.all((low <= truth) & (truth <= high))
+    assert identification.arm() == replace(arm, link_masses=identification.arm().link_masses,
+                                           viscous_friction=identification.arm()
+                                           .viscous_friction)
+
+
+def test_an_arm_that_never_moved_determines_nothing(arm):
+    still = RecordedThrow(1e-3, np.tile([0.1, 1.2, 0.3], (50, 1)), np.zeros((50, 3)),
+                          np.ones((50, 3)))
+    with pytest.raises(ValueError, match="none of the 2 recorded throws has a usable sample"):
+        identify(arm, [still, still])
+    with pytest.raises(ValueError, match="no recorded throws"):
+        identify(arm, [])
+
+
+def test_a_throw_released_at_its_start_determines_no_payload(arm, programs):
+    """Without a sample carrying the payload, its mass is not in the data: the error
+    names it instead of inventing a value."""
+    throws = [replace(t, release_time=0.0) for t in recorded(arm, programs[:1], PlantError(), 3)]
+    with pytest.raises(ValueError, match="do not determine payload_mass"):
+        identify(arm, throws)
+
+
+def test_the_simulated_arm_is_the_model_with_plant_errors_and_a_goals_on_top(arm, programs):
+    """run_monte_carlo on a PlantError throws what an independent composition says: the
+    true arm's masses and actuators, then a goal's (gain on the true actuators' torques),
+    each joint's Coulomb friction plus the goal's mu_c, the mean delay plus a jitter that
+    depends on the trial id only."""
+    program = programs[1]
+    plant = PlantError({"link_mass_2": 0.03, "torque_gain_1": 0.02, "torque_offset_3": -0.1,
+                        "release_delay": 0.0005}, (0.3, 0.1, 0.05), 0.0003, seed=4)
+    goal = {"torque_gain_1": 0.01, "link_mass_1": -0.02}
+    offsets = np.array([[0.001, 0.0, -0.002], [0.0, 0.003, 0.0]])
+    mu = np.array([0.2, 0.6])
+    result = run_monte_carlo(arm, program, Perturbations(
+        offsets, mu, model={s: np.full(2, goal.get(s, 0.0)) for s in (*SOURCES, "release_delay")}),
+        plant=plant, trial_ids=np.array([5, 9]))
+    jitter = np.random.default_rng([4, 2]).normal(0.0, 0.0003, 10)[[5, 9]]
+    for k in range(2):
+        trial_arm = replace(arm, link_masses=(arm.link_masses[0] - 0.02,
+                                              arm.link_masses[1] + 0.03, arm.link_masses[2]))
+        torque = program.torque.copy()
+        torque[:, 0] *= 1.02
+        torque[:, 2] -= 0.1
+        torque[:, 0] *= 1.01
+        expected = simulate_throws(trial_arm, replace(program, torque=torque), offsets[k:k + 1],
+                                   (mu[k] + np.array([0.3, 0.1, 0.05]))[None],
+                                   release_delay=0.0005 + jitter[k])
+        assert result.landings[k] == pytest.approx(expected.landing_x[0], abs=1e-12)
+    nominal = run_monte_carlo(arm, program, Perturbations(offsets, mu))
+    assert np.all(np.abs(nominal.landings - result.landings) > 1e-3)
+
+
+def test_a_plant_error_that_makes_no_arm_is_refused(arm):
+    with pytest.raises(ValueError, match=r"plant\.\* makes an impossible arm.*link_masses"):
+        PlantError({"link_mass_1": -1.0}).check(arm)
+    with pytest.raises(ValueError, match=r"plant\.coulomb_friction must be 3 non-negative"):
+        PlantError(coulomb_friction=(0.1, -0.2, 0.0))
+
+
+def test_a_joint_that_moved_one_way_folds_its_friction_into_its_offset(arm, programs):
+    """One target alone: joints 2 and 3 never reverse in the samples used, so their
+    Coulomb torque is a constant the offset takes: o_j - mu_j s_j, with s_j the sign
+    they moved with (mostly: the samples slower than min_speed are not used), is what
+    the fit finds."""
+    plant = true_arm(101)
+    throws = recorded(arm, programs[1:2], plant, 101)
+    identification = identify(arm, throws)
+    assert identification.one_way == ("coulomb_friction_2", "coulomb_friction_3")
+    truth = dict(zip(PARAMETERS, truth_of(arm, plant), strict=True))
+    values, intervals = identification.values(), identification.intervals()
+    for j in (2, 3):
+        speeds = np.concatenate([t.theta_dot[:, j - 1] for t in throws])
+        sign = np.sign(np.sum(speeds))  # the way it moved (wrong, the offset is 2 mu off)
+        folded = truth[f"torque_offset_{j}"] - sign * truth[f"coulomb_friction_{j}"]
+        low, high = intervals[f"torque_offset_{j}"]
+        assert low <= folded <= high
+        assert np.isnan(values[f"coulomb_friction_{j}"])

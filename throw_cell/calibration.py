@@ -1,0 +1,185 @@
+"""Recorded throws from bags, and the identified arm as a parameter file.
+
+A bag of the cell holds each simulator's `joint_states` (position, velocity and the
+commanded effort, in the robot's own joint values, a message per sample during a
+throw) and `ball` (the ball's path from the moment it left the gripper). A throw is a
+run of joint states at one equal step; the ball's first point after the run began is
+its release. `throw-cell identify` fits the arm to them (`model.identification`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from throw_planner.model.arm import JOINT_COUNT, ArmModel
+from throw_planner.model.identification import (
+    ACTUATOR_PARAMETERS,
+    PARAMETERS,
+    Identification,
+    RecordedThrow,
+    unit,
+)
+
+STATE_TYPE = "sensor_msgs/msg/JointState"
+BALL_TYPE = "geometry_msgs/msg/PointStamped"
+STEP_TOLERANCE = 1e-7  # [s]: stamps carry nanoseconds
+MIN_SAMPLES = 5  # a shorter run of equal steps is not a throw
+PARAMETER_FIELDS = {"link_mass": ("arm.link_masses", "uncertainty.link_mass_std"),
+                    "viscous_friction": ("arm.viscous_friction",
+                                         "uncertainty.viscous_friction_std")}
+
+
+class BagError(ValueError):
+    """A bag that cannot be read, or holds nothing to identify from."""
+
+
+@dataclass
+class StateStream:
+    """One simulator's joint states and ball points, in stamp order."""
+
+    names: list[str] = field(default_factory=list)
+    stamps: list[float] = field(default_factory=list)
+    rows: list[np.ndarray] = field(default_factory=list)  # position, velocity, effort (9,)
+    ball_stamps: list[float] = field(default_factory=list)
+
+
+def read_bag_streams(bag: Path) -> dict[str, StateStream]:
+    """Each namespace's joint states and ball stamps of a bag; BagError if it cannot be
+    read."""
+    from rosbags.rosbag2 import Reader
+
+    from throw_cell.bag import cell_typestore
+
+    streams: dict[str, StateStream] = {}
+    typestore = cell_typestore()
+    try:
+        with Reader(bag) as reader:
+            wanted = [c for c in reader.connections if c.msgtype in (STATE_TYPE, BALL_TYPE)
+                      and c.topic.rsplit("/", 1)[-1] in ("joint_states", "ball")]
+            for connection, _, raw in reader.messages(connections=wanted):
+                message = typestore.deserialize_cdr(raw, connection.msgtype)
+                stream = streams.setdefault(connection.topic.rsplit("/", 1)[0], StateStream())
+                stamp = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+                if connection.msgtype == BALL_TYPE:
+                    stream.ball_stamps.append(stamp)
+                    continue
+                if len(message.position) != JOINT_COUNT or len(message.velocity) != (
+                        JOINT_COUNT) or len(message.effort) != JOINT_COUNT:
+                    continue  # not a throwing arm's state
+                stream.names = list(message.name)
+                stream.stamps.append(stamp)
+                stream.rows.append(np.concatenate([message.position, message.velocity,
+                                                   message.effort]))
+    except Exception as error:  # rosbags' errors, a damaged file, a folder that is no bag
+        raise BagError(f"cannot read bag {bag}: {error}") from None
+    return streams
+
+
+def recorded_throws(arm: ArmModel, bags: Iterable[Path]) -> list[RecordedThrow]:
+    """Every throw of the bags in the arm's planar angles; BagError for a bag that cannot
+    be read, holds another arm's joints, or holds no throw."""
+    throws = []
+    for bag in bags:
+        found = []
+        for namespace, stream in read_bag_streams(Path(bag)).items():
+            if not stream.rows:
+                continue
+            if stream.names != list(arm.joint_names):
+                raise BagError(f"bag {bag}: {namespace or '/'}joint_states are of joints "
+                               f"{stream.names}, not the arm's {list(arm.joint_names)}")
+            found += stream_throws(arm, stream)
+        if not found:
+            raise BagError(f"bag {bag} holds no throw: no run of {MIN_SAMPLES} or more "
+                           "joint states at equal steps (record a campaign or a throw)")
+        throws += found
+    return throws
+
+
+def stream_throws(arm: ArmModel, stream: StateStream) -> list[RecordedThrow]:
+    """The throws of a stream: runs of joint states at one equal step, each begun at
+    rest (a throw's first sample has zero velocities, a resting state too), with the
+    release at the first ball point stamped within the run."""
+    order = np.argsort(stream.stamps, kind="stable")
+    stamps, rows = np.asarray(stream.stamps)[order], np.asarray(stream.rows)[order]
+    balls = np.sort(np.asarray(stream.ball_stamps))
+    at_rest = np.all(rows[:, 3:6] == 0.0, axis=1)
+    runs, start = [], 0
+    for i in range(1, len(stamps) + 1):
+        if i < len(stamps) and not at_rest[i] and stamps[i] > stamps[i - 1] and (
+                i - start < 2 or abs((stamps[i] - stamps[i - 1])
+                                     - (stamps[start + 1] - stamps[start])) <= STEP_TOLERANCE):
+            continue
+        if i - start >= MIN_SAMPLES:
+            runs.append((start, i))
+        start = i
+    throws = []
+    for first, end in runs:
+        run, step = rows[first:end], float(stamps[first + 1] - stamps[first])
+        within = balls[(balls >= stamps[first]) & (balls <= stamps[end - 1])]
+        release = float(within[0] - stamps[first]) if len(within) else float("inf")
+        throws.append(RecordedThrow(step, arm.planar_angles(run[:, :3].T).T,
+                                    arm.joint_rates(run[:, 3:6].T).T,
+                                    arm.joint_rates(run[:, 6:].T).T, release))
+    return throws
+
+
+def identified_parameters(identification: Identification) -> dict:
+    """The `/**` parameters of the identified arm: its masses, payload and viscous
+    frictions (arm.*) and their posterior stds (uncertainty.*)."""
+    values = identification.values()
+    stds = dict(zip(PARAMETERS, identification.std.tolist(), strict=True))
+    parameters: dict = {}
+    for kind, (value_name, std_name) in PARAMETER_FIELDS.items():
+        names = [f"{kind}_{j + 1}" for j in range(JOINT_COUNT)]
+        parameters[value_name] = [round(values[n], 9) for n in names]
+        parameters[std_name] = [round(stds[n], 9) for n in names]
+    parameters["arm.payload_mass"] = round(max(values["payload_mass"], 0.0), 9)
+    parameters["uncertainty.payload_mass_std"] = round(stds["payload_mass"], 9)
+    return parameters
+
+
+def parameter_file_text(identification: Identification, bags: list[Path]) -> str:
+    """A ROS 2 parameter file of `identified_parameters`, nested as config/throw_cell.yaml
+    is, with the actuator terms it cannot set yet as comments."""
+    tree: dict = {}
+    for name, value in identified_parameters(identification).items():
+        node = tree
+        *parents, leaf = name.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    values, intervals = identification.values(), identification.intervals()
+    actuator = "\n".join(
+        f"#   {name:<20} not in the data: joint {name[-1]} moved one way only (its "
+        "torque offset holds o - mu sign(theta_dot))" if name in identification.one_way else
+        f"#   {name:<20} {values[name]:+.6g} {unit(name):<9} "
+        f"(95%: {intervals[name][0]:+.6g} .. {intervals[name][1]:+.6g})"
+        for name in ACTUATOR_PARAMETERS)
+    header = (f"# The arm identified by throw-cell identify from {identification.throws} "
+              f"throws ({identification.samples} samples) of\n"
+              + "".join(f"#   {bag}\n" for bag in bags)
+              + "# Load it after the cell's own file:\n"
+              "#   throw-cell up --params-file config/throw_cell.yaml --params-file THIS\n"
+              "# In units of joint 1's actuator (its torque gain is not in the data), the "
+              "actuators\n# and Coulomb friction the planner does not model:\n"
+              f"{actuator}\n")
+    return header + yaml.safe_dump({"/**": {"ros__parameters": tree}}, sort_keys=False)
+
+
+def identification_summary(identification: Identification) -> dict:
+    """What `throw-cell identify` prints: each parameter with its interval, the fit."""
+    values, intervals = identification.values(), identification.intervals()
+    return {"throws": identification.throws, "samples": identification.samples,
+            "condition": identification.condition,
+            "residual_rms": identification.residual_rms.tolist(),
+            "nominal_residual_rms": identification.nominal_residual_rms.tolist(),
+            "one_way": list(identification.one_way),
+            "parameters": [{"name": name, "value": values[name], "std": float(std),
+                            "interval_95": list(intervals[name]), "unit": unit(name)}
+                           for name, std in zip(values, identification.std, strict=True)
+                           if name not in identification.one_way]}

@@ -1,0 +1,290 @@
+"""The arm's model from recorded throws: least squares on the inverse dynamics' regressor.
+
+The real arm applies (1 + k) tau + o for a commanded torque tau and moves by its own
+masses, viscous and Coulomb friction (eq. 17 with eq. 50 per joint):
+
+    (1 + k_j) tau_j + o_j = ID_j(theta, theta_dot, theta_ddot; m, m_p, b) + mu_j sign(theta_dot_j).
+
+ID is linear in the link masses, the payload and the viscous frictions, so with the
+nominal model's ID_0 and the torque patterns of `model.perturbation` the residual of
+the nominal model is linear in the parameters' errors:
+
+    ID_0 - tau = sum_p pattern_p dp - mu sign(theta_dot).
+
+One combination is not in the data: scaling every mass, friction, offset and (1 + k)
+together moves nothing. The identification fixes k_1 = 0, so what it reports is in
+units of joint 1's actuator: masses and frictions over (1 + k_1), torque gains k_j as
+(1 + k_j) / (1 + k_1) - 1, offsets over (1 + k_1). A plan computed with these
+parameters commands the same torques as one with the true ones (`identifiable_truth`
+maps a true arm to them). Link lengths are not identified: the joint data see them only
+through the dynamics, where they are indistinguishable from the mass distribution.
+
+Accelerations are central differences of the recorded velocities, theta_ddot_i =
+(theta_dot_{i+1} - theta_dot_{i-1}) / (2 dt), second order. A sample is used when the
+window of two samples either side of it lies on one side of the release (the payload
+leaves with the ball) and every joint moves faster than `min_speed` throughout it: near
+zero velocity the Coulomb torque switches within a step (a light link chatters about
+rest there: the paper's link 3 under 0.5 Nm changes its speed by 0.09 rad/s in a 1 ms
+step).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from throw_planner.model.arm import JOINT_COUNT, ArmModel
+from throw_planner.model.perturbation import torque_patterns_along
+
+MODEL_PARAMETERS = (*(f"link_mass_{j + 1}" for j in range(JOINT_COUNT)), "payload_mass",
+                    *(f"viscous_friction_{j + 1}" for j in range(JOINT_COUNT)))
+ACTUATOR_PARAMETERS = ("torque_gain_2", "torque_gain_3",
+                       *(f"torque_offset_{j + 1}" for j in range(JOINT_COUNT)),
+                       *(f"coulomb_friction_{j + 1}" for j in range(JOINT_COUNT)))
+PARAMETERS = (*MODEL_PARAMETERS, *ACTUATOR_PARAMETERS)
+"""What the data determine, by the budget's source names (see the module)."""
+
+UNITS = {"link_mass": "kg", "payload_mass": "kg", "viscous_friction": "Nm s/rad",
+         "torque_gain": "-", "torque_offset": "Nm", "coulomb_friction": "Nm"}
+CONDITION_LIMIT = 1e8  # of the column-scaled regressor: beyond it the data determine
+# a combination of parameters no better than the arithmetic does
+MIN_SPEED = 0.2  # [rad/s] slower joints leave a sample out (see the module)
+Z95 = 1.959963984540054  # two-sided 95% quantile of the normal distribution
+
+
+@dataclass(frozen=True)
+class RecordedThrow:
+    """One throw as recorded: the arm's samples at equal steps in planar angles, the
+    commanded torques, and when the ball left (inf: it never did)."""
+
+    time_step: float
+    theta: np.ndarray  # (N, 3)
+    theta_dot: np.ndarray  # (N, 3)
+    torque: np.ndarray  # (N, 3), commanded
+    release_time: float = float("inf")  # [s] after the first sample
+
+    def __post_init__(self) -> None:
+        for name in ("theta", "theta_dot", "torque"):
+            values = np.asarray(getattr(self, name), dtype=float)
+            if values.ndim != 2 or values.shape[1] != JOINT_COUNT:
+                raise ValueError(f"a recorded throw's {name} must be (N, 3), got "
+                                 f"{values.shape}")
+            if not np.all(np.isfinite(values)):
+                raise ValueError(f"a recorded throw's {name} must be finite")
+            object.__setattr__(self, name, values)
+        if not len(self.theta) == len(self.theta_dot) == len(self.torque):
+            raise ValueError("a recorded throw's theta, theta_dot and torque must have the "
+                             "same samples")
+        if not np.isfinite(self.time_step) or self.time_step <= 0:
+            raise ValueError(f"a recorded throw's time_step must be positive, got "
+                             f"{self.time_step}")
+
+
+@dataclass(frozen=True)
+class Identification:
+    """Identified parameters (PARAMETERS order) as errors of the nominal arm, their
+    covariance and how well the model then explains the recorded torques."""
+
+    nominal: ArmModel
+    estimate: np.ndarray  # (P,): identified minus nominal (nominal k, o, mu: 0)
+    covariance: np.ndarray  # (P, P)
+    residual_rms: np.ndarray  # (3,): per joint, of the identified model [Nm]
+    nominal_residual_rms: np.ndarray  # (3,): of the nominal model [Nm]
+    throws: int
+    samples: int
+    condition: float  # of the column-scaled regressor
+    # Coulomb frictions of joints that moved one way only: not in the data apart from
+    # the joint's torque offset, which then holds o_j - mu_j sign(theta_dot_j); NaN here.
+    one_way: tuple[str, ...] = ()
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.covariance))
+
+    def values(self) -> dict[str, float]:
+        """The identified value of each parameter (nominal plus its error)."""
+        nominal = nominal_values(self.nominal)
+        return {name: nominal[name] + float(delta)
+                for name, delta in zip(PARAMETERS, self.estimate, strict=True)}
+
+    def intervals(self, z: float = Z95) -> dict[str, tuple[float, float]]:
+        """The 95% interval (default) of each parameter's value."""
+        return {name: (value - z * std, value + z * std) for (name, value), std in zip(
+            self.values().items(), self.std, strict=True)}
+
+    def arm(self) -> ArmModel:
+        """The nominal arm with the identified masses, payload and viscous frictions."""
+        values = self.values()
+        return replace(self.nominal, **{
+            "link_masses": tuple(values[f"link_mass_{j + 1}"] for j in range(JOINT_COUNT)),
+            "payload_mass": max(values["payload_mass"], 0.0),
+            "viscous_friction": tuple(max(values[f"viscous_friction_{j + 1}"], 0.0)
+                                      for j in range(JOINT_COUNT))})
+
+
+def unit(name: str) -> str:
+    """The unit of a parameter of PARAMETERS."""
+    return UNITS[name.rpartition("_")[0] if name[-1].isdigit() else name]
+
+
+def nominal_values(arm: ArmModel) -> dict[str, float]:
+    """Every parameter's nominal value: the arm's masses and frictions, ideal actuators
+    (k = 0, o = 0) and no Coulomb friction."""
+    values = dict.fromkeys(PARAMETERS, 0.0)
+    for j in range(JOINT_COUNT):
+        values[f"link_mass_{j + 1}"] = float(arm.link_masses[j])
+        values[f"viscous_friction_{j + 1}"] = float(arm.viscous_friction[j])
+    values["payload_mass"] = float(arm.payload_mass)
+    return values
+
+
+def identifiable_truth(arm: ArmModel, values: Mapping[str, float]) -> dict[str, float]:
+    """What the identification should find for a true arm: nominal arm plus errors
+    `values` (the budget's source names: link_mass_j, payload_mass, viscous_friction_j,
+    torque_gain_j, torque_offset_j; coulomb_friction_j its Coulomb friction), in units
+    of joint 1's actuator (see the module)."""
+    truth = nominal_values(arm)
+    scale = 1.0 + values.get("torque_gain_1", 0.0)
+    for name in PARAMETERS:
+        if name.startswith("torque_gain"):
+            truth[name] = (1.0 + values.get(name, 0.0)) / scale - 1.0
+        else:
+            truth[name] = (truth[name] + values.get(name, 0.0)) / scale
+    return truth
+
+
+def identify(arm: ArmModel, throws: Sequence[RecordedThrow],
+             min_speed: float = MIN_SPEED) -> Identification:
+    """Weighted least squares of PARAMETERS on the recorded throws (see the module); the
+    weights are each joint's residual variance after an unweighted first pass.
+
+    The covariance is the fit's, for residuals as if independent, plus d d^T for the
+    differentiation's error: d is how far the estimate moves when the accelerations'
+    differences reach two samples either side instead of one (four times the central
+    difference's O(dt^2) error, so d overstates it threefold; it also covers the errors
+    that do not shrink with dt).
+
+    A joint that moved one way only (in the samples used) has a Coulomb torque that
+    is a constant, as its offset is: the fit leaves its friction out (`one_way`).
+    ValueError if no sample is usable or the samples leave a combination of parameters
+    undetermined (an arm that never moved, a joint that stood still).
+    """
+    if not throws:
+        raise ValueError("no recorded throws to identify from")
+    fine, coarse = ([_regression(arm, throw, min_speed, reach) for throw in throws]
+                    for reach in (1, 2))
+    used = [k for k, block in enumerate(fine) if block is not None]
+    if not used:
+        raise ValueError(f"none of the {len(throws)} recorded throws has a usable sample: "
+                         f"every joint must move faster than min_speed ({min_speed} rad/s) "
+                         "for five samples in a row")
+    regressor, target = (np.concatenate([fine[k][n] for k in used], axis=1) for n in (0, 1))
+    coarse_regressor, coarse_target = (np.concatenate([coarse[k][n] for k in used], axis=1)
+                                       for n in (0, 1))  # the same samples (window 2)
+    fitted = np.ones(len(PARAMETERS), dtype=bool)
+    for j in range(JOINT_COUNT):  # its column is -sign(theta_dot_j): one value, an offset's
+        column = PARAMETERS.index(f"coulomb_friction_{j + 1}")
+        fitted[column] = len(np.unique(regressor[j, :, column])) > 1
+    estimate, covariance, residual, condition = _fit(
+        regressor[..., fitted], target, coarse_regressor[..., fitted], coarse_target,
+        [name for name, keep in zip(PARAMETERS, fitted, strict=True) if keep], len(used))
+    full_estimate = np.full(len(PARAMETERS), np.nan)
+    full_estimate[fitted] = estimate
+    full_covariance = np.full((len(PARAMETERS),) * 2, np.nan)
+    full_covariance[np.ix_(fitted, fitted)] = covariance
+    return Identification(arm, full_estimate, full_covariance,
+                          np.sqrt(np.mean(residual**2, axis=1)),
+                          np.sqrt(np.mean(target**2, axis=1)), len(used), target.shape[1],
+                          condition, tuple(np.array(PARAMETERS)[~fitted].tolist()))
+
+
+def _fit(regressor: np.ndarray, target: np.ndarray, coarse_regressor: np.ndarray,
+         coarse_target: np.ndarray, names: list[str],
+         throws: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(estimate, covariance, residual, condition) of `identify`'s fit of these columns."""
+    samples = target.shape[1]
+    flat = regressor.reshape(-1, len(names))
+    scale = np.sqrt(np.sum(flat**2, axis=0))
+    if np.any(scale == 0) or (condition := np.linalg.cond(flat / scale)) > CONDITION_LIMIT:
+        raise ValueError(f"the {samples} usable samples of {throws} throws do not "
+                         f"determine {_undetermined(flat, scale, names)}: the throws must "
+                         "move every joint at changing speeds")
+    first = _least_squares(regressor, target, np.ones(JOINT_COUNT))
+    weights = 1.0 / np.maximum(np.mean(_residual(regressor, target, first)**2, axis=1), 1e-30)
+    estimate = _least_squares(regressor, target, weights)
+    residual = _residual(regressor, target, estimate)
+    variance = np.mean(residual**2, axis=1) * residual.size / max(
+        residual.size - len(PARAMETERS), 1)
+    information = np.einsum("jsp,j,jsq->pq", regressor, 1.0 / variance, regressor)
+    difference = estimate - _least_squares(coarse_regressor, coarse_target, weights)
+    return (estimate, np.linalg.inv(information) + np.outer(difference, difference),
+            residual, float(condition))
+
+
+def _residual(regressor: np.ndarray, target: np.ndarray, estimate: np.ndarray) -> np.ndarray:
+    return target - np.einsum("jsp,p->js", regressor, estimate)
+
+
+def _least_squares(regressor: np.ndarray, target: np.ndarray,
+                   weights: np.ndarray) -> np.ndarray:
+    root = np.sqrt(weights)[:, None]
+    flat = (regressor * root[..., None]).reshape(-1, regressor.shape[-1])
+    scale = np.sqrt(np.sum(flat**2, axis=0))
+    solution, *_ = np.linalg.lstsq(flat / scale, (target * root).ravel(), rcond=None)
+    return solution / scale
+
+
+def _undetermined(flat: np.ndarray, scale: np.ndarray, names: list[str]) -> str:
+    """The parameters of the combination the data determine least."""
+    if np.any(scale == 0):
+        return ", ".join(name for name, s in zip(names, scale, strict=True) if s == 0)
+    direction = np.linalg.svd(flat / scale)[2][-1]
+    weights = np.abs(direction) / np.max(np.abs(direction))
+    return "a combination of " + ", ".join(
+        name for name, w in zip(names, weights, strict=True) if w > 0.2)
+
+
+def _regression(arm: ArmModel, throw: RecordedThrow, min_speed: float,
+                reach: int, window: int = 2) -> tuple[np.ndarray, ...] | None:
+    """(regressor (3, S, P), target ID_0 - tau (3, S)) of a throw's usable samples (those
+    whose `window` samples either side qualify), with accelerations from the velocities
+    `reach` samples either side."""
+    n = len(throw.theta)
+    if n < 2 * window + 1:
+        return None
+    index = np.arange(window, n - window)
+    release = throw.release_time / throw.time_step  # in samples
+    before, after = index - window, index + window
+    loaded = after <= release + 1e-9
+    released = before >= release - 1e-9
+    speed, signs = np.abs(throw.theta_dot), np.sign(throw.theta_dot)  # (N, 3)
+    steady = np.all((signs[before] == signs[index]) & (signs[after] == signs[index])
+                    & (np.minimum(np.minimum(speed[before], speed[index]),
+                                  speed[after]) > min_speed), axis=1)
+    index = index[(loaded | released) & steady]
+    if len(index) == 0:
+        return None
+    theta, theta_dot = throw.theta[index].T, throw.theta_dot[index].T
+    theta_ddot = (throw.theta_dot[index + reach] - throw.theta_dot[index - reach]).T / (
+        2.0 * reach * throw.time_step)
+    torque = throw.torque[index].T
+    carrying = index + window <= release + 1e-9
+    columns = np.zeros((JOINT_COUNT, len(index), len(PARAMETERS)))
+    target = np.empty((JOINT_COUNT, len(index)))
+    for part, model in ((carrying, arm), (~carrying, replace(arm, payload_mass=0.0))):
+        if not np.any(part):
+            continue
+        args = (theta[:, part], theta_dot[:, part], theta_ddot[:, part], torque[:, part])
+        target[:, part] = model.inverse_dynamics(*args[:3]) - args[3]
+        patterns = torque_patterns_along(model, *args, sources=_PATTERN_SOURCES)
+        for p, name in enumerate(PARAMETERS):
+            if name in patterns and (name != "payload_mass" or part is carrying):
+                columns[:, part, p] = patterns[name]
+    for j in range(JOINT_COUNT):  # -mu_j sign(theta_dot_j) e_j
+        columns[j, :, PARAMETERS.index(f"coulomb_friction_{j + 1}")] = -np.sign(theta_dot[j])
+    return columns, target
+
+
+_PATTERN_SOURCES = tuple(name for name in PARAMETERS if not name.startswith("coulomb"))

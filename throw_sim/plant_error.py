@@ -1,0 +1,99 @@
+"""The emulated robot: how the simulated arm differs from the planner's model (plant.*).
+
+A real cell's arm has one set of masses, frictions and actuator gains, and shows them
+in every throw; the planner knows only its model. `PlantError` is that persistent
+difference: the model sources of `model.perturbation` (added to the arm; a torque gain
+and offset act on the commanded torques), each joint's Coulomb friction, and the
+gripper's release delay, a mean and a jitter. Every simulated throw has it, and a
+goal's own perturbation on top (its masses added, its gain and offset applied to the
+arm's actuators, its mu_c added on every joint, its delay added).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from throw_planner.model.arm import JOINT_COUNT, ArmModel
+from throw_sim.model_trials import perturbed_throw
+from throw_sim.plant import TorqueProgram
+
+JITTER_STREAM = 2  # the release jitter's draws come from (seed, JITTER_STREAM)
+
+
+@dataclass(frozen=True)
+class PlantError:
+    """The simulated arm's own errors: model sources by the budget's names (link_mass_j,
+    link_length_j, viscous_friction_j, torque_gain_j, torque_offset_j, payload_mass,
+    release_delay), Coulomb friction per joint [Nm] and a release jitter std [s]."""
+
+    model: Mapping[str, float] | tuple = ()  # kept as sorted (name, value) pairs: hashable
+    coulomb_friction: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    release_delay_jitter: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        pairs = tuple(sorted((str(k), float(v)) for k, v in dict(self.model).items() if v))
+        if not all(np.isfinite(v) for _, v in pairs):
+            raise ValueError("plant errors must be finite")
+        object.__setattr__(self, "model", pairs)
+        friction = tuple(float(v) for v in self.coulomb_friction)
+        if len(friction) != JOINT_COUNT or not all(np.isfinite(v) and v >= 0 for v in friction):
+            raise ValueError(f"plant.coulomb_friction must be {JOINT_COUNT} non-negative "
+                             f"values, got {list(self.coulomb_friction)}")
+        object.__setattr__(self, "coulomb_friction", friction)
+        if not np.isfinite(self.release_delay_jitter) or self.release_delay_jitter < 0:
+            raise ValueError(f"plant.release_delay_jitter must be non-negative, got "
+                             f"{self.release_delay_jitter}")
+
+    @property
+    def errors(self) -> dict[str, float]:
+        """The model sources' errors by name (those not zero)."""
+        return dict(self.model)
+
+    @property
+    def nominal(self) -> bool:
+        """True for an arm exactly as the planner's model (every error zero)."""
+        return not self.model and not any(self.coulomb_friction) and (
+            self.release_delay_jitter == 0)
+
+    def check(self, arm: ArmModel) -> None:
+        """ValueError if the errors make an impossible arm of this one."""
+        self.true_throw(arm, TorqueProgram(np.zeros((2, JOINT_COUNT)), 1.0,
+                                           np.zeros(JOINT_COUNT)))
+
+    def true_throw(self, arm: ArmModel,
+                   program: TorqueProgram) -> tuple[ArmModel, TorqueProgram, float]:
+        """The true arm, the torques its actuators apply for the commanded program, and
+        its mean release delay [s]; ValueError if the errors make an impossible arm."""
+        try:
+            return perturbed_throw(arm, program, self.errors)
+        except ValueError as error:
+            raise ValueError(f"plant.* makes an impossible arm: {error}") from None
+
+    def trial_throw(self, arm: ArmModel, program: TorqueProgram, goal: Mapping[str, float],
+                    trial_id: int) -> tuple[ArmModel, TorqueProgram, float]:
+        """One trial's arm, applied torques and release delay: the true arm's with the
+        goal's model errors (`model_trials.perturbed_throw`) on top, and the jitter."""
+        true_arm, true_program, delay = self.true_throw(arm, program)
+        trial_arm, applied, goal_delay = perturbed_throw(true_arm, true_program, goal)
+        return trial_arm, applied, delay + goal_delay + float(self.release_jitter(
+            np.array([trial_id]))[0])
+
+    def coulomb(self, trial_friction: np.ndarray | float) -> np.ndarray:
+        """Each trial's mu_c per joint (K, 3): the arm's plus the trial's on every joint."""
+        trial = np.atleast_1d(np.asarray(trial_friction, dtype=float))
+        return trial[:, None] + np.asarray(self.coulomb_friction)[None, :]
+
+    def release_jitter(self, trial_ids: np.ndarray) -> np.ndarray:
+        """Each trial's release jitter [s], the same for trial k whatever engine throws it."""
+        ids = np.asarray(trial_ids, dtype=np.int64)
+        if self.release_delay_jitter == 0 or ids.size == 0:
+            return np.zeros(ids.shape)
+        if np.any(ids < 0):
+            raise ValueError("trial ids must be non-negative")
+        draws = np.random.default_rng([self.seed, JITTER_STREAM]).normal(
+            0.0, self.release_delay_jitter, int(ids.max()) + 1)
+        return draws[ids]
