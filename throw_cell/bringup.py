@@ -14,7 +14,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -48,17 +48,21 @@ def extra_arm_topics(simulators: int, topics: tuple[str, ...] = ARM_STREAMS[:2])
     return [f"/{name}/{topic}" for name in simulator_names(simulators)[1:] for topic in topics]
 
 
-def recorded_topics(params_file: Path) -> list[str]:
-    """recorder_node.topics as the parameter file sets it (its node section first)."""
-    sections = read_params_sections(params_file)
-    for section in ("recorder_node", "/recorder_node", "/**"):
-        if "topics" in sections.get(section, {}):
-            return list(sections[section]["topics"])
+def recorded_topics(params_files: Sequence[Path]) -> list[str]:
+    """recorder_node.topics as the parameter files set it (the last file that does; in
+    a file, its node section first)."""
+    for params_file in reversed(params_files):
+        sections = read_params_sections(params_file)
+        for section in ("recorder_node", "/recorder_node", "/**"):
+            if "topics" in sections.get(section, {}):
+                return list(sections[section]["topics"])
     return list(RECORDED_TOPICS)
 
 
-def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
-    """The four nodes (and extra simulators) with their ROS arguments.
+def suite_commands(params_files: Path | Sequence[Path],
+                   simulators: int = 1) -> list[NodeProcess]:
+    """The four nodes (and extra simulators) with their ROS arguments: every parameter
+    file, in order (a later one's values win).
 
     Extra simulators are named simulator_node_2, ... and publish joint_states, ball and
     sim_markers under their own name (/simulator_node_2/joint_states), so that every
@@ -66,11 +70,12 @@ def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
     The recorder records the extra arms' joint_states and ball besides the file's topics.
     """
     names = simulator_names(simulators)
+    files = [params_files] if isinstance(params_files, Path) else list(params_files)
+    file_args = [arg for path in files for arg in ("--params-file", str(path))]
 
     def node(module: str, name: str, *extra: str) -> NodeProcess:
-        return NodeProcess(name, [sys.executable, "-m", module, "--ros-args",
-                                  "--params-file", str(params_file), "-r", f"__node:={name}",
-                                  *extra])
+        return NodeProcess(name, [sys.executable, "-m", module, "--ros-args", *file_args,
+                                  "-r", f"__node:={name}", *extra])
 
     nodes = [node("throw_cell.planner_node", "planner_node")]
     nodes.append(node("throw_cell.simulator_node", names[0]))
@@ -83,7 +88,7 @@ def suite_commands(params_file: Path, simulators: int = 1) -> list[NodeProcess]:
                       f"monte_carlo_node:simulators:={names!r}"))
     recorder = []
     if simulators > 1:
-        topics = list(dict.fromkeys(recorded_topics(params_file) + extra_arm_topics(simulators)))
+        topics = list(dict.fromkeys(recorded_topics(files) + extra_arm_topics(simulators)))
         recorder = ["-p", f"recorder_node:topics:={topics!r}"]
     nodes.append(node("throw_cell.recorder_node", "recorder_node", *recorder))
     return nodes

@@ -47,8 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     def command(name: str, help_text: str) -> argparse.ArgumentParser:
         sub = commands.add_parser(name, help=help_text, description=help_text)
-        sub.add_argument("--params-file", type=Path, default=None,
-                         help=f"ROS 2 parameter file (default: {default_params_file()})")
+        sub.add_argument("--params-file", type=Path, action="append", default=None,
+                         help=f"ROS 2 parameter file (default: {default_params_file()}); "
+                         "several: in order, a later file's values win (e.g. the cell's "
+                         "file, then an identified arm's)")
         sub.add_argument("--json", action="store_true", help="print JSON instead of text")
         return sub
 
@@ -188,10 +190,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run_up(config: CellConfig, args: argparse.Namespace) -> int:
     if args.simulators < 1:
         raise ValueError(f"--simulators must be at least 1, got {args.simulators}")
-    params_file = (args.params_file or default_params_file()).resolve()
+    params_files = [path.resolve() for path in args.params_file or [default_params_file()]]
     if args.respawn is not None and args.respawn < 0:
         raise ValueError(f"--respawn must be a delay >= 0 s, got {args.respawn}")
-    return supervise(suite_commands(params_file, args.simulators),
+    return supervise(suite_commands(params_files, args.simulators),
                      respawn_delay=args.respawn)
 
 
@@ -205,7 +207,9 @@ def run_demo_command(config: CellConfig, args: argparse.Namespace) -> int:
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id if args.domain_id is not None
                                       else claim_domain(100, 100))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    params_file = (args.params_file or default_params_file()).resolve()
+    if args.params_file and len(args.params_file) > 1:
+        raise ValueError("demo takes one --params-file (merge them into one)")
+    params_file = (args.params_file[0] if args.params_file else default_params_file()).resolve()
     run_demo(args.out, trials, params_file, args.simulators,
              layout=QUICK if args.quick else FULL)
     return 0

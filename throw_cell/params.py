@@ -9,7 +9,7 @@ ROS's: a double must be written with a decimal point.
 from __future__ import annotations
 
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -393,9 +393,18 @@ def build_arm(values: Mapping[str, Any]) -> tuple[ArmModel, tuple[float, ...]]:
     return replace(arm, position_limits=position, velocity_limits=velocity), effort
 
 
-def load_config(path: Path | str | None = None) -> CellConfig:
-    """Read, check and build the configuration of a params file (default: the package's)."""
-    return build_config(resolve(read_params_file(path or default_params_file())))
+def load_config(paths: Path | str | Sequence[Path | str] | None = None) -> CellConfig:
+    """Read, check and build the configuration of a params file (default: the package's),
+    or of several in order, a later file's values replacing an earlier's (as rcl reads
+    several --params-file)."""
+    if paths is None:
+        paths = [default_params_file()]
+    elif isinstance(paths, str | Path):
+        paths = [paths]
+    values: dict[str, Any] = {}
+    for path in paths:
+        values.update(read_params_file(path))
+    return build_config(resolve(values))
 
 
 def _type_name(value: Any) -> str:

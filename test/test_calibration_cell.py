@@ -1,0 +1,113 @@
+"""A cell whose arm is not its model: `throw-cell up --params-file config/throw_cell.yaml
+--params-file plant.yaml`, as a user emulates a real robot, then identified from its bags.
+
+The simulators throw on the arm of plant.* (the planner does not know it): a campaign
+through them lands where the in-process batch on that arm does. Recorded campaigns at
+three targets are bags that `throw-cell identify` turns into the arm's parameters, whose
+intervals hold the truth, and into a parameter file the suite loads after its own.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from ros_harness import CONFIG, DEADLINE, action_client, start_suite, stop_suite, wait_until
+
+from throw_cell.params import load_config
+from throw_interfaces.action import RunMonteCarlo
+from throw_planner.model.identification import MODEL_PARAMETERS, identifiable_truth
+from throw_planner.search.planner import plan_throw
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
+from throw_sim.plant import TorqueProgram
+
+pytestmark = pytest.mark.dds
+
+TARGETS = (3.0, 5.0, 7.0)  # [m]
+TRIALS = 7  # per target: 21 recorded throws
+PLANT = {"link_mass_offset": [0.03, -0.025, 0.02], "viscous_friction_offset": [0.2, -0.3, 0.25],
+         "torque_gain": [0.02, -0.03, 0.025], "torque_offset": [0.1, -0.1, 0.05],
+         "coulomb_friction": [0.4, 0.3, 0.2], "release_delay": 0.0005}
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    """The shipped cell on an arm off its model, outputs in a folder of the test's own."""
+    workdir = tmp_path_factory.mktemp("calibration_cell")
+    plant = workdir / "plant.yaml"
+    plant.write_text(yaml.safe_dump({
+        "/**": {"ros__parameters": {"plant": PLANT}},
+        "monte_carlo_node": {"ros__parameters": {"output_dir": str(workdir / "mc")}},
+        "recorder_node": {"ros__parameters": {"output_dir": str(workdir / "bags")}}}))
+    log = workdir / "up.log"
+    process = start_suite(CONFIG, 1, log, "--params-file", str(plant))
+    try:
+        wait_until(lambda: all(f"[{name}]: ready" in log.read_text() for name in
+                               ("planner_node", "simulator_node", "monte_carlo_node",
+                                "recorder_node")), what="the suite ready")
+        yield load_config([CONFIG, plant]), workdir
+    finally:
+        stop_suite(process)
+
+
+@pytest.fixture(scope="module")
+def campaigns(harness, cell):
+    """A recorded campaign through the simulator at each target: (result, target)."""
+    client = action_client(harness, RunMonteCarlo, "run_monte_carlo")
+    results = []
+    for seed, target in enumerate(TARGETS):
+        goal = RunMonteCarlo.Goal(landing_x=[target], trials=TRIALS, initial_angle_std=0.005,
+                                  seed=seed, mode="simulator", record=True)
+        _, result = harness.run_action(client, goal, timeout=4 * DEADLINE)
+        assert result.statistics.complete, result.statistics.message
+        assert result.bag_complete, result.bag_message
+        results.append((result, target))
+    return results
+
+
+def test_the_simulators_throw_the_arm_of_plant_parameters(cell, campaigns):
+    config, _ = cell
+    assert not config.plant.nominal
+    for seed, (result, target) in enumerate(campaigns):
+        plan = plan_throw(config.arm, config.task.aimed_at(target), config.planner,
+                          config.uncertainty)
+        perturbations = draw_perturbations(TRIALS, 0.005, 0.0, seed)
+        program = TorqueProgram.of_plan(plan)
+        true = run_monte_carlo(config.arm, program, perturbations, config.substeps,
+                               plan.flight.landing_height, config.plant)
+        np.testing.assert_allclose(result.landings, true.landings, atol=1e-6)
+        model = run_monte_carlo(config.arm, program, perturbations, config.substeps,
+                                plan.flight.landing_height)
+        assert np.all(np.abs(model.landings - true.landings) > 0.01)  # an arm of its own
+
+
+def test_identify_finds_the_arm_in_the_bags(cell, campaigns):
+    """The model's parameters (masses, payload, viscous frictions) from 21 recorded
+    throws: each interval holds the truth (in units of joint 1's actuator); the file
+    written loads after the cell's and carries them."""
+    config, workdir = cell
+    out = workdir / "identified.yaml"
+    bags = [result.bag_path for result, _ in campaigns]
+    finished = subprocess.run([str(Path(sys.executable).parent / "throw-cell"), "identify",
+                               *bags, "--out", str(out), "--json"], capture_output=True,
+                              text=True, timeout=4 * DEADLINE)
+    assert finished.returncode == 0, finished.stderr
+    summary = json.loads(finished.stdout)
+    assert summary["throws"] == len(TARGETS) * TRIALS
+    errors = {**config.plant.errors, **{f"coulomb_friction_{j + 1}": mu for j, mu in
+                                        enumerate(config.plant.coulomb_friction)}}
+    truth = identifiable_truth(config.arm, errors)
+    found = {row["name"]: row for row in summary["parameters"]}
+    for name in MODEL_PARAMETERS:
+        low, high = found[name]["interval_95"]
+        assert low <= truth[name] <= high, (name, found[name], truth[name])
+    identified = load_config([CONFIG, out])
+    np.testing.assert_allclose(identified.arm.link_masses,
+                               [found[f"link_mass_{j + 1}"]["value"] for j in range(3)],
+                               atol=1e-8)
+    assert identified.uncertainty.link_mass_std == pytest.approx(
+        [found[f"link_mass_{j + 1}"]["std"] for j in range(3)], abs=1e-8)
+    assert identified.plant.nominal  # the file sets the model, not the emulated arm
