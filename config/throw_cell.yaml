@@ -21,6 +21,11 @@
       position_limits: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [lower, upper] x 3 [rad]; equal = the URDF's
       velocity_limits: [0.0, 0.0, 0.0]     # [rad/s]; 0 = the URDF's (none for the paper's arm)
       payload_mass: 0.0                    # carried at the end-effector [kg]; the ball is massless
+      # The actuators and joint friction as known (throw-cell identify finds them): a
+      # command tau applies (1 + k) tau + o - mu sign(theta_dot); plans compensate them.
+      torque_gain: [0.0, 0.0, 0.0]         # k
+      torque_offset: [0.0, 0.0, 0.0]       # o [Nm], in the robot's joint values
+      coulomb_friction: [0.0, 0.0, 0.0]    # mu [Nm] (eq. 50)
     cell:
       floor: true                          # every joint axis and the tool stay above it
       floor_height: 0.0                    # [m], the landing plane

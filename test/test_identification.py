@@ -100,9 +100,10 @@ def test_the_nominal_arm_is_identified_as_nominal(arm, programs):
     truth = truth_of(arm, PlantError())
     low, high = np.array(list(identification.intervals().values())).T
     assert np.all((low <= truth) & (truth <= high))
-    assert identification.arm() == replace(arm, link_masses=identification.arm().link_masses,
-                                           viscous_friction=identification.arm()
-                                           .viscous_friction)
+    identified = identification.arm()  # the nominal arm but for what was identified
+    assert replace(identified, **{name: getattr(arm, name) for name in (
+        "link_masses", "payload_mass", "viscous_friction", "torque_gain", "torque_offset",
+        "coulomb_friction")}) == arm
 
 
 def test_an_arm_that_never_moved_determines_nothing(arm):
@@ -177,3 +178,34 @@ def test_a_joint_that_moved_one_way_folds_its_friction_into_its_offset(arm, prog
         low, high = intervals[f"torque_offset_{j}"]
         assert low <= folded <= high
         assert np.isnan(values[f"coulomb_friction_{j}"])
+
+
+def test_a_plan_for_known_actuators_moves_the_arm_as_the_ideal_arms_plan(arm, task):
+    """arm.torque_gain, torque_offset and coulomb_friction (what identification finds):
+    the plan commands (tau + mu sign(theta_dot) - o) / (1 + k) for the same motion and
+    follow-through, and on that arm it lands where the ideal arm's plan lands."""
+    actuated = replace(arm, torque_gain=(0.03, -0.02, 0.05), torque_offset=(0.1, -0.2, 0.05),
+                       coulomb_friction=(0.4, 0.3, 0.1))
+    ideal, known = (plan_throw(a, task, PlannerConfig(), Uncertainty(), release_x=0.264)
+                    for a in (arm, actuated))
+    for planned, commanded in ((ideal.evaluation.motion, known.evaluation.motion),
+                               (ideal.follow_through, known.follow_through)):
+        np.testing.assert_array_equal(planned.theta, commanded.theta)
+        np.testing.assert_allclose(
+            commanded.torque, actuated.commanded_torque(planned.torque, planned.theta_dot),
+            rtol=0, atol=1e-12)
+        np.testing.assert_allclose(actuated.applied_torque(commanded.torque,
+                                                           commanded.theta_dot),
+                                   planned.torque, rtol=0, atol=1e-12)
+    def landing(a: ArmModel, p) -> float:
+        return simulate_throws(a, TorqueProgram.of_plan(p), np.zeros((1, 3)),
+                               substeps=4).landing_x[0]
+
+    gains = replace(actuated, coulomb_friction=(0.0, 0.0, 0.0))
+    exact = plan_throw(gains, task, PlannerConfig(), Uncertainty(), release_x=0.264)
+    assert landing(gains, exact) == pytest.approx(landing(arm, ideal), abs=1e-9)
+    # Coulomb's sign switches between samples, where the command is interpolated: a few
+    # mm, against 119 mm with the friction not compensated
+    assert landing(actuated, known) == pytest.approx(landing(arm, ideal), abs=5e-3)
+    assert known.evaluation.initial_angle_index[0] == pytest.approx(
+        ideal.evaluation.initial_angle_index[0], rel=1e-9)

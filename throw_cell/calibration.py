@@ -18,7 +18,6 @@ import yaml
 
 from throw_planner.model.arm import JOINT_COUNT, ArmModel
 from throw_planner.model.identification import (
-    ACTUATOR_PARAMETERS,
     PARAMETERS,
     Identification,
     RecordedThrow,
@@ -29,9 +28,6 @@ STATE_TYPE = "sensor_msgs/msg/JointState"
 BALL_TYPE = "geometry_msgs/msg/PointStamped"
 STEP_TOLERANCE = 1e-7  # [s]: stamps carry nanoseconds
 MIN_SAMPLES = 5  # a shorter run of equal steps is not a throw
-PARAMETER_FIELDS = {"link_mass": ("arm.link_masses", "uncertainty.link_mass_std"),
-                    "viscous_friction": ("arm.viscous_friction",
-                                         "uncertainty.viscous_friction_std")}
 
 
 class BagError(ValueError):
@@ -129,23 +125,37 @@ def stream_throws(arm: ArmModel, stream: StateStream) -> list[RecordedThrow]:
 
 
 def identified_parameters(identification: Identification) -> dict:
-    """The `/**` parameters of the identified arm: its masses, payload and viscous
-    frictions (arm.*) and their posterior stds (uncertainty.*)."""
-    values = identification.values()
+    """The `/**` parameters of the identified arm (arm.*: masses, payload, viscous and
+    Coulomb friction, actuators) and their posterior stds (uncertainty.*). Joint 1's
+    torque gain is the unit of the rest and keeps its value (its std 0); a one-way
+    joint's Coulomb friction keeps its nominal value, its offset holding the rest."""
+    arm = identification.arm()
     stds = dict(zip(PARAMETERS, identification.std.tolist(), strict=True))
-    parameters: dict = {}
-    for kind, (value_name, std_name) in PARAMETER_FIELDS.items():
-        names = [f"{kind}_{j + 1}" for j in range(JOINT_COUNT)]
-        parameters[value_name] = [round(values[n], 9) for n in names]
-        parameters[std_name] = [round(stds[n], 9) for n in names]
-    parameters["arm.payload_mass"] = round(max(values["payload_mass"], 0.0), 9)
-    parameters["uncertainty.payload_mass_std"] = round(stds["payload_mass"], 9)
-    return parameters
+    stds["torque_gain_1"] = 0.0
+
+    def per_joint(kind: str) -> list[float]:
+        return [round(stds[f"{kind}_{j + 1}"], 9) for j in range(JOINT_COUNT)]
+
+    return {"arm.link_masses": rounded(arm.link_masses),
+            "arm.payload_mass": round(arm.payload_mass, 9),
+            "arm.viscous_friction": rounded(arm.viscous_friction),
+            "arm.torque_gain": rounded(arm.torque_gain),
+            "arm.torque_offset": rounded(arm.joint_rates(np.asarray(arm.torque_offset))),
+            "arm.coulomb_friction": rounded(arm.coulomb_friction),
+            "uncertainty.link_mass_std": per_joint("link_mass"),
+            "uncertainty.payload_mass_std": round(stds["payload_mass"], 9),
+            "uncertainty.viscous_friction_std": per_joint("viscous_friction"),
+            "uncertainty.torque_gain_std": per_joint("torque_gain"),
+            "uncertainty.torque_offset_std": per_joint("torque_offset")}
+
+
+def rounded(values) -> list[float]:
+    return [round(float(v), 9) for v in values]
 
 
 def parameter_file_text(identification: Identification, bags: list[Path]) -> str:
     """A ROS 2 parameter file of `identified_parameters`, nested as config/throw_cell.yaml
-    is, with the actuator terms it cannot set yet as comments."""
+    is, its header saying where it comes from and what the data left out."""
     tree: dict = {}
     for name, value in identified_parameters(identification).items():
         node = tree
@@ -153,21 +163,15 @@ def parameter_file_text(identification: Identification, bags: list[Path]) -> str
         for part in parents:
             node = node.setdefault(part, {})
         node[leaf] = value
-    values, intervals = identification.values(), identification.intervals()
-    actuator = "\n".join(
-        f"#   {name:<20} not in the data: joint {name[-1]} moved one way only (its "
-        "torque offset holds o - mu sign(theta_dot))" if name in identification.one_way else
-        f"#   {name:<20} {values[name]:+.6g} {unit(name):<9} "
-        f"(95%: {intervals[name][0]:+.6g} .. {intervals[name][1]:+.6g})"
-        for name in ACTUATOR_PARAMETERS)
+    one_way = "".join(f"#   {name}: joint {name[-1]} moved one way only; its torque offset "
+                      "holds o - mu sign(theta_dot)\n" for name in identification.one_way)
     header = (f"# The arm identified by throw-cell identify from {identification.throws} "
               f"throws ({identification.samples} samples) of\n"
               + "".join(f"#   {bag}\n" for bag in bags)
               + "# Load it after the cell's own file:\n"
               "#   throw-cell up --params-file config/throw_cell.yaml --params-file THIS\n"
-              "# In units of joint 1's actuator (its torque gain is not in the data), the "
-              "actuators\n# and Coulomb friction the planner does not model:\n"
-              f"{actuator}\n")
+              "# Masses, frictions and offsets are in units of joint 1's actuator (its gain "
+              "is not in\n# the data); uncertainty.* are the posterior stds.\n" + one_way)
     return header + yaml.safe_dump({"/**": {"ros__parameters": tree}}, sort_keys=False)
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from throw_planner.model.arm import MASS_MODELS, ArmModel
@@ -84,6 +85,15 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("arm.payload_mass", 0.0,
                   "point mass carried at the end-effector during the throw [kg]; the "
                   "model's ball is massless", 0.0, 100.0),
+    ParameterSpec("arm.torque_gain", [0.0, 0.0, 0.0],
+                  "the actuators' known gains k: a command tau applies (1 + k) tau + o; "
+                  "plans compensate them (throw-cell identify finds them)", -0.9, 10.0),
+    ParameterSpec("arm.torque_offset", [0.0, 0.0, 0.0],
+                  "the actuators' known torque offsets o [Nm], in the robot's joint values",
+                  -1000.0, 1000.0),
+    ParameterSpec("arm.coulomb_friction", [0.0, 0.0, 0.0],
+                  "the joints' known Coulomb friction [Nm] (eq. 50), compensated by plans; "
+                  "uncertainty.coulomb_friction is the unknown rest", 0.0, 1000.0),
     ParameterSpec("cell.floor", True,
                   "the cell has a floor at cell.floor_height that every joint axis and the "
                   "tool stay above along the throw and its follow-through; a plan without "
@@ -369,7 +379,9 @@ def build_arm(values: Mapping[str, Any]) -> tuple[ArmModel, tuple[float, ...]]:
     v = values
     lower, upper = v["arm.position_limits"][0::2], v["arm.position_limits"][1::2]
     choices = {"viscous_friction": tuple(v["arm.viscous_friction"]), "gravity": v["arm.gravity"],
-               "elbow_up": v["arm.elbow_up"], "payload_mass": v["arm.payload_mass"]}
+               "elbow_up": v["arm.elbow_up"], "payload_mass": v["arm.payload_mass"],
+               "torque_gain": tuple(v["arm.torque_gain"]),
+               "coulomb_friction": tuple(v["arm.coulomb_friction"])}
     if not v["arm.description"]:
         arm = ArmModel(tuple(v["arm.link_lengths"]), tuple(v["arm.link_masses"]),
                        mass_model=v["arm.mass_model"], joint_names=tuple(v["arm.joints"]),
@@ -390,7 +402,9 @@ def build_arm(values: Mapping[str, Any]) -> tuple[ArmModel, tuple[float, ...]]:
                      zip(zip(lower, upper, strict=True), arm.position_limits, strict=True))
     velocity = tuple(limit or described for limit, described in
                      zip(v["arm.velocity_limits"], arm.velocity_limits, strict=True))
-    return replace(arm, position_limits=position, velocity_limits=velocity), effort
+    offset = tuple(arm.joint_rates(np.asarray(v["arm.torque_offset"], dtype=float)).tolist())
+    return replace(arm, position_limits=position, velocity_limits=velocity,
+                   torque_offset=offset), effort
 
 
 def load_config(paths: Path | str | Sequence[Path | str] | None = None) -> CellConfig:

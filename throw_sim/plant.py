@@ -2,9 +2,10 @@
 
 A batch of trials is integrated at once with classical RK4 (paper Sec. VI; compiled in
 `throw_sim.kernel`):
-feed-forward torques linearly interpolated between their samples, viscous friction
-from the arm model, Coulomb friction -mu_c sign(theta_dot) on the simulated state
-(eq. 50), perturbed initial joint angles (eq. 59), release at t_r and a ballistic
+feed-forward torques linearly interpolated between their samples and applied by the
+arm's actuators ((1 + k) tau + o), viscous friction from the arm model, Coulomb friction
+-mu_c sign(theta_dot) per joint on the simulated state (eq. 50; the arm's own plus each
+trial's), perturbed initial joint angles (eq. 59), release at t_r and a ballistic
 flight until the ball descends through the landing height.
 """
 
@@ -136,9 +137,10 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
                          f"[{-program.release_time:g}, "
                          f"{program.end_time - program.release_time:g}] s")
     theta0 = program.start_theta[None, :] + offset
+    torque, coulomb = actuated(arm, program.torque, coulomb)
     history = np.empty((len(program.torque) if record else 0, 2, 3, trials))
     final_theta, final_omega = run_kernel(  # one throw: on this thread, no wake-ups
-        trials * len(program.torque), integrate, theta0, program.torque, program.time_step,
+        trials * len(program.torque), integrate, theta0, torque, program.time_step,
         substeps, np.ascontiguousarray(coulomb.T), np.clip(release_time, 0.0, program.end_time),
         *arm_arguments(arm), *arm_arguments(replace(arm, payload_mass=0.0))[:2], history)
     theta, theta_dot = final_theta.T, final_omega.T
@@ -151,6 +153,17 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     landing = np.where(failed, np.nan, landing)
     return ThrowOutcome(position.T, velocity.T, landing, np.where(failed, np.nan, flight_time),
                         failed, history if record else None)
+
+
+def actuated(arm: ArmModel, command: np.ndarray,
+             coulomb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The torques (N, 3) the arm's actuators apply for commanded ones, (1 + k) tau + o,
+    and each trial's Coulomb friction (K, 3) with the arm's own added."""
+    if not arm.actuated:
+        return command, coulomb
+    return (np.ascontiguousarray(command * (1.0 + np.asarray(arm.torque_gain))
+                                 + np.asarray(arm.torque_offset)),
+            coulomb + np.asarray(arm.coulomb_friction))
 
 
 def joint_coulomb(coulomb_friction: np.ndarray | float, trials: int) -> np.ndarray:
@@ -181,14 +194,16 @@ def integrate_numpy(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     at the program's end, the arm without its payload after the release sample."""
     theta = program.start_theta[:, None] + np.atleast_2d(initial_offset).T
     omega = np.zeros_like(theta)
-    coulomb = joint_coulomb(coulomb_friction, theta.shape[1]).T
+    applied, coulomb = actuated(arm, program.torque, joint_coulomb(coulomb_friction,
+                                                                    theta.shape[1]))
+    coulomb = coulomb.T
     h = program.time_step / substeps
     released = replace(arm, payload_mass=0.0)
     for i in range(len(program.torque) - 1):
         carrier = arm if i < program.release_index else released
-        slope = (program.torque[i + 1] - program.torque[i]) / substeps
+        slope = (applied[i + 1] - applied[i]) / substeps
         for sub in range(substeps):
-            tau0 = program.torque[i] + slope * sub
+            tau0 = applied[i] + slope * sub
             tau_half, tau1 = (tau0 + 0.5 * slope)[:, None], (tau0 + slope)[:, None]
             k1v = arm_acceleration(carrier, theta, omega, tau0[:, None], coulomb)
             k2x = omega + 0.5 * h * k1v

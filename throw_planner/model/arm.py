@@ -138,6 +138,12 @@ class ArmModel:
     position_limits: tuple = (UNLIMITED,) * 3  # [lower, upper] of q per joint [rad]
     velocity_limits: tuple[float, float, float] = (float("inf"),) * 3  # |q_dot| [rad/s]
     link_names: tuple[str, str, str] = ("link1", "link2", "link3")
+    # The actuators and joint friction as known (identified): a commanded torque tau
+    # moves the joint by (1 + k) tau + o - mu sign(theta_dot) (eq. 50 per joint); plans
+    # command what makes that the inverse dynamics' torque. Zeros: the paper's ideal arm.
+    torque_gain: tuple[float, float, float] = (0.0, 0.0, 0.0)  # k [-]
+    torque_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # o [Nm]
+    coulomb_friction: tuple[float, float, float] = (0.0, 0.0, 0.0)  # mu [Nm]
     lengths: np.ndarray = field(init=False, repr=False, compare=False)
     geometry: np.ndarray = field(init=False, repr=False, compare=False)  # l1..l3, base x, y
     coupling: np.ndarray = field(init=False, repr=False, compare=False)
@@ -147,7 +153,8 @@ class ArmModel:
 
     def __post_init__(self) -> None:
         for name in ("link_lengths", "link_masses", "viscous_friction", "joint_names",
-                     "joint_signs", "joint_offsets", "velocity_limits", "link_names"):
+                     "joint_signs", "joint_offsets", "velocity_limits", "link_names",
+                     "torque_gain", "torque_offset", "coulomb_friction"):
             if len(getattr(self, name)) != JOINT_COUNT:
                 raise ValueError(f"arm.{name} must have {JOINT_COUNT} entries")
             object.__setattr__(self, name, tuple(getattr(self, name)))  # hashable: cached
@@ -158,6 +165,14 @@ class ArmModel:
         if any(not np.isfinite(v) or v < 0 for v in self.viscous_friction):
             raise ValueError(
                 f"arm.viscous_friction must be non-negative, got {list(self.viscous_friction)}")
+        if any(not np.isfinite(v) or v <= -1 for v in self.torque_gain):
+            raise ValueError(f"arm.torque_gain must be finite and above -1, got "
+                             f"{list(self.torque_gain)}")
+        if not all(np.isfinite(v) for v in self.torque_offset):
+            raise ValueError(f"arm.torque_offset must be finite, got {list(self.torque_offset)}")
+        if any(not np.isfinite(v) or v < 0 for v in self.coulomb_friction):
+            raise ValueError(f"arm.coulomb_friction must be non-negative, got "
+                             f"{list(self.coulomb_friction)}")
         if not np.isfinite(self.gravity) or self.gravity <= 0:
             raise ValueError(f"arm.gravity must be positive, got {self.gravity}")
         if not np.isfinite(self.payload_mass) or self.payload_mass < 0:
@@ -289,6 +304,26 @@ class ArmModel:
                                                            l1 + l2 * np.cos(theta2))
         theta3 = alpha3 - theta1 - theta2
         return np.stack([theta1, theta2, theta3])
+
+    # ------------------------------------------------------------------ actuators
+    @property
+    def actuated(self) -> bool:
+        """True if the actuators or the joint friction differ from the ideal arm's."""
+        return any(self.torque_gain) or any(self.torque_offset) or any(self.coulomb_friction)
+
+    def commanded_torque(self, torque: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
+        """The command (3, *batch) that moves the joints by `torque` (the inverse
+        dynamics'): (tau + mu sign(theta_dot) - o) / (1 + k)."""
+        return (torque + self._column(np.asarray(self.coulomb_friction), torque)
+                * np.sign(theta_dot) - self._column(np.asarray(self.torque_offset), torque)
+                ) / (1.0 + self._column(np.asarray(self.torque_gain), torque))
+
+    def applied_torque(self, command: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
+        """The torque (3, *batch) a command moves the joints by: (1 + k) tau + o -
+        mu sign(theta_dot), the inverse of `commanded_torque`."""
+        return ((1.0 + self._column(np.asarray(self.torque_gain), command)) * command
+                + self._column(np.asarray(self.torque_offset), command)
+                - self._column(np.asarray(self.coulomb_friction), command) * np.sign(theta_dot))
 
     # ------------------------------------------------------------------- dynamics
     def mass_matrix(self, theta: np.ndarray) -> np.ndarray:

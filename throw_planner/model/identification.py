@@ -6,10 +6,11 @@ masses, viscous and Coulomb friction (eq. 17 with eq. 50 per joint):
     (1 + k_j) tau_j + o_j = ID_j(theta, theta_dot, theta_ddot; m, m_p, b) + mu_j sign(theta_dot_j).
 
 ID is linear in the link masses, the payload and the viscous frictions, so with the
-nominal model's ID_0 and the torque patterns of `model.perturbation` the residual of
-the nominal model is linear in the parameters' errors:
+nominal model's ID_0, its applied torque A_0 = (1 + k_0) tau + o_0 - mu_0 sign(theta_dot)
+(`ArmModel.applied_torque`) and the torque patterns of `model.perturbation`, the residual
+of the nominal model is linear in the parameters' errors:
 
-    ID_0 - tau = sum_p pattern_p dp - mu sign(theta_dot).
+    ID_0 - A_0 = sum_p pattern_p dp - d_mu sign(theta_dot).
 
 One combination is not in the data: scaling every mass, friction, offset and (1 + k)
 together moves nothing. The identification fixes k_1 = 0, so what it reports is in
@@ -104,7 +105,8 @@ class Identification:
         return np.sqrt(np.diag(self.covariance))
 
     def values(self) -> dict[str, float]:
-        """The identified value of each parameter (nominal plus its error)."""
+        """The identified value of each parameter (nominal plus its error; NaN for a
+        one-way joint's Coulomb friction)."""
         nominal = nominal_values(self.nominal)
         return {name: nominal[name] + float(delta)
                 for name, delta in zip(PARAMETERS, self.estimate, strict=True)}
@@ -115,13 +117,19 @@ class Identification:
             self.values().items(), self.std, strict=True)}
 
     def arm(self) -> ArmModel:
-        """The nominal arm with the identified masses, payload and viscous frictions."""
-        values = self.values()
-        return replace(self.nominal, **{
-            "link_masses": tuple(values[f"link_mass_{j + 1}"] for j in range(JOINT_COUNT)),
-            "payload_mass": max(values["payload_mass"], 0.0),
-            "viscous_friction": tuple(max(values[f"viscous_friction_{j + 1}"], 0.0)
-                                      for j in range(JOINT_COUNT))})
+        """The nominal arm with the identified masses, payload, frictions and actuators
+        (a one-way joint's Coulomb friction stays the nominal: its offset holds it)."""
+        values = {**nominal_values(self.nominal), **{
+            name: value for name, value in self.values().items() if np.isfinite(value)}}
+
+        def joints(kind: str, floor: float = -np.inf) -> tuple[float, ...]:
+            return tuple(max(values[f"{kind}_{j + 1}"], floor) for j in range(JOINT_COUNT))
+
+        return replace(self.nominal, link_masses=joints("link_mass"),
+                       payload_mass=max(values["payload_mass"], 0.0),
+                       viscous_friction=joints("viscous_friction", 0.0),
+                       torque_gain=joints("torque_gain"), torque_offset=joints("torque_offset"),
+                       coulomb_friction=joints("coulomb_friction", 0.0))
 
 
 def unit(name: str) -> str:
@@ -130,28 +138,36 @@ def unit(name: str) -> str:
 
 
 def nominal_values(arm: ArmModel) -> dict[str, float]:
-    """Every parameter's nominal value: the arm's masses and frictions, ideal actuators
-    (k = 0, o = 0) and no Coulomb friction."""
-    values = dict.fromkeys(PARAMETERS, 0.0)
+    """Every parameter's nominal value: the arm's masses, frictions and actuators (torque
+    gain k_1 too, which the fit keeps; offsets in planar angles' signs)."""
+    values = {"payload_mass": float(arm.payload_mass)}
     for j in range(JOINT_COUNT):
-        values[f"link_mass_{j + 1}"] = float(arm.link_masses[j])
-        values[f"viscous_friction_{j + 1}"] = float(arm.viscous_friction[j])
-    values["payload_mass"] = float(arm.payload_mass)
+        for name, field in (("link_mass", "link_masses"),
+                            ("viscous_friction", "viscous_friction"),
+                            ("torque_gain", "torque_gain"), ("torque_offset", "torque_offset"),
+                            ("coulomb_friction", "coulomb_friction")):
+            values[f"{name}_{j + 1}"] = float(getattr(arm, field)[j])
     return values
 
 
 def identifiable_truth(arm: ArmModel, values: Mapping[str, float]) -> dict[str, float]:
-    """What the identification should find for a true arm: nominal arm plus errors
+    """What the identification should find for a true arm: the nominal arm with errors
     `values` (the budget's source names: link_mass_j, payload_mass, viscous_friction_j,
-    torque_gain_j, torque_offset_j; coulomb_friction_j its Coulomb friction), in units
-    of joint 1's actuator (see the module)."""
-    truth = nominal_values(arm)
+    coulomb_friction_j added; torque_gain_j and torque_offset_j those of actuators in
+    front of the arm's own, (1 + k)((1 + k_e) tau + o_e) + o, as `throw_sim` composes
+    them), in units of joint 1's actuator (see the module)."""
+    nominal = nominal_values(arm)
     scale = 1.0 + values.get("torque_gain_1", 0.0)
+    truth = {}
     for name in PARAMETERS:
-        if name.startswith("torque_gain"):
-            truth[name] = (1.0 + values.get(name, 0.0)) / scale - 1.0
+        kind, _, joint = name.rpartition("_")
+        if kind == "torque_gain":
+            truth[name] = (1.0 + nominal[name]) * (1.0 + values.get(name, 0.0)) / scale - 1.0
+        elif kind == "torque_offset":
+            gain = 1.0 + nominal[f"torque_gain_{joint}"]
+            truth[name] = (gain * values.get(name, 0.0) + nominal[name]) / scale
         else:
-            truth[name] = (truth[name] + values.get(name, 0.0)) / scale
+            truth[name] = (nominal[name] + values.get(name, 0.0)) / scale
     return truth
 
 
@@ -277,7 +293,8 @@ def _regression(arm: ArmModel, throw: RecordedThrow, min_speed: float,
         if not np.any(part):
             continue
         args = (theta[:, part], theta_dot[:, part], theta_ddot[:, part], torque[:, part])
-        target[:, part] = model.inverse_dynamics(*args[:3]) - args[3]
+        applied = model.applied_torque(args[3], args[1]) if model.actuated else args[3]
+        target[:, part] = model.inverse_dynamics(*args[:3]) - applied
         patterns = torque_patterns_along(model, *args, sources=_PATTERN_SOURCES)
         for p, name in enumerate(PARAMETERS):
             if name in patterns and (name != "payload_mass" or part is carrying):

@@ -132,6 +132,8 @@ def _braking(arm: ArmModel, release: tuple[np.ndarray, ...], duration: float,
     s = np.arange(1, samples + 1) / samples
     theta, theta_dot, theta_ddot = braking_path(*release, duration, s, travel)
     torque = motion_kernel.inverse_dynamics(arm, theta, theta_dot, theta_ddot)
+    if arm.actuated:
+        torque = arm.commanded_torque(torque, theta_dot)
     return FollowThrough(duration, step, theta, theta_dot, theta_ddot, torque, travel)
 
 

@@ -162,6 +162,9 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
             arm, start_pose, end_pose, end_velocity, duration, s, start_theta)
         peak = np.max(np.abs(torque), axis=2).T
         time = np.maximum(step_index, 0) * time_step[:, None]
+    if arm.actuated:  # the commands that make the joints' torques (a plan's efforts)
+        torque = arm.commanded_torque(torque, theta_dot)
+        peak = np.max(np.abs(torque), axis=2).T
     feasible = reason == 0
     for flaw, found in ((OUT_OF_REACH, ~reached | (clearance < 1e-12)),
                         (NEAR_SINGULAR, clearance < singularity_margin**2)):

@@ -134,8 +134,10 @@ def discretize(arm: ArmModel, motion: ThrowMotion) -> DiscreteModel:
     input_now, input_next = (_blocks(h * h * si, None, h * si, None) for si in schur_inputs)
     # eq. 23: C^c_i = q_dot_i - A^c_i q_i - B^c_i tau_i = [0; theta_ddot - F1 theta - F2 theta_dot
     # - M^-1 tau], and eq. 29: C_i = (I - h A^c_{i+1})^-1 h (C^c_i + C^c_{i+1}).
+    applied = (arm.applied_torque(motion.torque, motion.theta_dot) if arm.actuated
+               else motion.torque)  # what moves the joints
     offset_c = motion.theta_ddot - matmul3(f1, motion.theta) - matmul3(f2, motion.theta_dot) - (
-        matmul3(mass_inverse, motion.torque))
+        matmul3(mass_inverse, applied))
     offset_sum = h * (offset_c[:, :, :-1] + offset_c[:, :, 1:])
     offset_v = matmul3(step.schur, offset_sum)
     offset = np.moveaxis(np.concatenate([h * offset_v, offset_v]), 0, -1)
