@@ -209,3 +209,33 @@ def test_a_plan_for_known_actuators_moves_the_arm_as_the_ideal_arms_plan(arm, ta
     assert landing(actuated, known) == pytest.approx(landing(arm, ideal), abs=5e-3)
     assert known.evaluation.initial_angle_index[0] == pytest.approx(
         ideal.evaluation.initial_angle_index[0], rel=1e-9)
+
+
+@pytest.mark.slow
+def test_the_arm_identified_from_its_throws_lands_the_replanned_throw(arm):
+    """Five true arms: the shipped planner's 5 m throw, planned on the model, lands 0.2-1
+    m short; identified from 20 of the planner's own throws (3-7 m), the re-planned throw
+    lands within 5 mm on average (200 trials, sigma = 0.005 rad) with no more spread."""
+    from throw_cell.params import load_config
+
+    config = load_config()
+    rng = np.random.default_rng(0)
+
+    def campaign(plan_arm: ArmModel, plant: PlantError):
+        plan = plan_throw(plan_arm, config.task.aimed_at(5.0), config.planner,
+                          config.uncertainty)
+        perturbations = Perturbations(rng.normal(0.0, 0.005, (200, 3)), np.zeros(200))
+        return run_monte_carlo(arm, TorqueProgram.of_plan(plan), perturbations, plant=plant)
+
+    for seed in TRUE_ARM_SEEDS:
+        plant = true_arm(seed)
+        programs = [TorqueProgram.of_plan(plan_throw(arm, config.task.aimed_at(x),
+                                                     config.planner, config.uncertainty))
+                    for x in (3.0, 4.0, 5.0, 6.0, 7.0)]
+        throws = [throw for program in programs
+                  for throw in recorded(arm, [program], plant, seed)[:4]]
+        before = campaign(arm, plant)
+        after = campaign(identify(arm, throws).arm(), plant)
+        assert abs(before.landing_mean - 5.0) > 0.1
+        assert abs(after.landing_mean - 5.0) <= 0.005
+        assert after.landing_std <= before.landing_std
