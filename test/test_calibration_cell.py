@@ -4,7 +4,9 @@
 The simulators throw on the arm of plant.* (the planner does not know it): a campaign
 through them lands where the in-process batch on that arm does. Recorded campaigns at
 three targets are bags that `throw-cell identify` turns into the arm's parameters, whose
-intervals hold the truth, and into a parameter file the suite loads after its own.
+intervals hold the truth, and into a parameter file the suite loads after its own; the
+Monte-Carlo node's identify action does the same for a running cell, whose planner then
+re-plans onto the target.
 """
 
 import json
@@ -15,10 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from action_msgs.msg import GoalStatus
+from rcl_interfaces.srv import SetParameters
 from ros_harness import CONFIG, DEADLINE, action_client, start_suite, stop_suite, wait_until
 
 from throw_cell.params import load_config
-from throw_interfaces.action import RunMonteCarlo
+from throw_interfaces.action import ExecuteThrow, Identify, RunMonteCarlo
+from throw_interfaces.srv import PlanThrow
 from throw_planner.model.identification import MODEL_PARAMETERS, identifiable_truth
 from throw_planner.search.planner import plan_throw
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
@@ -111,3 +116,53 @@ def test_identify_finds_the_arm_in_the_bags(cell, campaigns):
     assert identified.uncertainty.link_mass_std == pytest.approx(
         [found[f"link_mass_{j + 1}"]["std"] for j in range(3)], abs=1e-8)
     assert identified.plant.nominal  # the file sets the model, not the emulated arm
+
+
+def planned_landing(harness, target: float) -> float:
+    """Where the planner's throw for the target lands when the simulator throws it as
+    planned (no perturbation of the goal's own)."""
+    plan_client = harness.node.create_client(PlanThrow, "plan_throw")
+    throw_client = action_client(harness, ExecuteThrow, "/simulator_node/execute_throw")
+    try:
+        response = harness.call(plan_client, PlanThrow.Request(landing_x=target))
+        assert response.success, response.message
+        plan = response.plan
+        _, result = harness.run_action(throw_client, ExecuteThrow.Goal(
+            trajectory=plan.trajectory, release_time=plan.release.time), timeout=2 * DEADLINE)
+        assert result.landing.success, result.landing.message
+        return result.landing.landing_x
+    finally:
+        harness.destroy(plan_client)
+
+
+def test_the_identify_action_lets_the_running_planner_replan(harness, cell, campaigns):
+    """The Monte-Carlo node's identify action on the recorded bags; its parameters set on
+    the running planner; the planner's next 5 m throw lands within 5 mm where the
+    model's landed decimetres short."""
+    client = action_client(harness, Identify, "identify")
+    feedback: list = []
+    status, result = harness.run_action(
+        client, Identify.Goal(bag_paths=[r.bag_path for r, _ in campaigns]),
+        timeout=4 * DEADLINE, feedback=lambda message: feedback.append(message.feedback))
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+    assert result.throws == len(TARGETS) * TRIALS
+    assert feedback and feedback[-1].bags_read == feedback[-1].bags_total == len(TARGETS)
+    before = planned_landing(harness, 5.0)
+    setter = harness.node.create_client(SetParameters, "/planner_node/set_parameters")
+    try:
+        answer = harness.call(setter, SetParameters.Request(parameters=result.parameters))
+        assert all(r.successful for r in answer.results), [r.reason for r in answer.results]
+    finally:
+        harness.destroy(setter)
+    after = planned_landing(harness, 5.0)
+    assert abs(before - 5.0) > 0.1
+    assert abs(after - 5.0) < 0.005, (before, after)
+
+
+def test_an_identify_goal_without_bags_it_can_read_is_refused(harness, cell):
+    client = action_client(harness, Identify, "identify")
+    status, result = harness.run_action(client, Identify.Goal(bag_paths=["/no/such/bag"]))
+    assert status == GoalStatus.STATUS_ABORTED and not result.success
+    assert "cannot read bag /no/such/bag" in result.message
+    status, result = harness.run_action(client, Identify.Goal())
+    assert not result.success and "no recorded throws" in result.message

@@ -9,7 +9,7 @@ its release. `throw-cell identify` fits the arm to them (`model.identification`)
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +21,7 @@ from throw_planner.model.identification import (
     PARAMETERS,
     Identification,
     RecordedThrow,
+    identify,
     unit,
 )
 
@@ -76,11 +77,21 @@ def read_bag_streams(bag: Path) -> dict[str, StateStream]:
     return streams
 
 
-def recorded_throws(arm: ArmModel, bags: Iterable[Path]) -> list[RecordedThrow]:
+def identify_bags(arm: ArmModel, bags: Sequence[Path],
+                  progress: Callable[[int, int], None] = lambda read, total: None
+                  ) -> Identification:
+    """The arm identified from the throws of the bags (`model.identification.identify`);
+    progress(bags read, bags) after each bag. ValueError says why not."""
+    return identify(arm, recorded_throws(arm, bags, progress))
+
+
+def recorded_throws(arm: ArmModel, bags: Sequence[Path],
+                    progress: Callable[[int, int], None] = lambda read, total: None
+                    ) -> list[RecordedThrow]:
     """Every throw of the bags in the arm's planar angles; BagError for a bag that cannot
     be read, holds another arm's joints, or holds no throw."""
     throws = []
-    for bag in bags:
+    for read, bag in enumerate(bags, 1):
         found = []
         for namespace, stream in read_bag_streams(Path(bag)).items():
             if not stream.rows:
@@ -93,6 +104,7 @@ def recorded_throws(arm: ArmModel, bags: Iterable[Path]) -> list[RecordedThrow]:
             raise BagError(f"bag {bag} holds no throw: no run of {MIN_SAMPLES} or more "
                            "joint states at equal steps (record a campaign or a throw)")
         throws += found
+        progress(read, len(bags))
     return throws
 
 
@@ -171,7 +183,9 @@ def parameter_file_text(identification: Identification, bags: list[Path]) -> str
               + "# Load it after the cell's own file:\n"
               "#   throw-cell up --params-file config/throw_cell.yaml --params-file THIS\n"
               "# Masses, frictions and offsets are in units of joint 1's actuator (its gain "
-              "is not in\n# the data); uncertainty.* are the posterior stds.\n" + one_way)
+              "is not in\n# the data); uncertainty.* are the posterior stds. In an emulated "
+              "cell (plant.*),\n# set them on the planner only: the simulators' arm is the "
+              "model's plus plant.*.\n" + one_way)
     return header + yaml.safe_dump({"/**": {"ros__parameters": tree}}, sort_keys=False)
 
 

@@ -264,15 +264,10 @@ def run_recover(config: CellConfig, args: argparse.Namespace) -> dict:
 
 
 def run_identify(config: CellConfig, args: argparse.Namespace) -> dict:
-    from throw_cell.calibration import (
-        identification_summary,
-        parameter_file_text,
-        recorded_throws,
-    )
-    from throw_planner.model.identification import identify
+    from throw_cell.calibration import identification_summary, identify_bags, parameter_file_text
 
     try:
-        identification = identify(config.arm, recorded_throws(config.arm, args.bags))
+        identification = identify_bags(config.arm, args.bags)
     except ValueError as error:  # a bag it cannot read or use, data that determine nothing
         raise RuntimeError(f"identify: {error}") from None
     summary = identification_summary(identification)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from array import array
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -13,10 +14,17 @@ from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from throw_cell.calibration import (
+    identification_summary,
+    identified_parameters,
+    parameter_file_text,
+)
 from throw_cell.serialized import with_points
+from throw_interfaces.action import Identify
 from throw_interfaces.msg import ModelPerturbation, UncertaintySource
 from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
 from throw_planner.model.arm import JOINT_COUNT, ArmModel
+from throw_planner.model.identification import Identification
 from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.planner import ThrowPlan
 from throw_sim.plant import TorqueProgram, flight_path
@@ -219,6 +227,27 @@ def perturbation_values(message: ModelPerturbation) -> dict[str, float]:
     values["payload_mass"] = message.payload_mass_offset
     values["release_delay"] = message.release_delay
     return values
+
+
+def identify_result(identification: Identification, bags: list[Path]) -> Identify.Result:
+    """The identify action's result: every identified quantity with its interval, and
+    the arm.* and uncertainty.* parameters for the planner."""
+    from rclpy.parameter import Parameter
+
+    summary = identification_summary(identification)
+    rows = summary["parameters"]
+    return Identify.Result(
+        success=True, message=f"identified from {identification.throws} throws",
+        throws=identification.throws, samples=identification.samples,
+        names=[row["name"] for row in rows], values=[row["value"] for row in rows],
+        stds=[row["std"] for row in rows],
+        interval_low=[row["interval_95"][0] for row in rows],
+        interval_high=[row["interval_95"][1] for row in rows],
+        one_way=list(identification.one_way),
+        residual_rms=identification.residual_rms.tolist(),
+        parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in
+                    identified_parameters(identification).items()],
+        parameter_file=parameter_file_text(identification, bags))
 
 
 def optional(values) -> float | None:

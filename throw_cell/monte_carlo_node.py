@@ -1,4 +1,4 @@
-"""monte_carlo_node: the `run_monte_carlo` action.
+"""monte_carlo_node: the `run_monte_carlo` and `identify` actions.
 
 Mode `batch` throws every trial in-process with the batch plant; mode `simulator`
 sends the trials to simulator nodes over their `execute_trials` actions,
@@ -7,7 +7,8 @@ spreads over processes and hosts. Trial k gets the same perturbation in both mod
 theta(0) and mu_c as in the paper, and with the goal's `model_sources` every other
 source with a std of the node's `uncertainty.*`.
 Each campaign writes trials.csv and summary.json to its own folder, and is recorded
-when the goal asks for it.
+when the goal asks for it. `identify` fits the arm to the throws of recorded bags and
+answers with the parameters to set on the planner.
 """
 
 from __future__ import annotations
@@ -27,7 +28,14 @@ from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from std_msgs.msg import Header
 
-from throw_cell.messages import compact_torques, fill_fields, model_perturbation, optional
+from throw_cell.calibration import identify_bags
+from throw_cell.messages import (
+    compact_torques,
+    fill_fields,
+    identify_result,
+    model_perturbation,
+    optional,
+)
 from throw_cell.node_support import (
     LATCHED,
     SERVICE_QOS,
@@ -41,7 +49,7 @@ from throw_cell.node_support import (
 from throw_cell.params import SPECS, ParameterSpec
 from throw_cell.simulator_node import STREAM_QOS
 from throw_cell.trial_dispatch import Simulator, SimulatorClients, TrialDispatch
-from throw_interfaces.action import ExecuteTrials, RunMonteCarlo
+from throw_interfaces.action import ExecuteTrials, Identify, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
 from throw_planner.search.planner import FLIGHTS, compile_ahead, plan_throw
@@ -125,7 +133,34 @@ class MonteCarloNode(CellNode):
             self, RunMonteCarlo, "run_monte_carlo", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
             cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=self.group)
-        self.get_logger().info("ready: action run_monte_carlo, topic monte_carlo_statistics")
+        self.identify_server = LockedActionServer(
+            self, Identify, "identify", self.identify,
+            goal_callback=lambda _: GoalResponse.ACCEPT,
+            cancel_callback=lambda _: CancelResponse.REJECT, callback_group=self.group)
+        self.get_logger().info("ready: actions run_monte_carlo, identify, topic "
+                               "monte_carlo_statistics")
+
+    # -------------------------------------------------------------- identify
+    def identify(self, goal_handle) -> Identify.Result:
+        """The identify action: the arm of the recorded bags, for the planner's
+        set_parameters (`calibration.identify_bags`)."""
+        bags = [Path(path) for path in goal_handle.request.bag_paths]
+
+        def progress(read: int, total: int) -> None:
+            goal_handle.publish_feedback(Identify.Feedback(
+                bags_read=read, bags_total=total, phase="fitting" if read == total
+                else "reading"))
+
+        try:
+            identification = identify_bags(self.parameters.config.arm, bags, progress)
+        except ValueError as error:  # a bag it cannot use, data that determine nothing
+            self.get_logger().warning(f"identify refused: {error}")
+            goal_handle.abort()
+            return Identify.Result(success=False, message=str(error))
+        self.get_logger().info(f"identified the arm from {identification.throws} throws of "
+                               f"{len(bags)} bags")
+        goal_handle.succeed()
+        return identify_result(identification, [str(bag) for bag in bags])
 
     # -------------------------------------------------------------- campaign
     def execute(self, goal_handle) -> RunMonteCarlo.Result:

@@ -6,6 +6,7 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(action_msgs REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(geometry_msgs REQUIRED)
+find_package(rcl_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
 
@@ -22,15 +23,17 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/ExecuteThrow.action"
   "action/ExecuteTrials.action"
   "action/RunMonteCarlo.action"
-  DEPENDENCIES action_msgs builtin_interfaces geometry_msgs std_msgs trajectory_msgs
+  "action/Identify.action"
+  DEPENDENCIES action_msgs builtin_interfaces geometry_msgs rcl_interfaces std_msgs
+    trajectory_msgs
 )
 
 # The PyPI wheels of ROS 2 export *__rosidl_generator_py targets whose include
 # directories name the Python and NumPy headers of the machine that built the
 # wheels. Point them at this interpreter's headers so the generate step works.
 find_package(Python3 REQUIRED COMPONENTS Interpreter Development NumPy)
-foreach(dep action_msgs builtin_interfaces geometry_msgs std_msgs trajectory_msgs
-    service_msgs unique_identifier_msgs)
+foreach(dep action_msgs builtin_interfaces geometry_msgs rcl_interfaces std_msgs
+    trajectory_msgs service_msgs unique_identifier_msgs)
   set(target "${dep}::${dep}__rosidl_generator_py")
   if(TARGET ${target})
     set_target_properties(${target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES
