@@ -20,7 +20,8 @@ FIGURES = ["fig5_arm_motion.png", "fig6_initial_angle_index.png",
            "fig7_coulomb_sensitivity.png", "fig8_landing_histograms.png",
            "fig9_flight_loci.png", "fig10_coulomb_loci.png", "torques_optimal.png",
            "combined_objective.png", "uncertainty_budgets.png", "beyond_the_paper.png",
-           "robustness_map.png", "real_arms.png"]
+           "robustness_map.png", "real_arms.png", "calibration.png",
+           "calibration_budgets.png"]
 TRIALS = 40
 
 
@@ -34,7 +35,7 @@ def report(tmp_path_factory) -> Path:
                             capture_output=True, text=True, timeout=300,
                             env={**os.environ, "ROS_HOME": str(folder / "ros_home")})
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "[13/13] writing the report" in result.stderr
+    assert "[16/16] writing the report" in result.stderr
     return out
 
 
@@ -90,6 +91,20 @@ def test_campaign_bags_hold_every_landing_and_every_state(report):
         assert "/simulator_node_2/joint_states" in topics
         # every throw's state stream whole: all samples but the resting first one
         assert moving == TRIALS * (samples - 1)
+
+
+def test_the_cell_learns_its_arm_and_lands_the_replanned_throw(report):
+    """Calibration: a true arm 0.1 m or more off the target with the nominal plan; its 20
+    recorded throws identified (90% of the intervals or more hold the truth); the
+    re-planned throw within 5 mm on average, its spread no wider."""
+    calibration = json.loads((report / "summary.json").read_text())["calibration"]
+    before, after = calibration["before"], calibration["after"]
+    assert calibration["throws"] == 20
+    assert abs(before["bias"]) > 0.1
+    assert abs(after["bias"]) <= 0.005
+    assert after["landing_std"] <= before["landing_std"]
+    assert calibration["intervals_holding_the_truth"] >= 0.9 * len(calibration["parameters"])
+    assert "## Calibration: the cell learns its arm" in (report / "report.md").read_text()
 
 
 def test_a_second_run_never_overwrites_the_first(report):

@@ -79,6 +79,17 @@ def test_plant_parameters_make_the_simulated_arm(tmp_path):
     assert load_config(CONFIG).plant.nominal
 
 
+def test_plant_parameters_are_the_plant_error_they_build():
+    from throw_cell.params import build_plant_error, plant_parameters
+    from throw_sim.plant_error import draw_plant_error
+
+    arm = load_config(CONFIG).arm
+    plant = draw_plant_error(arm, {"link_mass_1": 0.01, "viscous_friction_2": 0.1,
+                                   "torque_gain_3": 0.01}, seed=3)
+    assert build_plant_error(resolve(plant_parameters(plant))) == plant
+    assert set(plant.errors) == {"link_mass_1", "viscous_friction_2", "torque_gain_3"}
+
+
 def test_partial_file_keeps_other_defaults(tmp_path):
     config = load_config(write(tmp_path, {"task": {"landing_x": 4.0}}))
     assert config.task.landing_x == 4.0

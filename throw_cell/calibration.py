@@ -138,9 +138,11 @@ def stream_throws(arm: ArmModel, stream: StateStream) -> list[RecordedThrow]:
 
 def identified_parameters(identification: Identification) -> dict:
     """The `/**` parameters of the identified arm (arm.*: masses, payload, viscous and
-    Coulomb friction, actuators) and their posterior stds (uncertainty.*). Joint 1's
-    torque gain is the unit of the rest and keeps its value (its std 0); a one-way
-    joint's Coulomb friction keeps its nominal value, its offset holding the rest."""
+    Coulomb friction, actuators) and their posterior stds (uncertainty.*; the unknown
+    Coulomb friction uncertainty.coulomb_friction the largest joint's). Joint 1's torque
+    gain is the unit of the rest and keeps its value (its std 0); a one-way joint's
+    Coulomb friction keeps its nominal value, its offset holding the rest, and
+    uncertainty.coulomb_friction its prior."""
     arm = identification.arm()
     stds = dict(zip(PARAMETERS, identification.std.tolist(), strict=True))
     stds["torque_gain_1"] = 0.0
@@ -158,7 +160,9 @@ def identified_parameters(identification: Identification) -> dict:
             "uncertainty.payload_mass_std": round(stds["payload_mass"], 9),
             "uncertainty.viscous_friction_std": per_joint("viscous_friction"),
             "uncertainty.torque_gain_std": per_joint("torque_gain"),
-            "uncertainty.torque_offset_std": per_joint("torque_offset")}
+            "uncertainty.torque_offset_std": per_joint("torque_offset"),
+            **({} if identification.one_way else {  # the unknown rest of Coulomb's
+                "uncertainty.coulomb_friction": max(per_joint("coulomb_friction"))})}
 
 
 def rounded(values) -> list[float]:

@@ -16,8 +16,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from throw_cell.messages import seconds
 from throw_cell.node_support import SERVICE_QOS, LockedActionClient
-from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
-from throw_interfaces.srv import PlanThrow
+from throw_interfaces.action import ExecuteThrow, Identify, RunMonteCarlo
+from throw_interfaces.srv import PlanThrow, StartRecording, StopRecording
 
 
 class SuiteUnavailableError(RuntimeError):
@@ -87,6 +87,41 @@ class SuiteClient:
             raise SuiteUnavailableError(f"no {simulator}/execute_throw action")
         handle = self._wait(client.send_goal_async(goal))
         return self._wait(handle.get_result_async()).result
+
+    def start_recording(self, bag_path: str, recorder: str = "recorder_node") -> str:
+        """Start a bag of the recorder's topics; RuntimeError with its reason if refused."""
+        response = self._call(StartRecording, f"/{recorder}/start",
+                              StartRecording.Request(bag_path=bag_path))
+        if not response.success:
+            raise RuntimeError(f"{recorder} did not start recording: {response.message}")
+        return response.bag_path
+
+    def stop_recording(self, recorder: str = "recorder_node") -> StopRecording.Response:
+        """Close the bag; RuntimeError with the reason if it is incomplete."""
+        response = self._call(StopRecording, f"/{recorder}/stop", StopRecording.Request())
+        if not response.success:
+            raise RuntimeError(f"{recorder}'s bag is incomplete: {response.message}")
+        return response
+
+    def identify(self, bag_paths: list[str]) -> Identify.Result:
+        """The Monte-Carlo node's identify action; RuntimeError with its reason."""
+        client = LockedActionClient(self.node, Identify, "identify")
+        self.endpoints.append(client)
+        if not client.wait_for_server(self.timeout):
+            raise SuiteUnavailableError("no identify action (is `throw-cell up` running?)")
+        handle = self._wait(client.send_goal_async(Identify.Goal(bag_paths=bag_paths)))
+        result = self._wait(handle.get_result_async(), timeout=None,
+                            alive=client.server_is_ready).result
+        if not result.success:
+            raise RuntimeError(f"identify refused: {result.message}")
+        return result
+
+    def _call(self, service_type, name: str, request):
+        client = self.node.create_client(service_type, name, qos_profile=SERVICE_QOS)
+        self.endpoints.append(client)
+        if not client.wait_for_service(self.timeout):
+            raise SuiteUnavailableError(f"no {name} service")
+        return self._wait(client.call_async(request))
 
     def monte_carlo(self, goal: RunMonteCarlo.Goal,
                     on_feedback: Callable[[RunMonteCarlo.Feedback], None] | None = None):

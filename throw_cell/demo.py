@@ -25,9 +25,10 @@ from throw_cell.bringup import (
     stop,
     suite_commands,
 )
+from throw_cell.calibration_demo import run_calibration
 from throw_cell.client import ProgressBar, SuiteClient, monte_carlo_summary
 from throw_cell.messages import seconds
-from throw_cell.params import CellConfig, default_params_file, load_config
+from throw_cell.params import CellConfig, default_params_file, load_config, read_params_file
 from throw_cell.plan_tables import default_cache_dir
 from throw_cell.real_arms import floor_cost, real_arms
 from throw_cell.report import write_report
@@ -47,6 +48,7 @@ FRICTION_POINTS = (("optimal (x_r = 0.284)", 0.284), ("non-optimal (x_r = 0.330)
 SIGMA = 0.005
 DEMO_BALL_RATE = 20.0  # [Hz]
 PAPER_OPTIMUM = 0.264  # [m], Table II
+CALIBRATION_SEED = 1000  # the true arm's seed: montecarlo.seed + this (printed)
 FREE_TORQUE_LIMITS = (100.0, 100.0, 20.0)  # [Nm] of the free flights when none are set
 
 
@@ -222,7 +224,7 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
     config = load_config(params_file)
     folder = run_folder(out)
     nodes = suite_commands(suite_params(params_file, folder, simulators), simulators)
-    steps = Steps(13, stream)
+    steps = Steps(16, stream)
     stream.write(f"throw-cell demo: {folder} (ROS domain {os.environ['ROS_DOMAIN_ID']})\n")
     steps.begin(f"bringing the suite up ({len(nodes)} nodes, log in suite.log)")
     with open(folder / "suite.log", "w") as log:
@@ -305,6 +307,11 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                     "free flight, initial_angle", False, flight="free",
                     objective="initial_angle", initial_angle_std=SIGMA)
                 plans["free_flight"] = free
+                calibration = run_calibration(
+                    client, config, {**read_params_file(params_file), **limits},
+                    simulator_names(simulators), folder / "bags" / "calibration",
+                    config.seed + CALIBRATION_SEED,
+                    lambda label, fields: campaign(label, False, **fields), steps)
         finally:
             stop(nodes)
     steps.begin(f"every model source in-process: budgets, finite differences, {trials} "
@@ -331,7 +338,7 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                           "link_lengths": list(config.arm.link_lengths), "plans": plans,
                           "campaigns": campaigns, "friction": friction, "trials": trials,
                           "model": model, "robustness": robustness, "real_arms": arms,
-                          "floor_cost": cost})
+                          "floor_cost": cost, "calibration": calibration})
     steps.end()
     stream.write(f"report: {folder / 'report.md'} (the run took {steps.elapsed():.0f} s)\n")
     return folder

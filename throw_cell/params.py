@@ -363,6 +363,19 @@ PLANT_FIELDS = {"link_mass": "plant.link_mass_offset", "link_length": "plant.lin
 """The plant.* per-joint parameters by the budget's source kinds."""
 
 
+def plant_parameters(plant: PlantError) -> dict[str, Any]:
+    """The plant.* parameter values of a PlantError (`build_plant_error`'s inverse)."""
+    errors = plant.errors
+    values: dict[str, Any] = {name: [float(errors.get(f"{kind}_{j + 1}", 0.0)) for j in range(3)]
+                              for kind, name in PLANT_FIELDS.items()}
+    values.update({"plant.payload_mass_offset": float(errors.get("payload_mass", 0.0)),
+                   "plant.release_delay": float(errors.get("release_delay", 0.0)),
+                   "plant.coulomb_friction": [float(v) for v in plant.coulomb_friction],
+                   "plant.release_delay_jitter": float(plant.release_delay_jitter),
+                   "plant.seed": int(plant.seed)})
+    return values
+
+
 def build_plant_error(values: Mapping[str, Any]) -> PlantError:
     """The simulated arm's own errors of the plant.* parameters."""
     model = {f"{kind}_{j + 1}": value for kind, name in PLANT_FIELDS.items()

@@ -276,6 +276,77 @@ def figure_real_arms(arms: dict, path: Path) -> None:
         save(fig, path)
 
 
+def figure_calibration(calibration: dict, path: Path) -> None:
+    """Identified against true parameters (each as its identified minus true value over
+    its std: the 95% interval is +-1.96) and the landings before and after re-planning."""
+    rows = calibration["parameters"]
+    with plt.rc_context(STYLE):
+        fig, (left, right) = plt.subplots(1, 2, figsize=(12.0, 4.4))
+        z = [(r["value"] - r["truth"]) / r["std"] for r in rows]
+        left.errorbar(range(len(rows)), z, yerr=1.96, fmt="o", color="tab:blue", capsize=3,
+                      label="identified, 95% interval (in stds)")
+        left.axhline(0.0, color="black", lw=1, label="true arm")
+        left.set_xticks(range(len(rows)), [r["name"] for r in rows], rotation=70, fontsize=7)
+        labels(left, "", "(identified - true) / std",
+               f"Identified against true (seed {calibration['seed']})")
+        left.legend(fontsize=8)
+        for name, color in (("before", "tab:red"), ("after", "tab:green")):
+            campaign = calibration[name]
+            values = np.array(campaign["landings"])
+            right.hist(values[np.isfinite(values)], bins=30, alpha=0.6, color=color,
+                       label=f"{name}: mean {campaign['landing_mean']:.4f} m, std "
+                             f"{campaign['landing_std'] * 1e3:.2f} mm")
+        right.axvline(calibration["target"], color="black", lw=1, label="target")
+        labels(right, "landing x_l [m]", "trials", "The true arm's landings")
+        right.legend(fontsize=8)
+        save(fig, path)
+
+
+def calibration_summary(calibration: dict) -> dict:
+    """The calibration's numbers: bias and std before and after, intervals holding the
+    truth."""
+    rows = calibration["parameters"]
+
+    def numbers(campaign: dict) -> dict:
+        return {"landing_mean": campaign["landing_mean"], "landing_std": campaign["landing_std"],
+                "bias": campaign["landing_mean"] - calibration["target"],
+                "trials_done": campaign["trials_done"]}
+
+    return {"seed": calibration["seed"], "bag": calibration["bag"],
+            "throws": calibration["throws"], "samples": calibration["samples"],
+            "one_way": calibration["one_way"], "parameters": rows,
+            "intervals_holding_the_truth": sum(r["low"] <= r["truth"] <= r["high"]
+                                               for r in rows),
+            "before": numbers(calibration["before"]), "after": numbers(calibration["after"]),
+            "budget_std": {name: b["landing_std"] for name, b in calibration["budgets"].items()}}
+
+
+def calibration_lines(c: dict) -> list[str]:
+    before, after = c["before"], c["after"]
+    lines = ["## Calibration: the cell learns its arm", "",
+             f"A true arm drawn at three times the default stds (seed {c['seed']}: plant.* "
+             "on the simulators; the planner does not know it). Its throws were recorded "
+             f"({c['throws']} throws, {c['samples']} samples: excitations and the planner's "
+             "own throws) into `" + c["bag"] + "`, identified by the Monte-Carlo node's "
+             "`identify` action and set on the planner (Figures `calibration.png`, "
+             "`calibration_budgets.png`).", "",
+             "| | mean landing error [mm] | std [mm] | trials |", "| --- | --- | --- | --- |",
+             f"| nominal plan | {before['bias'] * 1e3:+.2f} | {before['landing_std'] * 1e3:.2f} "
+             f"| {before['trials_done']} |",
+             f"| re-planned on the identified arm | {after['bias'] * 1e3:+.2f} | "
+             f"{after['landing_std'] * 1e3:.2f} | {after['trials_done']} |", "",
+             f"{c['intervals_holding_the_truth']} of {len(c['parameters'])} 95% intervals hold "
+             "the true value (in units of joint 1's actuator)."
+             + (f" Not in the data: {', '.join(c['one_way'])}." if c["one_way"] else ""), "",
+             "| parameter | identified | 95% interval | true |", "| --- | --- | --- | --- |"]
+    lines += [f"| {r['name']} | {r['value']:.6g} | [{r['low']:.6g}, {r['high']:.6g}] | "
+              f"{r['truth']:.6g} |" for r in c["parameters"]]
+    lines += ["", "Predicted landing std over every source of the budget: "
+              + "; ".join(f"{name} {std * 1e3:.2f} mm" for name, std in c["budget_std"].items())
+              + ".", ""]
+    return lines
+
+
 def source_kind(source: str) -> str:
     """initial_angle_2 -> initial_angle; payload_mass -> payload_mass."""
     kind, _, joint = source.rpartition("_")
@@ -350,6 +421,8 @@ def write_report(out: Path, data: dict) -> list[str]:
             data["campaigns"]["optimal"], data["campaigns"]["free_flight"], target, p),
         "robustness_map.png": lambda p: figure_robustness_map(data["robustness"], p),
         "real_arms.png": lambda p: figure_real_arms(data["real_arms"], p),
+        "calibration.png": lambda p: figure_calibration(data["calibration"], p),
+        "calibration_budgets.png": lambda p: figure_budgets(data["calibration"]["budgets"], p),
     }
     for name, draw in figures.items():
         draw(out / name)
@@ -400,6 +473,7 @@ def summarize(data: dict) -> dict:
                            "simulated_over_predicted": _range(check_points(
                                data["robustness"]["points"]))},
         "real_arms": {**data["real_arms"], "floor_cost": data["floor_cost"]},
+        "calibration": calibration_summary(data["calibration"]),
     }
 
 
@@ -626,6 +700,7 @@ def markdown(s: dict, figures: list[str]) -> str:
     lines += robustness_lines(s["robustness_map"])
     lines += model_lines(s["model"], s["trials"])
     lines += real_arms_lines(s["real_arms"])
+    lines += calibration_lines(s["calibration"])
     lines += ["## Figures", ""]
     lines += [f"![{name}]({name})" for name in figures]
     lines += ["", "## Files", "", "- `summary.json`: every number above",

@@ -97,3 +97,24 @@ class PlantError:
         draws = np.random.default_rng([self.seed, JITTER_STREAM]).normal(
             0.0, self.release_delay_jitter, int(ids.max()) + 1)
         return draws[ids]
+
+
+def draw_plant_error(arm: ArmModel, stds: Mapping[str, float], seed: int, scale: float = 3.0,
+                     coulomb_range: tuple[float, float] = (0.2, 1.0)) -> PlantError:
+    """A true arm off the model by `scale` times the budget's stds (`stds` by source:
+    masses, viscous frictions kept positive, torque gains and offsets; the payload too if
+    the arm carries one), with Coulomb friction uniform in coulomb_range per joint."""
+    rng = np.random.default_rng(seed)
+    model = {}
+    for kind in ("link_mass", "viscous_friction", "torque_gain", "torque_offset"):
+        for j in range(JOINT_COUNT):
+            source = f"{kind}_{j + 1}"
+            model[source] = scale * rng.normal(0.0, stds.get(source, 0.0))
+    for j in range(JOINT_COUNT):  # a friction stays a friction
+        source = f"viscous_friction_{j + 1}"
+        model[source] = max(model[source], -0.9 * arm.viscous_friction[j])
+    if arm.payload_mass > 0:
+        model["payload_mass"] = max(scale * rng.normal(0.0, stds.get("payload_mass", 0.0)),
+                                    -0.9 * arm.payload_mass)
+    return PlantError(model, tuple(rng.uniform(*coulomb_range, JOINT_COUNT)))
+
