@@ -239,3 +239,40 @@ def test_the_arm_identified_from_its_throws_lands_the_replanned_throw(arm):
         assert abs(before.landing_mean - 5.0) > 0.1
         assert abs(after.landing_mean - 5.0) <= 0.005
         assert after.landing_std <= before.landing_std
+
+
+def test_the_excitation_reverses_every_joint_from_rest_to_rest_within_the_limits(arm, task):
+    """Throws alone leave Coulomb frictions out (joints that move one way); the
+    excitation swings every joint both ways, starts and ends at rest at the start pose,
+    keeps the torque limits and the floor, and with it every friction is in the data."""
+    from throw_planner.motion.excitation import excitation_motion
+    from throw_planner.motion.limits import limit_margins
+
+    limits = np.array([100.0, 100.0, 20.0])
+    floor = replace(task, floor_height=0.0)
+    motion = excitation_motion(arm, floor, 1.0, 1e-3, 0.4, limits)
+    np.testing.assert_allclose(motion.theta[:, [0, -1]].T, [motion.theta[:, 0]] * 2, atol=1e-12)
+    np.testing.assert_allclose(motion.theta_dot[:, [0, -1]], 0.0, atol=1e-12)
+    assert np.all(np.max(motion.theta_dot, axis=1) > 0.2)
+    assert np.all(np.min(motion.theta_dot, axis=1) < -0.2)
+    assert np.all(np.max(np.abs(motion.torque), axis=1) <= limits)
+    time = motion.time_step * np.arange(motion.theta.shape[1])[None]
+    assert not limit_margins(arm, floor, motion.theta[:, None], motion.theta_dot[:, None],
+                             time).reasons[0]
+    np.testing.assert_allclose(  # theta_dot is theta's derivative
+        np.gradient(motion.theta, motion.time_step, axis=1)[:, 1:-1],
+        motion.theta_dot[:, 1:-1], atol=1e-3)
+    plant = true_arm(101)
+    program = TorqueProgram(motion.torque.T, motion.time_step, motion.theta[:, 0])
+    arm_true, applied, _ = plant.true_throw(arm, program)
+    history = simulate_throws(arm_true, applied, np.zeros((1, 3)), plant.coulomb(0.0),
+                              record=True).joint_trajectory[..., 0]
+    excitation = RecordedThrow(program.time_step, history[:, 0], history[:, 1],
+                               program.torque, program.release_time)
+    one_target = recorded(arm, [TorqueProgram.of_plan(plan_throw(
+        arm, ThrowTask(landing_x=5.0), PlannerConfig(flight="free", torque_limits=limits),
+        Uncertainty(0.005, 0.0), "initial_angle"))], plant, 3)
+    assert identify(arm, one_target).one_way
+    assert identify(arm, [*one_target, excitation]).one_way == ()
+    with pytest.raises(ValueError, match="no excitation of 0.01 rad or more"):
+        excitation_motion(arm, floor, 1.0, 1e-3, 0.4, np.array([0.5, 0.5, 0.1]))
