@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from throw_planner.model.arm import ArmModel
 from throw_planner.model.compiled import arm_arguments
@@ -92,3 +93,30 @@ def test_a_late_release_switches_arms_within_its_interval(task):
     # end ~4.7 rad/s away from the others (the test above)
     assert np.abs(history[r + 3, 1, :, 1] - history[r + 3, 1, :, 0]).max() > 0
     assert np.abs(history[-1, 1, :, 1:] - history[-1, 1, :, :1]).max() < 0.01
+
+
+def test_the_landing_converges_over_substeps_at_rk4s_order_or_coulombs(arm, task):
+    """Against 256 substeps: without Coulomb friction RK4's fourth order; with mu_c > 0
+    the sign switches inside steps leave about first order (a slope fitted over 1, 2,
+    4, 8, 16 substeps of 0.85 at 1 Nm, 1.5 at 0.5 Nm), the paper's 1 substep 2-3 mm from
+    the converged landing at 5 m."""
+    from throw_planner.search.planner import PlannerConfig, Uncertainty, plan_throw
+
+    program = TorqueProgram.of_plan(plan_throw(arm, task, PlannerConfig(), Uncertainty(),
+                                               release_x=0.264))
+    substeps = np.array([1, 2, 4, 8, 16])
+
+    def errors(mu: float) -> np.ndarray:
+        reference = simulate_throws(arm, program, np.zeros((1, 3)), mu, 256).landing_x[0]
+        return np.array([abs(simulate_throws(arm, program, np.zeros((1, 3)), mu,
+                                             int(n)).landing_x[0] - reference)
+                         for n in substeps])
+
+    def order(values: np.ndarray) -> float:
+        return -float(np.polyfit(np.log2(substeps), np.log2(values), 1)[0])
+
+    assert order(errors(0.0)) == pytest.approx(4.0, abs=0.15)
+    for mu in (0.5, 1.0):
+        found = errors(mu)
+        assert 0.75 <= order(found) <= 2.0
+        assert 1e-3 <= found[0] <= 5e-3 and found[-1] < found[0] / 5
