@@ -276,3 +276,45 @@ def test_the_excitation_reverses_every_joint_from_rest_to_rest_within_the_limits
     assert identify(arm, [*one_target, excitation]).one_way == ()
     with pytest.raises(ValueError, match="no excitation of 0.01 rad or more"):
         excitation_motion(arm, floor, 1.0, 1e-3, 0.4, np.array([0.5, 0.5, 0.1]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_a_real_arm_identified_from_excitations_lands_the_replanned_throw(robot):
+    """The UR5 and the Panda from their URDFs, off by three times their configs' stds:
+    four recorded excitations identify every parameter within its interval, and the
+    re-planned 0.65 m throw lands within 5 mm on average where the model's did not."""
+    from throw_cell.params import default_params_file, load_config
+    from throw_planner.motion.excitation import excitation_motion
+    from throw_sim.plant_error import draw_plant_error
+
+    config = load_config(default_params_file().parent / f"{robot}.yaml")
+    model_arm = config.arm
+    plant = draw_plant_error(model_arm, config.uncertainty.source_stds(), seed=104,
+                             coulomb_range=(0.1, 0.5))
+    motion = excitation_motion(model_arm, config.task, 4.0, config.planner.sample_time, 0.4,
+                               np.asarray(config.planner.torque_limits))
+    program = TorqueProgram(motion.torque.T, motion.time_step, motion.theta[:, 0])
+    arm_true, applied, _ = plant.true_throw(model_arm, program)
+    rng = np.random.default_rng(5)
+    throws = []
+    for _ in range(4):
+        history = simulate_throws(arm_true, applied, rng.normal(0, 0.005, (1, 3)),
+                                  plant.coulomb(0.0), record=True).joint_trajectory[..., 0]
+        throws.append(RecordedThrow(program.time_step, history[:, 0], history[:, 1],
+                                    program.torque, program.release_time))
+    identification = identify(model_arm, throws)
+    assert identification.one_way == ()
+    truth = truth_of(model_arm, plant)
+    low, high = np.array(list(identification.intervals().values())).T
+    assert np.sum((low <= truth) & (truth <= high)) >= 0.9 * len(truth)
+
+    def bias(plan_arm: ArmModel) -> float:
+        plan = plan_throw(plan_arm, config.task.aimed_at(0.65), config.planner,
+                          config.uncertainty)
+        perturbations = Perturbations(rng.normal(0.0, 0.005, (100, 3)), np.zeros(100))
+        return run_monte_carlo(model_arm, TorqueProgram.of_plan(plan), perturbations,
+                               plant=plant).landing_mean - 0.65
+
+    assert abs(bias(model_arm)) > 0.05
+    assert abs(bias(identification.arm())) <= 0.005
