@@ -274,7 +274,7 @@ def test_the_excitation_reverses_every_joint_from_rest_to_rest_within_the_limits
         Uncertainty(0.005, 0.0), "initial_angle"))], plant, 3)
     assert identify(arm, one_target).one_way
     assert identify(arm, [*one_target, excitation]).one_way == ()
-    with pytest.raises(ValueError, match="no excitation of 0.01 rad or more"):
+    with pytest.raises(ValueError, match=r"no excitation of 0\.01 rad or more"):
         excitation_motion(arm, floor, 1.0, 1e-3, 0.4, np.array([0.5, 0.5, 0.1]))
 
 
