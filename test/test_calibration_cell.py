@@ -19,9 +19,10 @@ import pytest
 import yaml
 from action_msgs.msg import GoalStatus
 from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from ros_harness import CONFIG, DEADLINE, action_client, start_suite, stop_suite, wait_until
 
-from throw_cell.params import load_config
+from throw_cell.params import load_config, read_params_file
 from throw_interfaces.action import ExecuteThrow, Identify, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
 from throw_planner.model.identification import MODEL_PARAMETERS, identifiable_truth
@@ -149,12 +150,16 @@ def test_the_identify_action_lets_the_running_planner_replan(harness, cell, camp
     assert feedback and feedback[-1].bags_read == feedback[-1].bags_total == len(TARGETS)
     before = planned_landing(harness, 5.0)
     setter = harness.node.create_client(SetParameters, "/planner_node/set_parameters")
+    shipped = read_params_file(CONFIG)
     try:
         answer = harness.call(setter, SetParameters.Request(parameters=result.parameters))
         assert all(r.successful for r in answer.results), [r.reason for r in answer.results]
-    finally:
+        after = planned_landing(harness, 5.0)
+    finally:  # the planner's model back as it was, for the tests after this one
+        harness.call(setter, SetParameters.Request(parameters=[
+            Parameter(p.name, value=shipped[p.name]).to_parameter_msg()
+            for p in result.parameters]))
         harness.destroy(setter)
-    after = planned_landing(harness, 5.0)
     assert abs(before - 5.0) > 0.1
     assert abs(after - 5.0) < 0.005, (before, after)
 
