@@ -68,6 +68,9 @@
       torque_offset_std: [0.05, 0.05, 0.05]   # [Nm]
       payload_mass_std: 0.005              # [kg]
       release_delay_std: 0.001             # the gripper lets go this late or early [s]
+    aim:
+      from_landings: false                 # aim each target less its campaigns' mean error
+      window: 1000                         # the latest landings per target it is taken over
     simulation:
       substeps: 1                          # RK4 steps per torque sample
     # The emulated robot: how the simulated arm differs from the model above (the

@@ -171,3 +171,51 @@ def test_an_identify_goal_without_bags_it_can_read_is_refused(harness, cell):
     assert "cannot read bag /no/such/bag" in result.message
     status, result = harness.run_action(client, Identify.Goal())
     assert not result.success and "no recorded throws" in result.message
+
+
+def test_aiming_from_the_landings_brings_the_mean_error_inside_the_std(harness, cell):
+    """aim.from_landings on the planner and the Monte-Carlo node: the first campaign at a
+    new target lands decimetres off (the model's arm is not the true one); the second,
+    aimed at the target less that mean error, lands within its own std; the planner,
+    which heard both campaigns' statistics, aims the same way."""
+    client = action_client(harness, RunMonteCarlo, "run_monte_carlo")
+    setters = {node: harness.node.create_client(SetParameters, f"/{node}/set_parameters")
+               for node in ("planner_node", "monte_carlo_node")}
+    plan_client = harness.node.create_client(PlanThrow, "plan_throw")
+
+    def aim(enabled: bool) -> None:
+        for setter in setters.values():
+            answer = harness.call(setter, SetParameters.Request(parameters=[
+                Parameter("aim.from_landings", value=enabled).to_parameter_msg()]))
+            assert answer.results[0].successful, answer.results[0].reason
+
+    try:
+        aim(True)
+        found = []
+        for seed in (11, 12):
+            _, result = harness.run_action(client, RunMonteCarlo.Goal(
+                landing_x=[6.0], trials=10, initial_angle_std=0.005, seed=seed,
+                mode="simulator"), timeout=4 * DEADLINE)
+            statistics = result.statistics
+            assert statistics.complete, statistics.message
+            assert statistics.target_x == 6.0
+            found.append(statistics)
+        first, second = found
+        assert abs(first.landing_mean - 6.0) > 0.05 and first.aimed_x == 6.0
+        assert second.aimed_x == pytest.approx(6.0 - (first.landing_mean - 6.0), abs=1e-9)
+        assert abs(second.landing_mean - 6.0) < second.landing_std
+        responses = []
+
+        def heard_both() -> bool:
+            responses.append(harness.call(plan_client, PlanThrow.Request(landing_x=6.0,
+                                                                         compact=True)))
+            return responses[-1].plan.aim_throws == 20
+
+        wait_until(heard_both, what="the planner aimed from both campaigns")
+        plan = responses[-1].plan
+        errors = [s.landing_mean - s.aimed_x for s in found]
+        assert plan.landing_x == 6.0
+        assert plan.aim_correction == pytest.approx(-np.mean(errors), abs=1e-9)
+    finally:
+        aim(False)
+        harness.destroy(plan_client, *setters.values())

@@ -52,6 +52,7 @@ from throw_cell.trial_dispatch import Simulator, SimulatorClients, TrialDispatch
 from throw_interfaces.action import ExecuteTrials, Identify, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
+from throw_planner.search.aim import AimBook, aimed_task
 from throw_planner.search.planner import FLIGHTS, compile_ahead, plan_throw
 from throw_sim import kernel
 from throw_sim.model_trials import check_model_draws
@@ -129,6 +130,7 @@ class MonteCarloNode(CellNode):
             StopRecording, f"/{self.parameters['recorder']}/stop",
             qos_profile=SERVICE_QOS, callback_group=self.group)
         self.campaigns = 0
+        self.aim_book = AimBook(self.parameters["aim.window"])  # its campaigns' landings
         self.action_server = LockedActionServer(
             self, RunMonteCarlo, "run_monte_carlo", self.execute,
             goal_callback=lambda _: GoalResponse.ACCEPT,
@@ -185,11 +187,15 @@ class MonteCarloNode(CellNode):
         result = RunMonteCarlo.Result()
         statistics = MonteCarloStatistics(campaign_id=campaign_id, mode=goal.mode,
                                           trials_requested=goal.trials,
-                                          model_sources=goal.model_sources)
+                                          model_sources=goal.model_sources,
+                                          target_x=math.nan, target_height=math.nan,
+                                          aimed_x=math.nan)
         try:
             mode, friction = self.check_goal(goal)
             config = self.parameters.config
             task = config.task.aimed_at(optional(goal.landing_x), optional(goal.landing_height))
+            task, aim = aimed_task(self.aim_book, task, self.parameters["aim.from_landings"],
+                                   optional(goal.release_x))
             plan = plan_throw(config.arm, task, config.planner, config.uncertainty,
                               objective=goal.objective or None,
                               release_x=optional(goal.release_x),
@@ -244,6 +250,14 @@ class MonteCarloNode(CellNode):
                 statistics.message = "; ".join(filter(None, [
                     statistics.message, f"trials.csv and summary.json in {folder} not "
                     f"written: {error.strerror or error}"]))
+        if not goal.release_x:  # a campaign at a target: its landings against the aim
+            statistics.target_x, statistics.target_height = aim.target, task.landing_height
+            statistics.aimed_x = plan.flight.landing_x
+            if statistics.complete:
+                self.aim_book.window = self.parameters["aim.window"]
+                self.aim_book.record(aim.target, task.landing_height, statistics.aimed_x,
+                                     statistics.landing_mean, statistics.landing_std,
+                                     statistics.trials_done - statistics.trials_failed)
         self.statistics_publisher.publish(statistics)
         self.stop_recording_of(result)  # after the statistics, so that the bag has them
         self.get_logger().info(

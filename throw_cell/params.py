@@ -177,6 +177,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "std of the mass carried at the end-effector [kg] (budget)", 0.0, 100.0),
     ParameterSpec("uncertainty.release_delay_std", 0.001,
                   "std of the moment the gripper lets go [s] (budget)", 0.0, 0.1),
+    ParameterSpec("aim.from_landings", False,
+                  "aim each target at itself less the mean landing error of the campaigns "
+                  "thrown at it (the planner and the Monte-Carlo node; throw_planner.search."
+                  "aim): what the model cannot explain"),
+    ParameterSpec("aim.window", 1000, "the latest landings per target the bias is taken over",
+                  1, 10_000_000),
     ParameterSpec("simulation.substeps", 1, "RK4 steps per torque sample", 1, 1000),
     # The emulated robot: what the simulated arm has that the planner's model does not
     # (throw_sim.plant_error); every simulated throw, on top of its goal's perturbation.

@@ -1,4 +1,8 @@
-"""planner_node: the `plan_throw` service over the sensitivity core."""
+"""planner_node: the `plan_throw` service over the sensitivity core.
+
+With aim.from_landings, a target is planned at itself less the mean landing error of
+the campaigns thrown at it (`monte_carlo_statistics`, `search.aim`).
+"""
 
 from __future__ import annotations
 
@@ -23,8 +27,9 @@ from throw_cell.messages import (
 from throw_cell.node_support import LATCHED, SERVICE_QOS, CellNode, CellParameters, run
 from throw_cell.params import ParameterSpec
 from throw_cell.plan_tables import PlanTableStore, default_cache_dir
-from throw_interfaces.msg import ThrowPlan
+from throw_interfaces.msg import MonteCarloStatistics, ThrowPlan
 from throw_interfaces.srv import PlanThrow
+from throw_planner.search.aim import AimBook, aimed_task
 from throw_planner.search.planner import FLIGHTS, PlanningError, compile_ahead, plan_throw
 
 INTROSPECTION = {"off": ServiceIntrospectionState.OFF,
@@ -65,6 +70,10 @@ class PlannerNode(CellNode):
         self.service.configure_introspection(
             self.get_clock(), qos_profile_services_default,
             INTROSPECTION[self.parameters["service_introspection"]])
+        # The campaigns' landings at each target, for aim.from_landings.
+        self.aim_book = AimBook(self.parameters["aim.window"])
+        self.create_subscription(MonteCarloStatistics, "monte_carlo_statistics", self.landed,
+                                 LATCHED)
         self.plan_table = None
         if self.parameters["plan_table"]:
             logger = self.get_logger()
@@ -85,6 +94,8 @@ class PlannerNode(CellNode):
         config = self.parameters.config
         try:
             task, options = self.task_of(request, config.task)
+            task, aim = aimed_task(self.aim_book, task, self.parameters["aim.from_landings"],
+                                   options["release_x"])
             plan = self.table_plan(config, task, options) or plan_throw(
                 config.arm, task, config.planner, config.uncertainty, **options)
         except ValueError as error:  # PlanningError included
@@ -96,10 +107,16 @@ class PlannerNode(CellNode):
                         frame_id=self.parameters["frame_id"])
         response.plan = plan_message(plan, task, config.arm, header,
                                      points=not request.compact)
+        response.plan.landing_x = aim.target  # aimed at landing_x + aim_correction
+        response.plan.aim_correction, response.plan.aim_throws = task.landing_x - aim.target, (
+            aim.throws)
         response.success = True
         response.message = (f"release x = {plan.release_x:.4f} m, I_init = "
                             f"{response.plan.initial_angle_index:.2f}, dx_l/dmu_c = "
                             f"{response.plan.coulomb_sensitivity:.4f}")
+        if aim.throws:
+            response.message += (f"; aimed {response.plan.aim_correction * 1e3:+.1f} mm off "
+                                 f"the target ({aim.throws} landings)")
         if self.plan_table is not None and self.plan_table.failure:
             response.message += f"; planned cold: {self.plan_table.failure}"
         # the latched plan has its points: a compact one's are written into its bytes
@@ -110,6 +127,15 @@ class PlannerNode(CellNode):
         self.get_logger().info(f"planned ({plan.objective}, {plan.source}): {response.message} "
                                f"in {plan.planning_time * 1e3:.0f} ms")
         return response
+
+    def landed(self, statistics: MonteCarloStatistics) -> None:
+        """A campaign's landings at its target, against the x its plan aimed at."""
+        if statistics.complete and math.isfinite(statistics.target_x):
+            self.aim_book.window = self.parameters["aim.window"]
+            self.aim_book.record(statistics.target_x, statistics.target_height,
+                                 statistics.aimed_x, statistics.landing_mean,
+                                 statistics.landing_std,
+                                 statistics.trials_done - statistics.trials_failed)
 
     def table_plan(self, config, task, options: dict):
         """The plan table's plan for a free-flight target it covers, else None."""

@@ -23,3 +23,6 @@ float64[] histogram_edges             # [m], one more than counts
 uint32[] histogram_counts
 bool complete
 string message                        # why a campaign ended early
+float64 target_x                      # the campaign's target x_l [m] (NaN: a fixed release_x)
+float64 target_height                 # and its height y_l [m]
+float64 aimed_x                       # the x its plan aimed at (aim.*: target less the bias) [m]

@@ -55,3 +55,6 @@ float64[] sweep_initial_angle_index
 float64[] sweep_coulomb_sensitivity
 
 builtin_interfaces/Duration planning_time
+float64 aim_correction                      # the plan aims at landing_x + aim_correction:
+                                            # the landings' mean error cancelled (aim.*) [m]
+uint32 aim_throws                           # landings behind the correction (0: none)
