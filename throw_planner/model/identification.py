@@ -89,7 +89,7 @@ class Identification:
     covariance and how well the model then explains the recorded torques."""
 
     nominal: ArmModel
-    estimate: np.ndarray  # (P,): identified minus nominal (nominal k, o, mu: 0)
+    estimate: np.ndarray  # (P,): identified minus nominal (`nominal_values`)
     covariance: np.ndarray  # (P, P)
     residual_rms: np.ndarray  # (3,): per joint, of the identified model [Nm]
     nominal_residual_rms: np.ndarray  # (3,): of the nominal model [Nm]
