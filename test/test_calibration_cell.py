@@ -110,7 +110,12 @@ def test_identify_finds_the_arm_in_the_bags(cell, campaigns):
     for name in MODEL_PARAMETERS:
         low, high = found[name]["interval_95"]
         assert low <= truth[name] <= high, (name, found[name], truth[name])
+    delay = found["release_delay"]  # the ball's first point against the landing's plan
+    assert delay["value"] == pytest.approx(PLANT["release_delay"], abs=1e-8)
+    assert found["release_delay_jitter"]["value"] < 1e-8
     identified = load_config([CONFIG, out])
+    assert identified.uncertainty.release_delay_std == pytest.approx(PLANT["release_delay"],
+                                                                     abs=1e-8)
     np.testing.assert_allclose(identified.arm.link_masses,
                                [found[f"link_mass_{j + 1}"]["value"] for j in range(3)],
                                atol=1e-8)

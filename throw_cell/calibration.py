@@ -4,7 +4,8 @@ A bag of the cell holds each simulator's `joint_states` (position, velocity and 
 commanded effort, in the robot's own joint values, a message per sample during a
 throw) and `ball` (the ball's path from the moment it left the gripper). A throw is a
 run of joint states at one equal step; the ball's first point after the run began is
-its release. `throw-cell identify` fits the arm to them (`model.identification`).
+its release, and the landing that starts where that ball does says when the release was
+commanded. `throw-cell identify` fits the arm to them (`model.identification`).
 """
 
 from __future__ import annotations
@@ -19,14 +20,17 @@ import yaml
 from throw_planner.model.arm import JOINT_COUNT, ArmModel
 from throw_planner.model.identification import (
     PARAMETERS,
+    Z95,
     Identification,
     RecordedThrow,
+    ReleaseDelay,
     identify,
     unit,
 )
 
 STATE_TYPE = "sensor_msgs/msg/JointState"
 BALL_TYPE = "geometry_msgs/msg/PointStamped"
+LANDING_TYPE = "throw_interfaces/msg/Landing"
 STEP_TOLERANCE = 1e-7  # [s]: stamps carry nanoseconds
 MIN_SAMPLES = 5  # a shorter run of equal steps is not a throw
 
@@ -42,28 +46,38 @@ class StateStream:
     names: list[str] = field(default_factory=list)
     stamps: list[float] = field(default_factory=list)
     rows: list[np.ndarray] = field(default_factory=list)  # position, velocity, effort (9,)
-    ball_stamps: list[float] = field(default_factory=list)
+    balls: list[tuple[float, float, float]] = field(default_factory=list)  # stamp, x, y
+    # a landing's planned release by its release point (each simulator's landings share
+    # one topic; a throw's ball starts at its landing's release point, bit for bit)
+    planned_releases: dict[tuple[float, float], float] = field(default_factory=dict)
 
 
 def read_bag_streams(bag: Path) -> dict[str, StateStream]:
-    """Each namespace's joint states and ball stamps of a bag; BagError if it cannot be
-    read."""
+    """Each namespace's joint states and ball points of a bag, with the landings' planned
+    releases; BagError if it cannot be read."""
     from rosbags.rosbag2 import Reader
 
     from throw_cell.bag import cell_typestore
 
     streams: dict[str, StateStream] = {}
+    planned: dict[tuple[float, float], float] = {}
     typestore = cell_typestore()
+    kinds = {STATE_TYPE: "joint_states", BALL_TYPE: "ball", LANDING_TYPE: "landing"}
     try:
         with Reader(bag) as reader:
-            wanted = [c for c in reader.connections if c.msgtype in (STATE_TYPE, BALL_TYPE)
-                      and c.topic.rsplit("/", 1)[-1] in ("joint_states", "ball")]
+            wanted = [c for c in reader.connections if kinds.get(c.msgtype) == c.topic.rsplit(
+                "/", 1)[-1]]
             for connection, _, raw in reader.messages(connections=wanted):
                 message = typestore.deserialize_cdr(raw, connection.msgtype)
+                if connection.msgtype == LANDING_TYPE:
+                    if message.planned_release_time > 0:
+                        point = message.release_position
+                        planned[(point.x, point.y)] = message.planned_release_time
+                    continue
                 stream = streams.setdefault(connection.topic.rsplit("/", 1)[0], StateStream())
                 stamp = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
                 if connection.msgtype == BALL_TYPE:
-                    stream.ball_stamps.append(stamp)
+                    stream.balls.append((stamp, message.point.x, message.point.y))
                     continue
                 if len(message.position) != JOINT_COUNT or len(message.velocity) != (
                         JOINT_COUNT) or len(message.effort) != JOINT_COUNT:
@@ -74,6 +88,8 @@ def read_bag_streams(bag: Path) -> dict[str, StateStream]:
                                                    message.effort]))
     except Exception as error:  # rosbags' errors, a damaged file, a folder that is no bag
         raise BagError(f"cannot read bag {bag}: {error}") from None
+    for stream in streams.values():
+        stream.planned_releases = planned
     return streams
 
 
@@ -114,7 +130,8 @@ def stream_throws(arm: ArmModel, stream: StateStream) -> list[RecordedThrow]:
     release at the first ball point stamped within the run."""
     order = np.argsort(stream.stamps, kind="stable")
     stamps, rows = np.asarray(stream.stamps)[order], np.asarray(stream.rows)[order]
-    balls = np.sort(np.asarray(stream.ball_stamps))
+    balls = sorted(stream.balls)
+    ball_stamps = np.array([ball[0] for ball in balls])
     at_rest = np.all(rows[:, 3:6] == 0.0, axis=1)
     runs, start = [], 0
     for i in range(1, len(stamps) + 1):
@@ -128,11 +145,16 @@ def stream_throws(arm: ArmModel, stream: StateStream) -> list[RecordedThrow]:
     throws = []
     for first, end in runs:
         run, step = rows[first:end], float(stamps[first + 1] - stamps[first])
-        within = balls[(balls >= stamps[first]) & (balls <= stamps[end - 1])]
-        release = float(within[0] - stamps[first]) if len(within) else float("inf")
+        within = np.flatnonzero((ball_stamps >= stamps[first])
+                                & (ball_stamps <= stamps[end - 1]))
+        release, planned = float("inf"), float("nan")
+        if len(within):
+            stamp, x, y = balls[within[0]]
+            release = stamp - stamps[first]
+            planned = stream.planned_releases.get((x, y), float("nan"))
         throws.append(RecordedThrow(step, arm.planar_angles(run[:, :3].T).T,
                                     arm.joint_rates(run[:, 3:6].T).T,
-                                    arm.joint_rates(run[:, 6:].T).T, release))
+                                    arm.joint_rates(run[:, 6:].T).T, release, planned))
     return throws
 
 
@@ -143,7 +165,7 @@ def identified_parameters(identification: Identification) -> dict:
     gain is the unit of the rest and keeps its value (its std 0); a one-way joint's
     Coulomb friction keeps its nominal value, its offset holding the rest, and
     uncertainty.coulomb_friction its prior."""
-    arm = identification.arm()
+    arm, delay = identification.arm(), identification.release_delay
     stds = dict(zip(PARAMETERS, identification.std.tolist(), strict=True))
     stds["torque_gain_1"] = 0.0
 
@@ -162,7 +184,10 @@ def identified_parameters(identification: Identification) -> dict:
             "uncertainty.torque_gain_std": per_joint("torque_gain"),
             "uncertainty.torque_offset_std": per_joint("torque_offset"),
             **({} if identification.one_way else {  # the unknown rest of Coulomb's
-                "uncertainty.coulomb_friction": max(per_joint("coulomb_friction"))})}
+                "uncertainty.coulomb_friction": max(per_joint("coulomb_friction"))}),
+            **({} if delay is None else {  # its rms: the planner does not shift the release
+                "uncertainty.release_delay_std": round(float(np.hypot(delay.mean,
+                                                                      delay.jitter)), 9)})}
 
 
 def rounded(values) -> list[float]:
@@ -204,4 +229,15 @@ def identification_summary(identification: Identification) -> dict:
             "parameters": [{"name": name, "value": values[name], "std": float(std),
                             "interval_95": list(intervals[name]), "unit": unit(name)}
                            for name, std in zip(values, identification.std, strict=True)
-                           if name not in identification.one_way]}
+                           if name not in identification.one_way] + delay_rows(
+                               identification.release_delay)}
+
+
+def delay_rows(delay: ReleaseDelay | None) -> list[dict]:
+    """The release delay's mean and jitter as rows of `identification_summary`."""
+    if delay is None:
+        return []
+    return [{"name": name, "value": value, "std": std,
+             "interval_95": [value - Z95 * std, value + Z95 * std], "unit": "s"}
+            for name, value, std in (("release_delay", delay.mean, delay.mean_std),
+                                     ("release_delay_jitter", delay.jitter, delay.jitter_std))]

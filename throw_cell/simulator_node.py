@@ -296,6 +296,7 @@ class SimulatorNode(CellNode):
             self.get_logger().warning(f"trial {landing.trial_id} failed: {landing.message}")
         else:
             landing.success, landing.landing_x = True, float(outcome.landing_x[0])
+        landing.planned_release_time = program.release_time
         return program, outcome, program.release_time + delay
 
     def publish_trial(self, goal_handle, program, outcome, release_time: float,

@@ -12,3 +12,6 @@ geometry_msgs/Vector3 release_velocity  # [m/s]
 float64[3] initial_offset             # theta(0) - nominal theta(0) [rad] (eq. 59)
 float64 coulomb_friction              # mu_c applied [Nm] (eq. 50)
 ModelPerturbation model               # the simulated arm's other errors
+float64 planned_release_time          # the release the throw was commanded with, after its
+                                      # first sample [s] (the gripper's delay: the ball's
+                                      # first point's stamp minus the throw's start, less this)

@@ -20,6 +20,9 @@ parameters commands the same torques as one with the true ones (`identifiable_tr
 maps a true arm to them). Link lengths are not identified: the joint data see them only
 through the dynamics, where they are indistinguishable from the mass distribution.
 
+The release delay is apart from the dynamics: the ball's release time against the
+commanded one, where the throws know it (`ReleaseDelay`).
+
 Accelerations are central differences of the recorded velocities, theta_ddot_i =
 (theta_dot_{i+1} - theta_dot_{i-1}) / (2 dt), second order. A sample is used when the
 window of two samples either side of it lies on one side of the release (the payload
@@ -48,7 +51,8 @@ PARAMETERS = (*MODEL_PARAMETERS, *ACTUATOR_PARAMETERS)
 """What the data determine, by the budget's source names (see the module)."""
 
 UNITS = {"link_mass": "kg", "payload_mass": "kg", "viscous_friction": "Nm s/rad",
-         "torque_gain": "-", "torque_offset": "Nm", "coulomb_friction": "Nm"}
+         "torque_gain": "-", "torque_offset": "Nm", "coulomb_friction": "Nm",
+         "release_delay": "s", "release_delay_jitter": "s"}
 CONDITION_LIMIT = 1e8  # of the column-scaled regressor: beyond it the data determine
 # a combination of parameters no better than the arithmetic does
 MIN_SPEED = 0.2  # [rad/s] slower joints leave a sample out (see the module)
@@ -65,6 +69,7 @@ class RecordedThrow:
     theta_dot: np.ndarray  # (N, 3)
     torque: np.ndarray  # (N, 3), commanded
     release_time: float = float("inf")  # [s] after the first sample
+    planned_release_time: float = float("nan")  # the commanded release [s]; NaN: unknown
 
     def __post_init__(self) -> None:
         for name in ("theta", "theta_dot", "torque"):
@@ -84,6 +89,29 @@ class RecordedThrow:
 
 
 @dataclass(frozen=True)
+class ReleaseDelay:
+    """The gripper's delay after the commanded release, over the throws that know both:
+    its mean and jitter (std) with their standard errors [s]."""
+
+    mean: float
+    mean_std: float
+    jitter: float
+    jitter_std: float
+    throws: int
+
+    @classmethod
+    def of(cls, throws: Sequence[RecordedThrow]) -> ReleaseDelay | None:
+        """The delay of the throws' releases, None for fewer than two that know both."""
+        delays = np.array([t.release_time - t.planned_release_time for t in throws])
+        delays = delays[np.isfinite(delays)]
+        if len(delays) < 2:
+            return None
+        jitter = float(np.std(delays, ddof=1))
+        return cls(float(np.mean(delays)), jitter / np.sqrt(len(delays)), jitter,
+                   jitter / np.sqrt(2.0 * (len(delays) - 1)), len(delays))
+
+
+@dataclass(frozen=True)
 class Identification:
     """Identified parameters (PARAMETERS order) as errors of the nominal arm, their
     covariance and how well the model then explains the recorded torques."""
@@ -99,6 +127,7 @@ class Identification:
     # Coulomb frictions of joints that moved one way only: not in the data apart from
     # the joint's torque offset, which then holds o_j - mu_j sign(theta_dot_j); NaN here.
     one_way: tuple[str, ...] = ()
+    release_delay: ReleaseDelay | None = None  # None: the throws do not know their plans'
 
     @property
     def std(self) -> np.ndarray:
@@ -213,7 +242,8 @@ def identify(arm: ArmModel, throws: Sequence[RecordedThrow],
     return Identification(arm, full_estimate, full_covariance,
                           np.sqrt(np.mean(residual**2, axis=1)),
                           np.sqrt(np.mean(target**2, axis=1)), len(used), target.shape[1],
-                          condition, tuple(np.array(PARAMETERS)[~fitted].tolist()))
+                          condition, tuple(np.array(PARAMETERS)[~fitted].tolist()),
+                          ReleaseDelay.of(throws))
 
 
 def _fit(regressor: np.ndarray, target: np.ndarray, coarse_regressor: np.ndarray,
