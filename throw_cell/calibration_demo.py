@@ -67,7 +67,9 @@ def run_calibration(client: SuiteClient, config: CellConfig, values: dict,
     after = campaign("calibration: the re-planned throw on the true arm", goal)
     errors = {**plant.errors, **{f"coulomb_friction_{j + 1}": mu
                                  for j, mu in enumerate(plant.coulomb_friction)}}
-    truth = identifiable_truth(config.arm, errors)
+    truth = {**identifiable_truth(config.arm, errors),
+             "release_delay": errors.get("release_delay", 0.0),
+             "release_delay_jitter": plant.release_delay_jitter}
     return {"seed": seed, "target": TARGET, "bag": bag, "throws": identified.throws,
             "samples": identified.samples, "one_way": list(identified.one_way),
             "parameters": [{"name": name, "value": value, "std": std, "low": low,

@@ -56,6 +56,7 @@ UNITS = {"link_mass": "kg", "payload_mass": "kg", "viscous_friction": "Nm s/rad"
 CONDITION_LIMIT = 1e8  # of the column-scaled regressor: beyond it the data determine
 # a combination of parameters no better than the arithmetic does
 MIN_SPEED = 0.2  # [rad/s] slower joints leave a sample out (see the module)
+STAMP_RESOLUTION = 1e-9  # [s]: stamps carry nanoseconds, the least a delay is known to
 Z95 = 1.959963984540054  # two-sided 95% quantile of the normal distribution
 
 
@@ -107,8 +108,10 @@ class ReleaseDelay:
         if len(delays) < 2:
             return None
         jitter = float(np.std(delays, ddof=1))
-        return cls(float(np.mean(delays)), jitter / np.sqrt(len(delays)), jitter,
-                   jitter / np.sqrt(2.0 * (len(delays) - 1)), len(delays))
+        return cls(float(np.mean(delays)),
+                   max(jitter / np.sqrt(len(delays)), STAMP_RESOLUTION), jitter,
+                   max(jitter / np.sqrt(2.0 * (len(delays) - 1)), STAMP_RESOLUTION),
+                   len(delays))
 
 
 @dataclass(frozen=True)
