@@ -49,6 +49,7 @@ SIGMA = 0.005
 DEMO_BALL_RATE = 20.0  # [Hz]
 PAPER_OPTIMUM = 0.264  # [m], Table II
 CALIBRATION_SEED = 1000  # the true arm's seed: montecarlo.seed + this (printed)
+CALIBRATION_TRIALS = 200  # each of its two campaigns' (fewer with --trials)
 FREE_TORQUE_LIMITS = (100.0, 100.0, 20.0)  # [Nm] of the free flights when none are set
 
 
@@ -247,10 +248,11 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                               for x in FIXED_RELEASES})
                 steps.end()
 
-                def campaign(label: str, record: bool, **fields) -> dict:
-                    steps.begin(f"Monte-Carlo {label}: {trials} trials through the simulators")
-                    progress = ProgressBar(trials, stream)
-                    goal = RunMonteCarlo.Goal(trials=trials, seed=config.seed,
+                def campaign(label: str, record: bool, count: int = trials,
+                             **fields) -> dict:
+                    steps.begin(f"Monte-Carlo {label}: {count} trials through the simulators")
+                    progress = ProgressBar(count, stream)
+                    goal = RunMonteCarlo.Goal(trials=count, seed=config.seed,
                                               mode="simulator", record=record, **fields)
                     result = client.monte_carlo(goal, progress.update)
                     progress.close()
@@ -307,11 +309,14 @@ def run_demo(out: Path | None, trials: int, params_file: Path, simulators: int =
                     "free flight, initial_angle", False, flight="free",
                     objective="initial_angle", initial_angle_std=SIGMA)
                 plans["free_flight"] = free
+
+                def calibration_campaign(label: str, fields: dict) -> dict:
+                    return campaign(label, False, min(trials, CALIBRATION_TRIALS), **fields)
+
                 calibration = run_calibration(
                     client, config, {**read_params_file(params_file), **limits},
                     simulator_names(simulators), folder / "bags" / "calibration",
-                    config.seed + CALIBRATION_SEED,
-                    lambda label, fields: campaign(label, False, **fields), steps)
+                    config.seed + CALIBRATION_SEED, calibration_campaign, steps)
         finally:
             stop(nodes)
     steps.begin(f"every model source in-process: budgets, finite differences, {trials} "
