@@ -28,7 +28,7 @@ def landing_bytes(typestore, trial_id: int) -> bytes:
             **{name: np.zeros(3) for name in ("link_mass_offset", "link_length_offset",
                                                 "viscous_friction_offset", "torque_gain",
                                                 "torque_offset")},
-            payload_mass_offset=0.0, release_delay=0.0))
+            payload_mass_offset=0.0, release_delay=0.0), planned_release_time=0.3)
     return bytes(typestore.serialize_cdr(message, MSGTYPE))
 
 
