@@ -68,6 +68,8 @@ class PlantError:
                    program: TorqueProgram) -> tuple[ArmModel, TorqueProgram, float]:
         """The true arm, the torques its actuators apply for the commanded program, and
         its mean release delay [s]; ValueError if the errors make an impossible arm."""
+        if not self.model:  # the model's arm: no copy of it on every throw
+            return arm, program, 0.0
         try:
             return perturbed_throw(arm, program, self.errors)
         except ValueError as error:
