@@ -96,9 +96,22 @@ class PlantError:
             return np.zeros(ids.shape)
         if np.any(ids < 0):
             raise ValueError("trial ids must be non-negative")
-        draws = np.random.default_rng([self.seed, JITTER_STREAM]).normal(
-            0.0, self.release_delay_jitter, int(ids.max()) + 1)
-        return draws[ids]
+        return _jitter_draws(self.seed, self.release_delay_jitter, int(ids.max()) + 1)[ids]
+
+
+_JITTER_DRAWS: dict[tuple[int, float], np.ndarray] = {}  # by (seed, std): trial k's at [k]
+
+
+def _jitter_draws(seed: int, std: float, count: int) -> np.ndarray:
+    """At least `count` jitter draws of (seed, JITTER_STREAM), kept: a simulator asks
+    for one trial's a throw. A longer draw of the same generator begins with a shorter
+    one's numbers, so a trial's never changes as the draws grow."""
+    draws = _JITTER_DRAWS.get((seed, std))
+    if draws is None or len(draws) < count:
+        size = max(count, 2 * (0 if draws is None else len(draws)))
+        draws = np.random.default_rng([seed, JITTER_STREAM]).normal(0.0, std, size)
+        _JITTER_DRAWS[(seed, std)] = draws
+    return draws
 
 
 def draw_plant_error(arm: ArmModel, stds: Mapping[str, float], seed: int, scale: float = 3.0,
