@@ -3,6 +3,7 @@
 # hand square to the plane) and the fingers closed. The robot stands on the floor (link0
 # at z = 0); it throws towards +x. Limits are the URDF's: 87/87/12 Nm, 2.175/2.175/2.61
 # rad/s, joint 4 within [-3.07, -0.07] and joint 6 within [-0.02, 3.75] rad.
+# It runs a PD servo around each plan (controller.*): plans keep 10% of the torques for it.
 # Reach: targets 0.4-0.85 m from the base, on the floor or in a bin up to 0.3 m; beyond,
 # the joint velocity limits bind (the quintic motion from rest needs more than the Panda's
 # joint speeds).
@@ -25,6 +26,12 @@
       landing_height: 0.0
       start_position: [0.3861, 0.5489]     # panda_hand_tcp at q = (-0.5, -2.0, 1.5)
       start_orientation: -2.7455
+    controller:                            # joint_trajectory_controller, effort interface
+      type: pd
+      kp: [900.0, 300.0, 30.0]             # [Nm/rad]: ~30 rad/s on each joint's inertia
+      kd: [60.0, 20.0, 2.0]                # [Nms/rad]: about critically damped
+      rate: 1000.0                         # [Hz]: the Franka control interface
+      torque_reserve: 0.1                  # plans keep 10% of each limit for the feedback
     uncertainty:                           # what the plans are robust to
       initial_angle_std: 0.005             # [rad] per joint
       coulomb_friction: 0.3                # mu_c [Nm] (a Panda's joint 6 has 12 Nm)

@@ -71,6 +71,12 @@
     aim:
       from_landings: false                 # aim each target less its campaigns' mean error
       window: 1000                         # the latest landings per target it is taken over
+    controller:                            # the joint servo around the plan
+      type: open_loop                      # the paper's; pd: plus kp e + kd e_dot per joint
+      kp: [0.0, 0.0, 0.0]                  # [Nm/rad]
+      kd: [0.0, 0.0, 0.0]                  # [Nms/rad]
+      rate: 1000.0                         # [Hz], the command held in between
+      torque_reserve: 0.1                  # pd: the share of each limit left to feedback
     simulation:
       substeps: 1                          # RK4 steps per torque sample
     # The emulated robot: how the simulated arm differs from the model above (the

@@ -2,6 +2,7 @@
 # wrist_1 are the planar joints; shoulder_pan, wrist_2 and wrist_3 are held at 0. The
 # robot stands on the floor (its base plate at z = 0 of the root frame `base_link`); it
 # throws towards +x. Limits are the URDF's: 150/150/28 Nm, 3.15/3.15/3.2 rad/s.
+# It runs a PD servo around each plan (controller.*): plans keep 10% of the torques for it.
 # Load after (or instead of) the cell's file: every parameter not set here keeps the
 # default of config/throw_cell.yaml's schema.
 # Reach: targets 0.4-0.85 m from the base, on the floor or in a bin up to 0.3 m; beyond,
@@ -25,6 +26,12 @@
       landing_height: 0.0
       start_position: [-0.25, 0.55]        # tool0 in the x-z plane [m]
       start_orientation: 0.0               # bone wrist_1 -> tool0 pointing up
+    controller:                            # joint_trajectory_controller, effort interface
+      type: pd
+      kp: [1600.0, 500.0, 150.0]           # [Nm/rad]: ~30 rad/s on each joint's inertia
+      kd: [100.0, 30.0, 10.0]              # [Nms/rad]: about critically damped
+      rate: 500.0                          # [Hz]: the UR's real-time interface
+      torque_reserve: 0.1                  # plans keep 10% of each limit for the feedback
     uncertainty:                           # what the plans are robust to
       initial_angle_std: 0.005             # [rad] per joint
       coulomb_friction: 1.0                # mu_c [Nm] (the paper's)

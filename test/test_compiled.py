@@ -23,6 +23,7 @@ from throw_planner.motion import kernel as motion_kernel
 from throw_planner.motion.ballistics import ThrowTask, free_release_state
 from throw_planner.motion.trajectory import release_motion, throw_motion
 from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.coulomb_pattern import coulomb_pattern
 from throw_planner.sensitivity.linearization import (
     evaluate_motion,
     pattern_sensitivities,
@@ -220,7 +221,7 @@ def test_one_compiled_sweep_of_many_torque_patterns_equals_numpy(case):
             np.testing.assert_array_equal(compiled[source], reference[source])  # no mass
             continue
         assert relative_difference(compiled[source], reference[source]) < 1e-10, source
-    friction = pattern_sensitivities(arm, motion, {"coulomb": -np.sign(motion.theta_dot)})
+    friction = pattern_sensitivities(arm, motion, {"coulomb": coulomb_pattern(motion.theta_dot)})
     np.testing.assert_array_equal(friction["coulomb"], evaluation.coulomb_sensitivity)
 
 

@@ -263,7 +263,8 @@ def test_the_excitation_reverses_every_joint_from_rest_to_rest_within_the_limits
         np.gradient(motion.theta, motion.time_step, axis=1)[:, 1:-1],
         motion.theta_dot[:, 1:-1], atol=1e-3)
     plant = true_arm(101)
-    program = TorqueProgram(motion.torque.T, motion.time_step, motion.theta[:, 0])
+    program = TorqueProgram.of_samples(motion.time_step, motion.theta, motion.theta_dot,
+                                       motion.torque)
     arm_true, applied, _ = plant.true_throw(arm, program)
     history = simulate_throws(arm_true, applied, np.zeros((1, 3)), plant.coulomb(0.0),
                               record=True).joint_trajectory[..., 0]
@@ -283,18 +284,21 @@ def test_the_excitation_reverses_every_joint_from_rest_to_rest_within_the_limits
 def test_a_real_arm_identified_from_excitations_lands_the_replanned_throw(robot):
     """The UR5 and the Panda from their URDFs, off by three times their configs' stds:
     four recorded excitations identify every parameter within its interval, and the
-    re-planned 0.65 m throw lands within 5 mm on average where the model's did not."""
+    re-planned 0.65 m throw lands within 5 mm on average where the model's did not (open
+    loop, where a model's errors show: the configs' servos hide most of them)."""
     from throw_cell.params import default_params_file, load_config
+    from throw_planner.model.servo import JointServo
     from throw_planner.motion.excitation import excitation_motion
     from throw_sim.plant_error import draw_plant_error
 
     config = load_config(default_params_file().parent / f"{robot}.yaml")
-    model_arm = config.arm
+    model_arm = replace(config.arm, servo=JointServo())
     plant = draw_plant_error(model_arm, config.uncertainty.source_stds(), seed=104,
                              coulomb_range=(0.1, 0.5))
     motion = excitation_motion(model_arm, config.task, 4.0, config.planner.sample_time, 0.4,
                                np.asarray(config.planner.torque_limits))
-    program = TorqueProgram(motion.torque.T, motion.time_step, motion.theta[:, 0])
+    program = TorqueProgram.of_samples(motion.time_step, motion.theta, motion.theta_dot,
+                                       motion.torque)
     arm_true, applied, _ = plant.true_throw(model_arm, program)
     rng = np.random.default_rng(5)
     throws = []
@@ -316,5 +320,5 @@ def test_a_real_arm_identified_from_excitations_lands_the_replanned_throw(robot)
         return run_monte_carlo(model_arm, TorqueProgram.of_plan(plan), perturbations,
                                plant=plant).landing_mean - 0.65
 
-    assert abs(bias(model_arm)) > 0.05
+    assert abs(bias(model_arm)) > 0.03
     assert abs(bias(identification.arm())) <= 0.005

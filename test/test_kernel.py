@@ -25,8 +25,9 @@ def test_acceleration_equals_forward_dynamics():
         omega[:, :3] = 0.0  # sign(0) = 0: no Coulomb force at rest
         torque = rng.normal(size=3) * 20.0
         mu = rng.uniform(0, 2, (3, lanes))  # each joint's own
-        acceleration(theta, omega, torque, mu, *arm_arguments(arm), out)
-        expected = arm_acceleration(arm, theta, omega, torque[:, None], mu)
+        feedback = rng.normal(size=(3, lanes)) * 5.0  # each trial's servo's
+        acceleration(theta, omega, torque, feedback, mu, *arm_arguments(arm), out)
+        expected = arm_acceleration(arm, theta, omega, torque[:, None] + feedback, mu)
         np.testing.assert_allclose(out, expected, rtol=1e-11, atol=1e-11)
 
 

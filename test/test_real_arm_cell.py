@@ -7,6 +7,7 @@ lands where the in-process batch of the same draws does.
 """
 
 import threading
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from ros_harness import DEADLINE, action_client, start_suite, stop_suite, wait_u
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from throw_interfaces.action import RunMonteCarlo
+from throw_interfaces.action import ExecuteThrow, RunMonteCarlo
 from throw_interfaces.srv import PlanThrow
 from throw_planner.search.planner import plan_throw
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
@@ -78,6 +79,10 @@ def test_plans_and_joint_states_are_in_the_urdfs_joints(harness, ur5_cell):
         assert response.success, response.message
         plan = response.plan
         assert list(plan.trajectory.joint_names) == list(config.arm.joint_names)
+        # the servo its figures are the closed loop's, for the user's controller
+        assert tuple(plan.controller_kp) == config.arm.servo.kp
+        assert tuple(plan.controller_kd) == config.arm.servo.kd
+        assert plan.controller_rate == config.arm.servo.rate
         start = np.array(plan.trajectory.points[0].positions)
         np.testing.assert_allclose(tool_state(model, tool, start)[0],
                                    config.task.start_position, atol=1e-9)
@@ -101,5 +106,64 @@ def test_a_campaign_through_the_simulator_lands_as_the_batch_does(harness, ur5_c
                       config.uncertainty)
     batch = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan),
                             draw_perturbations(TRIALS, 0.005, (0.0, 1.0), 5),
-                            config.substeps, config.task.landing_height)
+                            config.substeps, config.task.landing_height,
+                            torque_limits=config.drive_limits)
     np.testing.assert_allclose(result.landings, batch.landings, atol=1e-6)
+
+
+def test_a_gain_sweep_is_a_campaign(harness, ur5_cell):
+    """The same cell plans and throws open loop (gain_scale 0) and under half its gains:
+    the simulator runs each campaign's servo (its landings are the batch's under it), and
+    the feedback narrows the spread."""
+    config, _, _ = described("ur5")
+    client = action_client(harness, RunMonteCarlo, "run_monte_carlo")
+    stds = {}
+    for scale in (0.0, 0.5):
+        goal = RunMonteCarlo.Goal(landing_x=[TARGET], trials=TRIALS, initial_angle_std=0.005,
+                                  coulomb_friction=[0.0, 1.0], seed=6, mode="simulator",
+                                  gain_scale=[scale])
+        _, result = harness.run_action(client, goal, timeout=4 * DEADLINE)
+        assert result.statistics.complete, result.statistics.message
+        arm = replace(config.arm, servo=config.arm.servo.scaled(scale))
+        plan = plan_throw(arm, config.task.aimed_at(TARGET), config.planner,
+                          config.uncertainty)
+        batch = run_monte_carlo(arm, TorqueProgram.of_plan(plan),
+                                draw_perturbations(TRIALS, 0.005, (0.0, 1.0), 6),
+                                config.substeps, config.task.landing_height,
+                                torque_limits=config.drive_limits)
+        np.testing.assert_allclose(result.landings, batch.landings, atol=1e-6)
+        stds[scale] = result.statistics.landing_std
+    assert stds[0.5] < 0.2 * stds[0.0]
+    goal = RunMonteCarlo.Goal(landing_x=[TARGET], trials=2, mode="batch", gain_scale=[-1.0])
+    _, result = harness.run_action(client, goal)
+    assert "gain_scale must be finite and non-negative" in result.statistics.message
+
+
+def test_a_throw_goal_runs_its_own_gains(harness, ur5_cell):
+    """A plan's trajectory thrown from a start 0.01 rad off: under the plan's servo it
+    lands near the target, with the goal's zero gains (open loop) far off; a goal's
+    trajectory without velocities is refused by a pd simulator, with the reason."""
+    plan_client = harness.node.create_client(PlanThrow, "plan_throw")
+    throw_client = action_client(harness, ExecuteThrow, "/simulator_node/execute_throw")
+    try:
+        response = harness.call(plan_client, PlanThrow.Request(landing_x=TARGET))
+        assert response.success, response.message
+        plan = response.plan
+        misses = {}
+        for name, gains in (("plan", {"controller_kp": plan.controller_kp,
+                                      "controller_kd": plan.controller_kd}),
+                            ("open", {"controller_kp": [0.0] * 3, "controller_kd": [0.0] * 3})):
+            _, result = harness.run_action(throw_client, ExecuteThrow.Goal(
+                trajectory=plan.trajectory, release_time=plan.release.time,
+                initial_offset=[0.01, -0.01, 0.01], **gains), timeout=2 * DEADLINE)
+            assert result.landing.success, result.landing.message
+            misses[name] = abs(result.landing.landing_x - TARGET)
+        assert misses["plan"] < 0.002 and misses["open"] > 10 * misses["plan"]
+        for point in plan.trajectory.points:
+            point.velocities = []
+        _, result = harness.run_action(throw_client, ExecuteThrow.Goal(
+            trajectory=plan.trajectory, release_time=plan.release.time))
+        assert not result.landing.success
+        assert "needs the plan's joint positions and velocities" in result.landing.message
+    finally:
+        harness.destroy(plan_client)

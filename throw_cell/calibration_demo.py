@@ -89,7 +89,8 @@ def excitation_goals(config: CellConfig) -> list[dict]:
         motion = excitation_motion(config.arm, config.task, duration,
                                    config.planner.sample_time, amplitude,
                                    np.asarray(config.planner.torque_limits))
-        program = TorqueProgram(motion.torque.T, motion.time_step, motion.theta[:, 0])
+        program = TorqueProgram.of_samples(motion.time_step, motion.theta, motion.theta_dot,
+                                       motion.torque)
         goals.append(compact_torques(program.in_joint_values(config.arm)))
     return goals
 

@@ -1,6 +1,6 @@
 """`throw-cell`: the command line.
 
-plan, sweep and montecarlo use the core without ROS; up starts the ROS 2 suite and
+plan, sweep, montecarlo and gains use the core without ROS; up starts the ROS 2 suite and
 call talks to a running one (both import ROS only when used); recover mends a bag
 whose recorder was killed; table builds or inspects the planner node's plan table;
 identify fits the arm to the throws of recorded bags.
@@ -20,9 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from throw_cell.bringup import suite_commands, supervise
+from throw_cell.gain_sweep import format_gain_sweep, gain_sweep, plot_gain_sweep
 from throw_cell.params import CellConfig, default_params_file, load_config
 from throw_cell.ros_domain import claim_domain
 from throw_planner.model.compiled import keep_freed_memory
+from throw_planner.model.servo import JointServo
 from throw_planner.search.planner import FLIGHTS, OBJECTIVES, ThrowPlan, plan_throw, sweep_releases
 from throw_sim.montecarlo import (
     campaign_summary,
@@ -87,6 +89,22 @@ def build_parser() -> argparse.ArgumentParser:
     montecarlo.add_argument("--csv", type=Path, help="write one row per trial to this file")
     montecarlo.add_argument("--model-sources", action="store_true", help=MODEL_SOURCES_HELP)
     target_options(montecarlo, local=True)
+
+    gains = command("gains", "plan and throw one target under the servo's gains times each "
+                    "scale (0: open loop): the closed loop's predicted std against the plant's")
+    gains.add_argument("--scales", type=float, nargs="+", default=[0.0, 0.25, 0.5, 1.0, 2.0],
+                       help="gain scales (default: 0 0.25 0.5 1 2)")
+    gains.add_argument("--trials", type=int, help="per scale (default: montecarlo.trials)")
+    gains.add_argument("--seed", type=int, help="default: montecarlo.seed")
+    gains.add_argument("--model-sources", action="store_true", help=MODEL_SOURCES_HELP)
+    gains.add_argument("--kp", type=float, nargs=3, metavar="NM_PER_RAD",
+                       help="the gains to scale instead of controller.kp (with --kd)")
+    gains.add_argument("--kd", type=float, nargs=3, metavar="NMS_PER_RAD",
+                       help="instead of controller.kd (with --kp)")
+    gains.add_argument("--torque-reserve", type=float, default=0.1,
+                       help="with --kp: the share of each limit plans leave to the feedback")
+    gains.add_argument("--plot", type=Path, help="write the figure of std against scale (PNG)")
+    target_options(gains, local=False)
 
     demo = command("demo", "the paper's experiment through the cell, with a report folder")
     demo.add_argument("--out", type=Path, help="report folder (default: results/<time>/)")
@@ -338,6 +356,29 @@ def _optional(value: float | None) -> list[float]:
     return [] if value is None else [value]
 
 
+def run_gains(config: CellConfig, args: argparse.Namespace) -> dict:
+    if (args.kp is None) != (args.kd is None):
+        raise ValueError("--kp and --kd go together")
+    if args.kp is not None:
+        servo = JointServo(tuple(args.kp), tuple(args.kd), config.arm.servo.rate,
+                           args.torque_reserve)
+        limits = tuple(servo.planning_limits(config.drive_limits).tolist())
+        config = dataclasses.replace(config, arm=dataclasses.replace(config.arm, servo=servo),
+                                     planner=dataclasses.replace(config.planner,
+                                                                 torque_limits=limits))
+    planner = dataclasses.replace(config.planner, flight=args.flight or config.planner.flight)
+    config = dataclasses.replace(config, task=config.task.aimed_at(args.landing_x,
+                                                                   args.landing_height),
+                                 planner=planner)
+    result = gain_sweep(config, list(args.scales),
+                        config.trials if args.trials is None else args.trials,
+                        config.seed if args.seed is None else args.seed, args.model_sources)
+    if args.plot:
+        plot_gain_sweep(result, args.plot)
+        result["plot"] = str(args.plot)
+    return result
+
+
 def run_sweep(config: CellConfig, args: argparse.Namespace) -> dict:
     sweep = sweep_releases(config.arm, config.task, config.planner, step=args.step)
     return {"candidates": [
@@ -366,10 +407,10 @@ def run_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
     started = time.perf_counter()
     height = plan.flight.landing_height
     result = run_monte_carlo(config.arm, program, perturbations, config.substeps, height,
-                             config.plant)
+                             config.plant, torque_limits=config.drive_limits)
     elapsed = time.perf_counter() - started
     nominal = simulate_throws(config.arm, program, np.zeros((1, 3)), 0.0, config.substeps,
-                              landing_height=height)
+                              landing_height=height, torque_limits=config.drive_limits)
     if args.csv:
         write_trials_csv(args.csv, result)
     return {**campaign_summary(plan, result, plan.flight.landing_x),
@@ -515,10 +556,12 @@ REFUSAL = {
 """What a call's answer says went wrong (None: it succeeded)."""
 COMMANDS = {"plan": run_plan, "sweep": run_sweep, "montecarlo": run_montecarlo,
             "call plan": run_call_plan, "call montecarlo": run_call_montecarlo,
-            "recover": run_recover, "table": run_table, "identify": run_identify}
+            "recover": run_recover, "table": run_table, "identify": run_identify,
+            "gains": run_gains}
 TEXT = {"plan": format_plan, "sweep": format_sweep, "montecarlo": format_montecarlo,
         "call plan": format_call_plan, "call montecarlo": format_fields,
-        "recover": format_fields, "table": format_table, "identify": format_identification}
+        "recover": format_fields, "table": format_table, "identify": format_identification,
+        "gains": format_gain_sweep}
 
 
 if __name__ == "__main__":

@@ -146,7 +146,8 @@ def model_uncertainty_data(config: CellConfig, trials: int) -> dict:
     for name in list(plans)[1:]:
         plan = plans[name]
         result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
-                                 config.substeps, plan.flight.landing_height)
+                                 config.substeps, plan.flight.landing_height,
+                                 torque_limits=config.drive_limits)
         campaigns[name] = campaign_summary(plan, result, plan.flight.landing_x)
     return {"stds": uncertainty.source_stds(), "torque_limits": list(limits),
             "budgets": {name: {"rows": plan.budget.rows(),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from array import array
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from throw_interfaces.msg import ModelPerturbation, UncertaintySource
 from throw_interfaces.msg import ThrowPlan as ThrowPlanMsg
 from throw_planner.model.arm import JOINT_COUNT, ArmModel
 from throw_planner.model.identification import Identification
+from throw_planner.model.servo import JointServo
 from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.planner import ThrowPlan
 from throw_sim.plant import TorqueProgram, flight_path
@@ -159,8 +161,12 @@ def torque_program(trajectory: JointTrajectory, release_time: float = 0.0) -> To
     time_step = (times[-1] - times[0]) / (len(times) - 1)
     if np.max(np.abs(steps - time_step)) > STEP_TOLERANCE:
         raise ValueError("trajectory points must be at equal time steps")
+    reference = None
+    if all(len(point.positions) == 3 and len(point.velocities) == 3 for point in points):
+        reference = np.stack([[point.positions for point in points],
+                              [point.velocities for point in points]], axis=1)
     return _program(torque, float(time_step), np.array(points[0].positions, dtype=float),
-                    release_time, "trajectory point", "trajectory start positions")
+                    release_time, "trajectory point", "trajectory start positions", reference)
 
 
 def goal_program(goal) -> TorqueProgram:
@@ -180,18 +186,48 @@ def compact_program(goal, kind: str = "a goal") -> TorqueProgram:
         raise ValueError(f"{kind} needs efforts for 3 or more samples of 3 joints, got "
                          f"{len(efforts)} values")
     return _flat_program(efforts, goal.time_step, "time_step", goal.start_positions,
-                         "start_positions", goal.release_time)
+                         "start_positions", goal.release_time,
+                         flat_reference(goal.positions, goal.velocities, len(efforts)))
 
 
 def compact_torques(program: TorqueProgram) -> dict:
-    """ExecuteThrow (without a trajectory) and ExecuteTrials goal fields of a program."""
-    return {"efforts": array("d", program.torque.tobytes()), "time_step": program.time_step,
-            "start_positions": program.start_theta.tolist(),
-            "release_time": program.release_time}
+    """ExecuteThrow (without a trajectory) and ExecuteTrials goal fields of a program (its
+    reference, if it has one, in positions and velocities)."""
+    fields = {"efforts": array("d", program.torque.tobytes()), "time_step": program.time_step,
+              "start_positions": program.start_theta.tolist(),
+              "release_time": program.release_time}
+    if program.reference is not None:
+        fields["positions"] = array("d", np.ascontiguousarray(program.reference[:, 0]).tobytes())
+        fields["velocities"] = array("d", np.ascontiguousarray(program.reference[:, 1]).tobytes())
+    return fields
+
+
+def flat_reference(positions, velocities, values: int) -> np.ndarray | None:
+    """The reference (N, 2, 3) of flat positions and velocities as long as the flat efforts
+    (`values` of them), None if both are empty; ValueError if not as long."""
+    if not len(positions) and not len(velocities):
+        return None
+    if len(positions) != values or len(velocities) != values:
+        raise ValueError(f"positions and velocities must be as long as efforts ({values}) or "
+                         f"empty, got {len(positions)} and {len(velocities)}")
+    return np.stack([np.asarray(positions, dtype=float).reshape(-1, 3),
+                     np.asarray(velocities, dtype=float).reshape(-1, 3)], axis=1)
+
+
+def servo_override(arm: ArmModel, kp, kd) -> ArmModel:
+    """The arm with a goal's servo gains (3 each; both empty: the arm's own; zeros: open
+    loop); ValueError says what is wrong."""
+    if not len(kp) and not len(kd):
+        return arm
+    if len(kp) != 3 or len(kd) != 3:
+        raise ValueError(f"controller_kp and controller_kd must have 3 gains each or be "
+                         f"empty, got {len(kp)} and {len(kd)}")
+    return replace(arm, servo=JointServo(tuple(kp), tuple(kd), arm.servo.rate,
+                                         arm.servo.torque_reserve))
 
 
 def _program(torque: np.ndarray, time_step: float, start: np.ndarray, release_time: float,
-             sample: str, start_name: str) -> TorqueProgram:
+             sample: str, start_name: str, reference: np.ndarray | None = None) -> TorqueProgram:
     if not np.all(np.isfinite(torque)):
         bad = int(np.argwhere(~np.isfinite(torque))[0, 0])
         raise ValueError(f"{sample} {bad} has a non-finite torque")
@@ -207,7 +243,9 @@ def _program(torque: np.ndarray, time_step: float, start: np.ndarray, release_ti
                 or not 1 <= release_index <= last):
             raise ValueError(f"release_time {release_time} s is not the time of a point after "
                              f"the first (0 to {last * time_step:.6g} s every {time_step:.6g} s)")
-    return TorqueProgram(torque, float(time_step), start, release_index)
+    if reference is not None and not np.all(np.isfinite(reference)):
+        raise ValueError("the positions and velocities must be finite")
+    return TorqueProgram(torque, float(time_step), start, release_index, reference)
 
 
 def model_perturbation(values: Mapping[str, float]) -> ModelPerturbation:
@@ -303,6 +341,9 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, arm: ArmModel, header: Header
         msg.sweep_feasible = sweep.feasible.tolist()
         msg.sweep_initial_angle_index = sweep.initial_angle_index.tolist()
         msg.sweep_coulomb_sensitivity = sweep.coulomb_sensitivity.tolist()
+    if not arm.servo.open_loop:
+        msg.controller_kp, msg.controller_kd = list(arm.servo.kp), list(arm.servo.kd)
+        msg.controller_rate = arm.servo.rate
     msg.planning_time = duration(plan.planning_time)
     return msg
 
@@ -321,7 +362,9 @@ def plan_program(msg: ThrowPlanMsg) -> TorqueProgram:
         raise ValueError(f"a plan needs positions and efforts of 3 or more samples of 3 "
                          f"joints, got {len(msg.positions)} and {len(efforts)} values")
     return _flat_program(efforts, msg.sample_time, "sample_time", msg.positions[:3],
-                         "positions", msg.release.time)
+                         "positions", msg.release.time,
+                         flat_reference(msg.positions, msg.velocities, len(efforts))
+                         if len(msg.velocities) else None)
 
 
 def _whole_samples(efforts: np.ndarray) -> bool:
@@ -330,13 +373,14 @@ def _whole_samples(efforts: np.ndarray) -> bool:
 
 
 def _flat_program(efforts: np.ndarray, time_step: float, step_name: str, start,
-                  start_name: str, release_time: float) -> TorqueProgram:
+                  start_name: str, release_time: float,
+                  reference: np.ndarray | None = None) -> TorqueProgram:
     """A program of flat efforts (joint j of sample i at [3 i + j], `_whole_samples`) at
     equal time steps from the start positions; ValueError says what is wrong."""
     if not math.isfinite(time_step) or time_step <= 0:
         raise ValueError(f"{step_name} must be positive, got {time_step}")
     return _program(efforts.reshape(-1, 3), time_step, np.asarray(start, dtype=float),
-                    release_time, "sample", start_name)
+                    release_time, "sample", start_name, reference)
 
 
 def plan_markers(plan: ThrowPlan, task: ThrowTask, gravity: float,

@@ -52,6 +52,7 @@ from throw_cell.trial_dispatch import Simulator, SimulatorClients, TrialDispatch
 from throw_interfaces.action import ExecuteTrials, Identify, RunMonteCarlo
 from throw_interfaces.msg import Landing, ModelPerturbation, MonteCarloStatistics
 from throw_interfaces.srv import StartRecording, StopRecording
+from throw_planner.model.servo import with_gain_scale
 from throw_planner.search.aim import AimBook, aimed_task
 from throw_planner.search.planner import FLIGHTS, compile_ahead, plan_throw
 from throw_sim import kernel
@@ -196,7 +197,8 @@ class MonteCarloNode(CellNode):
             task = config.task.aimed_at(optional(goal.landing_x), optional(goal.landing_height))
             task, aim = aimed_task(self.aim_book, task, self.parameters["aim.from_landings"],
                                    optional(goal.release_x))
-            plan = plan_throw(config.arm, task, config.planner, config.uncertainty,
+            arm = with_gain_scale(config.arm, optional(goal.gain_scale))
+            plan = plan_throw(arm, task, config.planner, config.uncertainty,
                               objective=goal.objective or None,
                               release_x=optional(goal.release_x),
                               flight=goal.flight or None)
@@ -205,7 +207,7 @@ class MonteCarloNode(CellNode):
                 config.uncertainty if goal.model_sources else None)
             program = TorqueProgram.of_plan(plan)
             if goal.model_sources:
-                check_model_draws(config.arm, program, perturbations.model)
+                check_model_draws(arm, program, perturbations.model)
             folder = Path(self.parameters["output_dir"]) / campaign_id
             folder.mkdir(parents=True, exist_ok=True)
         except (ValueError, OSError) as error:
@@ -224,8 +226,8 @@ class MonteCarloNode(CellNode):
                 result.bag_path = self.start_recording(
                     folder / "bag", self.parameters["simulators"] if mode == "simulator" else [])
             run_trials = self.run_batch if mode == "batch" else self.run_simulators
-            outcome, done, reason, notes, thrown_by = run_trials(goal_handle, plan, program,
-                                                      perturbations)
+            outcome, done, reason, notes, thrown_by = run_trials(goal_handle, arm, plan,
+                                                                 program, perturbations)
         except CampaignError as error:
             outcome, done, reason, notes = None, np.zeros(goal.trials, bool), str(error), []
             thrown_by = []
@@ -301,9 +303,9 @@ class MonteCarloNode(CellNode):
         return mode, friction[0] if len(friction) == 1 else tuple(friction)
 
     # ----------------------------------------------------------------- modes
-    def run_batch(self, goal_handle, plan, program, perturbations):
+    def run_batch(self, goal_handle, arm, plan, program, perturbations):
         """In-process batch plant, a chunk at a time."""
-        arm, substeps = self.parameters.config.arm, self.parameters.config.substeps
+        substeps = self.parameters.config.substeps
         chunk = self.parameters["batch_chunk"]
         trials = perturbations.trials
         outcome = empty_outcome(trials)
@@ -314,7 +316,8 @@ class MonteCarloNode(CellNode):
             part = slice(start, min(start + chunk, trials))
             piece = run_monte_carlo(arm, program, perturbations.subset(part), substeps,
                                     plan.flight.landing_height, self.parameters.config.plant,
-                                    np.arange(part.start, part.stop))
+                                    np.arange(part.start, part.stop),
+                                    self.parameters.config.drive_limits)
             store(outcome, part, piece.outcome)
             done[part] = True
             for k in range(part.start, part.stop):
@@ -323,7 +326,7 @@ class MonteCarloNode(CellNode):
             self.feedback(goal_handle, outcome, done, part.stop, part.stop - part.start)
         return outcome, done, "", [], ["batch"] * trials
 
-    def run_simulators(self, goal_handle, plan, program, perturbations):
+    def run_simulators(self, goal_handle, arm, plan, program, perturbations):
         """Every trial through a simulator's execute_trials; lost simulators' trials move."""
         with self.simulators.in_use():
             names = self.parameters["simulators"]
@@ -333,7 +336,8 @@ class MonteCarloNode(CellNode):
                      if s.client.wait_for_server(max(0.0, deadline - time.monotonic()))]
             if not ready:
                 raise CampaignError("no simulator answered: " + ", ".join(names))
-            torques = compact_torques(program.in_joint_values(self.parameters.config.arm))
+            torques = compact_torques(program.in_joint_values(arm))
+            torques.update(controller_kp=list(arm.servo.kp), controller_kd=list(arm.servo.kd))
 
             def goal_of(trials: list[int]) -> ExecuteTrials.Goal:
                 return ExecuteTrials.Goal(

@@ -24,6 +24,7 @@ from throw_planner.model.description import (
     resolve_description,
 )
 from throw_planner.model.perturbation import PER_JOINT_SOURCES
+from throw_planner.model.servo import CONTROLLER_TYPES, JointServo
 from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.free_flight import FreeFlightConfig
 from throw_planner.search.plan_table import TableRange
@@ -183,7 +184,24 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "aim): what the model cannot explain"),
     ParameterSpec("aim.window", 1000, "the latest landings per target the bias is taken over",
                   1, 10_000_000),
-    ParameterSpec("simulation.substeps", 1, "RK4 steps per torque sample", 1, 1000),
+    # The joint servo around the plan (throw_planner.model.servo): the planner's
+    # sensitivities are the closed loop's, the simulators run it on every throw.
+    ParameterSpec("controller.type", "open_loop",
+                  "open_loop: the plan's torques alone (the paper's); pd: plus kp (q_d - q) "
+                  "+ kd (q_dot_d - q_dot) per joint, as joint_trajectory_controller on an "
+                  "effort interface", choices=CONTROLLER_TYPES),
+    ParameterSpec("controller.kp", [0.0, 0.0, 0.0],
+                  "pd: position gain per joint [Nm/rad]", 0.0, 1.0e6),
+    ParameterSpec("controller.kd", [0.0, 0.0, 0.0],
+                  "pd: velocity gain per joint [Nms/rad]", 0.0, 1.0e5),
+    ParameterSpec("controller.rate", 1000.0,
+                  "pd: command updates per second [Hz], the command held in between",
+                  1.0, 1.0e6),
+    ParameterSpec("controller.torque_reserve", 0.1,
+                  "pd: the fraction of each torque limit the planner leaves to the feedback",
+                  0.0, 0.9),
+    ParameterSpec("simulation.substeps", 1, "RK4 steps per torque sample (at least one per "
+                  "controller update)", 1, 1000),
     # The emulated robot: what the simulated arm has that the planner's model does not
     # (throw_sim.plant_error); every simulated throw, on top of its goal's perturbation.
     ParameterSpec("plant.link_mass_offset", [0.0, 0.0, 0.0],
@@ -229,6 +247,9 @@ class CellConfig:
     table: TableRange = field(default_factory=TableRange)
     description_file: str = ""  # arm.description's URDF file, '' for the paper's arm
     plant: PlantError = field(default_factory=PlantError)  # the simulators' arm's own errors
+    # the drives' limits [Nm] (0: none), where the simulators saturate a command; the
+    # planner plans within planner.torque_limits, less the servo's reserve
+    drive_limits: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def default_params_file() -> Path:
@@ -334,8 +355,9 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
     """The core's dataclasses from a full set of parameter values."""
     v = values
     arm, effort = build_arm(v)
-    torque_limits = tuple(limit or described for limit, described in
-                          zip(v["planner.torque_limits"], effort, strict=True))
+    drive_limits = tuple(limit or described for limit, described in
+                         zip(v["planner.torque_limits"], effort, strict=True))
+    torque_limits = tuple(arm.servo.planning_limits(drive_limits).tolist())
     task = ThrowTask(v["task.landing_x"], tuple(v["task.landing_velocity"]),
                      v["task.landing_time"], tuple(v["task.start_position"]),
                      v["task.start_orientation"], v["task.landing_height"],
@@ -360,7 +382,8 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
     plant = build_plant_error(v)
     plant.check(arm)
     return CellConfig(arm, task, planner, uncertainty, v["simulation.substeps"],
-                      v["montecarlo.trials"], v["montecarlo.seed"], table, description, plant)
+                      v["montecarlo.trials"], v["montecarlo.seed"], table, description, plant,
+                      drive_limits)
 
 
 PLANT_FIELDS = {"link_mass": "plant.link_mass_offset", "link_length": "plant.link_length_offset",
@@ -392,6 +415,14 @@ def build_plant_error(values: Mapping[str, Any]) -> PlantError:
                       values["plant.release_delay_jitter"], values["plant.seed"])
 
 
+def build_servo(values: Mapping[str, Any]) -> JointServo:
+    """The joint servo of the controller.* parameters (open loop: no gains, no reserve)."""
+    if values["controller.type"] == "open_loop":
+        return JointServo(rate=values["controller.rate"])
+    return JointServo(tuple(values["controller.kp"]), tuple(values["controller.kd"]),
+                      values["controller.rate"], values["controller.torque_reserve"])
+
+
 def build_arm(values: Mapping[str, Any]) -> tuple[ArmModel, tuple[float, ...]]:
     """The arm of the parameters (the paper's, or arm.description's reduced to arm.joints)
     and the description's effort limits (zeros for the paper's arm)."""
@@ -400,7 +431,8 @@ def build_arm(values: Mapping[str, Any]) -> tuple[ArmModel, tuple[float, ...]]:
     choices = {"viscous_friction": tuple(v["arm.viscous_friction"]), "gravity": v["arm.gravity"],
                "elbow_up": v["arm.elbow_up"], "payload_mass": v["arm.payload_mass"],
                "torque_gain": tuple(v["arm.torque_gain"]),
-               "coulomb_friction": tuple(v["arm.coulomb_friction"])}
+               "coulomb_friction": tuple(v["arm.coulomb_friction"]),
+               "servo": build_servo(v)}
     if not v["arm.description"]:
         arm = ArmModel(tuple(v["arm.link_lengths"]), tuple(v["arm.link_masses"]),
                        mass_model=v["arm.mass_model"], joint_names=tuple(v["arm.joints"]),

@@ -92,7 +92,7 @@ def _thrown(config: CellConfig, landing_x: float, height: float,
         point["binding"] = binding_limit(config, config.task.aimed_at(landing_x, height))
         return point, None
     result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
-                             config.substeps, height)
+                             config.substeps, height, torque_limits=config.drive_limits)
     low, high = std_interval(result.succeeded)
     motion, braking = plan.evaluation.motion, plan.follow_through
     speeds = np.max(np.abs(np.hstack([motion.theta_dot[:, 0], braking.theta_dot])), axis=1)

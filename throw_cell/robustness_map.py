@@ -104,7 +104,7 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
     def thrown(plan: ThrowPlan) -> dict:
         height = plan.flight.landing_height
         result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
-                                 config.substeps, height)
+                                 config.substeps, height, torque_limits=config.drive_limits)
         low, high = std_interval(result.succeeded)
         return {"landing_x": plan.flight.landing_x, "landing_height": height,
                 "predicted_std": plan.second_order_landing_std,

@@ -20,6 +20,7 @@ import threading
 import time
 from array import array
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 from geometry_msgs.msg import Point, PointStamped, Vector3
@@ -39,6 +40,7 @@ from throw_cell.messages import (
     compact_program,
     goal_program,
     perturbation_values,
+    servo_override,
     set_stamp,
     stamp,
     stamp_fields,
@@ -58,7 +60,7 @@ from throw_interfaces.msg import Landing
 from throw_planner.motion.ballistics import MAX_LANDING_HEIGHT
 from throw_planner.motion.trajectory import start_joint_angles
 from throw_sim.kernel import compile_ahead
-from throw_sim.plant import flight_path, simulate_throws
+from throw_sim.plant import commanded_torque, flight_path, simulate_throws
 
 # Keep-all, so that a writer holds back its next sample rather than drop one a reader
 # has not acknowledged: Fast DDS's default resource limit holds 5000 of them, and a
@@ -194,8 +196,10 @@ class SimulatorNode(CellNode):
         landing.initial_offset = list(goal.initial_offset)
         landing.coulomb_friction = goal.coulomb_friction
         try:
-            program = goal_program(goal).in_planar_angles(self.parameters.config.arm)
-            trial = self.simulate(program, landing)
+            arm = servo_override(self.parameters.config.arm, goal.controller_kp,
+                                 goal.controller_kd)
+            program = goal_program(goal).in_planar_angles(arm)
+            trial = self.simulate(arm, program, landing)
         except ValueError as error:
             landing.success, landing.message = False, f"bad goal: {error}"
             self.get_logger().warning(f"trial {goal.trial_id}: {landing.message}")
@@ -232,8 +236,10 @@ class SimulatorNode(CellNode):
                                  f" and {len(goal.models)}")
             if not landings:
                 raise ValueError("no trial_ids")
-            program = compact_program(goal).in_planar_angles(self.parameters.config.arm)
-            trials = [self.simulate(program, landing) for landing in landings]
+            arm = servo_override(self.parameters.config.arm, goal.controller_kp,
+                                 goal.controller_kd)
+            program = compact_program(goal).in_planar_angles(arm)
+            trials = [self.simulate(arm, program, landing) for landing in landings]
         except ValueError as error:
             for landing in landings:
                 landing.success, landing.message = False, f"bad goal: {error}"
@@ -260,12 +266,12 @@ class SimulatorNode(CellNode):
         goal_handle.succeed()
         return ExecuteTrials.Result(landings=landings)
 
-    def simulate(self, program, landing: Landing) -> tuple:
+    def simulate(self, arm, program, landing: Landing) -> tuple:
         """One trial of the program, perturbed as `landing` says (initial_offset,
-        coulomb_friction, model, landing_height) on the arm of plant.*, its outcome
-        filled into `landing`: (the commanded program, which joint_states' efforts carry
-        as an effort interface reports them, outcome, release time); ValueError says what
-        is wrong."""
+        coulomb_friction, model, landing_height) on the arm of plant.* (the model's arm,
+        with its servo), its outcome filled into `landing`: (the commanded program, which
+        joint_states' efforts carry as an effort interface reports them, outcome, release
+        time); ValueError says what is wrong."""
         offset = np.asarray(landing.initial_offset, dtype=float)
         if not np.all(np.isfinite(offset)):
             raise ValueError("initial_offset must be finite")
@@ -276,12 +282,15 @@ class SimulatorNode(CellNode):
         if not 0.0 <= landing.landing_height <= MAX_LANDING_HEIGHT:  # NaN included
             raise ValueError(f"landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, got "
                              f"{landing.landing_height}")
-        arm, applied, delay = self.perturbed(program, perturbation_values(landing.model),
-                                             landing.trial_id)
-        outcome = simulate_throws(arm, applied, offset[None],
+        true_arm, applied, delay = self.perturbed(arm, program,
+                                                  perturbation_values(landing.model),
+                                                  landing.trial_id)
+        limits = self.parameters.config.drive_limits
+        outcome = simulate_throws(true_arm, applied, offset[None],
                                   self.parameters.config.plant.coulomb(friction),
                                   self.parameters.config.substeps, record=True,
-                                  landing_height=landing.landing_height, release_delay=delay)
+                                  landing_height=landing.landing_height, release_delay=delay,
+                                  torque_limits=limits)
         failed = bool(outcome.failed[0])
         landing.release_position = Point(x=float(outcome.release_position[0, 0]),
                                          y=float(outcome.release_position[0, 1]))
@@ -297,7 +306,9 @@ class SimulatorNode(CellNode):
         else:
             landing.success, landing.landing_x = True, float(outcome.landing_x[0])
         landing.planned_release_time = program.release_time
-        return program, outcome, program.release_time + delay
+        commanded = replace(program, torque=commanded_torque(arm, program,
+                                                             outcome.joint_trajectory, limits))
+        return commanded, outcome, program.release_time + delay
 
     def publish_trial(self, goal_handle, program, outcome, release_time: float,
                       landing: Landing, feedback: Callable[[float, str], None]) -> bool:
@@ -357,14 +368,13 @@ class SimulatorNode(CellNode):
                     f"resting state within match_timeout ({self.parameters['match_timeout']} "
                     "s): its first samples may be missing there")
 
-    def perturbed(self, program, values: dict[str, float], trial_id: int):
+    def perturbed(self, arm, program, values: dict[str, float], trial_id: int):
         """The simulated arm (plant.*'s) with a goal's model errors, its applied torques
         and its release delay; ValueError says which is wrong."""
         if not all(math.isfinite(v) for v in values.values()):
             raise ValueError("model perturbation fields must be finite")
         try:
-            return self.parameters.config.plant.trial_throw(self.parameters.config.arm,
-                                                            program, values, trial_id)
+            return self.parameters.config.plant.trial_throw(arm, program, values, trial_id)
         except ValueError as error:
             raise ValueError(f"model perturbation makes an impossible arm: {error}") from None
 

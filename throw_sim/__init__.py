@@ -1,1 +1,2 @@
-"""The plant, free of ROS: the arm under open-loop torques, the flight, Monte-Carlo."""
+"""The plant, free of ROS: the arm under its plan's torques and servo, the flight,
+Monte-Carlo."""

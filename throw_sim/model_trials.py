@@ -80,7 +80,8 @@ def perturbed_throw(arm: ArmModel, program: TorqueProgram,
 def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
                           coulomb_friction: np.ndarray, draws: Mapping[str, np.ndarray],
                           substeps: int = 1, landing_height: float = 0.0,
-                          release_delay: np.ndarray | float = 0.0) -> ThrowOutcome:
+                          release_delay: np.ndarray | float = 0.0,
+                          torque_limits: np.ndarray | None = None) -> ThrowOutcome:
     """Every trial with its theta(0) offset (K, 3), its mu_c ((K,) or per joint (K, 3))
     and its model draws, one trial at a time (each trial's arm is its own dynamics);
     release_delay (K,) is added to the draws'."""
@@ -93,7 +94,8 @@ def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset:
         outcomes.append(simulate_throws(trial_arm, applied, initial_offset[k:k + 1],
                                         coulomb_friction[k:k + 1], substeps,
                                         landing_height=landing_height,
-                                        release_delay=delay + extra_delay[k]))
+                                        release_delay=delay + extra_delay[k],
+                                        torque_limits=torque_limits))
     return ThrowOutcome.concatenate(outcomes)
 
 

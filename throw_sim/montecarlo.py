@@ -164,10 +164,12 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
 def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Perturbations,
                     substeps: int = 1, landing_height: float = 0.0,
                     plant: PlantError | None = None,
-                    trial_ids: np.ndarray | None = None) -> MonteCarloResult:
+                    trial_ids: np.ndarray | None = None,
+                    torque_limits: np.ndarray | None = None) -> MonteCarloResult:
     """Throw every perturbed trial through the nonlinear plant, on the arm of `plant`
     (default: the model's) with its release jitter by trial id (default 0..K-1): in one
-    batch, or one trial at a time when each trial has its own arm (model draws)."""
+    batch, or one trial at a time when each trial has its own arm (model draws); the
+    arm's servo saturates at torque_limits (None: no limit)."""
     plant = plant or PlantError()
     ids = np.arange(perturbations.trials) if trial_ids is None else trial_ids
     true_arm, true_program, delay = plant.true_throw(arm, program)
@@ -176,11 +178,11 @@ def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Pertur
     if perturbations.model:
         outcome = simulate_model_trials(true_arm, true_program, perturbations.initial_offset,
                                         coulomb, perturbations.model, substeps,
-                                        landing_height, delays)
+                                        landing_height, delays, torque_limits)
     else:
         outcome = simulate_throws(true_arm, true_program, perturbations.initial_offset,
                                   coulomb, substeps, landing_height=landing_height,
-                                  release_delay=delays)
+                                  release_delay=delays, torque_limits=torque_limits)
     return MonteCarloResult(perturbations, outcome)
 
 

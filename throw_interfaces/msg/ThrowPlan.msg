@@ -1,5 +1,6 @@
-# A throw planned by throw_cell: open-loop torques for the planar 3-DOF arm and the
-# sensitivity of the landing point to model uncertainty (paper eqs 49, 54, 57, 58).
+# A throw planned by throw_cell: feed-forward torques for the planar 3-DOF arm and the
+# sensitivity of the landing point to model uncertainty (paper eqs 49, 54, 57, 58), the
+# closed loop's under the joint servo below.
 
 std_msgs/Header header
 
@@ -53,6 +54,13 @@ float64[] sweep_release_x
 bool[] sweep_feasible
 float64[] sweep_initial_angle_index
 float64[] sweep_coulomb_sensitivity
+
+# The joint servo the sensitivities assume (controller.*): tau = effort + kp (q_d - q) +
+# kd (q_dot_d - q_dot), updated controller_rate times a second, on the positions and
+# velocities above. Empty gains: open loop (the paper's).
+float64[] controller_kp                     # [Nm/rad] per joint
+float64[] controller_kd                     # [Nms/rad] per joint
+float64 controller_rate                     # [Hz]
 
 builtin_interfaces/Duration planning_time
 float64 aim_correction                      # the plan aims at landing_x + aim_correction:

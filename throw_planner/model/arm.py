@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from throw_planner.model.servo import JointServo
+
 MASS_MODELS = ("uniform_rod", "point_mass")
 JOINT_COUNT = 3
 
@@ -144,6 +146,8 @@ class ArmModel:
     torque_gain: tuple[float, float, float] = (0.0, 0.0, 0.0)  # k [-]
     torque_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # o [Nm]
     coulomb_friction: tuple[float, float, float] = (0.0, 0.0, 0.0)  # mu [Nm]
+    # The joint servo around the plan (controller.*); its default is the paper's open loop.
+    servo: JointServo = field(default_factory=JointServo)
     lengths: np.ndarray = field(init=False, repr=False, compare=False)
     geometry: np.ndarray = field(init=False, repr=False, compare=False)  # l1..l3, base x, y
     coupling: np.ndarray = field(init=False, repr=False, compare=False)
@@ -173,6 +177,8 @@ class ArmModel:
         if any(not np.isfinite(v) or v < 0 for v in self.coulomb_friction):
             raise ValueError(f"arm.coulomb_friction must be non-negative, got "
                              f"{list(self.coulomb_friction)}")
+        if not isinstance(self.servo, JointServo):
+            raise ValueError(f"arm.servo must be a JointServo, got {self.servo!r}")
         if not np.isfinite(self.gravity) or self.gravity <= 0:
             raise ValueError(f"arm.gravity must be positive, got {self.gravity}")
         if not np.isfinite(self.payload_mass) or self.payload_mass < 0:

@@ -24,7 +24,7 @@ from throw_planner.motion.follow_through import (
     FollowThroughError,
     follow_through,
 )
-from throw_planner.motion.trajectory import check_start_pose
+from throw_planner.motion.trajectory import check_start_pose, start_joint_angles
 from throw_planner.search.free_flight import (
     FreeFlightConfig,
     FreeFlightError,
@@ -32,7 +32,11 @@ from throw_planner.search.free_flight import (
     search_free_flight,
 )
 from throw_planner.sensitivity import kernel as sensitivity_kernel
-from throw_planner.sensitivity.linearization import ReleaseEvaluation, evaluate
+from throw_planner.sensitivity.linearization import (
+    ReleaseEvaluation,
+    evaluate,
+    servo_hold_reason,
+)
 from throw_planner.sensitivity.second_order import (
     LandingExpansion,
     landing_expansion,
@@ -309,6 +313,9 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
         check_start_pose(arm, task, config.free.singularity_margin if flight == "free" else 0.0)
     except ValueError as error:
         raise PlanningError(f"the start pose cannot begin a throw: {error}") from None
+    reason = servo_hold_reason(arm, start_joint_angles(arm, task)[:, None])
+    if reason:
+        raise PlanningError(reason)
     if release_x is not None:
         if not np.isfinite(release_x):
             raise ValueError(f"release_x must be finite, got {release_x}")
@@ -404,6 +411,9 @@ def finish_plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str
                 source: str = "search", expansion: LandingExpansion | None = None) -> ThrowPlan:
     """The plan of a chosen throw: its follow-through, second order (given, or computed
     here) and uncertainty budget."""
+    reason = servo_hold_reason(arm, chosen.motion.candidate(0)["theta"].T)
+    if reason:
+        raise PlanningError(reason)
     try:
         braking = follow_through(arm, chosen.motion, config.torque_limits,
                                  config.braking_time_range, task)

@@ -29,10 +29,12 @@ from throw_planner.model.compiled import (
     run_kernel,
     sincos,
 )
+from throw_planner.model.servo import loop_gains
 from throw_planner.motion.ballistics import ReleaseState
 from throw_planner.motion.follow_through import FollowThrough, braking_path
 from throw_planner.motion.quintic import quintic_rest_to_state
 from throw_planner.motion.trajectory import ThrowMotion
+from throw_planner.sensitivity.coulomb_pattern import compiled_coulomb_value
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -53,12 +55,14 @@ def _negative_product(a: tuple, b: tuple, out) -> None:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscous, gravity,
+def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, joint_gains, gravity,
                   f1, f2, mass_inverse):
     """F1, F2 and M^-1 (eqs 21, 22) at one sample: F = -M^-1 d tau/d(theta, theta_dot).
 
-    theta, theta_dot, theta_ddot are (3,); f1, f2, mass_inverse (3, 3) receive the
-    result. The 3x3 blocks in between are tuples: registers, not memory.
+    theta, theta_dot, theta_ddot are (3,); joint_gains (3, 3) is [viscous friction plus
+    the servo's damping; its stiffness; its inertia] (`joint_arguments`); f1, f2,
+    mass_inverse (3, 3) receive the result. The 3x3 blocks in between are tuples:
+    registers, not memory.
     """
     a1 = theta[0]  # absolute angles a_j, their rates w_j and accelerations e_j
     a2 = a1 + theta[1]
@@ -78,6 +82,9 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
         coupling, c12, c13, c23, s12, s13, s23)
     mass = joint_space((coupling[0, 0, 0], m12, m13, m12, coupling[0, 1, 1], m23, m13, m23,
                         coupling[0, 2, 2]))
+    held = joint_gains[2]  # the inertia the servo's hold takes from the diagonal
+    mass = (mass[0] - held[0], mass[1], mass[2], mass[3], mass[4] - held[1], mass[5],
+            mass[6], mass[7], mass[8] - held[2])
     # d tau / d a: B_jk e_k - A_jk w_k^2 off the diagonal (B_kj = -B_jk); on it
     # -g (w_j sin a_j + u_j cos a_j) minus the row's others
     x12 = b12 * e2 - m12 * w2 * w2
@@ -91,16 +98,29 @@ def linearization(theta, theta_dot, theta_ddot, coupling, gravity_moment, viscou
     x22 = -gravity * (w[1] * s2 + u[1] * c2) - x21 - x23
     x33 = -gravity * (w[2] * s3 + u[2] * c3) - x31 - x32
     by_angle = joint_space((x11, x12, x13, x21, x22, x23, x31, x32, x33))
-    # d tau / d a_dot: 2 B_jk w_k, then the viscous term
+    # d tau / d a_dot: 2 B_jk w_k, then viscous friction and the servo's damping
     v12, v13, v23 = 2.0 * b12 * w2, 2.0 * b13 * w3, 2.0 * b23 * w3
     v21, v31, v32 = -2.0 * b12 * w1, -2.0 * b13 * w1, -2.0 * b23 * w2
     d = joint_space((0.0, v12, v13, v21, 0.0, v23, v31, v32, 0.0))
-    by_rate = (d[0] + viscous[0], d[1], d[2], d[3], d[4] + viscous[1], d[5], d[6], d[7],
-               d[8] + viscous[2])
+    rate, stiffness = joint_gains[0], joint_gains[1]
+    by_rate = (d[0] + rate[0], d[1], d[2], d[3], d[4] + rate[1], d[5], d[6], d[7],
+               d[8] + rate[2])
+    # and the servo's stiffness on d tau / d theta
+    by_angle = (by_angle[0] + stiffness[0], by_angle[1], by_angle[2], by_angle[3],
+                by_angle[4] + stiffness[1], by_angle[5], by_angle[6], by_angle[7],
+                by_angle[8] + stiffness[2])
     inverse = inverse9(mass)
     _store(inverse, mass_inverse)
     _negative_product(inverse, by_angle, f1)
     _negative_product(inverse, by_rate, f2)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _pattern_value(theta_dot, first, last, i):
+    """Coulomb's delta_i (`coulomb_pattern`) of one joint's velocities (slots,), its
+    neighbours within samples first..last."""
+    return compiled_coulomb_value(theta_dot[max(i - 1, first)], theta_dot[i],
+                                  theta_dot[min(i + 1, last)])
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -163,7 +183,7 @@ def _buffers():
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, coulomb, store_torque, time_step,
-                  first_slot, gradient, candidates, coupling, gravity_moment, viscous, gravity):
+                  first_slot, gradient, candidates, coupling, gravity_moment, joint_gains, gravity):
     """d x_l / d theta(0) (K, 3) and the torque patterns' d x_l / d p (K, P) (eqs 47-54)
     by one adjoint sweep of eq. 25, of the candidates listed (NaN for the others); with
     `coulomb`, the Coulomb pattern delta_i = -sign(theta_dot_i) (eqs 51, 52) comes first;
@@ -181,14 +201,14 @@ def _adjoint_sweep(theta, theta_dot, theta_ddot, patterns, coulomb, store_torque
         k = candidates[balanced(iteration, len(candidates))]
         _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store_torque,
                            0.5 * time_step[k], first_slot[k], gradient[k], coupling,
-                           gravity_moment, viscous, gravity, initial, sensitivities,
+                           gravity_moment, joint_gains, gravity, initial, sensitivities,
                            torque_sensitivity)
     return initial, sensitivities, torque_sensitivity
 
 
 @njit(cache=True, error_model="numpy")  # called once a candidate: not inlined (compile time)
 def _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store_torque, h,
-                       first, gradient, coupling, gravity_moment, viscous, gravity, initial,
+                       first, gradient, coupling, gravity_moment, joint_gains, gravity, initial,
                        sensitivities, torque_sensitivity):
     """`_adjoint_sweep` of candidate k (samples first.. of the motion arrays, h = dT / 2,
     gradient its d x_l / d q_N (6,)) into row k of initial, sensitivities and, with
@@ -202,16 +222,16 @@ def _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store
     total = np.zeros(first_pattern + pattern_count)
     last = slots - 1
     linearization(theta[:, k, last], theta_dot[:, k, last], theta_ddot[:, k, last],
-                  coupling, gravity_moment, viscous, gravity, f1[last % 2], f2[last % 2],
+                  coupling, gravity_moment, joint_gains, gravity, f1[last % 2], f2[last % 2],
                   mass[last % 2])
-    for c in range(3):  # delta_i = -sign(theta_dot_i) (eqs 51, 52), kept like F1, F2
-        signs[last % 2, c] = -np.sign(theta_dot[c, k, last])
+    for c in range(3):  # delta_i (eqs 51, 52, `coulomb_pattern`), kept like F1, F2
+        signs[last % 2, c] = _pattern_value(theta_dot[c, k], first, last, last)
     for i in range(last - 1, first - 1, -1):
         now, following = i % 2, (i + 1) % 2
         linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
-                      gravity_moment, viscous, gravity, f1[now], f2[now], mass[now])
+                      gravity_moment, joint_gains, gravity, f1[now], f2[now], mass[now])
         for c in range(3):
-            signs[now, c] = -np.sign(theta_dot[c, k, i])
+            signs[now, c] = _pattern_value(theta_dot[c, k], first, last, i)
         _schur(h, f1[following], f2[following], schur)
         # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
         # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
@@ -377,7 +397,7 @@ def release_length_terms(arm: ArmModel, motion: ThrowMotion,
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot, coupling,
-                  gravity_moment, viscous, gravity):
+                  gravity_moment, joint_gains, gravity):
     """d q_i / d p_j along each motion (eq. 25 run forward) and d theta_ddot_i / d p_j.
 
     p_0..2 are the initial angles (q_0 = e_j), p_3 is mu_c entering as the torque
@@ -391,13 +411,13 @@ def _forward_sweep(theta, theta_dot, theta_ddot, friction, time_step, first_slot
         k = balanced(iteration, count)
         _forward_candidate(theta[:, k], theta_dot[:, k], theta_ddot[:, k], friction[:, k],
                            0.5 * time_step[k], first_slot[k], coupling, gravity_moment,
-                           viscous, gravity, states[k], accelerations[k])
+                           joint_gains, gravity, states[k], accelerations[k])
     return states, accelerations
 
 
 @njit(cache=True, error_model="numpy")  # called once a candidate: not inlined (compile time)
 def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, coupling,
-                       gravity_moment, viscous, gravity, states, accelerations):
+                       gravity_moment, joint_gains, gravity, states, accelerations):
     """`_forward_sweep` of one motion (3, Nmax) from slot `first` (h = dT / 2) into its
     states (4, 6, Nmax) and accelerations (4, 3, Nmax), zeros on entry."""
     slots = theta.shape[1]
@@ -406,14 +426,14 @@ def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, couplin
     for j in range(3):
         state[j, j] = 1.0
     linearization(theta[:, first], theta_dot[:, first], theta_ddot[:, first], coupling,
-                  gravity_moment, viscous, gravity, f1[first % 2], f2[first % 2],
+                  gravity_moment, joint_gains, gravity, f1[first % 2], f2[first % 2],
                   mass[first % 2])
     for i in range(slots):
         now = i % 2
         if i > first:
             previous = (i - 1) % 2
             linearization(theta[:, i], theta_dot[:, i], theta_ddot[:, i], coupling,
-                          gravity_moment, viscous, gravity, f1[now], f2[now], mass[now])
+                          gravity_moment, joint_gains, gravity, f1[now], f2[now], mass[now])
             _step(h, f1[previous], f2[previous], f1[now], f2[now], schur, coupled, damped)
             _friction_response(schur, mass[previous], friction[:, i - 1], mass[now],
                                friction[:, i], mixed, response)
@@ -448,7 +468,7 @@ def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, couplin
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidates, steps,
-                  directions, geometry, landing_height, coupling, gravity_moment, viscous,
+                  directions, geometry, landing_height, coupling, gravity_moment, joint_gains,
                   gravity):
     """The Hessian columns of `second_order.landing_expansions` (K, 4, 4), unsymmetrized,
     for the candidates listed (NaN for the others): per candidate, its first-order
@@ -465,12 +485,12 @@ def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidate
         pattern = np.empty((1, 3, 8, slots))  # the nominal delta_i for every copy (eqs 51-52)
         for c in range(3):
             for i in range(slots):
-                value = -np.sign(theta_dot[c, k, i])
+                value = _pattern_value(theta_dot[c, k], first, last, i)
                 for m in range(8):
                     pattern[0, c, m, i] = value
         states, accelerations = np.zeros((4, 6, slots)), np.zeros((4, 3, slots))
         _forward_candidate(theta[:, k], theta_dot[:, k], theta_ddot[:, k], pattern[0, :, 0],
-                           h, first, coupling, gravity_moment, viscous, gravity, states,
+                           h, first, coupling, gravity_moment, joint_gains, gravity, states,
                            accelerations)
         # copy m = 4 * sign + j: the motion moved by +steps_j (m < 4), then -steps_j
         moved = (np.empty((3, 8, slots)), np.empty((3, 8, slots)), np.empty((3, 8, slots)))
@@ -493,13 +513,22 @@ def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidate
             _release_gradient(moved[0][:, m, last], moved[1][:, m, last], geometry, gravity,
                               landing_height, gradients[m])
             _adjoint_candidate(m, moved[0], moved[1], moved[2], pattern, False, False, h,
-                               first, gradients[m], coupling, gravity_moment, viscous,
+                               first, gradients[m], coupling, gravity_moment, joint_gains,
                                gravity, initial, coulomb, np.zeros((3, 0, 0)))
         for j in range(4):
             for a in range(3):
                 hessians[k, j, a] = (initial[j, a] - initial[4 + j, a]) / (2.0 * steps[j])
             hessians[k, j, 3] = (coulomb[j, 0] - coulomb[4 + j, 0]) / (2.0 * steps[j])
     return hessians
+
+
+def joint_arguments(arm: ArmModel) -> tuple:
+    """The arm's dynamics as the sweeps take them: `arm_arguments` with its viscous
+    frictions replaced by joint_gains (3, 3), [b + damping; stiffness; inertia] of its
+    servo (`servo.loop_gains`; zeros in open loop): the closed loop's linearization."""
+    coupling, gravity_moment, viscous, gravity = arm_arguments(arm)
+    stiffness, damping, inertia = loop_gains(arm.servo, arm.torque_gain)
+    return coupling, gravity_moment, np.stack([viscous + damping, stiffness, inertia]), gravity
 
 
 def adjoint_sweep(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray,
@@ -527,7 +556,7 @@ def _run_adjoint(arm: ArmModel, motion: ThrowMotion, patterns: np.ndarray, gradi
         motion, patterns)
     return run_kernel(len(candidates) * motion.slot_count, _adjoint_sweep, theta, theta_dot,
                       theta_ddot, patterns, bool(coulomb), store_torque, time_step, first_slot,
-                      np.ascontiguousarray(gradient), candidates, *arm_arguments(arm))
+                      np.ascontiguousarray(gradient), candidates, *joint_arguments(arm))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -609,7 +638,7 @@ def forward_sweep(arm: ArmModel, motion: ThrowMotion,
                   delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First-order responses of each motion (see `_forward_sweep`), compiled."""
     return run_kernel(motion.theta[0].size, _forward_sweep, *motion_arguments(motion, delta),
-                      *arm_arguments(arm))
+                      *joint_arguments(arm))
 
 
 _braking_path = njit(cache=True, error_model="numpy")(braking_path)
@@ -674,7 +703,7 @@ def second_order(arm: ArmModel, motion: ThrowMotion, steps: np.ndarray, landing_
     return run_kernel(9 * len(candidates) * motion.slot_count, _second_order, theta,
                       theta_dot, theta_ddot, time_step, first_slot, candidates,
                       np.asarray(steps, dtype=float), directions, arm.geometry,
-                      float(landing_height), *arm_arguments(arm))
+                      float(landing_height), *joint_arguments(arm))
 
 
 def _release_joints(motion: ThrowMotion) -> tuple[np.ndarray, np.ndarray]:
@@ -701,7 +730,7 @@ def compile_ahead() -> None:
     """Compile the sweeps for the planner's argument types, or load them from numba's cache."""
     motion = np.zeros((3, 1, 3))
     zeros, geometry = np.zeros(3), np.zeros(5)
-    dynamics = arm_arguments(ArmModel())
+    dynamics = joint_arguments(ArmModel())
     first, step = np.zeros(1, dtype=np.int64), np.full(1, 1e-3)
     for store_torque in (False, True):
         _adjoint_sweep(motion, motion, motion, motion[None], True, store_torque, step, first,

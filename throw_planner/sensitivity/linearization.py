@@ -15,9 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from throw_planner.model.arm import ArmModel, inverse3, matmul3
+from throw_planner.model.servo import loop_gains
 from throw_planner.motion.ballistics import ThrowTask, landing_gradient, landing_x
 from throw_planner.motion.trajectory import ThrowMotion, throw_motion
 from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.coulomb_pattern import coulomb_pattern
 
 
 @dataclass(frozen=True)
@@ -72,12 +74,39 @@ def linearize(arm: ArmModel, motion: ThrowMotion) -> tuple[np.ndarray, np.ndarra
 
     F1 = d theta_ddot / d theta and F2 = d theta_ddot / d theta_dot of the forward
     dynamics at (q_i, tau_i), by implicit differentiation of the analytic inverse
-    dynamics: F = -M^-1 d tau / d(theta, theta_dot). Arrays are (3, 3, K, Nmax).
+    dynamics: F = -M^-1 d tau / d(theta, theta_dot), with the arm's held servo in d tau and
+    M (the closed loop, `servo.loop_gains`). Arrays are (3, 3, K, Nmax).
     """
     d_theta, d_theta_dot = arm.inverse_dynamics_derivatives(
         motion.theta, motion.theta_dot, motion.theta_ddot)
-    mass_inverse = inverse3(arm.mass_matrix(motion.theta))
+    mass = arm.mass_matrix(motion.theta)
+    if not arm.servo.open_loop:
+        stiffness, damping, inertia = loop_gains(arm.servo, arm.torque_gain)
+        joints = np.arange(3)
+        d_theta[joints, joints] += stiffness[:, None, None]
+        d_theta_dot[joints, joints] += damping[:, None, None]
+        mass[joints, joints] -= inertia[:, None, None]
+    mass_inverse = inverse3(mass)
     return -matmul3(mass_inverse, d_theta), -matmul3(mass_inverse, d_theta_dot), mass_inverse
+
+
+def servo_hold_reason(arm: ArmModel, theta: np.ndarray) -> str:
+    """Why the arm's held servo cannot follow it through joint angles theta (3, N) ('' if
+    it can): a damping D whose hold D T reaches a joint's effective inertia 1 / (M^-1)_jj
+    there. The hold's inertia term (`servo.loop_gains`) is a first-order model; the loop
+    itself oscillates from D T = 2 I, and this keeps it at half of that."""
+    if arm.servo.open_loop:
+        return ""
+    mass_inverse = inverse3(arm.mass_matrix(np.asarray(theta, dtype=float)))
+    effective = 1.0 / np.stack([mass_inverse[j, j] for j in range(3)]).min(axis=1)
+    held = 2.0 * loop_gains(arm.servo, arm.torque_gain)[2]  # D T
+    for j in np.flatnonzero(held >= effective):
+        gains = ", ".join(f"{v:g}" for v in arm.servo.kd)
+        return (f"controller.kd [{gains}] at controller.rate {arm.servo.rate:g} Hz is too high "
+                f"for joint {j + 1}: its damping times the hold, {held[j]:.3g} kg m^2, "
+                f"reaches its effective inertia, {effective[j]:.3g} kg m^2 (the held command "
+                f"oscillates from twice that); lower kd or raise the rate")
+    return ""
 
 
 @dataclass(frozen=True)
@@ -149,8 +178,8 @@ def discretize(arm: ArmModel, motion: ThrowMotion) -> DiscreteModel:
 
 
 def friction_pattern(motion: ThrowMotion) -> np.ndarray:
-    """delta_i = -sign(theta_dot_i) of the nominal motion (eqs 51-52), (K, Nmax, 3)."""
-    return np.moveaxis(-np.sign(motion.theta_dot), 0, -1)
+    """delta_i of the nominal motion (eqs 51-52, `coulomb_pattern`), (K, Nmax, 3)."""
+    return np.moveaxis(coulomb_pattern(motion.theta_dot), 0, -1)
 
 
 def release_gradient(arm: ArmModel, motion: ThrowMotion, landing_height: float = 0.0,
@@ -202,7 +231,7 @@ def evaluate_motion(arm: ArmModel, motion: ThrowMotion, landing_height: float = 
                     compiled: bool = True) -> ReleaseEvaluation:
     """Landing sensitivities of each candidate motion (eqs 47-54), NaN if infeasible.
 
-    `friction` is the pattern delta_i (3, K, Nmax); by default -sign(theta_dot). The
+    `friction` is the pattern delta_i (3, K, Nmax); by default Coulomb's (eqs 51-52). The
     compiled sweep (`sensitivity.kernel`) and the numpy one (`adjoint_sensitivities`, the
     reference) agree to 1e-10.
     """
@@ -232,11 +261,11 @@ def pattern_sensitivities(arm: ArmModel, motion: ThrowMotion, patterns: dict[str
 def _sweep(arm: ArmModel, motion: ThrowMotion, gradient: np.ndarray, patterns: np.ndarray,
            compiled: bool, coulomb: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """d x_l / d theta(0) (K, 3) and d x_l / d p (K, P) for patterns (P, 3, K, Nmax); with
-    `coulomb`, the pattern delta_i = -sign(theta_dot) (eqs 51-52) first (K, 1 + P)."""
+    `coulomb`, the pattern delta_i of eqs 51-52 first (K, 1 + P)."""
     if compiled:
         return sensitivity_kernel.adjoint_sweep(arm, motion, patterns, gradient, coulomb)
     if coulomb:
-        patterns = np.concatenate([-np.sign(motion.theta_dot)[None], patterns])
+        patterns = np.concatenate([coulomb_pattern(motion.theta_dot)[None], patterns])
     results = [adjoint_sensitivities(arm, motion, gradient, delta) for delta in patterns]
     return results[0][0], np.stack([coulomb for _, coulomb in results], axis=-1)
 

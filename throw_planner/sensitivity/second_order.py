@@ -19,6 +19,7 @@ import numpy as np
 from throw_planner.model.arm import ArmModel, matmul3
 from throw_planner.motion.trajectory import ThrowMotion
 from throw_planner.sensitivity import kernel as sensitivity_kernel
+from throw_planner.sensitivity.coulomb_pattern import coulomb_pattern
 from throw_planner.sensitivity.linearization import (
     ReleaseEvaluation,
     discretize,
@@ -106,7 +107,7 @@ def landing_expansions(arm: ArmModel, evaluation: ReleaseEvaluation,
     states = (nominal[:, None] + moved).reshape(9, 8 * count, motion.slot_count)
     batch = _repeat(motion, 8, theta=states[:3], theta_dot=states[3:6],
                     theta_ddot=states[6:])
-    pattern = -np.sign(motion.theta_dot)  # the nominal one (eqs 51-52)
+    pattern = coulomb_pattern(motion.theta_dot)  # the nominal one (eqs 51-52)
     moved_evaluation = evaluate_motion(arm, batch, landing_height,
                                        np.concatenate([pattern] * 8, axis=1), compiled=False)
     gradients = np.column_stack([moved_evaluation.initial_angle_sensitivity,
@@ -135,7 +136,7 @@ def first_order_responses(arm: ArmModel, motion: ThrowMotion,
     p_0..2 are the initial angles (q_0 = e_j), p_3 is mu_c, entering as the torque
     mu_c delta_i (eqs 50-52). The compiled sweep and this numpy one agree to 1e-10.
     """
-    delta = -np.sign(motion.theta_dot)
+    delta = coulomb_pattern(motion.theta_dot)
     if compiled:
         return sensitivity_kernel.forward_sweep(arm, motion, delta)
     model = discretize(arm, motion)
