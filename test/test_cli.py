@@ -39,11 +39,12 @@ def test_plan_json_has_every_key():
     assert len(plan["initial_angle_sensitivity"]) == 3
     budget = {row["source"]: row for row in plan["uncertainty_budget"]}
     assert set(budget["link_mass_3"]) == {"source", "label", "sensitivity", "std", "variance",
-                                          "share"}
+                                          "shift", "share"}
     assert budget["link_mass_3"]["label"] == "mass of link3"
     assert budget["link_mass_3"]["std"] == 0.008  # the shipped default
     assert sum(row["share"] for row in budget.values()) == pytest.approx(1.0)
-    assert plan["budget_landing_std"] > plan["predicted_landing_std"]
+    assert plan["budget_rms_error"] > plan["predicted_landing_std"]  # eq. 59 is its part
+    assert plan["budget_landing_shift"] == budget["coulomb_friction"]["shift"] != 0.0
 
 
 def test_plan_text_prints_the_budget_largest_share_first():

@@ -76,11 +76,19 @@ def test_the_budget_adds_up_and_holds_the_papers_prediction(arm, task):
     plan = plan_throw(arm, task, PlannerConfig(), uncertainty)
     rows = {row["source"]: row for row in plan.budget.rows()}
     assert tuple(rows) == BUDGET_SOURCES
-    paper = sum(rows[source]["variance"] for source in PAPER_SOURCES)
+    # eq. 59: the initial angles' spread and the nominal Coulomb friction's shift
+    paper = sum(rows[source]["variance"] + rows[source]["shift"] ** 2
+                for source in PAPER_SOURCES)
     assert np.sqrt(paper) == pytest.approx(plan.predicted_landing_std, rel=1e-12)
+    coulomb = rows["coulomb_friction"]
+    assert coulomb["variance"] == 0.0
+    assert coulomb["shift"] == pytest.approx(1.0 * coulomb["sensitivity"], rel=1e-12)
+    assert plan.budget.landing_shift == coulomb["shift"]
     assert sum(row["share"] for row in rows.values()) == pytest.approx(1.0)
     assert plan.budget.landing_std == pytest.approx(
         np.sqrt(sum(row["variance"] for row in rows.values())))
+    assert plan.budget.rms_error == pytest.approx(
+        np.hypot(plan.budget.landing_std, plan.budget.landing_shift), rel=1e-12)
     assert rows["torque_gain_3"]["variance"] == 0.0 and rows["link_length_1"]["std"] == 0.0
     gain = rows["torque_gain_2"]
     assert gain["variance"] == pytest.approx((0.02 * gain["sensitivity"]) ** 2)
@@ -124,9 +132,9 @@ def test_combined_weighs_every_source_with_a_std(arm, task):
     robust = plan_throw(arm, task, PlannerConfig(), everything, "combined")
     paper = plan_throw(arm, task, PlannerConfig(), Uncertainty(0.005, 1.0), "combined")
     assert robust.release_x != pytest.approx(paper.release_x, abs=0.01)
-    assert robust.budget.landing_std < 0.9 * UncertaintyBudget.of(
-        arm, paper.evaluation, everything, paper.follow_through).landing_std
+    assert robust.budget.rms_error < 0.9 * UncertaintyBudget.of(
+        arm, paper.evaluation, everything, paper.follow_through).rms_error
     sweep = robust.sweep
     total = everything.landing_variance(sweep) + (
         everything.model_variance(arm, sweep))
-    assert robust.budget.variance <= np.nanmin(total[sweep.feasible]) * (1 + 1e-9)
+    assert robust.budget.mean_square_error <= np.nanmin(total[sweep.feasible]) * (1 + 1e-9)

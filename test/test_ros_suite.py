@@ -129,11 +129,13 @@ def test_plan_efforts_equal_the_core_torques(paper_plan, config):
     assert paper_plan.initial_angle_index == pytest.approx(36.1, rel=0.02)
     rows = core.budget.rows()
     assert [s.source for s in paper_plan.uncertainty_budget] == [r["source"] for r in rows]
-    for name in ("sensitivity", "std", "variance", "share"):
+    for name in ("sensitivity", "std", "variance", "shift", "share"):
         assert [getattr(s, name) for s in paper_plan.uncertainty_budget] == pytest.approx(
             [r[name] for r in rows], rel=1e-12, abs=0)
     assert paper_plan.budget_landing_std == pytest.approx(core.budget.landing_std, rel=1e-12)
-    assert core.budget.landing_std > core.predicted_landing_std
+    assert paper_plan.budget_landing_shift == pytest.approx(core.budget.landing_shift, rel=1e-12)
+    assert paper_plan.budget_rms_error == pytest.approx(core.budget.rms_error, rel=1e-12)
+    assert core.budget.rms_error > core.predicted_landing_std
 
 
 def throw_cell_call(*args: str) -> subprocess.CompletedProcess:

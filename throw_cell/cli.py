@@ -462,13 +462,21 @@ def format_plan(p: dict) -> str:
 def format_budget(p: dict) -> str:
     """The uncertainty budget as a table, largest share first."""
     rows = sorted(p["uncertainty_budget"], key=lambda r: -r["share"])
-    lines = [f"uncertainty budget (landing std over all sources "
-             f"{p['budget_landing_std']:.4f} m)",
-             f"  {'source':<20} {'d x_l / d p':>12} {'std':>10} {'std of x_l':>11} {'share':>7}"
+    lines = [f"uncertainty budget (over all sources: landing std "
+             f"{p['budget_landing_std']:.4f} m, shift {p['budget_landing_shift']:+.4f} m, "
+             f"rms error {p['budget_rms_error']:.4f} m)",
+             f"  {'source':<20} {'d x_l / d p':>12} {'std':>10} {'x_l moves':>11} {'share':>7}"
              "  in the arm's names"]
     lines += [f"  {r['source']:<20} {r['sensitivity']:12.4g} {r['std']:10.4g} "
-              f"{np.sqrt(r['variance']):9.5f} m {r['share']:6.1%}  {r['label']}" for r in rows]
+              f"{_moves(r):>11} {r['share']:6.1%}  {r['label']}" for r in rows]
     return "\n".join(lines)
+
+
+def _moves(row: dict) -> str:
+    """How a budget row moves the landing: its std, or (a shift) its signed offset."""
+    if row.get("shift", 0.0):
+        return f"{row['shift']:+.5f} m"
+    return f"{np.sqrt(row['variance']):.5f} m"
 
 
 def format_call_plan(p: dict) -> str:

@@ -205,9 +205,11 @@ def plan_response_summary(response: PlanThrow.Response) -> dict:
         "points": len(plan.efforts) // 3, "planning_time": seconds(plan.planning_time),
         "uncertainty_budget": [{"source": s.source, "label": s.label,
                                 "sensitivity": s.sensitivity, "std": s.std,
-                                "variance": s.variance, "share": s.share}
+                                "variance": s.variance, "shift": s.shift, "share": s.share}
                                for s in plan.uncertainty_budget],
         "budget_landing_std": plan.budget_landing_std,
+        "budget_landing_shift": plan.budget_landing_shift,
+        "budget_rms_error": plan.budget_rms_error,
     }
 
 

@@ -332,8 +332,9 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, arm: ArmModel, header: Header
     fill_fields(msg, summary, (
         "start_joint_angles", "initial_angle_sensitivity", "initial_angle_index",
         "coulomb_sensitivity", "coulomb_index", "predicted_landing_std",
-        "second_order_landing_std", "initial_angle_std", "coulomb_friction", "peak_torque",
-        "budget_landing_std"))
+        "second_order_landing_std", "second_order_landing_shift", "initial_angle_std",
+        "coulomb_friction", "peak_torque", "budget_landing_std", "budget_landing_shift",
+        "budget_rms_error"))
     msg.uncertainty_budget = [UncertaintySource(**row) for row in summary["uncertainty_budget"]]
     if plan.sweep is not None:
         sweep = plan.sweep

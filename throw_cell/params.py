@@ -124,9 +124,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("planner.refine_tolerance", 1.0e-6,
                   "refinement stops when candidates are this close [m]", 1e-9, 0.1),
     ParameterSpec("planner.objective", "initial_angle",
-                  "initial_angle: min I_init; coulomb: min |dx_l/dmu_c|; combined: min "
-                  "predicted landing variance over every source with a std "
-                  "(uncertainty.*)", choices=OBJECTIVES),
+                  "initial_angle: min I_init; coulomb: min |dx_l/dmu_c|; combined: min the "
+                  "expected squared miss (the Coulomb shift squared plus the spread) over "
+                  "every source with a std (uncertainty.*)", choices=OBJECTIVES),
     ParameterSpec("planner.torque_limits", [100.0, 100.0, 20.0],
                   "per-joint |tau| limits [Nm]; 0 = no limit (the paper has none); free "
                   "flight needs them"),

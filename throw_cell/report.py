@@ -354,28 +354,30 @@ def source_kind(source: str) -> str:
 
 
 def budget_by_kind(rows: list[dict]) -> dict[str, float]:
-    """The landing variance of each kind of source (joints summed) [m^2]."""
-    variances: dict[str, float] = {}
+    """The mean square landing error of each kind of source (joints summed; a shift's
+    square) [m^2]."""
+    squares: dict[str, float] = {}
     for r in rows:
-        variances[source_kind(r["source"])] = variances.get(source_kind(r["source"]),
-                                                            0.0) + r["variance"]
-    return variances
+        squares[source_kind(r["source"])] = squares.get(source_kind(r["source"]), 0.0) + (
+            r["variance"] + r.get("shift", 0.0) ** 2)
+    return squares
 
 
 def figure_budgets(budgets: dict, path: Path) -> None:
-    """Stacked bars: each plan's predicted landing variance by kind of source."""
+    """Stacked bars: each plan's predicted mean square error by kind of source."""
     kinds = list(budget_by_kind(next(iter(budgets.values()))["rows"]))
     colors = plt.get_cmap("tab10")(np.arange(len(kinds)))
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(7.6, 4.8))
         for k, budget in enumerate(budgets.values()):
-            variances = budget_by_kind(budget["rows"])
+            squares = budget_by_kind(budget["rows"])
+            total = sum(squares.values())
             left = 0.0
             for kind, color in zip(kinds, colors, strict=True):
-                share = variances[kind] / max(budget["landing_std"] ** 2, 1e-300)
+                share = squares[kind] / max(total, 1e-300)
                 ax.barh(k, share, left=left, color=color, label=kind if k == 0 else None)
                 left += share
-            ax.text(1.01, k, f"std {budget['landing_std']:.3f} m", va="center", fontsize=8)
+            ax.text(1.01, k, f"rms {np.sqrt(total):.3f} m", va="center", fontsize=8)
         ax.set_yticks(range(len(budgets)), list(budgets), fontsize=8)
         ax.set_xlim(0, 1.25)
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=5)

@@ -40,14 +40,18 @@ float64 coulomb_sensitivity                 # d x_l / d mu_c [m/Nm] (eq 54), sig
 float64 coulomb_index                       # I_Co = |d x_l / d mu_c| (eq 58)
 float64 predicted_landing_std               # sqrt(sigma^2 I_init^2 + mu_c^2 I_Co^2) [m]
 float64 second_order_landing_std            # with second-order terms, mu_c in [0, mu_c] [m]
+float64 second_order_landing_shift          # and the landings' mean shift then [m]
 float64 initial_angle_std                   # sigma used for the prediction [rad]
 float64 coulomb_friction                    # mu_c used for the prediction [Nm]
 float64[3] peak_torque                      # max |tau| per joint [Nm]
 
 # Every model source with its std (parameters uncertainty.*): the linear landing
-# variance it contributes and its share; budget_landing_std is over all of them.
+# variance it contributes (the nominal Coulomb friction: the shift it moves every
+# landing by) and its share of the mean square error.
 UncertaintySource[] uncertainty_budget
-float64 budget_landing_std                  # [m]
+float64 budget_landing_std                  # the spread over all sources [m]
+float64 budget_landing_shift                # the landings' shift [m]
+float64 budget_rms_error                    # sqrt(shift^2 + std^2): the expected miss [m]
 
 # The sweep over candidate release points (Fig. 6 and 7); empty for a fixed release.
 float64[] sweep_release_x

@@ -224,6 +224,13 @@ class ThrowPlan:
         return float(np.sqrt(self.uncertainty.landing_variance(self.evaluation)[0]))
 
     @property
+    def second_order_landing_shift(self) -> float:
+        """The landings' mean shift with second-order terms, as below."""
+        shift, _ = self.expansion.moments(self.uncertainty.initial_angle_std,
+                                          self.uncertainty.friction_range)
+        return shift
+
+    @property
     def second_order_landing_std(self) -> float:
         """The landing std with second-order terms, theta(0) ~ N(0, sigma^2) and mu_c
         uniform in [0, mu_c]."""
@@ -255,6 +262,7 @@ class ThrowPlan:
             "peak_torque": m.peak_torque[0].tolist(),
             "predicted_landing_std": self.predicted_landing_std,
             "second_order_landing_std": self.second_order_landing_std,
+            "second_order_landing_shift": self.second_order_landing_shift,
             "initial_angle_std": self.uncertainty.initial_angle_std,
             "coulomb_friction": self.uncertainty.coulomb_friction,
             "sample_count": int(m.sample_count[0]),
@@ -262,6 +270,8 @@ class ThrowPlan:
             "planning_time": self.planning_time,
             "uncertainty_budget": self.budget.rows(),
             "budget_landing_std": self.budget.landing_std,
+            "budget_landing_shift": self.budget.landing_shift,
+            "budget_rms_error": self.budget.rms_error,
             "braking_time": self.follow_through.duration,
             "braking_peak_torque": self.follow_through.peak_torque.tolist(),
             "source": self.source,

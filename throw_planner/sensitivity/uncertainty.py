@@ -118,18 +118,28 @@ def source_label(arm: ArmModel, source: str) -> str:
 
 @dataclass(frozen=True)
 class BudgetEntry:
-    """One source of the budget: d x_l / dp, the std of p and the variance of x_l."""
+    """One source of the budget: d x_l / dp, the std of p (for the nominal Coulomb
+    friction its size mu_c) and the variance of x_l it spreads, or the shift it moves
+    every landing by (the nominal Coulomb friction's, eq. 54: not a spread)."""
 
     source: str
     sensitivity: float
     std: float
     variance: float
     label: str = ""  # the source in the arm's own link and joint names
+    shift: float = 0.0  # [m]
 
     @classmethod
     def linear(cls, source: str, sensitivity: float, std: float,
                label: str = "") -> BudgetEntry:
+        if source in SHIFT_SOURCES:
+            return cls(source, sensitivity, std, 0.0, label, sensitivity * std)
         return cls(source, sensitivity, std, (sensitivity * std) ** 2, label)
+
+
+SHIFT_SOURCES = ("coulomb_friction",)
+"""Sources of a known size (uncertainty.coulomb_friction, the paper's mu_c), whose first
+order moves every landing alike: a bias, kept apart from the spread."""
 
 
 @dataclass(frozen=True)
@@ -164,16 +174,33 @@ class UncertaintyBudget:
     def landing_std(self) -> float:
         return float(np.sqrt(self.variance))
 
+    @property
+    def landing_shift(self) -> float:
+        """The landings' deterministic shift [m] (the nominal Coulomb friction's)."""
+        return float(sum(entry.shift for entry in self.entries))
+
+    @property
+    def mean_square_error(self) -> float:
+        """The expected squared miss of the target, shift^2 + variance (what `combined`
+        minimizes at first order; the paper's eq. 59 with the model sources)."""
+        return self.landing_shift**2 + self.variance
+
+    @property
+    def rms_error(self) -> float:
+        return float(np.sqrt(self.mean_square_error))
+
     def variance_of(self, sources: tuple[str, ...]) -> float:
         """The landing variance of these sources alone."""
         return float(sum(entry.variance for entry in self.entries if entry.source in sources))
 
     def rows(self) -> list[dict]:
-        """source, sensitivity, std, variance and share of every entry (plain types)."""
-        total = self.variance
+        """source, sensitivity, std, variance, shift and share of the mean square error of
+        every entry (plain types)."""
+        total = sum(e.variance + e.shift**2 for e in self.entries)
         return [{"source": e.source, "label": e.label, "sensitivity": e.sensitivity,
-                 "std": e.std, "variance": e.variance,
-                 "share": e.variance / total if total > 0 else 0.0} for e in self.entries]
+                 "std": e.std, "variance": e.variance, "shift": e.shift,
+                 "share": (e.variance + e.shift**2) / total if total > 0 else 0.0}
+                for e in self.entries]
 
 
 def release_delay_slope(arm: ArmModel, evaluation: ReleaseEvaluation,
