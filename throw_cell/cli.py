@@ -33,6 +33,7 @@ from throw_sim.montecarlo import (
     write_trials_csv,
 )
 from throw_sim.plant import TorqueProgram, simulate_throws
+from throw_sim.prediction import landing_prediction
 
 PROG = "throw-cell"
 
@@ -341,7 +342,10 @@ def run_table(config: CellConfig, args: argparse.Namespace) -> dict:
 
 def run_plan(config: CellConfig, args: argparse.Namespace) -> dict:
     plan = _plan(with_target(config, args), args.objective, args.release_x, args.flight)
-    return plan.summary()
+    prediction = landing_prediction(config.arm, plan, plan.uncertainty.initial_angle_std,
+                                    plan.uncertainty.friction_range, config.drive_limits)
+    return {**plan.summary(), "landing_prediction_std": prediction.std,
+            "landing_prediction_shift": prediction.shift}
 
 
 def with_target(config: CellConfig, args: argparse.Namespace) -> CellConfig:
@@ -413,7 +417,8 @@ def run_montecarlo(config: CellConfig, args: argparse.Namespace) -> dict:
                               landing_height=height, torque_limits=config.drive_limits)
     if args.csv:
         write_trials_csv(args.csv, result)
-    return {**campaign_summary(plan, result, plan.flight.landing_x),
+    return {**campaign_summary(plan, result, plan.flight.landing_x, config.arm,
+                               config.drive_limits),
             "nominal_landing": _number(nominal.landing_x[0]), "simulation_time": elapsed}
 
 
@@ -445,6 +450,9 @@ def format_plan(p: dict) -> str:
         f"predicted std        {p['predicted_landing_std']:.4f} m (sigma = "
         f"{p['initial_angle_std']} rad, mu_c = {p['coulomb_friction']} Nm); "
         f"second order {p['second_order_landing_std']:.5f} m",
+        f"prediction           std {p['landing_prediction_std']:.5f} m, shift "
+        f"{p['landing_prediction_shift']:+.5f} m (mu_c in [0, {p['coulomb_friction']}] Nm, "
+        "its response thrown)",
         f"start joint angles   {np.round(p['start_joint_angles'], 4).tolist()} rad",
         f"peak torque          {np.round(p['peak_torque'], 2).tolist()} Nm",
         f"follow-through       brakes to rest in {p['braking_time']:.3f} s, peak torque "
@@ -516,7 +524,9 @@ def format_montecarlo(r: dict) -> str:
         f"predicted            mean {r['predicted_landing_mean']:.4f} m, std "
         f"{r['predicted_landing_std']:.4f} m (linearized, {_inside(r['predicted_std_inside'])}); "
         f"second order mean {r['second_order_landing_mean']:.4f} m, std "
-        f"{r['second_order_landing_std']:.4f} m ({_inside(r['second_order_std_inside'])})",
+        f"{r['second_order_landing_std']:.4f} m ({_inside(r['second_order_std_inside'])}); "
+        f"with the friction thrown mean {r['landing_prediction_mean']:.4f} m, std "
+        f"{r['landing_prediction_std']:.4f} m ({_inside(r['prediction_std_inside'])})",
         f"nominal landing      {r['nominal_landing']:.4f} m (no perturbation)",
         f"simulated in         {r['simulation_time'] * 1e3:.0f} ms",
     ])

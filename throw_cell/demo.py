@@ -148,7 +148,8 @@ def model_uncertainty_data(config: CellConfig, trials: int) -> dict:
         result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
                                  config.substeps, plan.flight.landing_height,
                                  torque_limits=config.drive_limits)
-        campaigns[name] = campaign_summary(plan, result, plan.flight.landing_x)
+        campaigns[name] = campaign_summary(plan, result, plan.flight.landing_x, config.arm,
+                                           config.drive_limits)
     return {"stds": uncertainty.source_stds(), "torque_limits": list(limits),
             "budgets": {name: {"rows": plan.budget.rows(),
                                "landing_std": plan.budget.landing_std,

@@ -3,10 +3,11 @@ scales (0: open loop), the plans' closed-loop predictions against the plant.
 
 Each scale is its own plan (the planner's sensitivities are the closed loop's, so the
 optimum moves with the gains) thrown through the same perturbations: theta(0) ~
-N(0, sigma^2) per joint and mu_c uniform in [0, uncertainty.coulomb_friction] (what a
-plan's second-order std assumes), with every other source's draws too when asked (then
-against the budget's std). A recorded subset says how near the feedback drives the
-commands to the torque limits.
+N(0, sigma^2) per joint and mu_c uniform in [0, uncertainty.coulomb_friction], with
+every other source's draws too when asked, against the cell's prediction
+(`prediction.landing_prediction`, the model sources' budget variance added) and the
+plan's second order. A recorded subset says how near the feedback drives the commands
+to the torque limits.
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ import numpy as np
 from throw_cell.params import CellConfig
 from throw_planner.model.servo import with_gain_scale
 from throw_planner.search.planner import PlanningError, plan_throw
+from throw_planner.sensitivity.uncertainty import MODEL_SOURCES
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, commanded_torque, simulate_throws
+from throw_sim.prediction import landing_prediction
 
 RECORDED_TRIALS = 50  # whose commands are checked against the limits
 
@@ -50,10 +53,14 @@ def gain_sweep(config: CellConfig, scales: list[float], trials: int, seed: int,
         result = run_monte_carlo(arm, program, perturbations, config.substeps, height,
                                  config.plant, torque_limits=config.drive_limits)
         landings = result.succeeded
+        prediction = landing_prediction(arm, plan, uncertainty.initial_angle_std, friction,
+                                        config.drive_limits)
+        model_variance = plan.budget.variance_of(MODEL_SOURCES) if model_sources else 0.0
         row.update(
             release_x=plan.release_x, motion_time=float(plan.evaluation.motion.release.time[0]),
-            predicted_std=(plan.budget.landing_std if model_sources
-                           else plan.second_order_landing_std),
+            predicted_std=float(np.sqrt(prediction.std**2 + model_variance)),
+            predicted_shift=prediction.shift,
+            second_order_std=float(np.sqrt(plan.second_order_landing_std**2 + model_variance)),
             simulated_std=float(np.std(landings)),
             simulated_shift=float(np.mean(landings) - plan.flight.landing_x),
             failed=int(result.outcome.failed.sum()),
@@ -86,14 +93,15 @@ def format_gain_sweep(result: dict) -> str:
     lines = [f"gain sweep at x_l = {result['landing_x']:g} m, {result['trials']} trials"
              f"{', every source' if result['model_sources'] else ''} "
              f"(servo at {result['rate']:g} Hz)",
-             f"{'scale':>6} {'release x':>9} {'T [s]':>6} {'predicted':>10} {'simulated':>10}"
-             f" {'sim/pred':>8} {'shift':>8} {'|cmd|/lim':>9}"]
+             f"{'scale':>6} {'release x':>9} {'T [s]':>6} {'predicted':>10} {'2nd order':>10}"
+             f" {'simulated':>10} {'sim/pred':>8} {'shift':>8} {'|cmd|/lim':>9}"]
     for row in result["rows"]:
         if "reason" in row:
             lines.append(f"{row['gain_scale']:>6g}  refused: {row['reason']}")
             continue
         lines.append(f"{row['gain_scale']:>6g} {row['release_x']:>9.4f} "
                      f"{row['motion_time']:>6.3f} {1e3 * row['predicted_std']:>8.3f}mm "
+                     f"{1e3 * row['second_order_std']:>8.3f}mm "
                      f"{1e3 * row['simulated_std']:>8.3f}mm {row['ratio']:>8.2f} "
                      f"{1e3 * row['simulated_shift']:>6.2f}mm "
                      f"{row['peak_command_fraction']:>9.2f}")
@@ -111,7 +119,9 @@ def plot_gain_sweep(result: dict, path: Path) -> None:
     scales = [row["gain_scale"] for row in rows]
     figure, axes = plt.subplots(figsize=(6.0, 4.0))
     axes.semilogy(scales, [1e3 * row["predicted_std"] for row in rows], "o-",
-                  label="predicted (closed-loop sensitivities)")
+                  label="predicted (closed-loop, the friction thrown)")
+    axes.semilogy(scales, [1e3 * row["second_order_std"] for row in rows], "^:",
+                  label="second-order expansion")
     axes.semilogy(scales, [1e3 * row["simulated_std"] for row in rows], "s--",
                   label=f"simulated ({result['trials']} trials)")
     saturated = [row["gain_scale"] for row in rows if row["peak_command_fraction"] >= 1.0]

@@ -30,6 +30,7 @@ from throw_planner.model.servo import JointServo
 from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.planner import ThrowPlan
 from throw_sim.plant import TorqueProgram, flight_path
+from throw_sim.prediction import landing_prediction
 
 STEP_TOLERANCE = 1e-6  # [s]: time_from_start carries nanoseconds
 SAMPLE_FIELDS = ("positions", "velocities", "accelerations", "efforts")  # ThrowPlan's flat
@@ -305,9 +306,10 @@ def _release(plan: ThrowPlan) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plan_message(plan: ThrowPlan, task: ThrowTask, arm: ArmModel, header: Header,
-                 points: bool = True) -> ThrowPlanMsg:
-    """The ThrowPlan message of a planned throw; without its trajectory points (compact:
-    its samples in the flat arrays alone) unless `points`."""
+                 points: bool = True, drive_limits: np.ndarray | None = None) -> ThrowPlanMsg:
+    """The ThrowPlan message of a planned throw (its prediction with the drives' limits);
+    without its trajectory points (compact: its samples in the flat arrays alone) unless
+    `points`."""
     summary = plan.summary()
     position, velocity = _release(plan)
     msg = ThrowPlanMsg(header=header, objective=plan.objective, flight=summary["flight"],
@@ -342,6 +344,9 @@ def plan_message(plan: ThrowPlan, task: ThrowTask, arm: ArmModel, header: Header
         msg.sweep_feasible = sweep.feasible.tolist()
         msg.sweep_initial_angle_index = sweep.initial_angle_index.tolist()
         msg.sweep_coulomb_sensitivity = sweep.coulomb_sensitivity.tolist()
+    prediction = landing_prediction(arm, plan, plan.uncertainty.initial_angle_std,
+                                    plan.uncertainty.friction_range, drive_limits)
+    msg.landing_prediction_std, msg.landing_prediction_shift = prediction.std, prediction.shift
     if not arm.servo.open_loop:
         msg.controller_kp, msg.controller_kd = list(arm.servo.kp), list(arm.servo.kd)
         msg.controller_rate = arm.servo.rate

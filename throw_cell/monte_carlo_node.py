@@ -237,7 +237,8 @@ class MonteCarloNode(CellNode):
 
         # The trials that are done (all of them for a complete campaign) and their numbers.
         finished = MonteCarloResult(perturbations, outcome).subset(done) if outcome else None
-        summary = (campaign_summary(plan, finished, plan.flight.landing_x)
+        summary = (campaign_summary(plan, finished, plan.flight.landing_x, arm,
+                                    self.parameters.config.drive_limits)
                    if finished else None)
         self.fill_statistics(statistics, plan, finished, summary, done, reason, notes)
         result.statistics = statistics
@@ -429,7 +430,8 @@ class MonteCarloNode(CellNode):
             "landing_mean", "landing_std", "landing_std_low", "landing_std_high",
             "predicted_landing_mean", "predicted_landing_std", "predicted_std_inside",
             "second_order_landing_mean", "second_order_landing_std",
-            "second_order_std_inside"))
+            "second_order_std_inside", "landing_prediction_mean", "landing_prediction_std",
+            "prediction_std_inside"))
         if finished.succeeded.size:
             counts, edges = np.histogram(finished.succeeded, self.parameters["histogram_bins"])
             statistics.histogram_counts = counts.tolist()

@@ -106,7 +106,8 @@ class PlannerNode(CellNode):
         header = Header(stamp=self.get_clock().now().to_msg(),
                         frame_id=self.parameters["frame_id"])
         response.plan = plan_message(plan, task, config.arm, header,
-                                     points=not request.compact)
+                                     points=not request.compact,
+                                     drive_limits=config.drive_limits)
         response.plan.landing_x = aim.target  # aimed at landing_x + aim_correction
         response.plan.aim_correction, response.plan.aim_throws = task.landing_x - aim.target, (
             aim.throws)

@@ -34,6 +34,7 @@ from throw_planner.search.planner import PlannerConfig, PlanningError, ThrowPlan
 from throw_planner.sensitivity.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
 from throw_sim.plant import TorqueProgram
+from throw_sim.prediction import landing_prediction
 
 SIGMA = 0.005  # [rad]
 FRICTION = (0.0, 1.0)  # mu_c uniform [Nm]
@@ -106,8 +107,10 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
         result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
                                  config.substeps, height, torque_limits=config.drive_limits)
         low, high = std_interval(result.succeeded)
+        prediction = landing_prediction(config.arm, plan, SIGMA, FRICTION, config.drive_limits)
         return {"landing_x": plan.flight.landing_x, "landing_height": height,
-                "predicted_std": plan.second_order_landing_std,
+                "predicted_std": prediction.std,
+                "second_order_std": plan.second_order_landing_std,
                 "simulated_std": result.landing_std, "std_low": low, "std_high": high,
                 "landing_mean": result.landing_mean, "trials": trials,
                 "peak_torque": plan.evaluation.motion.peak_torque[0].tolist(),

@@ -14,6 +14,7 @@ from throw_planner.sensitivity.uncertainty import MODEL_SOURCES, Uncertainty
 from throw_sim.model_trials import draw_model_perturbations, simulate_model_trials
 from throw_sim.plant import ThrowOutcome, TorqueProgram, simulate_throws
 from throw_sim.plant_error import PlantError
+from throw_sim.prediction import landing_prediction
 
 
 @dataclass(frozen=True)
@@ -118,10 +119,13 @@ def predicted_landing_spread(initial_angle_index: float, coulomb_sensitivity: fl
     return float(shift), float(np.sqrt(variance))
 
 
-def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) -> dict:
-    """The numbers of a campaign of a ThrowPlan, in plain Python types (summary.json).
+def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float,
+                     arm: ArmModel | None = None,
+                     torque_limits: np.ndarray | None = None) -> dict:
+    """The numbers of a campaign of a ThrowPlan, in plain Python types (summary.json); with
+    the plan's arm, the cell's prediction (`prediction.landing_prediction`) too.
 
-    With model draws, both predictions add the budget's variance of the model sources
+    With model draws, every prediction adds the budget's variance of the model sources
     (the plan's budget was made with the stds the draws used)."""
     p = result.perturbations
     index = float(plan.evaluation.initial_angle_index[0])
@@ -135,6 +139,14 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
     second_spread = float(np.sqrt(second_variance + model_variance))
     std_low, std_high = (std_interval(result.succeeded) if result.succeeded.size > 1
                          else (float("nan"), float("nan")))
+    predicted = {}
+    if arm is not None:
+        prediction = landing_prediction(arm, plan, p.initial_angle_std, p.coulomb_range,
+                                        torque_limits)
+        std = float(np.sqrt(prediction.std**2 + model_variance))
+        predicted = {"landing_prediction_mean": target_landing_x + prediction.shift,
+                     "landing_prediction_std": std,
+                     "prediction_std_inside": bool(std_low <= std <= std_high)}
     return {
         "release_x": plan.release_x,
         "objective": plan.objective,
@@ -158,6 +170,7 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float) ->
         "second_order_std_inside": bool(std_low <= second_spread <= std_high),
         "initial_angle_index": index,
         "coulomb_sensitivity": coulomb,
+        **predicted,
     }
 
 

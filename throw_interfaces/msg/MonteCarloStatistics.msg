@@ -19,6 +19,9 @@ bool predicted_std_inside             # predicted_landing_std lies in the 95% in
 float64 second_order_landing_mean     # with the second-order terms [m]
 float64 second_order_landing_std      # with the second-order terms [m]
 bool second_order_std_inside          # second_order_landing_std lies in the 95% interval
+float64 landing_prediction_mean       # the cell's prediction: mu_c's response thrown by the
+float64 landing_prediction_std        # model's plant, theta(0)'s expanded (throw_sim.
+bool prediction_std_inside            # prediction); its std in the 95% interval
 float64[] histogram_edges             # [m], one more than counts
 uint32[] histogram_counts
 bool complete

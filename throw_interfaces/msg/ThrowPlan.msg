@@ -41,6 +41,9 @@ float64 coulomb_index                       # I_Co = |d x_l / d mu_c| (eq 58)
 float64 predicted_landing_std               # sqrt(sigma^2 I_init^2 + mu_c^2 I_Co^2) [m]
 float64 second_order_landing_std            # with second-order terms, mu_c in [0, mu_c] [m]
 float64 second_order_landing_shift          # and the landings' mean shift then [m]
+float64 landing_prediction_std              # the cell's prediction, mu_c in [0, mu_c]: mu_c's
+float64 landing_prediction_shift            # response thrown by the model's plant, theta(0)'s
+                                            # expanded (throw_sim.prediction) [m]
 float64 initial_angle_std                   # sigma used for the prediction [rad]
 float64 coulomb_friction                    # mu_c used for the prediction [Nm]
 float64[3] peak_torque                      # max |tau| per joint [Nm]

@@ -42,19 +42,30 @@ class LandingExpansion:
                 coulomb_friction: float | tuple[float, float]) -> tuple[float, float]:
         """Mean shift and variance of x_l for theta(0) ~ N(0, sigma^2 I) and mu_c fixed or
         uniform in [a, b], independent (exact for the quadratic expansion)."""
-        g, h = self.gradient[:3], self.gradient[3]
-        angle_hessian, cross, curvature = self.hessian[:3, :3], self.hessian[:3, 3], (
-            self.hessian[3, 3])
+        h, curvature = self.gradient[3], self.hessian[3, 3]
         low, high = np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (2,))
         mu1, mu2, mu3, mu4 = (uniform_moment(low, high, k) for k in (1, 2, 3, 4))
-        s2 = initial_angle_std**2
         # D = h mu + c mu^2 / 2, the part in mu_c alone
         friction_mean = h * mu1 + 0.5 * curvature * mu2
         friction_square = h * h * mu2 + h * curvature * mu3 + 0.25 * curvature**2 * mu4
+        return self.with_friction(initial_angle_std, coulomb_friction, friction_mean,
+                                  friction_square - friction_mean**2)
+
+    def with_friction(self, initial_angle_std: float,
+                      coulomb_friction: float | tuple[float, float], friction_mean: float,
+                      friction_variance: float) -> tuple[float, float]:
+        """`moments` with the part in mu_c alone, D(mu_c), of the given mean and variance
+        (the expansion's own, or a better one's): the initial angles' terms and their
+        cross terms with mu_c added (D is independent of them, and the cross terms'
+        covariance with it vanishes: E[theta(0)] = 0)."""
+        g, angle_hessian, cross = self.gradient[:3], self.hessian[:3, :3], self.hessian[:3, 3]
+        low, high = np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (2,))
+        mu1, mu2 = uniform_moment(low, high, 1), uniform_moment(low, high, 2)
+        s2 = initial_angle_std**2
         mean = 0.5 * s2 * np.trace(angle_hessian) + friction_mean
         variance = (s2 * g @ g + 0.5 * s2 * s2 * np.sum(angle_hessian * angle_hessian)
                     + s2 * mu2 * cross @ cross + 2.0 * s2 * mu1 * g @ cross
-                    + friction_square - friction_mean**2)
+                    + friction_variance)
         return float(mean), float(max(variance, 0.0))
 
     def mean_square_error(self, initial_angle_std: float,
