@@ -155,7 +155,7 @@ def test_a_client_in_another_process_gets_the_plan(suite, paper_plan):
     assert answer["budget_landing_std"] == paper_plan.budget_landing_std
     text = throw_cell_call("plan")
     assert text.returncode == 0, text.stderr
-    assert "uncertainty budget (landing std over all sources" in text.stdout
+    assert "uncertainty budget (over all sources: landing std" in text.stdout
     assert "link_mass_3" in text.stdout
 
 
