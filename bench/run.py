@@ -33,6 +33,7 @@ from throw_planner.sensitivity.uncertainty import UncertaintyBudget
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, integrate_numpy, simulate_throws
 from throw_sim.plant_error import PlantError
+from throw_sim.prediction import landing_prediction
 
 CONFIG = default_params_file().parent
 
@@ -161,6 +162,27 @@ def main() -> None:
 
     real_arms(limited, config)
     identification(limited, config)
+    predictions(limited, config)
+
+
+def predictions(limited, config) -> None:
+    """(i) the cell's prediction of a plan (seven plant throws at mu_c's nodes), against the
+    plan's own time, for the paper's arm and the shipped real arms (their servos)."""
+    print("\n(i) the cell's landing prediction (the friction thrown at 6 nodes)")
+    cases = [("paper 5 m", config.arm, config.task, limited, config)]
+    for robot in ("ur5", "panda"):
+        arm_config = load_config(CONFIG / f"{robot}.yaml")
+        cases.append((f"{robot} 0.7 m", arm_config.arm, arm_config.task.aimed_at(0.7),
+                      arm_config.planner, arm_config))
+    for name, arm, task, planner, case_config in cases:
+        started = time.perf_counter()
+        plan = plan_throw(arm, task, planner, case_config.uncertainty, "combined")
+        planned = time.perf_counter() - started
+        elapsed = best_of(5, lambda arm=arm, plan=plan, c=case_config: landing_prediction(
+            arm, plan, c.uncertainty.initial_angle_std, c.uncertainty.friction_range,
+            c.drive_limits))
+        print(f"    {name:10} {elapsed * 1e3:6.1f} ms ({plan.evaluation.motion.sample_count[0]} "
+              f"samples; the plan itself {planned * 1e3:.0f} ms)")
 
 
 def identification(limited, config) -> None:
@@ -218,10 +240,10 @@ def real_arms(limited, config) -> None:
         started = time.perf_counter()
         table = build_plan_table(arm, arm_config.task, planner, uncertainty, table_range)
         built = time.perf_counter() - started
-        planned = (table, arm, arm_config.task.aimed_at(0.63), planner, uncertainty)
+        planned = (table, arm, arm_config.task.aimed_at(0.57), planner, uncertainty)
         from_table = best_of(5, lambda planned=planned: plan_from_table(*planned))
         print(f"    {robot:5} plan table {table_range.landing_x_range} every "
-              f"{table_range.step} m built in {built:.1f} s; x_l = 0.63 m from it "
+              f"{table_range.step} m built in {built:.1f} s; x_l = 0.57 m from it "
               f"{from_table * 1e3:.1f} ms")
 
 
