@@ -14,6 +14,8 @@ from throw_planner.model.arm import ArmModel
 from throw_planner.model.servo import JointServo
 from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.planner import PlannerConfig, Uncertainty, plan_throw
+from throw_planner.sensitivity.uncertainty import MODEL_SOURCES
+from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, integrate_numpy
 from throw_sim.prediction import landing_prediction
 
@@ -93,3 +95,27 @@ def test_a_fixed_friction_is_a_shift_and_no_spread():
     landed = independent_landings(arm, plan, np.zeros((2, 3)), np.array([0.0, 1.0]))
     assert fixed.shift == pytest.approx(landed[1] - landed[0], rel=1e-3)
     assert fixed.rms_error == pytest.approx(abs(fixed.shift))
+
+
+@pytest.mark.slow
+def test_the_model_sources_curvature_is_in_the_prediction():
+    """The paper's arm under PD at 5 m planned against every model source (the shipped
+    stds; its ball massless): the combined optimum cancels the wrist's viscous-friction
+    slope, and the landing's curvature in it is most of that source's spread. 2000
+    trials, each with its own arm, within 10% of the prediction, whose model part comes
+    from the plant at each source's Gauss-Hermite nodes; the linear budget's misses."""
+    config = load_config(CONFIG / "throw_cell.yaml")
+    uncertainty = replace(config.uncertainty, payload_mass_std=0.0)
+    arm = ArmModel(servo=PAPER_SERVO)
+    limits = tuple(PAPER_SERVO.planning_limits((100.0, 100.0, 20.0)))
+    plan = plan_throw(arm, ThrowTask(landing_x=5.0), PlannerConfig(
+        flight="free", torque_limits=limits), uncertainty, "combined")
+    drives = np.array([100.0, 100.0, 20.0])
+    perturbations = draw_perturbations(TRIALS, SIGMA, FRICTION, 5, uncertainty)
+    simulated = run_monte_carlo(arm, TorqueProgram.of_plan(plan), perturbations, SUBSTEPS,
+                                torque_limits=drives).landing_std
+    prediction = landing_prediction(arm, plan, SIGMA, FRICTION, drives, uncertainty)
+    assert 0.9 <= simulated / prediction.std <= 1.1, (simulated, prediction.std)
+    slope = landing_prediction(arm, plan, SIGMA, FRICTION, drives).std ** 2 + (
+        plan.budget.variance_of(MODEL_SOURCES))
+    assert simulated / np.sqrt(slope) > 1.1, (simulated, np.sqrt(slope))

@@ -5,9 +5,9 @@ Each scale is its own plan (the planner's sensitivities are the closed loop's, s
 optimum moves with the gains) thrown through the same perturbations: theta(0) ~
 N(0, sigma^2) per joint and mu_c uniform in [0, uncertainty.coulomb_friction], with
 every other source's draws too when asked, against the cell's prediction
-(`prediction.landing_prediction`, the model sources' budget variance added) and the
-plan's second order. A recorded subset says how near the feedback drives the commands
-to the torque limits.
+(`prediction.landing_prediction`, the model sources' nodes too) and the plan's second
+order (the model sources' linear budget added). A recorded subset says how near the
+feedback drives the commands to the torque limits.
 """
 
 from __future__ import annotations
@@ -54,12 +54,12 @@ def gain_sweep(config: CellConfig, scales: list[float], trials: int, seed: int,
                                  config.plant, torque_limits=config.drive_limits)
         landings = result.succeeded
         prediction = landing_prediction(arm, plan, uncertainty.initial_angle_std, friction,
-                                        config.drive_limits)
+                                        config.drive_limits,
+                                        uncertainty if model_sources else None)
         model_variance = plan.budget.variance_of(MODEL_SOURCES) if model_sources else 0.0
         row.update(
             release_x=plan.release_x, motion_time=float(plan.evaluation.motion.release.time[0]),
-            predicted_std=float(np.sqrt(prediction.std**2 + model_variance)),
-            predicted_shift=prediction.shift,
+            predicted_std=prediction.std, predicted_shift=prediction.shift,
             second_order_std=float(np.sqrt(plan.second_order_landing_std**2 + model_variance)),
             simulated_std=float(np.std(landings)),
             simulated_shift=float(np.mean(landings) - plan.flight.landing_x),

@@ -125,8 +125,9 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float,
     """The numbers of a campaign of a ThrowPlan, in plain Python types (summary.json); with
     the plan's arm, the cell's prediction (`prediction.landing_prediction`) too.
 
-    With model draws, every prediction adds the budget's variance of the model sources
-    (the plan's budget was made with the stds the draws used)."""
+    With model draws, every prediction has the model sources too (the plan's uncertainty
+    has the stds the draws used): the budget's linear variance for eq. 59's and the
+    second order's, the sources' own nodes for the cell's."""
     p = result.perturbations
     index = float(plan.evaluation.initial_angle_index[0])
     coulomb = float(plan.evaluation.coulomb_sensitivity[0])
@@ -142,11 +143,10 @@ def campaign_summary(plan, result: MonteCarloResult, target_landing_x: float,
     predicted = {}
     if arm is not None:
         prediction = landing_prediction(arm, plan, p.initial_angle_std, p.coulomb_range,
-                                        torque_limits)
-        std = float(np.sqrt(prediction.std**2 + model_variance))
+                                        torque_limits, plan.uncertainty if p.model else None)
         predicted = {"landing_prediction_mean": target_landing_x + prediction.shift,
-                     "landing_prediction_std": std,
-                     "prediction_std_inside": bool(std_low <= std <= std_high)}
+                     "landing_prediction_std": prediction.std,
+                     "prediction_std_inside": bool(std_low <= prediction.std <= std_high)}
     return {
         "release_x": plan.release_x,
         "objective": plan.objective,

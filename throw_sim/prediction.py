@@ -8,8 +8,14 @@ part in mu_c alone, D(mu) = x_l(mu) - x_l(0) with mu on every joint, is the plan
 landing at the Gauss-Legendre nodes of [a, b] (one batch of throws of the model's arm),
 its mean and variance under mu uniform there exact to the quadrature; the initial angles'
 part and their cross terms with mu are the second-order expansion's
-(`LandingExpansion.with_friction`). The paper's eq. 59 and the second-order figures
-stay beside it.
+(`LandingExpansion.with_friction`). With the model sources asked for, each one's part
+is the plant's landing with that source alone at the 3-point Gauss-Hermite nodes 0 and
++-sqrt(3) std: exact for a landing quadratic in the source, whose curvature the linear
+budget misses where the optimum cancelled the slope (the paper's arm under PD at 5 m: a
+wrist's viscous friction 0.25 mm by its slope, 3.9 mm by its curvature), thrown at the
+two Gauss-Legendre nodes of mu_c and averaged (the friction changes the source's slope).
+The sources add as independent. The paper's eq. 59 and the second-order figures stay
+beside it.
 """
 
 from __future__ import annotations
@@ -20,10 +26,14 @@ import numpy as np
 
 from throw_planner.model.arm import ArmModel
 from throw_planner.search.planner import ThrowPlan
+from throw_planner.sensitivity.uncertainty import MODEL_SOURCES, Uncertainty
+from throw_sim.model_trials import perturbed_throw
 from throw_sim.plant import TorqueProgram, simulate_throws
 
 FRICTION_NODES = 6  # Gauss-Legendre nodes over [a, b]: D(mu) to 0.1% of its spread
 PREDICTION_SUBSTEPS = 4  # the plant's steps per sample: its sign law converged far below
+HERMITE_NODE = np.sqrt(3.0)  # the 3-point rule's outer nodes [std], each of weight 1/6
+SOURCE_FRICTION_NODES = np.array([-1.0, 1.0]) / np.sqrt(3.0)  # in [-1, 1], equal weights
 
 
 @dataclass(frozen=True)
@@ -40,22 +50,56 @@ class LandingPrediction:
 
 def landing_prediction(arm: ArmModel, plan: ThrowPlan, initial_angle_std: float,
                        coulomb_friction: float | tuple[float, float],
-                       torque_limits: np.ndarray | None = None) -> LandingPrediction:
+                       torque_limits: np.ndarray | None = None,
+                       model_uncertainty: Uncertainty | None = None) -> LandingPrediction:
     """theta(0) ~ N(0, sigma^2 I) per joint and mu_c fixed or uniform in [a, b] on every
-    joint, independent; arm is the plan's (its servo included)."""
+    joint, and with model_uncertainty every model source with its std, independent; arm
+    is the plan's (its servo included)."""
     low, high = np.broadcast_to(np.asarray(coulomb_friction, dtype=float), (2,))
     if low == high:
         frictions, weights = np.array([low]), np.ones(1)
     else:
         nodes, weights = np.polynomial.legendre.leggauss(FRICTION_NODES)
         frictions, weights = low + 0.5 * (high - low) * (nodes + 1.0), 0.5 * weights
-    landings = simulate_throws(arm, TorqueProgram.of_plan(plan), np.zeros((len(frictions) + 1, 3)),
-                               np.concatenate([[0.0], frictions]), PREDICTION_SUBSTEPS,
-                               landing_height=plan.flight.landing_height,
+    program = TorqueProgram.of_plan(plan)
+    # the model sources' nodes are thrown at mu_c's 2-point Gauss-Legendre nodes
+    source_frictions = 0.5 * (low + high) + 0.5 * (high - low) * SOURCE_FRICTION_NODES
+    landings = simulate_throws(arm, program, np.zeros((len(frictions) + 3, 3)),
+                               np.concatenate([[0.0], source_frictions, frictions]),
+                               PREDICTION_SUBSTEPS, landing_height=plan.flight.landing_height,
                                torque_limits=torque_limits).landing_x
-    response = landings[1:] - landings[0]  # D(mu)
+    response = landings[3:] - landings[0]  # D(mu)
     friction_mean = float(weights @ response)
     friction_variance = float(weights @ (response - friction_mean) ** 2)
     shift, variance = plan.expansion.with_friction(initial_angle_std, (low, high),
                                                    friction_mean, friction_variance)
+    if model_uncertainty is not None:
+        model_shift, model_variance = _model_moments(arm, plan, program, model_uncertainty,
+                                                     source_frictions, landings[1:3],
+                                                     torque_limits)
+        shift, variance = shift + model_shift, variance + model_variance
     return LandingPrediction(shift, float(np.sqrt(variance)))
+
+
+def _model_moments(arm: ArmModel, plan: ThrowPlan, program: TorqueProgram,
+                   uncertainty: Uncertainty, frictions: np.ndarray, nominal: np.ndarray,
+                   torque_limits: np.ndarray | None) -> tuple[float, float]:
+    """The model sources' mean shift and variance, each source's by its Gauss-Hermite
+    nodes (weights 2/3 at 0, 1/6 at +-sqrt(3) std) thrown at each mu_c of frictions
+    (nominal: the landings there without the source) and averaged over them, summed."""
+    shift = variance = 0.0
+    for source, std in uncertainty.source_stds().items():
+        if source not in MODEL_SOURCES or std == 0.0:
+            continue
+        offsets = []
+        for node in (-HERMITE_NODE * std, HERMITE_NODE * std):
+            trial_arm, applied, delay = perturbed_throw(arm, program, {source: node})
+            offsets.append(simulate_throws(
+                trial_arm, applied, np.zeros((len(frictions), 3)), frictions,
+                PREDICTION_SUBSTEPS, landing_height=plan.flight.landing_height,
+                release_delay=delay, torque_limits=torque_limits).landing_x - nominal)
+        low, high = offsets
+        mean = (low + high) / 6.0
+        shift += float(np.mean(mean))
+        variance += float(np.mean((low * low + high * high) / 6.0 - mean * mean))
+    return shift, variance
