@@ -35,6 +35,8 @@
     uncertainty:                           # what the plans are robust to
       initial_angle_std: 0.005             # [rad] per joint
       coulomb_friction: 0.3                # mu_c [Nm] (a Panda's joint 6 has 12 Nm)
+      viscous_friction_std: [0.03, 0.03, 0.01]   # [Nms/rad]: 10% of the arm's
+      payload_mass_std: 0.0                # [kg]: no payload, the ball is massless
     planner:
       flight: free
       objective: combined

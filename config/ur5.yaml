@@ -35,6 +35,8 @@
     uncertainty:                           # what the plans are robust to
       initial_angle_std: 0.005             # [rad] per joint
       coulomb_friction: 1.0                # mu_c [Nm] (the paper's)
+      viscous_friction_std: [0.05, 0.05, 0.02]   # [Nms/rad]: 10% of the arm's
+      payload_mass_std: 0.0                # [kg]: no payload, the ball is massless
     planner:
       flight: free
       objective: combined
