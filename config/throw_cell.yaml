@@ -52,7 +52,7 @@
         max_release_speed: 15.0            # [m/s]
         singularity_margin: 0.1            # smallest |sin theta_2| on the way
         refine_starts: 3                   # grid throws refined with SLSQP
-      table:                               # planner_node's plan table (plan_table: true)
+      table:                               # planner_node's plan table (node parameter plan_table)
         landing_x_range: [3.0, 7.0]        # targets x_l [m] at task.landing_height
         step: 0.25                         # [m]
         split: true                        # entries added where a request would refine
@@ -102,7 +102,7 @@ planner_node:
   ros__parameters:
     frame_id: base_link
     service_introspection: contents     # off | metadata | contents
-    plan_table: false                   # plan targets in planner.table.* from a table
+    plan_table: true                    # plan targets in planner.table.* from a table
     table_cache_dir: ""                 # "": $ROS_HOME/throw_cell/plan_tables (~/.ros/...)
 simulator_node:
   ros__parameters:

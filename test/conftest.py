@@ -1,11 +1,15 @@
 """Shared fixtures: the paper's arm, task and planner settings (the shipped defaults).
 
-ROS tests are isolated per run: a domain id of their own and localhost-only discovery,
-set here before anything initializes rclpy, and inherited by the nodes they start.
+ROS tests are isolated per run: a domain id of their own, localhost-only discovery and
+a ROS_HOME of the run's (plan-table caches, logs), set here before anything initializes
+rclpy, and inherited by the nodes they start.
 The test process takes the nodes' Fast DDS profile (`use_fast_dds_profile`).
 """
 
+import atexit
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -78,6 +82,8 @@ def harness(request):
 
 os.environ["ROS_DOMAIN_ID"] = str(claim_domain(1, 200))  # this run's, free of the others
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["ROS_HOME"] = tempfile.mkdtemp(prefix="throw_cell_ros_home_")
+atexit.register(shutil.rmtree, os.environ["ROS_HOME"], ignore_errors=True)
 from ros_harness import use_fast_dds_profile  # noqa: E402 (after the variables above)
 
 use_fast_dds_profile(Path(__file__).resolve().parents[1] / "config" / "fastdds.xml")

@@ -34,6 +34,9 @@ from throw_planner.search.plan_table import PlanTable, build_plan_table
 DEADLINE = 20.0  # [s] for anything a test waits on
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
 SIMULATORS = ["simulator_node", "simulator_node_2"]  # of a suite started with two
+# The planner's plan table (on by default) builds on a core for tens of seconds: off in
+# the suites the tests start, but for the tests of the table itself.
+NO_PLAN_TABLE = Path(__file__).resolve().parent / "no_plan_table.yaml"
 
 
 # The paper's mode: its parabola, no torque limits (the shipped default is free flight)
@@ -55,6 +58,7 @@ def suite_params(workdir: Path, paper: bool = True, **nodes: dict) -> Path:
         document["/**"]["ros__parameters"]["planner"].update(PAPER_PLANNER)
     document["monte_carlo_node"]["ros__parameters"]["output_dir"] = str(workdir / "mc")
     document["recorder_node"]["ros__parameters"]["output_dir"] = str(workdir / "bags")
+    document["planner_node"]["ros__parameters"]["plan_table"] = False  # no build to wait on
     for node, parameters in nodes.items():
         document[node]["ros__parameters"].update(parameters)
     path = workdir / "params.yaml"
@@ -218,11 +222,13 @@ def wait_until(condition: Callable[[], bool], timeout: float = DEADLINE,
 
 def start_suite(params_file: Path, simulators: int = 1, log: Path | None = None,
                 *options: str):
-    """`throw-cell up` (with more options) in a subprocess; stop it with stop_suite."""
+    """`throw-cell up` (with more options) in a subprocess, its planner without a plan
+    table (NO_PLAN_TABLE, the last parameter file); stop it with stop_suite."""
     out = open(log, "w") if log else subprocess.DEVNULL  # noqa: SIM115 (closed in stop_suite)
     process = subprocess.Popen([str(Path(sys.executable).parent / "throw-cell"), "up",
                                 "--params-file", str(params_file), "--simulators",
-                                str(simulators), *options], stdout=out,
+                                str(simulators), *options, "--params-file",
+                                str(NO_PLAN_TABLE)], stdout=out,
                                stderr=subprocess.STDOUT, start_new_session=True)
     process.log_stream = out
     return process

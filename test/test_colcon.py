@@ -87,7 +87,7 @@ def test_a_planner_node_from_the_install_space_answers(workspace, install_env, h
     with open(log, "w") as output:  # a file, never a pipe that fills while nobody reads it
         node = subprocess.Popen([str(executable), "--ros-args", "--params-file", str(params),
                                  "-r", "__node:=colcon_planner", "-r",
-                                 "plan_throw:=colcon_plan_throw"],
+                                 "plan_throw:=colcon_plan_throw", "-p", "plan_table:=false"],
                                 env=install_env, cwd=workspace, stdout=output,
                                 stderr=subprocess.STDOUT)
     try:

@@ -66,12 +66,15 @@ def run_folder(out: Path | None) -> Path:
 
 def suite_params(params_file: Path, folder: Path, simulators: int) -> Path:
     """The user's parameter file, with the campaign and bag folders inside the run, in
-    the paper's mode (fixed flight, no torque limits) and with its two uncertainty
-    sources only."""
+    the paper's mode (fixed flight, no torque limits), with its two uncertainty sources
+    only and without the planner's plan table."""
     document = yaml.safe_load(params_file.read_text())
     for node, output in (("monte_carlo_node", "campaigns"), ("recorder_node", "bags")):
         section = document.setdefault(node, {}).setdefault("ros__parameters", {})
         section["output_dir"] = str(folder / output)
+    # The demo's free plans are its own targets; the robustness map builds its tables.
+    document.setdefault("planner_node", {}).setdefault("ros__parameters", {})[
+        "plan_table"] = False
     # The paper's reproduction weighs its two sources only: the other model sources'
     # stds are 0 here (they would move the combined objective's optimum). The
     # Monte-Carlo node keeps them for the all-source campaign (its other campaigns throw

@@ -40,9 +40,10 @@ NODE_PARAMETERS = (
     ParameterSpec("service_introspection", "contents",
                   "plan_throw/_service_event: off, metadata or contents (for recording)",
                   choices=tuple(INTROSPECTION)),
-    ParameterSpec("plan_table", False,
-                  "hold a plan table over planner.table.* (built in the background at "
-                  "start-up, cached by a hash of the parameters) and plan its targets from it"),
+    ParameterSpec("plan_table", True,
+                  "hold a plan table over planner.table.* (cached by a hash of the "
+                  "parameters; built in the background at start-up under free flight, else "
+                  "at the first free-flight request) and plan its targets from it"),
     ParameterSpec("table_cache_dir", "",
                   "folder of the plan table's cache files; empty: $ROS_HOME/throw_cell/"
                   "plan_tables (ROS_HOME defaults to ~/.ros)"),
@@ -80,7 +81,8 @@ class PlannerNode(CellNode):
             self.plan_table = PlanTableStore(
                 Path(self.parameters["table_cache_dir"] or default_cache_dir()).expanduser(),
                 logger.info, logger.warning)
-            self.plan_table.prepare(self.parameters.config)
+            if self.parameters.config.planner.flight == "free":  # the table's flight
+                self.plan_table.prepare(self.parameters.config)
         self.get_logger().info("ready: service plan_throw, topics throw_plan, throw_markers"
                                + (", robot_description" if description else ""))
 
