@@ -36,6 +36,7 @@ from throw_planner.sensitivity.second_order import landing_expansion
 from throw_planner.sensitivity.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, simulate_throws
+from throw_sim.prediction import landing_prediction
 
 RANGE = TableRange((4.5, 5.5), 0.5)
 
@@ -371,7 +372,7 @@ def test_the_cli_builds_and_inspects_a_table(tmp_path, capsys):
 
 
 def test_the_robustness_map_is_the_cold_plans_thrown_and_cached(config, tmp_path):
-    """A one-point map: its prediction is the cold plan's, its std a batch Monte-Carlo's,
+    """A one-point map: its predictions are the cold plan's, its std a batch Monte-Carlo's,
     and a second map reads the table from the cache."""
     layout = MapLayout((100.0,), ((0.0, (5.0, 5.0)),), 1.0)
     warnings: list[str] = []
@@ -389,7 +390,9 @@ def test_the_robustness_map_is_the_cold_plans_thrown_and_cached(config, tmp_path
                                   torque_limits=(100.0, 100.0, 20.0))
     uncertainty = Uncertainty(0.005, 1.0)
     cold = plan_throw(config.arm, config.task.aimed_at(5.0), planner, uncertainty)
-    assert point["predicted_std"] == pytest.approx(cold.second_order_landing_std, rel=1e-6)
+    assert point["second_order_std"] == pytest.approx(cold.second_order_landing_std, rel=1e-6)
+    prediction = landing_prediction(config.arm, cold, 0.005, (0.0, 1.0), (100.0, 100.0, 20.0))
+    assert point["predicted_std"] == pytest.approx(prediction.std, rel=1e-6)
     thrown = run_monte_carlo(config.arm, TorqueProgram.of_plan(cold),
                              draw_perturbations(200, 0.005, (0.0, 1.0), config.seed))
     assert point["simulated_std"] == pytest.approx(thrown.landing_std, rel=1e-6)

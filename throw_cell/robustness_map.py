@@ -2,7 +2,8 @@
 
 For each torque limit and row of targets (the floor, a raised bin) a plan table of
 `combined` free-flight plans (sigma, mu_c uniform in [0, 1]); each entry's plan is
-thrown in a batch Monte-Carlo and its std set against the second-order prediction.
+thrown in a batch Monte-Carlo by drives saturating at the map's limits and its std set
+against the cell's prediction (`prediction.landing_prediction`) and the second order.
 The tables are cached like the planner node's (`throw_cell.plan_tables`), so a second
 report with the same parameters only runs the Monte-Carlo.
 """
@@ -102,12 +103,13 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
     plan tables are built (the cache had none for them)."""
     perturbations = draw_perturbations(trials, SIGMA, FRICTION, config.seed)
 
-    def thrown(plan: ThrowPlan) -> dict:
+    def thrown(plan: ThrowPlan, drive_limits: tuple[float, ...] | None) -> dict:
+        """The plan thrown by drives saturating at drive_limits (None: unlimited)."""
         height = plan.flight.landing_height
         result = run_monte_carlo(config.arm, TorqueProgram.of_plan(plan), perturbations,
-                                 config.substeps, height, torque_limits=config.drive_limits)
+                                 config.substeps, height, torque_limits=drive_limits)
         low, high = std_interval(result.succeeded)
-        prediction = landing_prediction(config.arm, plan, SIGMA, FRICTION, config.drive_limits)
+        prediction = landing_prediction(config.arm, plan, SIGMA, FRICTION, drive_limits)
         return {"landing_x": plan.flight.landing_x, "landing_height": height,
                 "predicted_std": prediction.std,
                 "second_order_std": plan.second_order_landing_std,
@@ -149,14 +151,14 @@ def robustness_map(config: CellConfig, layout: MapLayout, trials: int, cache_dir
             except PlanningError as error:
                 point["reason"] = str(error)
                 continue
-            point.update(thrown(plan))
+            point.update(thrown(plan, torque_limits(spec.limit)))
     fixed = dataclasses.replace(config.planner, flight="fixed", objective="combined",
                                 torque_limits=(0.0, 0.0, 0.0))
     paper = plan_throw(config.arm, config.task, fixed, UNCERTAINTY)
     return {"sigma": SIGMA, "coulomb_friction": list(FRICTION), "trials": trials,
             "limits": [list(torque_limits(limit)) for limit in layout.limits],
             "points": points, "tables": [str(spec.path(cache_dir)) for spec in specs],
-            "paper": {**thrown(paper), "planning_time": paper.planning_time,
+            "paper": {**thrown(paper, None), "planning_time": paper.planning_time,
                       "release_x": paper.release_x}}
 
 
