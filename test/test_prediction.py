@@ -13,6 +13,7 @@ from throw_cell.params import load_config
 from throw_planner.model.arm import ArmModel
 from throw_planner.model.servo import JointServo
 from throw_planner.motion.ballistics import ThrowTask
+from throw_planner.search.plan_table import TableRange, build_plan_table, plan_from_table
 from throw_planner.search.planner import PlannerConfig, Uncertainty, plan_throw
 from throw_planner.sensitivity.uncertainty import MODEL_SOURCES
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
@@ -49,6 +50,22 @@ def _paper(servo: JointServo):
                            Uncertainty(SIGMA, 1.0), "combined"), None
 
 
+def _paper_on_the_floor():
+    """The shipped config's arm at 2 m on its floor, from a table over 1.5-2.5 m (the
+    robustness map's plan): the Coulomb friction turns the angles' slopes (d x_l / d
+    theta_2 0.12 at mu_c = 0, -0.07 at 0.5), which the expansion's cross term, from the
+    nominal friction pattern, does not (its theta(0) terms: 0.88 of the simulated std)."""
+    config = load_config(CONFIG / "throw_cell.yaml")
+    task = config.task.aimed_at(2.0, landing_height=0.0)
+    limits = (100.0, 100.0, 20.0)
+    planner = replace(config.planner, flight="free", objective="combined", torque_limits=limits)
+    uncertainty = Uncertainty(SIGMA, 1.0)
+    table = build_plan_table(config.arm, task, planner, uncertainty,
+                             TableRange((1.5, 2.5), 0.5, split=False))
+    return config.arm, plan_from_table(table, config.arm, task, planner, uncertainty), (
+        np.asarray(limits))
+
+
 def _robot(robot: str, landing_x: float, scale: float):
     config = load_config(CONFIG / f"{robot}.yaml")
     arm = replace(config.arm, servo=config.arm.servo.scaled(scale))
@@ -59,6 +76,7 @@ def _robot(robot: str, landing_x: float, scale: float):
 CASES = {
     "paper open loop": lambda: _paper(JointServo()),
     "paper pd": lambda: _paper(PAPER_SERVO),
+    "paper open loop 2 m floor": _paper_on_the_floor,
     "ur5 pd 0.5 m": lambda: _robot("ur5", 0.5, 1.0),
     "ur5 quarter gains 0.7 m": lambda: _robot("ur5", 0.7, 0.25),
     "ur5 open loop 0.7 m": lambda: _robot("ur5", 0.7, 0.0),

@@ -1,21 +1,23 @@
-"""A plan's landing prediction with the Coulomb friction thrown, not expanded.
+"""A plan's landing prediction with the Coulomb friction and the initial angles thrown.
 
 At a robust optimum the search drives the first-order Coulomb sensitivity to a residual
 of the joints' (the combined objective cancels them), and the friction moves a slow
 joint's reversal far from linearly: the expansion in mu_c then misses by factors (a UR5
-under a quarter of its gains at 0.7 m: 0.09 mm predicted, 1.38 mm simulated). Here the
-part in mu_c alone, D(mu) = x_l(mu) - x_l(0) with mu on every joint, is the plant's own
-landing at the Gauss-Legendre nodes of [a, b] (one batch of throws of the model's arm),
-its mean and variance under mu uniform there exact to the quadrature; the initial angles'
-part and their cross terms with mu are the second-order expansion's
-(`LandingExpansion.with_friction`). With the model sources asked for, each one's part
-is the plant's landing with that source alone at the 3-point Gauss-Hermite nodes 0 and
-+-sqrt(3) std: exact for a landing quadratic in the source, whose curvature the linear
-budget misses where the optimum cancelled the slope (the paper's arm under PD at 5 m: a
-wrist's viscous friction 0.25 mm by its slope, 3.9 mm by its curvature), thrown at the
-two Gauss-Legendre nodes of mu_c and averaged (the friction changes the source's slope).
-The sources add as independent. The paper's eq. 59 and the second-order figures stay
-beside it.
+under a quarter of its gains at 0.7 m: 0.09 mm predicted, 1.38 mm simulated), and so
+does its cross term of mu_c with theta(0), from the nominal friction pattern (the
+paper's arm at 2 m under 100 Nm: d x_l / d theta_2 0.12 at mu_c = 0, -0.07 at 0.5, the
+expansion's 0.24). Here the landing is the plant's own (one batch of throws of the
+model's arm) at the Gauss-Legendre nodes of mu_c in [a, b], and at each of them with
+every joint's theta(0) alone at the 3-point Gauss-Hermite nodes 0 and +-sqrt(3) sigma:
+exact to the quadratures for a landing quadratic in each angle, any smooth function of
+mu_c. The products of two joints' angles are the expansion's (`_joint_pairs_variance`).
+With the model sources asked for, each one's part is the plant's landing with that
+source alone at its Gauss-Hermite nodes: exact for a landing quadratic in the source,
+whose curvature the linear budget misses where the optimum cancelled the slope (the
+paper's arm under PD at 5 m: a wrist's viscous friction 0.25 mm by its slope, 3.9 mm by
+its curvature), thrown at the two Gauss-Legendre nodes of mu_c and averaged (the
+friction changes the source's slope). The sources add as independent. The paper's eq.
+59 and the second-order figures stay beside it.
 """
 
 from __future__ import annotations
@@ -64,21 +66,37 @@ def landing_prediction(arm: ArmModel, plan: ThrowPlan, initial_angle_std: float,
     program = TorqueProgram.of_plan(plan)
     # the model sources' nodes are thrown at mu_c's 2-point Gauss-Legendre nodes
     source_frictions = 0.5 * (low + high) + 0.5 * (high - low) * SOURCE_FRICTION_NODES
-    landings = simulate_throws(arm, program, np.zeros((len(frictions) + 3, 3)),
-                               np.concatenate([[0.0], source_frictions, frictions]),
+    step = HERMITE_NODE * initial_angle_std
+    angle_nodes = np.concatenate([np.zeros((1, 3)), step * np.eye(3), -step * np.eye(3)])
+    offsets = np.concatenate([np.zeros((3, 3)), np.tile(angle_nodes, (len(frictions), 1))])
+    landings = simulate_throws(arm, program, offsets,
+                               np.concatenate([[0.0], source_frictions,
+                                               np.repeat(frictions, len(angle_nodes))]),
                                PREDICTION_SUBSTEPS, landing_height=plan.flight.landing_height,
                                torque_limits=torque_limits).landing_x
-    response = landings[3:] - landings[0]  # D(mu)
-    friction_mean = float(weights @ response)
-    friction_variance = float(weights @ (response - friction_mean) ** 2)
-    shift, variance = plan.expansion.with_friction(initial_angle_std, (low, high),
-                                                   friction_mean, friction_variance)
+    at_nodes = landings[3:].reshape(len(frictions), len(angle_nodes))
+    centre = at_nodes[:, :1]
+    plus, minus = at_nodes[:, 1:4] - centre, at_nodes[:, 4:] - centre
+    angle_mean = (plus + minus) / 6.0  # per mu_c node and joint: weights 1/6, 2/3, 1/6
+    angle_variance = (plus * plus + minus * minus) / 6.0 - angle_mean * angle_mean
+    mean = centre[:, 0] - landings[0] + angle_mean.sum(axis=1)  # E[x_l - x_l(0) | mu_c]
+    shift = float(weights @ mean)
+    variance = float(weights @ angle_variance.sum(axis=1) + weights @ (mean - shift) ** 2
+                     + _joint_pairs_variance(plan, initial_angle_std))
     if model_uncertainty is not None:
         model_shift, model_variance = _model_moments(arm, plan, program, model_uncertainty,
                                                      source_frictions, landings[1:3],
                                                      torque_limits)
         shift, variance = shift + model_shift, variance + model_variance
     return LandingPrediction(shift, float(np.sqrt(variance)))
+
+
+def _joint_pairs_variance(plan: ThrowPlan, initial_angle_std: float) -> float:
+    """The variance of the initial angles' products theta_i theta_j (i < j), which the
+    per-joint nodes do not see: the expansion's, sigma^4 sum_{i<j} H_ij^2."""
+    hessian = plan.expansion.hessian[:3, :3]
+    off_diagonal = hessian - np.diag(np.diag(hessian))
+    return float(0.5 * initial_angle_std**4 * np.sum(off_diagonal * off_diagonal))
 
 
 def _model_moments(arm: ArmModel, plan: ThrowPlan, program: TorqueProgram,
