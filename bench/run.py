@@ -166,9 +166,10 @@ def main() -> None:
 
 
 def predictions(limited, config) -> None:
-    """(i) the cell's prediction of a plan (seven plant throws at mu_c's nodes), against the
-    plan's own time, for the paper's arm and the shipped real arms (their servos)."""
-    print("\n(i) the cell's landing prediction (the friction thrown at 6 nodes)")
+    """(i) the cell's prediction of a plan (45 plant throws at mu_c's and theta(0)'s nodes),
+    against the plan's own time, for the paper's arm and the shipped real arms (their
+    servos)."""
+    print("\n(i) the cell's landing prediction (45 throws at mu_c's and theta(0)'s nodes)")
     cases = [("paper 5 m", config.arm, config.task, limited, config)]
     for robot in ("ur5", "panda"):
         arm_config = load_config(CONFIG / f"{robot}.yaml")

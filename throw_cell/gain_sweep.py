@@ -119,7 +119,7 @@ def plot_gain_sweep(result: dict, path: Path) -> None:
     scales = [row["gain_scale"] for row in rows]
     figure, axes = plt.subplots(figsize=(6.0, 4.0))
     axes.semilogy(scales, [1e3 * row["predicted_std"] for row in rows], "o-",
-                  label="predicted (closed-loop, the friction thrown)")
+                  label="predicted (the plant at the sources' nodes)")
     axes.semilogy(scales, [1e3 * row["second_order_std"] for row in rows], "^:",
                   label="second-order expansion")
     axes.semilogy(scales, [1e3 * row["simulated_std"] for row in rows], "s--",
@@ -129,7 +129,9 @@ def plot_gain_sweep(result: dict, path: Path) -> None:
         axes.axvspan(min(saturated), max(scales), color="0.9", label="commands saturate")
     axes.set_xlabel("gain scale (0 = open loop)")
     axes.set_ylabel("landing std [mm]")
-    axes.set_title(f"x_l = {result['landing_x']:g} m")
+    refused = [f"{row['gain_scale']:g}" for row in result["rows"] if "reason" in row]
+    axes.set_title(f"x_l = {result['landing_x']:g} m" + (
+        f"; scale {', '.join(refused)} refused" if refused else ""))
     axes.legend()
     figure.tight_layout()
     figure.savefig(path, dpi=120)
