@@ -22,6 +22,7 @@ from throw_planner.search.planner import PlanningError, ThrowPlan, plan_throw
 from throw_planner.sensitivity.uncertainty import Uncertainty
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo, std_interval
 from throw_sim.plant import TorqueProgram
+from throw_sim.prediction import landing_prediction
 
 ROBOTS = ("ur5", "panda")
 # a floor row and a bin row of targets [m]; each row's last target is beyond the reach,
@@ -97,8 +98,10 @@ def _thrown(config: CellConfig, landing_x: float, height: float,
     motion, braking = plan.evaluation.motion, plan.follow_through
     speeds = np.max(np.abs(np.hstack([motion.theta_dot[:, 0], braking.theta_dot])), axis=1)
     torques = np.maximum(motion.peak_torque[0], braking.peak_torque)
-    point.update({"planning_time": plan.planning_time,
-                  "predicted_std": plan.second_order_landing_std,
+    prediction = landing_prediction(config.arm, plan, config.uncertainty.initial_angle_std,
+                                    config.uncertainty.friction_range, config.drive_limits)
+    point.update({"planning_time": plan.planning_time, "predicted_std": prediction.std,
+                  "second_order_std": plan.second_order_landing_std,
                   "simulated_std": result.landing_std, "std_low": low, "std_high": high,
                   "landing_mean": result.landing_mean,
                   "speed_fraction": (speeds / np.array(config.arm.velocity_limits)).tolist(),

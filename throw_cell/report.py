@@ -612,8 +612,9 @@ def real_arms_lines(a: dict) -> list[str]:
         lines += [f"### {robot} ({', '.join(data['joints'])})", "",
                   f"sigma = {data['sigma']} rad per joint, mu_c uniform in [0, "
                   f"{data['coulomb_friction']:g}] Nm (the config's uncertainty.*).", "",
-                  "| target (x_l, y_l) [m] | planned in [s] | predicted std [mm] | simulated "
-                  "std [mm] (95%) | peak speed / limit | peak torque / limit |",
+                  "| target (x_l, y_l) [m] | planned in [s] | predicted std [mm] (second "
+                  "order) | simulated std [mm] (95%) | peak speed / limit | peak torque / "
+                  "limit |",
                   "| --- | --- | --- | --- | --- | --- |"]
         for p in data["points"]:
             target = f"({p['landing_x']:g}, {p['landing_height']:g})"
@@ -621,7 +622,8 @@ def real_arms_lines(a: dict) -> list[str]:
                 lines.append(f"| {target} | | no plan; binding: {p['binding']} | | | |")
                 continue
             lines.append(
-                f"| {target} | {p['planning_time']:.2f} | {p['predicted_std'] * 1e3:.2f} | "
+                f"| {target} | {p['planning_time']:.2f} | {p['predicted_std'] * 1e3:.2f} "
+                f"({p['second_order_std'] * 1e3:.2f}) | "
                 f"{p['simulated_std'] * 1e3:.2f} ({p['std_low'] * 1e3:.2f} - "
                 f"{p['std_high'] * 1e3:.2f}) | "
                 f"{', '.join(f'{v:.2f}' for v in p['speed_fraction'])} | "
