@@ -5,19 +5,19 @@ of the joints' (the combined objective cancels them), and the friction moves a s
 joint's reversal far from linearly: the expansion in mu_c then misses by factors (a UR5
 under a quarter of its gains at 0.7 m: 0.09 mm predicted, 1.38 mm simulated), and so
 does its cross term of mu_c with theta(0), from the nominal friction pattern (the
-paper's arm at 2 m under 100 Nm: d x_l / d theta_2 0.12 at mu_c = 0, -0.07 at 0.5, the
-expansion's 0.24). Here the landing is the plant's own (one batch of throws of the
-model's arm) at the Gauss-Legendre nodes of mu_c in [a, b], and at each of them with
-every joint's theta(0) alone at the 3-point Gauss-Hermite nodes 0 and +-sqrt(3) sigma:
-exact to the quadratures for a landing quadratic in each angle, any smooth function of
-mu_c. The products of two joints' angles are the expansion's (`_joint_pairs_variance`).
-With the model sources asked for, each one's part is the plant's landing with that
-source alone at its Gauss-Hermite nodes: exact for a landing quadratic in the source,
-whose curvature the linear budget misses where the optimum cancelled the slope (the
-paper's arm under PD at 5 m: a wrist's viscous friction 0.25 mm by its slope, 3.9 mm by
-its curvature), thrown at the two Gauss-Legendre nodes of mu_c and averaged (the
-friction changes the source's slope). The sources add as independent. The paper's eq.
-59 and the second-order figures stay beside it.
+paper's arm at 2 m on the floor under 100 Nm: d x_l / d theta_2 0.12 at mu_c = 0, -0.07
+at 0.5, the expansion's 0.24). Here the landing is the plant's own (one batch of throws
+of the model's arm) at the Gauss-Legendre nodes of mu_c in [a, b], and at each of them
+with every joint's theta(0) alone at the 3-point Gauss-Hermite nodes 0 and +-sqrt(3)
+sigma: exact for a landing quadratic in each angle, to the Gauss-Legendre rule in mu_c
+(a polynomial of degree 11). The products of two joints' angles are the expansion's
+(`_joint_pairs_variance`). With the model sources asked for, each one's part is the
+plant's landing with that source alone at its Gauss-Hermite nodes: exact for a landing
+quadratic in the source, whose curvature the linear budget misses where the optimum
+cancelled the slope (the paper's arm under PD at 5 m: a wrist's viscous friction 0.25 mm
+by its slope, 3.9 mm by its curvature), thrown at the two Gauss-Legendre nodes of mu_c
+and averaged (the friction changes the source's slope). The sources add as independent.
+The paper's eq. 59 and the second-order figures stay beside it.
 """
 
 from __future__ import annotations
