@@ -52,7 +52,8 @@ def check_model_draws(arm: ArmModel, program: TorqueProgram,
     if lightest < 0:
         raise ValueError(f"a trial's payload would be {lightest:.4g} kg: "
                          "uncertainty.payload_mass_std needs a nominal arm.payload_mass of "
-                         "about 4 stds or more")
+                         "about 4 stds or more, or 0 for a massless ball (the paper's "
+                         "arm: config/massless_ball.yaml after config/throw_cell.yaml)")
     delays = draws["release_delay"]
     early, late = -program.release_time, program.end_time - program.release_time
     if np.any((delays < early) | (delays > late)):
