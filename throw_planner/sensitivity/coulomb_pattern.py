@@ -48,4 +48,6 @@ def coulomb_pattern(theta_dot: np.ndarray) -> np.ndarray:
     before a candidate's first are at rest)."""
     previous = np.concatenate([theta_dot[..., :1], theta_dot[..., :-1]], axis=-1)
     following = np.concatenate([theta_dot[..., 1:], theta_dot[..., -1:]], axis=-1)
-    return _coulomb_values(previous, theta_dot, following)
+    # the compiled ufunc may divide before its branch is taken: the flags are not results
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _coulomb_values(previous, theta_dot, following)
