@@ -7,7 +7,11 @@ import pytest
 from ros_harness import CONFIG
 
 from throw_cell.params import load_config
+from throw_planner.model.arm import ArmModel
+from throw_planner.model.servo import JointServo
+from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.planner import PlannerConfig, plan_throw
+from throw_planner.sensitivity.uncertainty import Uncertainty
 from throw_sim.model_trials import draw_model_perturbations, perturbed_throw
 from throw_sim.montecarlo import (
     campaign_summary,
@@ -15,7 +19,7 @@ from throw_sim.montecarlo import (
     run_monte_carlo,
     std_interval,
 )
-from throw_sim.plant import TorqueProgram
+from throw_sim.plant import TorqueProgram, simulate_throws
 
 TRIALS = 2000
 FREE = PlannerConfig(flight="free", torque_limits=(100.0, 100.0, 20.0))
@@ -91,13 +95,38 @@ def test_a_trial_applies_its_gain_offset_and_arm_errors(shipped):
     trial_arm, applied, delay = perturbed_throw(arm, program, {
         "torque_gain_2": 0.1, "torque_offset_3": -0.5, "link_mass_1": 0.01,
         "link_length_3": 0.002, "payload_mass": 0.003, "release_delay": 0.001})
-    np.testing.assert_allclose(applied.torque[:, 1], 1.1 * program.torque[:, 1])
-    np.testing.assert_allclose(applied.torque[:, 2], program.torque[:, 2] - 0.5)
-    np.testing.assert_array_equal(applied.torque[:, 0], program.torque[:, 0])
+    assert applied is program  # the actuators, not the command, are off
+    assert trial_arm.torque_gain == pytest.approx((0.0, 0.1, 0.0))
+    assert trial_arm.torque_offset == pytest.approx((0.0, 0.0, -0.5))
     assert trial_arm.link_masses[0] == pytest.approx(arm.link_masses[0] + 0.01)
     assert trial_arm.link_lengths[2] == pytest.approx(arm.link_lengths[2] + 0.002)
     assert trial_arm.payload_mass == pytest.approx(arm.payload_mass + 0.003)
     assert delay == 0.001
+
+
+def test_a_gain_error_scales_the_servos_feedback_too():
+    """A PD arm whose joint 2 applies 1.1 times its commands, thrown 0.01 rad off its
+    start, lands where an exact arm lands under 1.1 times the plan's torque and 1.1 times
+    joint 2's gains (the same applied torques, built independently)."""
+    servo = JointServo((700.0, 500.0, 4.0), (47.0, 34.0, 0.26), 1000.0, 0.1)
+    arm = dataclasses.replace(ArmModel(), servo=servo)
+    plan = plan_throw(arm, ThrowTask(landing_x=5.0), PlannerConfig(
+        flight="free", torque_limits=tuple(servo.planning_limits((100.0, 100.0, 20.0)))),
+        Uncertainty(0.005, 0.0))
+    program = TorqueProgram.of_plan(plan)
+    trial_arm, applied, _ = perturbed_throw(arm, program, {"torque_gain_2": 0.1})
+    scale = np.array([1.0, 1.1, 1.0])
+    scaled_servo = JointServo(tuple(scale * servo.kp), tuple(scale * servo.kd), servo.rate,
+                              servo.torque_reserve)
+    exact = dataclasses.replace(arm, servo=scaled_servo)
+    offset = np.array([[0.01, -0.01, 0.01]])
+    landed = simulate_throws(trial_arm, applied, offset, 0.0, 2).landing_x[0]
+    expected = simulate_throws(exact, dataclasses.replace(program, torque=program.torque * scale),
+                               offset, 0.0, 2).landing_x[0]
+    assert landed == pytest.approx(expected, abs=1e-9)
+    feed_forward_only = simulate_throws(arm, dataclasses.replace(
+        program, torque=program.torque * scale), offset, 0.0, 2).landing_x[0]
+    assert abs(feed_forward_only - expected) > 1e-4  # the feedback's share is visible
 
 
 def test_a_std_interval_covers_the_true_std():

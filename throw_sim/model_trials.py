@@ -2,11 +2,12 @@
 
 Each trial is the plant with its own arm (link masses, lengths, viscous friction,
 payload off by normal draws), its own actuators (applied torque (1 + k) tau + o per
-joint), its own start (theta(0) offsets, eq. 59), its own mu_c and its own release
-moment, run one trial at a time (a trial's arm is its own dynamics, which the batch
-kernel shares). The paper's two sources are drawn as in `montecarlo.draw_perturbations`
-(the budget's Coulomb term is the paper's magnitude mu_c^2 (d x_l/d mu_c)^2, not the
-variance of a random mu_c); the model sources here.
+joint of the servo's command tau, feedback included), its own start (theta(0) offsets,
+eq. 59), its own mu_c and its own release moment, run one trial at a time (a trial's arm
+is its own dynamics, which the batch kernel shares). The paper's two sources are drawn
+as in `montecarlo.draw_perturbations` (the budget's Coulomb term is the paper's
+magnitude mu_c^2 (d x_l/d mu_c)^2, not the variance of a random mu_c); the model sources
+here.
 """
 
 from __future__ import annotations
@@ -65,17 +66,22 @@ def check_model_draws(arm: ArmModel, program: TorqueProgram,
 
 def perturbed_throw(arm: ArmModel, program: TorqueProgram,
                     values: Mapping[str, float]) -> tuple[ArmModel, TorqueProgram, float]:
-    """One trial's arm, its applied torques (1 + k) tau + o and its release delay, from
-    the trial's value of every model source (missing sources: 0)."""
+    """One trial's arm (its actuators applying (1 + k) tau + o of every command tau), the
+    program it is sent and its release delay, from the trial's value of every model
+    source (missing sources: 0)."""
     def per_joint(kind: str) -> np.ndarray:
         return np.array([values.get(f"{kind}_{j + 1}", 0.0) for j in range(JOINT_COUNT)])
 
     changes = {name: tuple(np.asarray(getattr(arm, name), dtype=float) + per_joint(kind))
                for kind, name in ARM_FIELDS.items()}
     changes["payload_mass"] = arm.payload_mass + values.get("payload_mass", 0.0)
-    applied = replace(program, torque=program.torque * (1.0 + per_joint("torque_gain"))
-                      + per_joint("torque_offset"))
-    return replace(arm, **changes), applied, float(values.get("release_delay", 0.0))
+    # the trial's actuators on top of the arm's, on the servo's whole command (the plan's
+    # torque and the feedback): (1 + k)((1 + k_arm) tau + o_arm) + o
+    gain = 1.0 + per_joint("torque_gain")
+    changes["torque_gain"] = tuple(gain * (1.0 + np.asarray(arm.torque_gain)) - 1.0)
+    changes["torque_offset"] = tuple(gain * np.asarray(arm.torque_offset)
+                                     + per_joint("torque_offset"))
+    return replace(arm, **changes), program, float(values.get("release_delay", 0.0))
 
 
 def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
