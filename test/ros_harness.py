@@ -12,7 +12,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +32,9 @@ from throw_interfaces.action import RunMonteCarlo
 from throw_planner.search.plan_table import PlanTable, build_plan_table
 
 DEADLINE = 20.0  # [s] for anything a test waits on
+# [s] for a suite's start-up, not discovery: five processes loading rclpy, numpy and the
+# kernels on two cores, the first of a run from a cold page cache
+STARTUP_DEADLINE = 3 * DEADLINE
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "throw_cell.yaml"
 SIMULATORS = ["simulator_node", "simulator_node_2"]  # of a suite started with two
 # The planner's plan table (on by default) builds on a core for tens of seconds: off in
@@ -218,6 +221,14 @@ def wait_until(condition: Callable[[], bool], timeout: float = DEADLINE,
     while not condition():
         assert time.monotonic() < deadline, f"timed out waiting for {what}"
         time.sleep(0.01)
+
+
+def wait_for_ready(log: Path, names: Iterable[str], what: str = "the suite ready") -> None:
+    """Until every named node has logged its "ready" line in a suite's log (this suite's
+    own: a graph can still show the nodes of a suite a previous test stopped)."""
+    names = list(names)
+    wait_until(lambda: all(f"[{name}]: ready" in log.read_text() for name in names),
+               timeout=STARTUP_DEADLINE, what=what)
 
 
 def start_suite(params_file: Path, simulators: int = 1, log: Path | None = None,

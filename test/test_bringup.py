@@ -9,11 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from ros_harness import CONFIG, DEADLINE, start_suite, stop_suite, wait_until
+from ros_harness import CONFIG, DEADLINE, start_suite, stop_suite, wait_for_ready, wait_until
 
 pytestmark = pytest.mark.dds
 
-STARTUP_DEADLINE = 3 * DEADLINE  # [s]
 NODES = {"/planner_node", "/simulator_node", "/monte_carlo_node", "/recorder_node"}
 
 
@@ -46,10 +45,7 @@ def suite_up(harness, params: Path, log: Path, names: set[str], simulators: int 
     """
     process = start_suite(params, simulators, log, *options)
     try:
-        # start-up, not discovery: five processes loading rclpy, numpy and the kernels on
-        # two cores, the first of a run from a cold page cache
-        wait_until(lambda: all(f"[{name[1:]}]: ready" in log.read_text() for name in names),
-                   timeout=STARTUP_DEADLINE, what="every node ready")
+        wait_for_ready(log, (name[1:] for name in names), "every node ready")
         wait_until(lambda: node_names(harness) >= names, what="every node in the graph")
         yield process
     finally:

@@ -20,7 +20,15 @@ import yaml
 from action_msgs.msg import GoalStatus
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-from ros_harness import CONFIG, DEADLINE, action_client, start_suite, stop_suite, wait_until
+from ros_harness import (
+    CONFIG,
+    DEADLINE,
+    action_client,
+    start_suite,
+    stop_suite,
+    wait_for_ready,
+    wait_until,
+)
 
 from throw_cell.params import load_config, read_params_file
 from throw_interfaces.action import ExecuteThrow, Identify, RunMonteCarlo
@@ -51,9 +59,8 @@ def cell(tmp_path_factory):
     log = workdir / "up.log"
     process = start_suite(CONFIG, 1, log, "--params-file", str(plant))
     try:
-        wait_until(lambda: all(f"[{name}]: ready" in log.read_text() for name in
-                               ("planner_node", "simulator_node", "monte_carlo_node",
-                                "recorder_node")), what="the suite ready")
+        wait_for_ready(log, ("planner_node", "simulator_node", "monte_carlo_node",
+                             "recorder_node"))
         yield load_config([CONFIG, plant]), workdir
     finally:
         stop_suite(process)

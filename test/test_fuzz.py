@@ -15,7 +15,13 @@ from action_msgs.msg import GoalStatus
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from ros_harness import DEADLINE, Cell, action_client, set_parameter, suite_params
+from ros_harness import (
+    STARTUP_DEADLINE,
+    Cell,
+    action_client,
+    set_parameter,
+    suite_params,
+)
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from throw_cell.messages import compact_torques, duration, seconds, torque_program
@@ -59,7 +65,7 @@ def cell(workdir):
 @pytest.fixture(scope="module")
 def plan_client(harness, cell):
     client = harness.node.create_client(PlanThrow, "plan_throw")
-    assert client.wait_for_service(DEADLINE)
+    assert client.wait_for_service(STARTUP_DEADLINE)  # the cell has just been started
     return client
 
 
@@ -288,7 +294,7 @@ def recorder_clients(harness, cell):
     clients = (harness.node.create_client(StartRecording, "/recorder_node/start"),
                harness.node.create_client(StopRecording, "/recorder_node/stop"))
     for client in clients:
-        assert client.wait_for_service(DEADLINE)
+        assert client.wait_for_service(STARTUP_DEADLINE)  # the cell has just been started
     return clients
 
 

@@ -14,7 +14,14 @@ import pytest
 import yaml
 from described_arms import CONFIG, described, tool_state
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ros_harness import DEADLINE, action_client, start_suite, stop_suite, wait_until
+from ros_harness import (
+    DEADLINE,
+    action_client,
+    start_suite,
+    stop_suite,
+    wait_for_ready,
+    wait_until,
+)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -44,9 +51,8 @@ def ur5_cell(tmp_path_factory):
     log = workdir / "up.log"
     process = start_suite(params, 1, log)
     try:
-        wait_until(lambda: all(f"[{name}]: ready" in log.read_text() for name in
-                               ("planner_node", "simulator_node", "monte_carlo_node")),
-                   what="the UR5 suite ready")
+        wait_for_ready(log, ("planner_node", "simulator_node", "monte_carlo_node"),
+                       "the UR5 suite ready")
         yield process
     finally:
         stop_suite(process)

@@ -27,6 +27,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import (
     DEADLINE,
     SIMULATORS,
+    STARTUP_DEADLINE,
     Cell,
     bag_records,
     boolean,
@@ -79,11 +80,13 @@ def clients(harness):
 
 
 def wait_ready(clients, names=None) -> None:
-    """Every node's server (clients are keyed by node name) answers."""
+    """Every node's server (clients are keyed by node name) answers, within a start-up's
+    deadline (the nodes may have just been started)."""
     for name in names or clients:
         client = clients[name]
-        ready = (client.wait_for_server(DEADLINE) if isinstance(client, LockedActionClient)
-                 else client.wait_for_service(DEADLINE))
+        ready = (client.wait_for_server(STARTUP_DEADLINE)
+                 if isinstance(client, LockedActionClient)
+                 else client.wait_for_service(STARTUP_DEADLINE))
         assert ready, f"{name} did not come up"
 
 

@@ -37,6 +37,7 @@ from ros_harness import (
     stop_suite,
     string_array,
     suite_params,
+    wait_for_ready,
     wait_until,
 )
 from sensor_msgs.msg import JointState
@@ -69,12 +70,19 @@ def params_file(workdir) -> Path:
 
 @pytest.fixture(scope="module")
 def suite(params_file, workdir, harness):
-    """The whole suite, up until every server answers."""
-    process = start_suite(params_file, simulators=2, log=workdir / "up.log")
-    node = harness.node
-    wait_until(lambda: node.count_services("/plan_throw") > 0, what="plan_throw")
+    """The whole suite, up until every server answers; stopped however its start ends
+    (none of it answers in a later module's place)."""
+    log = workdir / "up.log"
+    process = start_suite(params_file, simulators=2, log=log)
+    try:
+        wait_for_ready(log, ("planner_node", *SIMULATORS, "monte_carlo_node",
+                             "recorder_node"))
+        wait_until(lambda: harness.node.count_services("/plan_throw") > 0, what="plan_throw")
+    except BaseException:
+        stop_suite(process)
+        raise
     yield process
-    assert stop_suite(process) == 0, (workdir / "up.log").read_text()
+    assert stop_suite(process) == 0, log.read_text()
 
 
 @pytest.fixture(scope="module")
