@@ -330,6 +330,7 @@ def test_parallel_kernels_start_from_one_launcher_thread_once_asked(monkeypatch)
     assert outcome and outcome[0][0].startswith("throw_kernels"), "the launcher waited on itself"
 
 
+@pytest.mark.slow
 def test_kept_freed_memory_spares_the_page_faults_of_a_sweep():
     """With glibc's thresholds fixed, a sweep's arrays come back from the heap: another
     sweep of the same size takes (almost) no page faults. The control gives the memory

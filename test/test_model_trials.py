@@ -49,6 +49,7 @@ def campaigns(shipped):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper", "free"])
 def test_the_simulated_spread_is_the_budgets(campaigns, name):
     plan, result = campaigns[name]

@@ -371,6 +371,7 @@ def test_the_cli_builds_and_inspects_a_table(tmp_path, capsys):
     assert "plan table not usable: unreadable" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_robustness_map_is_the_cold_plans_thrown_and_cached(config, tmp_path):
     """A one-point map: its predictions are the cold plan's, its std a batch Monte-Carlo's,
     and a second map reads the table from the cache."""

@@ -229,6 +229,7 @@ def test_goal_fields_carry_the_reference_and_the_gains(paper_plan):
         with_gain_scale(replace(arm, servo=JointServo()), 1.0)
 
 
+@pytest.mark.slow
 def test_a_gain_sweep_from_the_command_line(tmp_path, capsys):
     """`throw-cell gains` on the paper's arm with a servo of its own: the open loop's
     spread, the servo's far smaller one (predicted and simulated alike), a scale whose
