@@ -2,7 +2,7 @@
 
 For each torque limit and row of targets (the floor, a raised bin) a plan table of
 `combined` free-flight plans (sigma, mu_c uniform in [0, 1]); each entry's plan is
-thrown in a batch Monte-Carlo by drives saturating at the map's limits and its std set
+thrown in a batch Monte-Carlo by drives saturating at its table's torque limits, its std set
 against the cell's prediction (`prediction.landing_prediction`) and the second order.
 The tables are cached like the planner node's (`throw_cell.plan_tables`), so a second
 report with the same parameters only runs the Monte-Carlo.
