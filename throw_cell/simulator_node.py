@@ -369,7 +369,7 @@ class SimulatorNode(CellNode):
                     "s): its first samples may be missing there")
 
     def perturbed(self, arm, program, values: dict[str, float], trial_id: int):
-        """The simulated arm (plant.*'s) with a goal's model errors, its applied torques
+        """The simulated arm (plant.*'s) with a goal's model errors, the program it is sent
         and its release delay; ValueError says which is wrong."""
         if not all(math.isfinite(v) for v in values.values()):
             raise ValueError("model perturbation fields must be finite")

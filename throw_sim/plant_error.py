@@ -66,8 +66,9 @@ class PlantError:
 
     def true_throw(self, arm: ArmModel,
                    program: TorqueProgram) -> tuple[ArmModel, TorqueProgram, float]:
-        """The true arm, the torques its actuators apply for the commanded program, and
-        its mean release delay [s]; ValueError if the errors make an impossible arm."""
+        """The true arm (its actuators' errors on every command), the program it is
+        sent and its mean release delay [s]; ValueError if the errors make an impossible
+        arm."""
         if not self.model:  # the model's arm: no copy of it on every throw
             return arm, program, 0.0
         try:
@@ -77,8 +78,9 @@ class PlantError:
 
     def trial_throw(self, arm: ArmModel, program: TorqueProgram, goal: Mapping[str, float],
                     trial_id: int) -> tuple[ArmModel, TorqueProgram, float]:
-        """One trial's arm, applied torques and release delay: the true arm's with the
-        goal's model errors (`model_trials.perturbed_throw`) on top, and the jitter."""
+        """One trial's arm, the program it is sent and its release delay: the true arm's
+        with the goal's model errors (`model_trials.perturbed_throw`) on top, and the
+        jitter."""
         true_arm, true_program, delay = self.true_throw(arm, program)
         trial_arm, applied, goal_delay = perturbed_throw(true_arm, true_program, goal)
         return trial_arm, applied, delay + goal_delay + float(self.release_jitter(

@@ -76,9 +76,9 @@ def landing_prediction(arm: ArmModel, plan: ThrowPlan, initial_angle_std: float,
                                torque_limits=torque_limits).landing_x
     at_nodes = landings[3:].reshape(len(frictions), len(angle_nodes))
     centre = at_nodes[:, :1]
-    plus, minus = at_nodes[:, 1:4] - centre, at_nodes[:, 4:] - centre
-    angle_mean = (plus + minus) / 6.0  # per mu_c node and joint: weights 1/6, 2/3, 1/6
-    angle_variance = (plus * plus + minus * minus) / 6.0 - angle_mean * angle_mean
+    # per mu_c node and joint
+    angle_mean, angle_variance = _hermite_moments(at_nodes[:, 4:] - centre,
+                                                  at_nodes[:, 1:4] - centre)
     mean = centre[:, 0] - landings[0] + angle_mean.sum(axis=1)  # E[x_l - x_l(0) | mu_c]
     shift = float(weights @ mean)
     variance = float(weights @ angle_variance.sum(axis=1) + weights @ (mean - shift) ** 2
@@ -89,6 +89,14 @@ def landing_prediction(arm: ArmModel, plan: ThrowPlan, initial_angle_std: float,
                                                      torque_limits)
         shift, variance = shift + model_shift, variance + model_variance
     return LandingPrediction(shift, float(np.sqrt(variance)))
+
+
+def _hermite_moments(low: np.ndarray,
+                     high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance of a landing offset by the 3-point Gauss-Hermite rule, from its
+    values at -sqrt(3) std and +sqrt(3) std (0 at the centre; weights 1/6, 2/3, 1/6)."""
+    mean = (low + high) / 6.0
+    return mean, (low * low + high * high) / 6.0 - mean * mean
 
 
 def _joint_pairs_variance(plan: ThrowPlan, initial_angle_std: float) -> float:
@@ -103,7 +111,7 @@ def _model_moments(arm: ArmModel, plan: ThrowPlan, program: TorqueProgram,
                    uncertainty: Uncertainty, frictions: np.ndarray, nominal: np.ndarray,
                    torque_limits: np.ndarray | None) -> tuple[float, float]:
     """The model sources' mean shift and variance, each source's by its Gauss-Hermite
-    nodes (weights 2/3 at 0, 1/6 at +-sqrt(3) std) thrown at each mu_c of frictions
+    nodes (`_hermite_moments`) thrown at each mu_c of frictions
     (nominal: the landings there without the source) and averaged over them, summed."""
     shift = variance = 0.0
     for source, std in uncertainty.source_stds().items():
@@ -116,8 +124,7 @@ def _model_moments(arm: ArmModel, plan: ThrowPlan, program: TorqueProgram,
                 trial_arm, applied, np.zeros((len(frictions), 3)), frictions,
                 PREDICTION_SUBSTEPS, landing_height=plan.flight.landing_height,
                 release_delay=delay, torque_limits=torque_limits).landing_x - nominal)
-        low, high = offsets
-        mean = (low + high) / 6.0
+        mean, spread = _hermite_moments(*offsets)
         shift += float(np.mean(mean))
-        variance += float(np.mean((low * low + high * high) / 6.0 - mean * mean))
+        variance += float(np.mean(spread))
     return shift, variance
