@@ -259,9 +259,9 @@ def search_free_flight(arm: ArmModel, task: ThrowTask, sample_time: float, torqu
     for cheap, z, _, _ in results:
         evaluation, why = evaluate_flights(arm, task, z[None], sample_time, config,
                                            torque_limits)
-        feasible = why[0] == "" and not braking_reason(arm, task, evaluation, torque_limits,
-                                                        config)
-        value = float(full(evaluation)[0]) if np.isfinite(cheap) and feasible else np.inf
+        usable = why[0] == "" and not braking_reason(arm, task, evaluation, torque_limits,
+                                                      config)
+        value = float(full(evaluation)[0]) if np.isfinite(cheap) and usable else np.inf
         ranked.append((value, cheap, z, evaluation))
     value, cheap, z, evaluation = min(ranked, key=lambda result: result[:2])
     if not np.isfinite(cheap):
