@@ -52,6 +52,7 @@
         max_release_speed: 15.0            # [m/s]
         singularity_margin: 0.1            # smallest |sin theta_2| on the way
         refine_starts: 3                   # grid throws refined with SLSQP
+        prediction_evaluations: 100        # then Nelder-Mead on the plant's prediction (0: off)
       table:                               # planner_node's plan table (node parameter plan_table)
         landing_x_range: [3.0, 7.0]        # targets x_l [m] at task.landing_height
         step: 0.25                         # [m]

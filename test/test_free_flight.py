@@ -155,6 +155,20 @@ def test_the_simulated_spread_is_the_second_order_prediction(free_plans, name, a
     assert plan.search["refine_gain"] >= 1.0
 
 
+def test_the_search_counts_the_grids_feasible_throws(arm, free_plans):
+    """The plan's coarse_feasible is the grid's count of feasible throws, evaluated here
+    on the grid's time step with the search's first objective."""
+    task, limits, plan, _, _ = free_plans["5 m"]
+    config = free_config(limits)
+    grid = free_flight.coarse_grid(free_flight.search_box(arm, task, config.free))
+    evaluation, why = free_flight.evaluate_flights(arm, task, grid, 4e-3, config.free, limits)
+    values = objective_value(evaluation, "initial_angle", Uncertainty(SIGMA, 0.0))
+    feasible = int(np.sum((why == "") & np.isfinite(values)))
+    assert 1 < feasible < len(grid)
+    assert plan.search["coarse_feasible"] == feasible
+    assert plan.search["coarse_candidates"] == len(grid)
+
+
 def test_the_paper_target_is_many_times_more_accurate_than_the_papers_optimum(
         arm, task, free_plans):
     paper = plan_throw(arm, task, PlannerConfig(), Uncertainty(SIGMA, 0.0), "initial_angle")

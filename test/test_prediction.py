@@ -13,12 +13,18 @@ from throw_cell.params import load_config
 from throw_planner.model.arm import ArmModel
 from throw_planner.model.servo import JointServo
 from throw_planner.motion.ballistics import ThrowTask
-from throw_planner.search.plan_table import TableRange, build_plan_table, plan_from_table
+from throw_planner.search.plan_table import (
+    TableRange,
+    build_plan_table,
+    plan_from_table,
+    table_key,
+)
 from throw_planner.search.planner import PlannerConfig, Uncertainty, plan_throw
+from throw_planner.search.prediction_refine import refine_on_samples
 from throw_planner.sensitivity.uncertainty import MODEL_SOURCES
 from throw_sim.montecarlo import draw_perturbations, run_monte_carlo
 from throw_sim.plant import TorqueProgram, integrate_numpy
-from throw_sim.prediction import landing_prediction
+from throw_sim.prediction import PlantPrediction, landing_prediction
 
 TRIALS = 2000
 SIGMA, FRICTION = 0.005, (0.0, 1.0)
@@ -137,3 +143,71 @@ def test_the_model_sources_curvature_is_in_the_prediction():
     slope = landing_prediction(arm, plan, SIGMA, FRICTION, drives).std ** 2 + (
         plan.budget.variance_of(MODEL_SOURCES))
     assert simulated / np.sqrt(slope) > 1.1, (simulated, np.sqrt(slope))
+
+
+def test_nelder_mead_on_samples_finds_a_minimum_and_keeps_out_of_the_infeasible():
+    """A quadratic bowl whose minimum lies 1 cm from the start, with the half-space
+    z_0 > start_0 + 5 mm infeasible (inf): the constrained minimum on its edge."""
+    start = np.array([0.5, 1.5, 0.5, 0.4])
+    minimum = start + np.array([0.01, -0.015, 0.005, 0.01])
+    calls = []
+
+    def bowl(z):
+        calls.append(z)
+        return np.inf if z[0] > start[0] + 0.005 else float(np.sum((z - minimum) ** 2))
+
+    z, value, count = refine_on_samples(start, bowl, 400)
+    assert count == len(calls) <= 400
+    assert z[0] <= start[0] + 0.005
+    np.testing.assert_allclose(z[1:], minimum[1:], atol=2e-3)
+    assert z[0] == pytest.approx(start[0] + 0.005, abs=2e-3)
+    assert value == bowl(z) < bowl(start)
+    _, _, capped = refine_on_samples(start, bowl, 20)
+    assert capped <= 21  # scipy's budget: one over at most, within its last step
+
+
+@pytest.mark.slow
+def test_the_plan_refined_on_the_prediction_lands_tighter():
+    """The shipped config's arm at 2.2 m on its floor, 100 Nm (the issue's worst ratio):
+    the last refine on the plant's prediction against the expansion's optimum, both
+    thrown 2000 times by the independent plant: its RMS error far lower, as predicted."""
+    config = load_config(CONFIG / "throw_cell.yaml")
+    task = config.task.aimed_at(2.2, landing_height=0.0)
+    limits = (100.0, 100.0, 20.0)
+    planner = replace(config.planner, flight="free", objective="combined", torque_limits=limits)
+    assert planner.prediction is not None and planner.free.prediction_evaluations > 0
+    uncertainty = Uncertainty(SIGMA, 1.0)
+    expansions = plan_throw(config.arm, task, replace(planner, prediction=None), uncertainty)
+    refined = plan_throw(config.arm, task, planner, uncertainty)
+    rng = np.random.default_rng(12)
+    offsets, frictions = rng.normal(0.0, SIGMA, (TRIALS, 3)), rng.uniform(*FRICTION, TRIALS)
+
+    def rms_error(plan) -> float:
+        landings = independent_landings(config.arm, plan, offsets, frictions)
+        return float(np.sqrt(np.mean((landings - task.landing_x) ** 2)))
+
+    search = refined.search
+    assert search["prediction_refined"] < search["prediction_start"]
+    assert 0 < search["prediction_evaluations"] <= planner.free.prediction_evaluations + 1
+    prediction = landing_prediction(config.arm, refined, SIGMA, FRICTION, np.asarray(limits))
+    assert search["prediction_refined"] == pytest.approx(prediction.rms_error, rel=1e-9)
+    simulated = rms_error(refined)
+    assert 0.9 <= simulated / prediction.rms_error <= 1.1, (simulated, prediction.rms_error)
+    assert simulated < 0.7 * rms_error(expansions), (simulated, rms_error(expansions))
+
+
+def test_the_prediction_is_part_of_a_plan_tables_key():
+    config = load_config(CONFIG / "throw_cell.yaml")
+    table_range = TableRange((3.0, 4.0), 0.5)
+
+    def key(planner):
+        return table_key(config.arm, config.task, planner, config.uncertainty, table_range)
+
+    planner = config.planner
+    assert isinstance(planner.prediction, PlantPrediction)
+    keys = {key(planner), key(replace(planner, prediction=None)),
+            key(replace(planner, prediction=PlantPrediction("another plant"))),
+            key(replace(planner, free=replace(planner.free, prediction_evaluations=50)))}
+    assert len(keys) == 4
+    with pytest.raises(ValueError, match="prediction_evaluations"):
+        replace(planner.free, prediction_evaluations=-1)

@@ -464,6 +464,10 @@ def format_plan(p: dict) -> str:
         s = p["search"]
         lines.append(f"free-flight search   {s['coarse_feasible']} of {s['coarse_candidates']} "
                      f"grid throws feasible; refine gain {s['refine_gain']:.2f}x")
+        if "prediction_refined" in s:
+            lines.append(f"prediction refine    rms error {s['prediction_start'] * 1e3:.2f} -> "
+                         f"{s['prediction_refined'] * 1e3:.2f} mm in "
+                         f"{s['prediction_evaluations']} predictions")
     return "\n".join([*lines, "", format_budget(p)])
 
 

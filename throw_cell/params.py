@@ -30,6 +30,7 @@ from throw_planner.search.free_flight import FreeFlightConfig
 from throw_planner.search.plan_table import TableRange
 from throw_planner.search.planner import FLIGHTS, OBJECTIVES, PlannerConfig, Uncertainty
 from throw_sim.plant_error import PlantError
+from throw_sim.prediction import PlantPrediction
 
 PACKAGE = "throw_cell"
 
@@ -148,6 +149,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "free flight: smallest |sin theta_2| along the motion", 0.0, 0.99),
     ParameterSpec("planner.free.refine_starts", 3,
                   "free flight: best grid throws refined with SLSQP", 1, 20),
+    ParameterSpec("planner.free.prediction_evaluations", 100,
+                  "free flight: the last refine's landing predictions (the plant thrown at "
+                  "the quadrature nodes of theta(0) and mu_c; Nelder-Mead from the "
+                  "expansion's optimum); 0 = none (the second-order optimum)", 0, 10000),
     ParameterSpec("planner.table.landing_x_range", [3.0, 7.0],
                   "targets x_l [m] of the planner node's plan table (node parameter "
                   "plan_table), at task.landing_height"),
@@ -366,11 +371,14 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
     free = FreeFlightConfig(tuple(v["planner.free.motion_time_range"]),
                             tuple(v["planner.free.flight_time_range"]),
                             v["planner.free.max_release_speed"],
-                            v["planner.free.singularity_margin"], v["planner.free.refine_starts"])
+                            v["planner.free.singularity_margin"], v["planner.free.refine_starts"],
+                            v["planner.free.prediction_evaluations"])
     planner = PlannerConfig(v["planner.sample_time"], tuple(v["planner.release_x_range"]),
                             v["planner.sweep_step"], v["planner.refine_tolerance"],
                             v["planner.objective"], torque_limits,
-                            v["planner.flight"], free, tuple(v["planner.braking_time_range"]))
+                            v["planner.flight"], free, tuple(v["planner.braking_time_range"]),
+                            PlantPrediction() if v["planner.free.prediction_evaluations"]
+                            else None)
     uncertainty = Uncertainty(
         v["uncertainty.initial_angle_std"], v["uncertainty.coulomb_friction"],
         *(tuple(v[f"uncertainty.{kind}_std"]) for kind in PER_JOINT_SOURCES),

@@ -17,12 +17,16 @@ quadratic in the source, whose curvature the linear budget misses where the opti
 cancelled the slope (the paper's arm under PD at 5 m: a wrist's viscous friction 0.25 mm
 by its slope, 3.9 mm by its curvature), thrown at the two Gauss-Legendre nodes of mu_c
 and averaged (the friction changes the source's slope). The sources add as independent.
-The paper's eq. 59 and the second-order figures stay beside it.
+The paper's eq. 59 and the second-order figures stay beside it. `PlantPrediction` hands it
+to the planner, whose free flight's last refine minimizes it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
 
 import numpy as np
 
@@ -48,6 +52,34 @@ class LandingPrediction:
     @property
     def rms_error(self) -> float:
         return float(np.hypot(self.shift, self.std))
+
+
+@cache
+def plant_digest() -> str:
+    """A hash of the plant's source (throw_sim): a changed prediction changes plans."""
+    digest = hashlib.sha256()
+    plant = Path(__file__).parent
+    for source in sorted(plant.rglob("*.py")):
+        digest.update(source.relative_to(plant).as_posix().encode() + b"\0"
+                      + source.read_bytes())
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class PlantPrediction:
+    """`landing_prediction` as the planner's `LandingPredictor` (PlannerConfig.prediction);
+    its source's digest is in plan tables' keys."""
+
+    digest: str = field(default_factory=plant_digest)
+
+    def rms_error(self, arm: ArmModel, plan: ThrowPlan, objective: str,
+                  torque_limits: tuple[float, ...]) -> float:
+        """The drives' limits are the plan's with the servo's reserve."""
+        uncertainty = plan.uncertainty
+        drive_limits = np.asarray(torque_limits, dtype=float) / (1.0 - arm.servo.torque_reserve)
+        return landing_prediction(arm, plan, uncertainty.objective_angle_std(objective),
+                                  uncertainty.objective_friction(objective),
+                                  drive_limits).rms_error
 
 
 def landing_prediction(arm: ArmModel, plan: ThrowPlan, initial_angle_std: float,

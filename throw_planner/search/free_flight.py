@@ -72,6 +72,7 @@ class FreeFlightConfig:
     max_release_speed: float = 15.0  # [m/s]
     singularity_margin: float = 0.1  # min |sin theta_2| along the motion
     refine_starts: int = 3
+    prediction_evaluations: int = 0  # the last refine's plant predictions (0: none)
     # the follow-through's T_b range [s]: PlannerConfig sets its braking_time_range here, so
     # that a throw is chosen only if the arm can brake after it within the limits
     braking_time_range: tuple[float, float] = BRAKING_TIME_RANGE
@@ -91,6 +92,9 @@ class FreeFlightConfig:
         if self.refine_starts < 1:
             raise ValueError(f"planner.free.refine_starts must be at least 1, "
                              f"got {self.refine_starts}")
+        if self.prediction_evaluations < 0:
+            raise ValueError("planner.free.prediction_evaluations must be non-negative, "
+                             f"got {self.prediction_evaluations}")
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,9 @@ torque limit's edge a few
 narrow pockets would. So a new table is split (`split_table`): its intervals are probed
 at their midpoints down to 1/2**SPLIT_DEPTH of a step, and a probe that would refine
 becomes an entry with its refined plan (down to SPLIT_WIDTH at a branch's switch).
+With the plant's prediction (`PlannerConfig.prediction`), the polished entries are refined
+on it (`predict_table`) before the split, and so is a request's plan that refines; the
+entries' values stay their expansion's, which the interpolation's promise compares.
 
 A table is valid for one set of parameters: `table_key` hashes every one that changes a
 plan (arm, task but its landing x, planner, uncertainty, the table's range) and the
@@ -55,6 +58,8 @@ from throw_planner.search.planner import (
     free_flight_residuals,
     free_flight_values,
     plan_throw,
+    refine_by_prediction,
+    throw_of,
 )
 from throw_planner.sensitivity.linearization import ReleaseEvaluation
 from throw_planner.sensitivity.second_order import landing_expansions
@@ -138,13 +143,6 @@ def table_key(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
                   "table": _plain(table_range)}
     text = json.dumps(parameters, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
-
-
-def throw_of(plan: ThrowPlan) -> np.ndarray:
-    """A free plan's throw z = (x_r, y_r, T, t_r)."""
-    release = plan.evaluation.motion.release
-    return np.array([release.position[0, 0], release.position[1, 0], plan.flight.flight_time,
-                     release.time[0]])
 
 
 @dataclass(frozen=True)
@@ -281,9 +279,11 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
                      progress: Callable[[int, int], None] = lambda done, total: None
                      ) -> PlanTable:
     """Cold free-flight plans at the range's targets (task's landing height, planner's
-    objective), then polished (`polish_table`) and, if the range says so, split
-    (`split_table`); `stop` is asked before each target (BuildStoppedError)."""
+    objective), then polished (`polish_table`), refined on the planner's prediction if it
+    has one (`predict_table`) and, if the range says so, split (`split_table`); `stop` is
+    asked before each target (BuildStoppedError)."""
     started = time.perf_counter()
+    cold = dataclasses.replace(planner, prediction=None)
     targets = table_range.targets
     throws, values = np.full((len(targets), 4), np.nan), np.full(len(targets), np.inf)
     intervals = np.zeros(len(targets), dtype=int)
@@ -292,7 +292,7 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
         if stop():
             raise BuildStoppedError(f"stopped after {k} of {len(targets)} targets")
         try:
-            plan = plan_throw(arm, task.aimed_at(float(landing_x)), planner, uncertainty,
+            plan = plan_throw(arm, task.aimed_at(float(landing_x)), cold, uncertainty,
                               flight="free")
             throws[k], values[k] = throw_of(plan), plan.search["refined"]
             intervals[k] = _intervals(plan.evaluation)
@@ -304,6 +304,8 @@ def build_plan_table(arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
                       planner.objective, task.landing_height, targets, throws, intervals,
                       values, tuple(reasons), times, 0.0)
     table = polish_table(table, arm, task, planner, uncertainty, stop)
+    if planner.prediction is not None and planner.free.prediction_evaluations > 0:
+        table = predict_table(table, arm, task, planner, uncertainty, stop)
     if table_range.split:
         table = split_table(table, arm, task, planner, uncertainty, stop)
     return dataclasses.replace(table, build_time=time.perf_counter() - started)
@@ -359,6 +361,29 @@ def polish_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: Plan
             break
     return dataclasses.replace(table, throws=throws, values=values, intervals=intervals,
                                reasons=tuple(reasons), planning_times=times)
+
+
+def predict_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
+                  uncertainty: Uncertainty, stop: Callable[[], bool]) -> PlanTable:
+    """Each entry refined on the planner's prediction (`refine_by_prediction`); the
+    time goes to the entry's plan."""
+    throws, values = table.throws.copy(), table.values.copy()
+    intervals, times = table.intervals.copy(), table.planning_times.copy()
+    for k in np.flatnonzero([not why for why in table.reasons]):
+        if stop():
+            raise BuildStoppedError("stopped while refining the table on the prediction")
+        started = time.perf_counter()
+        target = task.aimed_at(float(table.landing_x[k]))
+        evaluation, _ = evaluate_flights(arm, target, throws[k][None], planner.sample_time,
+                                         planner.free, planner.torque_limits, intervals[k:k + 1])
+        plan = refine_by_prediction(arm, target, planner, finish_plan(
+            arm, target, planner, "free", table.objective, evaluation, None, uncertainty,
+            started, {}), started)
+        throws[k], values[k] = throw_of(plan), plan.search["refined"]
+        intervals[k] = _intervals(plan.evaluation)
+        times[k] += plan.planning_time
+    return dataclasses.replace(table, throws=throws, values=values, intervals=intervals,
+                               planning_times=times)
 
 
 def split_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: PlannerConfig,
@@ -425,10 +450,13 @@ def plan_from_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: P
 
     def plan_of(candidate: tuple, refined: bool) -> ThrowPlan:
         value, chosen, expansion = candidate
-        return finish_plan(arm, task, planner, "free", table.objective, chosen, None,
+        plan = finish_plan(arm, task, planner, "free", table.objective, chosen, None,
                            uncertainty, started, {"table_promise": promise, "refined": value,
                                                   "table_refine": refined},
                            source="table", expansion=expansion)
+        if refined and planner.prediction is not None and planner.free.prediction_evaluations:
+            return refine_by_prediction(arm, task, planner, plan, started)
+        return plan
 
     # The first start (between the entries) alone when it keeps their promise and brakes:
     # the entries' own throws and a refine only when it does not.

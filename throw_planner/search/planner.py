@@ -29,8 +29,11 @@ from throw_planner.search.free_flight import (
     FreeFlightConfig,
     FreeFlightError,
     counted_reasons,
+    evaluate_flights,
+    search_box,
     search_free_flight,
 )
+from throw_planner.search.prediction_refine import LandingPredictor, refine_on_samples
 from throw_planner.sensitivity import kernel as sensitivity_kernel
 from throw_planner.sensitivity.linearization import (
     ReleaseEvaluation,
@@ -69,6 +72,9 @@ class PlannerConfig:
     flight: str = "fixed"  # fixed: the task's parabola (the paper); free: chosen
     free: FreeFlightConfig = field(default_factory=FreeFlightConfig)
     braking_time_range: tuple[float, float] = BRAKING_TIME_RANGE  # follow-through T_b [s]
+    # the plant's landing prediction, which free flight's last refine minimizes for
+    # free.prediction_evaluations predictions (`prediction_refine`); None: the expansion's
+    prediction: LandingPredictor | None = None
 
     def __post_init__(self) -> None:
         check_flight(self.flight)
@@ -411,8 +417,66 @@ def _plan_free_flight(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
     figures = {"coarse_candidates": search.coarse_candidates,
                "coarse_feasible": search.coarse_feasible, "coarse_best": search.coarse_best,
                "refined": search.refined, "refine_gain": search.refine_gain}
-    return finish_plan(arm, task, config, "free", objective, search.evaluation, None,
+    plan = finish_plan(arm, task, config, "free", objective, search.evaluation, None,
                        uncertainty, started, figures)
+    if config.prediction is None or config.free.prediction_evaluations == 0:
+        return plan
+    return refine_by_prediction(arm, task, config, plan, started)
+
+
+def throw_of(plan: ThrowPlan) -> np.ndarray:
+    """A free plan's throw z = (x_r, y_r, T, t_r)."""
+    release = plan.evaluation.motion.release
+    return np.array([release.position[0, 0], release.position[1, 0], plan.flight.flight_time,
+                     release.time[0]])
+
+
+def refine_by_prediction(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
+                         plan: ThrowPlan, started: float) -> ThrowPlan:
+    """A free plan refined on config.prediction: its RMS error under the objective's
+    theta(0) and mu_c, and for `combined` the model sources' linear variance added (as in
+    `free_flight_values`); the search figures gain its value before and after."""
+    objective, uncertainty = plan.objective, plan.uncertainty
+    box = search_box(arm, task, config.free)
+    values: dict[bytes, float] = {}  # a throw's value, once
+    best: list = [np.inf, plan]
+
+    def value(z: np.ndarray) -> float:
+        if z.tobytes() not in values:
+            values[z.tobytes()] = predicted(z)
+        return values[z.tobytes()]
+
+    def predicted(z: np.ndarray) -> float:
+        unit = box.unit(z)
+        if not np.all((unit >= 0) & (unit <= 1)):  # the search's bounds hold here too
+            return np.inf
+        evaluation, why = evaluate_flights(arm, task, z[None], config.sample_time, config.free,
+                                           config.torque_limits)
+        if why[0]:
+            return np.inf
+        try:
+            candidate = finish_plan(arm, task, config, "free", objective, evaluation, None,
+                                    uncertainty, started, plan.search)
+        except PlanningError:
+            return np.inf
+        variance = config.prediction.rms_error(arm, candidate, objective,
+                                               config.torque_limits) ** 2
+        if objective == "combined":
+            variance += float(uncertainty.model_variance(arm, evaluation,
+                                                         task.landing_height)[0])
+        error = float(np.sqrt(variance))
+        if error < best[0]:
+            best[:] = [error, candidate]
+        return error
+
+    before = value(throw_of(plan))
+    _, after, _ = refine_on_samples(throw_of(plan), value, config.free.prediction_evaluations)
+    chosen = best[1]
+    refined = float(free_flight_values(arm, task, uncertainty, objective, chosen.evaluation,
+                                       [chosen.expansion])[0])
+    return replace(chosen, planning_time=time.perf_counter() - started,
+                   search={**plan.search, "refined": refined, "prediction_start": before,
+                           "prediction_refined": after, "prediction_evaluations": len(values)})
 
 
 def finish_plan(arm: ArmModel, task: ThrowTask, config: PlannerConfig, mode: str,
