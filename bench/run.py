@@ -110,20 +110,30 @@ def main() -> None:
 
     limited = dataclasses.replace(config.planner, flight="free",
                                   torque_limits=(100.0, 100.0, 20.0))
-    print("\n(c) free-flight plans under [100, 100, 20] Nm (grid, Gauss-Newton, SLSQP)")
+    expansion_only = dataclasses.replace(limited, prediction=None)
+    print("\n(c) free-flight plans under [100, 100, 20] Nm (grid, Gauss-Newton, SLSQP; then "
+          f"Nelder-Mead on the plant's prediction, {limited.free.prediction_evaluations} "
+          "predictions at most)")
     for target in (3.0, 5.0, 7.0):
         task = dataclasses.replace(config.task, landing_x=target)
         started = time.perf_counter()
-        free = plan_throw(config.arm, task, limited, config.uncertainty, "initial_angle")
+        free = plan_throw(config.arm, task, expansion_only, config.uncertainty, "initial_angle")
         elapsed = time.perf_counter() - started
+        started = time.perf_counter()
+        refined = plan_throw(config.arm, task, limited, config.uncertainty, "initial_angle")
+        with_prediction = time.perf_counter() - started
         print(f"    x_l = {target} m   {elapsed * 1e3:6.0f} ms   (goal <= 150 ms cold)   "
               f"refine gain {free.search['refine_gain']:.1f}x, "
-              f"{free.search['coarse_candidates']} grid throws")
-    started = time.perf_counter()
-    robust = plan_throw(config.arm, config.task, limited, config.uncertainty, "combined")
-    print(f"    x_l = 5.0 m, combined over every source   "
-          f"{(time.perf_counter() - started) * 1e3:6.0f} ms"
-          f"   budget landing std {robust.budget.landing_std:.4f} m")
+              f"{free.search['coarse_candidates']} grid throws; with the prediction's refine "
+              f"{with_prediction * 1e3:.0f} ms ({refined.search['prediction_evaluations']} "
+              f"predictions, rms error {refined.search['prediction_start'] * 1e3:.2f} -> "
+              f"{refined.search['prediction_refined'] * 1e3:.2f} mm)")
+    for name, planner in (("search", expansion_only), ("with the prediction's refine", limited)):
+        started = time.perf_counter()
+        robust = plan_throw(config.arm, config.task, planner, config.uncertainty, "combined")
+        print(f"    x_l = 5.0 m, combined over every source, {name}   "
+              f"{(time.perf_counter() - started) * 1e3:6.0f} ms"
+              f"   budget landing std {robust.budget.landing_std:.4f} m")
 
     chosen = plan.evaluation
     budget = best_of(5, lambda: UncertaintyBudget.of(config.arm, chosen, config.uncertainty,
@@ -154,9 +164,13 @@ def main() -> None:
         cold = plan_throw(config.arm, task, limited, config.uncertainty)
         cold_time = time.perf_counter() - started
         plan = plan_from_table(table, config.arm, task, limited, config.uncertainty)
+        ratio = (limited.prediction.rms_error(config.arm, plan, plan.objective,
+                                              limited.torque_limits)
+                 / limited.prediction.rms_error(config.arm, cold, cold.objective,
+                                                limited.torque_limits))
         print(f"    x_l = {target} m   table {from_table * 1e3:6.1f} ms (goal <= 2 ms)   cold "
-              f"{cold_time:5.2f} s   ratio {cold_time / from_table:5.0f}x   objective "
-              f"table / cold {plan.search['refined'] / cold.search['refined']:.4f}"
+              f"{cold_time:5.2f} s   ratio {cold_time / from_table:5.0f}x   predicted rms "
+              f"error table / cold {ratio:.4f}"
               f"{' (refined)' if plan.search['table_refine'] else ''}")
 
 
@@ -218,10 +232,12 @@ def real_arms(limited, config) -> None:
     """(g) cold free-flight and table plans of the shipped real arms, against the paper
     arm's cold free plan at 5 m (same objective, same run)."""
     started = time.perf_counter()
-    plan_throw(config.arm, config.task, limited, config.uncertainty, "combined")
+    plan_throw(config.arm, config.task, dataclasses.replace(limited, prediction=None),
+               config.uncertainty, "combined")
     reference = time.perf_counter() - started
-    print(f"\n(g) real arms from their URDF (config/ur5.yaml, panda.yaml), combined objective;"
-          f" the paper's arm at 5 m: {reference * 1e3:.0f} ms cold")
+    print(f"\n(g) real arms from their URDF (config/ur5.yaml, panda.yaml), combined objective,"
+          f" the search without the prediction's refine; the paper's arm at 5 m: "
+          f"{reference * 1e3:.0f} ms cold")
     for robot in ("ur5", "panda"):
         arm_config = load_config(CONFIG / f"{robot}.yaml")
         arm, planner, uncertainty = arm_config.arm, arm_config.planner, arm_config.uncertainty
@@ -229,7 +245,8 @@ def real_arms(limited, config) -> None:
         for target, height in ((0.5, 0.0), (0.7, 0.0), (0.6, 0.3)):
             task = arm_config.task.aimed_at(target, height)
             started = time.perf_counter()
-            plan = plan_throw(arm, task, planner, uncertainty)
+            plan = plan_throw(arm, task, dataclasses.replace(planner, prediction=None),
+                              uncertainty)
             cold.append(time.perf_counter() - started)
             peak = np.max(np.abs(plan.evaluation.motion.theta_dot[:, 0]), axis=1)
             print(f"    {robot:5} x_l = {target} m, y_l = {height} m: cold "

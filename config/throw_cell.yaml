@@ -79,7 +79,7 @@
       rate: 1000.0                         # [Hz], the command held in between
       torque_reserve: 0.1                  # pd: the share of each limit left to feedback
     simulation:
-      substeps: 1                          # RK4 steps per torque sample
+      substeps: 4                          # RK4 steps per torque sample (1: landings 2.4 mm off at 2 m)
     # The emulated robot: how the simulated arm differs from the model above (the
     # planner does not know). Zeros: the model's arm. Identify it from recorded throws:
     # throw-cell identify BAG... --out arm.yaml

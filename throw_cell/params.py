@@ -205,7 +205,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("controller.torque_reserve", 0.1,
                   "pd: the fraction of each torque limit the planner leaves to the feedback",
                   0.0, 0.9),
-    ParameterSpec("simulation.substeps", 1, "RK4 steps per torque sample (at least one per "
+    ParameterSpec("simulation.substeps", 4, "RK4 steps per torque sample (at least one per "
                   "controller update)", 1, 1000),
     # The emulated robot: what the simulated arm has that the planner's model does not
     # (throw_sim.plant_error); every simulated throw, on top of its goal's perturbation.
