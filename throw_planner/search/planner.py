@@ -471,6 +471,8 @@ def refine_by_prediction(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
 
     before = value(throw_of(plan))
     _, after, _ = refine_on_samples(throw_of(plan), value, config.free.prediction_evaluations)
+    if not np.isfinite(after):  # no throw near the plan's that the planner can finish
+        return plan
     chosen = best[1]
     refined = float(free_flight_values(arm, task, uncertainty, objective, chosen.evaluation,
                                        [chosen.expansion])[0])

@@ -32,8 +32,8 @@ class LandingPredictor(Protocol):
 
     def rms_error(self, arm: ArmModel, plan: ThrowPlan, objective: str,
                   torque_limits: tuple[float, ...]) -> float:
-        """sqrt(E[(x_l - x_l*)^2]) [m] under the objective's sources, thrown by drives
-        saturating at torque_limits (0: none)."""
+        """sqrt(E[(x_l - x_l*)^2]) [m] under the objective's theta(0) and mu_c, the plan
+        made within torque_limits (the planner's: the servo's reserve left out)."""
         ...
 
 
