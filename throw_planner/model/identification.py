@@ -56,6 +56,9 @@ UNITS = {"link_mass": "kg", "payload_mass": "kg", "viscous_friction": "Nm s/rad"
 CONDITION_LIMIT = 1e8  # of the column-scaled regressor: beyond it the data determine
 # a combination of parameters no better than the arithmetic does
 MIN_SPEED = 0.2  # [rad/s] slower joints leave a sample out (see the module)
+SPEED_MARGIN = 2.5  # the covariance covers the estimate's move when the least speed is this
+# much higher: with Coulomb friction the slow samples carry its split from the offsets
+# (21 throws of the paper's arm at 3, 5, 7 m: link 1's mass 7 stds of the fit alone off)
 STAMP_RESOLUTION = 1e-9  # [s]: stamps carry nanoseconds, the least a delay is known to
 Z95 = 1.959963984540054  # two-sided 95% quantile of the normal distribution
 
@@ -212,7 +215,8 @@ def identify(arm: ArmModel, throws: Sequence[RecordedThrow],
     differentiation's error: d is how far the estimate moves when the accelerations'
     differences reach two samples either side instead of one (four times the central
     difference's O(dt^2) error, so d overstates it threefold; it also covers the errors
-    that do not shrink with dt).
+    that do not shrink with dt), plus f f^T for the samples' selection: f is how far it
+    moves when the least speed is SPEED_MARGIN times min_speed.
 
     A joint that moved one way only (in the samples used) has a Coulomb torque that
     is a constant, as its offset is: the fit leaves its friction out (`one_way`).
@@ -223,6 +227,7 @@ def identify(arm: ArmModel, throws: Sequence[RecordedThrow],
         raise ValueError("no recorded throws to identify from")
     fine, coarse = ([_regression(arm, throw, min_speed, reach) for throw in throws]
                     for reach in (1, 2))
+    faster = [_regression(arm, throw, SPEED_MARGIN * min_speed, 1) for throw in throws]
     used = [k for k, block in enumerate(fine) if block is not None]
     if not used:
         raise ValueError(f"none of the {len(throws)} recorded throws has a usable sample: "
@@ -231,12 +236,16 @@ def identify(arm: ArmModel, throws: Sequence[RecordedThrow],
     regressor, target = (np.concatenate([fine[k][n] for k in used], axis=1) for n in (0, 1))
     coarse_regressor, coarse_target = (np.concatenate([coarse[k][n] for k in used], axis=1)
                                        for n in (0, 1))  # the same samples (window 2)
+    faster = [block for block in faster if block is not None]
+    faster_regressor, faster_target = ((np.concatenate([b[n] for b in faster], axis=1)
+                                        for n in (0, 1)) if faster else (None, None))
     fitted = np.ones(len(PARAMETERS), dtype=bool)
     for j in range(JOINT_COUNT):  # its column is -sign(theta_dot_j): one value, an offset's
         column = PARAMETERS.index(f"coulomb_friction_{j + 1}")
         fitted[column] = len(np.unique(regressor[j, :, column])) > 1
     estimate, covariance, residual, condition = _fit(
         regressor[..., fitted], target, coarse_regressor[..., fitted], coarse_target,
+        None if faster_regressor is None else (faster_regressor[..., fitted], faster_target),
         [name for name, keep in zip(PARAMETERS, fitted, strict=True) if keep], len(used))
     full_estimate = np.full(len(PARAMETERS), np.nan)
     full_estimate[fitted] = estimate
@@ -250,13 +259,14 @@ def identify(arm: ArmModel, throws: Sequence[RecordedThrow],
 
 
 def _fit(regressor: np.ndarray, target: np.ndarray, coarse_regressor: np.ndarray,
-         coarse_target: np.ndarray, names: list[str],
-         throws: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """(estimate, covariance, residual, condition) of `identify`'s fit of these columns."""
+         coarse_target: np.ndarray, faster: tuple[np.ndarray, np.ndarray] | None,
+         names: list[str], throws: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(estimate, covariance, residual, condition) of `identify`'s fit of these columns;
+    faster: the regression of the samples above SPEED_MARGIN times the least speed."""
     samples = target.shape[1]
-    flat = regressor.reshape(-1, len(names))
-    scale = np.sqrt(np.sum(flat**2, axis=0))
-    if np.any(scale == 0) or (condition := np.linalg.cond(flat / scale)) > CONDITION_LIMIT:
+    if (condition := _condition(regressor)) > CONDITION_LIMIT:
+        flat = regressor.reshape(-1, len(names))
+        scale = np.sqrt(np.sum(flat**2, axis=0))
         raise ValueError(f"the {samples} usable samples of {throws} throws do not "
                          f"determine {_undetermined(flat, scale, names)}: the throws must "
                          "move every joint at changing speeds")
@@ -267,9 +277,19 @@ def _fit(regressor: np.ndarray, target: np.ndarray, coarse_regressor: np.ndarray
     variance = np.mean(residual**2, axis=1) * residual.size / max(
         residual.size - len(PARAMETERS), 1)
     information = np.einsum("jsp,j,jsq->pq", regressor, 1.0 / variance, regressor)
-    difference = estimate - _least_squares(coarse_regressor, coarse_target, weights)
-    return (estimate, np.linalg.inv(information) + np.outer(difference, difference),
-            residual, float(condition))
+    covariance = np.linalg.inv(information)
+    for other in ((coarse_regressor, coarse_target), faster):
+        if other is not None and _condition(other[0]) <= CONDITION_LIMIT:
+            difference = estimate - _least_squares(*other, weights)
+            covariance += np.outer(difference, difference)
+    return estimate, covariance, residual, float(condition)
+
+
+def _condition(regressor: np.ndarray) -> float:
+    """Of the column-scaled regressor (inf if a column is zero)."""
+    flat = regressor.reshape(-1, regressor.shape[-1])
+    scale = np.sqrt(np.sum(flat**2, axis=0))
+    return float(np.linalg.cond(flat / scale)) if np.all(scale > 0) else np.inf
 
 
 def _residual(regressor: np.ndarray, target: np.ndarray, estimate: np.ndarray) -> np.ndarray:
