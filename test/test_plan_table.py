@@ -395,7 +395,8 @@ def test_the_robustness_map_is_the_cold_plans_thrown_and_cached(config, tmp_path
     prediction = landing_prediction(config.arm, cold, 0.005, (0.0, 1.0), (100.0, 100.0, 20.0))
     assert point["predicted_std"] == pytest.approx(prediction.std, rel=1e-6)
     thrown = run_monte_carlo(config.arm, TorqueProgram.of_plan(cold),
-                             draw_perturbations(200, 0.005, (0.0, 1.0), config.seed))
+                             draw_perturbations(200, 0.005, (0.0, 1.0), config.seed),
+                             config.substeps)
     assert point["simulated_std"] == pytest.approx(thrown.landing_std, rel=1e-6)
 
 
