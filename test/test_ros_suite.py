@@ -177,7 +177,9 @@ def test_the_readmes_python_client_plans_and_runs_a_campaign(suite, paper_plan):
     lines = ran.stdout.splitlines()
     assert lines[0].startswith("True release x = 0.2")
     assert f"predicted std {paper_plan.predicted_landing_std}" in lines[1]
-    assert lines[2].startswith("200 trials, landing std 0.")
+    trials, std = lines[2].split(" trials, landing std ")
+    linear = 0.005 * np.linalg.norm(paper_plan.initial_angle_sensitivity)  # sigma |dx_l/dtheta|
+    assert trials == "200" and float(std) == pytest.approx(linear, rel=0.15)
 
 
 def test_a_refused_plan_call_exits_1_with_the_reason_on_stderr(suite):
