@@ -23,7 +23,6 @@ to the planner, whose free flight's last refine minimizes it.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from throw_planner.model.arm import ArmModel
+from throw_planner.search.plan_table import source_digest
 from throw_planner.search.planner import ThrowPlan
 from throw_planner.sensitivity.uncertainty import MODEL_SOURCES, Uncertainty
 from throw_sim.model_trials import perturbed_throw
@@ -57,12 +57,7 @@ class LandingPrediction:
 @cache
 def plant_digest() -> str:
     """A hash of the plant's source (throw_sim): a changed prediction changes plans."""
-    digest = hashlib.sha256()
-    plant = Path(__file__).parent
-    for source in sorted(plant.rglob("*.py")):
-        digest.update(source.relative_to(plant).as_posix().encode() + b"\0"
-                      + source.read_bytes())
-    return digest.hexdigest()
+    return source_digest(Path(__file__).parent)
 
 
 @dataclass(frozen=True)

@@ -112,10 +112,14 @@ class TableRange:
 @cache
 def method_digest() -> str:
     """A hash of the method's source (throw_planner): a changed planner changes plans."""
+    return source_digest(Path(__file__).parents[1])
+
+
+def source_digest(package: Path) -> str:
+    """A hash of a package's Python source, its files' paths and contents."""
     digest = hashlib.sha256()
-    method = Path(__file__).parents[1]
-    for source in sorted(method.rglob("*.py")):
-        digest.update(source.relative_to(method).as_posix().encode() + b"\0"
+    for source in sorted(package.rglob("*.py")):
+        digest.update(source.relative_to(package).as_posix().encode() + b"\0"
                       + source.read_bytes())
     return digest.hexdigest()
 
