@@ -380,9 +380,12 @@ def predict_table(table: PlanTable, arm: ArmModel, task: ThrowTask, planner: Pla
         target = task.aimed_at(float(table.landing_x[k]))
         evaluation, _ = evaluate_flights(arm, target, throws[k][None], planner.sample_time,
                                          planner.free, planner.torque_limits, intervals[k:k + 1])
-        plan = refine_by_prediction(arm, target, planner, finish_plan(
-            arm, target, planner, "free", table.objective, evaluation, None, uncertainty,
-            started, {}), started)
+        try:
+            entry = finish_plan(arm, target, planner, "free", table.objective, evaluation,
+                                None, uncertainty, started, {"refined": float(values[k])})
+        except PlanningError:  # requests there refine, and say why if they cannot
+            continue
+        plan = refine_by_prediction(arm, target, planner, entry, started)
         throws[k], values[k] = throw_of(plan), plan.search["refined"]
         intervals[k] = _intervals(plan.evaluation)
         times[k] += plan.planning_time
