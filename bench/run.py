@@ -214,9 +214,9 @@ def identification(limited, config) -> None:
     for target in targets:
         plan = plan_throw(config.arm, config.task.aimed_at(target), limited, config.uncertainty)
         program = TorqueProgram.of_plan(plan)
-        arm, applied, _ = plant.true_throw(config.arm, program)
+        arm, _ = plant.true_arm(config.arm)
         for _ in range(5):
-            history = simulate_throws(arm, applied, rng.normal(0, 0.005, (1, 3)),
+            history = simulate_throws(arm, program, rng.normal(0, 0.005, (1, 3)),
                                       plant.coulomb(0.0), record=True).joint_trajectory[..., 0]
             throws.append(RecordedThrow(program.time_step, history[:, 0], history[:, 1],
                                         program.torque, program.release_time))

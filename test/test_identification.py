@@ -57,9 +57,9 @@ def recorded(arm: ArmModel, programs, plant: PlantError, seed: int) -> list[Reco
     rng = np.random.default_rng(seed)
     throws = []
     for program in programs:
-        arm_true, applied, delay = plant.true_throw(arm, program)
+        arm_true, delay = plant.true_arm(arm)
         for _ in range(THROWS_PER_TARGET):
-            outcome = simulate_throws(arm_true, applied, rng.normal(0, 0.005, (1, 3)),
+            outcome = simulate_throws(arm_true, program, rng.normal(0, 0.005, (1, 3)),
                                       plant.coulomb(0.0), record=True, release_delay=delay)
             history = outcome.joint_trajectory[:, :, :, 0]
             throws.append(RecordedThrow(program.time_step, history[:, 0], history[:, 1],
@@ -265,8 +265,8 @@ def test_the_excitation_reverses_every_joint_from_rest_to_rest_within_the_limits
     plant = true_arm(101)
     program = TorqueProgram.of_samples(motion.time_step, motion.theta, motion.theta_dot,
                                        motion.torque)
-    arm_true, applied, _ = plant.true_throw(arm, program)
-    history = simulate_throws(arm_true, applied, np.zeros((1, 3)), plant.coulomb(0.0),
+    arm_true, _ = plant.true_arm(arm)
+    history = simulate_throws(arm_true, program, np.zeros((1, 3)), plant.coulomb(0.0),
                               record=True).joint_trajectory[..., 0]
     excitation = RecordedThrow(program.time_step, history[:, 0], history[:, 1],
                                program.torque, program.release_time)
@@ -299,11 +299,11 @@ def test_a_real_arm_identified_from_excitations_lands_the_replanned_throw(robot)
                                np.asarray(config.planner.torque_limits))
     program = TorqueProgram.of_samples(motion.time_step, motion.theta, motion.theta_dot,
                                        motion.torque)
-    arm_true, applied, _ = plant.true_throw(model_arm, program)
+    arm_true, _ = plant.true_arm(model_arm)
     rng = np.random.default_rng(5)
     throws = []
     for _ in range(4):
-        history = simulate_throws(arm_true, applied, rng.normal(0, 0.005, (1, 3)),
+        history = simulate_throws(arm_true, program, rng.normal(0, 0.005, (1, 3)),
                                   plant.coulomb(0.0), record=True).joint_trajectory[..., 0]
         throws.append(RecordedThrow(program.time_step, history[:, 0], history[:, 1],
                                     program.torque, program.release_time))

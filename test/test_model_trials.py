@@ -12,7 +12,7 @@ from throw_planner.model.servo import JointServo
 from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.planner import PlannerConfig, plan_throw
 from throw_planner.sensitivity.uncertainty import Uncertainty
-from throw_sim.model_trials import draw_model_perturbations, perturbed_throw
+from throw_sim.model_trials import draw_model_perturbations, perturbed_arm
 from throw_sim.montecarlo import (
     campaign_summary,
     draw_perturbations,
@@ -90,13 +90,11 @@ def test_draws_are_seeded_and_zero_where_a_std_is(shipped):
 
 def test_a_trial_applies_its_gain_offset_and_arm_errors(shipped):
     arm = shipped[0]
-    program = TorqueProgram(np.arange(12.0).reshape(4, 3), 1e-3, np.zeros(3))
-    nominal_arm, nominal, delay = perturbed_throw(arm, program, {})
-    assert nominal_arm == arm and np.array_equal(nominal.torque, program.torque) and delay == 0
-    trial_arm, applied, delay = perturbed_throw(arm, program, {
+    nominal_arm, delay = perturbed_arm(arm, {})
+    assert nominal_arm == arm and delay == 0
+    trial_arm, delay = perturbed_arm(arm, {
         "torque_gain_2": 0.1, "torque_offset_3": -0.5, "link_mass_1": 0.01,
         "link_length_3": 0.002, "payload_mass": 0.003, "release_delay": 0.001})
-    assert applied is program  # the actuators, not the command, are off
     assert trial_arm.torque_gain == pytest.approx((0.0, 0.1, 0.0))
     assert trial_arm.torque_offset == pytest.approx((0.0, 0.0, -0.5))
     assert trial_arm.link_masses[0] == pytest.approx(arm.link_masses[0] + 0.01)
@@ -115,13 +113,13 @@ def test_a_gain_error_scales_the_servos_feedback_too():
         flight="free", torque_limits=tuple(servo.planning_limits((100.0, 100.0, 20.0)))),
         Uncertainty(0.005, 0.0))
     program = TorqueProgram.of_plan(plan)
-    trial_arm, applied, _ = perturbed_throw(arm, program, {"torque_gain_2": 0.1})
+    trial_arm, _ = perturbed_arm(arm, {"torque_gain_2": 0.1})
     scale = np.array([1.0, 1.1, 1.0])
     scaled_servo = JointServo(tuple(scale * servo.kp), tuple(scale * servo.kd), servo.rate,
                               servo.torque_reserve)
     exact = dataclasses.replace(arm, servo=scaled_servo)
     offset = np.array([[0.01, -0.01, 0.01]])
-    landed = simulate_throws(trial_arm, applied, offset, 0.0, 2).landing_x[0]
+    landed = simulate_throws(trial_arm, program, offset, 0.0, 2).landing_x[0]
     expected = simulate_throws(exact, dataclasses.replace(program, torque=program.torque * scale),
                                offset, 0.0, 2).landing_x[0]
     assert landed == pytest.approx(expected, abs=1e-9)

@@ -327,7 +327,7 @@ def test_execute_trials_throws_each_trial_as_the_plant_says(harness, trials_clie
     """Three trials in one goal, one of them with a wrong arm: each lands where the plant
     says and is published whole (its joint states, its landing), in the goal's order."""
     from throw_cell.messages import model_perturbation
-    from throw_sim.model_trials import perturbed_throw
+    from throw_sim.model_trials import perturbed_arm
 
     offsets = [[0.004, -0.003, 0.002], [-0.002, 0.001, 0.0], [0.0, 0.0, 0.003]]
     frictions, errors = [0.6, 0.0, 0.3], {"link_mass_3": 0.01, "torque_gain_2": 0.01}
@@ -343,8 +343,8 @@ def test_execute_trials_throws_each_trial_as_the_plant_says(harness, trials_clie
     assert [landing.trial_id for landing in result.landings] == [60, 61, 62]
     program = torque_program(paper_plan.trajectory, paper_plan.release.time)
     for n, landing in enumerate(result.landings):
-        arm, applied, _ = perturbed_throw(config.arm, program, errors if n == 1 else {})
-        plant = simulate_throws(arm, applied, np.array([offsets[n]]), frictions[n],
+        arm, _ = perturbed_arm(config.arm, errors if n == 1 else {})
+        plant = simulate_throws(arm, program, np.array([offsets[n]]), frictions[n],
                                 config.substeps)
         assert landing.success, landing.message
         assert abs(landing.landing_x - plant.landing_x[0]) <= 1e-9
@@ -425,7 +425,7 @@ def test_the_arm_brakes_while_the_ball_flies(harness, throw_client, paper_plan):
 def test_a_late_release_from_a_wrong_arm_lands_where_the_plant_says(
         harness, throw_client, paper_plan, config):
     from throw_cell.messages import model_perturbation
-    from throw_sim.model_trials import perturbed_throw
+    from throw_sim.model_trials import perturbed_arm
 
     errors = {"link_mass_3": 0.01, "torque_gain_2": 0.01, "viscous_friction_1": 0.02,
               "link_length_2": 0.001, "torque_offset_1": 0.05, "release_delay": 0.002}
@@ -433,9 +433,9 @@ def test_a_late_release_from_a_wrong_arm_lands_where_the_plant_says(
     _, result = harness.run_action(throw_client, goal)
     assert result.landing.success, result.landing.message
     assert result.landing.model == goal.model
-    arm, applied, delay = perturbed_throw(
-        config.arm, torque_program(paper_plan.trajectory, paper_plan.release.time), errors)
-    plant = simulate_throws(arm, applied, np.zeros((1, 3)), 0.0, config.substeps,
+    arm, delay = perturbed_arm(config.arm, errors)
+    program = torque_program(paper_plan.trajectory, paper_plan.release.time)
+    plant = simulate_throws(arm, program, np.zeros((1, 3)), 0.0, config.substeps,
                             release_delay=delay)
     assert abs(result.landing.landing_x - plant.landing_x[0]) <= 1e-9
     nominal = harness.run_action(throw_client, throw_goal(paper_plan))[1].landing.landing_x

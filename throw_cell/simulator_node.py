@@ -282,11 +282,10 @@ class SimulatorNode(CellNode):
         if not 0.0 <= landing.landing_height <= MAX_LANDING_HEIGHT:  # NaN included
             raise ValueError(f"landing_height must be in [0, {MAX_LANDING_HEIGHT:g}] m, got "
                              f"{landing.landing_height}")
-        true_arm, applied, delay = self.perturbed(arm, program,
-                                                  perturbation_values(landing.model),
-                                                  landing.trial_id)
+        true_arm, delay = self.perturbed(arm, perturbation_values(landing.model),
+                                         landing.trial_id)
         limits = self.parameters.config.drive_limits
-        outcome = simulate_throws(true_arm, applied, offset[None],
+        outcome = simulate_throws(true_arm, program, offset[None],
                                   self.parameters.config.plant.coulomb(friction),
                                   self.parameters.config.substeps, record=True,
                                   landing_height=landing.landing_height, release_delay=delay,
@@ -368,13 +367,13 @@ class SimulatorNode(CellNode):
                     f"resting state within match_timeout ({self.parameters['match_timeout']} "
                     "s): its first samples may be missing there")
 
-    def perturbed(self, arm, program, values: dict[str, float], trial_id: int):
-        """The simulated arm (plant.*'s) with a goal's model errors, the program it is sent
-        and its release delay; ValueError says which is wrong."""
+    def perturbed(self, arm, values: dict[str, float], trial_id: int):
+        """The simulated arm (plant.*'s) with a goal's model errors and its release delay;
+        ValueError says which is wrong."""
         if not all(math.isfinite(v) for v in values.values()):
             raise ValueError("model perturbation fields must be finite")
         try:
-            return self.parameters.config.plant.trial_throw(arm, program, values, trial_id)
+            return self.parameters.config.plant.trial_arm(arm, values, trial_id)
         except ValueError as error:
             raise ValueError(f"model perturbation makes an impossible arm: {error}") from None
 

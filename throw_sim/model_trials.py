@@ -64,11 +64,9 @@ def check_model_draws(arm: ArmModel, program: TorqueProgram,
                          "(planner.braking_time_range)")
 
 
-def perturbed_throw(arm: ArmModel, program: TorqueProgram,
-                    values: Mapping[str, float]) -> tuple[ArmModel, TorqueProgram, float]:
-    """One trial's arm (its actuators applying (1 + k) tau + o of every command tau), the
-    program it is sent and its release delay, from the trial's value of every model
-    source (missing sources: 0)."""
+def perturbed_arm(arm: ArmModel, values: Mapping[str, float]) -> tuple[ArmModel, float]:
+    """One trial's arm (its actuators applying (1 + k) tau + o of every command tau) and
+    its release delay, from the trial's value of every model source (missing sources: 0)."""
     def per_joint(kind: str) -> np.ndarray:
         return np.array([values.get(f"{kind}_{j + 1}", 0.0) for j in range(JOINT_COUNT)])
 
@@ -81,7 +79,7 @@ def perturbed_throw(arm: ArmModel, program: TorqueProgram,
     changes["torque_gain"] = tuple(gain * (1.0 + np.asarray(arm.torque_gain)) - 1.0)
     changes["torque_offset"] = tuple(gain * np.asarray(arm.torque_offset)
                                      + per_joint("torque_offset"))
-    return replace(arm, **changes), program, float(values.get("release_delay", 0.0))
+    return replace(arm, **changes), float(values.get("release_delay", 0.0))
 
 
 def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset: np.ndarray,
@@ -96,9 +94,9 @@ def simulate_model_trials(arm: ArmModel, program: TorqueProgram, initial_offset:
     extra_delay = np.broadcast_to(np.asarray(release_delay, dtype=float), (len(initial_offset),))
     outcomes = []
     for k in range(len(initial_offset)):
-        trial_arm, applied, delay = perturbed_throw(
-            arm, program, {source: values[k] for source, values in draws.items()})
-        outcomes.append(simulate_throws(trial_arm, applied, initial_offset[k:k + 1],
+        trial_arm, delay = perturbed_arm(
+            arm, {source: values[k] for source, values in draws.items()})
+        outcomes.append(simulate_throws(trial_arm, program, initial_offset[k:k + 1],
                                         coulomb_friction[k:k + 1], substeps,
                                         landing_height=landing_height,
                                         release_delay=delay + extra_delay[k],
@@ -114,8 +112,8 @@ def plant_sensitivity(arm: ArmModel, program: TorqueProgram, source: str, subste
     step = DIFFERENCE_STEPS[kind]
 
     def landing(delta: float) -> float:
-        trial_arm, applied, delay = perturbed_throw(arm, program, {source: delta})
-        return float(simulate_throws(trial_arm, applied, np.zeros((1, 3)), 0.0, substeps,
+        trial_arm, delay = perturbed_arm(arm, {source: delta})
+        return float(simulate_throws(trial_arm, program, np.zeros((1, 3)), 0.0, substeps,
                                      landing_height=landing_height,
                                      release_delay=delay).landing_x[0])
 

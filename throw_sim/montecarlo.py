@@ -185,15 +185,15 @@ def run_monte_carlo(arm: ArmModel, program: TorqueProgram, perturbations: Pertur
     arm's servo saturates at torque_limits (None: no limit)."""
     plant = plant or PlantError()
     ids = np.arange(perturbations.trials) if trial_ids is None else trial_ids
-    true_arm, true_program, delay = plant.true_throw(arm, program)
+    true_arm, delay = plant.true_arm(arm)
     delays = delay + plant.release_jitter(ids)
     coulomb = plant.coulomb(perturbations.coulomb_friction)
     if perturbations.model:
-        outcome = simulate_model_trials(true_arm, true_program, perturbations.initial_offset,
+        outcome = simulate_model_trials(true_arm, program, perturbations.initial_offset,
                                         coulomb, perturbations.model, substeps,
                                         landing_height, delays, torque_limits)
     else:
-        outcome = simulate_throws(true_arm, true_program, perturbations.initial_offset,
+        outcome = simulate_throws(true_arm, program, perturbations.initial_offset,
                                   coulomb, substeps, landing_height=landing_height,
                                   release_delay=delays, torque_limits=torque_limits)
     return MonteCarloResult(perturbations, outcome)

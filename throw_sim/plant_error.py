@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from throw_planner.model.arm import JOINT_COUNT, ArmModel
-from throw_sim.model_trials import perturbed_throw
-from throw_sim.plant import TorqueProgram
+from throw_sim.model_trials import perturbed_arm
 
 JITTER_STREAM = 2  # the release jitter's draws come from (seed, JITTER_STREAM)
 
@@ -61,29 +60,25 @@ class PlantError:
 
     def check(self, arm: ArmModel) -> None:
         """ValueError if the errors make an impossible arm of this one."""
-        self.true_throw(arm, TorqueProgram(np.zeros((2, JOINT_COUNT)), 1.0,
-                                           np.zeros(JOINT_COUNT)))
+        self.true_arm(arm)
 
-    def true_throw(self, arm: ArmModel,
-                   program: TorqueProgram) -> tuple[ArmModel, TorqueProgram, float]:
-        """The true arm (its actuators' errors on every command), the program it is
-        sent and its mean release delay [s]; ValueError if the errors make an impossible
-        arm."""
+    def true_arm(self, arm: ArmModel) -> tuple[ArmModel, float]:
+        """The true arm (its actuators' errors on every command) and its mean release
+        delay [s]; ValueError if the errors make an impossible arm."""
         if not self.model:  # the model's arm: no copy of it on every throw
-            return arm, program, 0.0
+            return arm, 0.0
         try:
-            return perturbed_throw(arm, program, self.errors)
+            return perturbed_arm(arm, self.errors)
         except ValueError as error:
             raise ValueError(f"plant.* makes an impossible arm: {error}") from None
 
-    def trial_throw(self, arm: ArmModel, program: TorqueProgram, goal: Mapping[str, float],
-                    trial_id: int) -> tuple[ArmModel, TorqueProgram, float]:
-        """One trial's arm, the program it is sent and its release delay: the true arm's
-        with the goal's model errors (`model_trials.perturbed_throw`) on top, and the
-        jitter."""
-        true_arm, true_program, delay = self.true_throw(arm, program)
-        trial_arm, applied, goal_delay = perturbed_throw(true_arm, true_program, goal)
-        return trial_arm, applied, delay + goal_delay + float(self.release_jitter(
+    def trial_arm(self, arm: ArmModel, goal: Mapping[str, float],
+                  trial_id: int) -> tuple[ArmModel, float]:
+        """One trial's arm and its release delay: the true arm's with the goal's model
+        errors (`model_trials.perturbed_arm`) on top, and the jitter."""
+        true_arm, delay = self.true_arm(arm)
+        trial_arm, goal_delay = perturbed_arm(true_arm, goal)
+        return trial_arm, delay + goal_delay + float(self.release_jitter(
             np.array([trial_id]))[0])
 
     def coulomb(self, trial_friction: np.ndarray | float) -> np.ndarray:

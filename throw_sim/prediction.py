@@ -33,7 +33,7 @@ from throw_planner.model.arm import ArmModel
 from throw_planner.search.plan_table import source_digest
 from throw_planner.search.planner import ThrowPlan
 from throw_planner.sensitivity.uncertainty import MODEL_SOURCES, Uncertainty
-from throw_sim.model_trials import perturbed_throw
+from throw_sim.model_trials import perturbed_arm
 from throw_sim.plant import TorqueProgram, simulate_throws
 
 FRICTION_NODES = 6  # Gauss-Legendre nodes over [a, b]: D(mu) to 0.1% of its spread
@@ -146,9 +146,9 @@ def _model_moments(arm: ArmModel, plan: ThrowPlan, program: TorqueProgram,
             continue
         offsets = []
         for node in (-HERMITE_NODE * std, HERMITE_NODE * std):
-            trial_arm, applied, delay = perturbed_throw(arm, program, {source: node})
+            trial_arm, delay = perturbed_arm(arm, {source: node})
             offsets.append(simulate_throws(
-                trial_arm, applied, np.zeros((len(frictions), 3)), frictions,
+                trial_arm, program, np.zeros((len(frictions), 3)), frictions,
                 PREDICTION_SUBSTEPS, landing_height=plan.flight.landing_height,
                 release_delay=delay, torque_limits=torque_limits).landing_x - nominal)
         mean, spread = _hermite_moments(*offsets)
