@@ -45,13 +45,15 @@ $(STAMPS)/kernels: $(STAMPS)/numba $(KERNEL_SOURCES)
 	$(BIN)/python setup.py --quiet compile_kernels
 	touch $@
 
-# The interface package builds with CMake against the venv, which is its ament prefix.
+# The interface package builds with CMake against the venv, which is its ament prefix;
+# Python only: rclpy uses its C type supports (a colcon build generates every one).
 $(STAMPS)/interfaces: $(STAMPS)/deps $(INTERFACE_SOURCES)
 	rm -rf $(BUILD) && mkdir -p $(BUILD)
 	cd $(BUILD) && PATH=$(CURDIR)/$(BIN):$$PATH \
 	  AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) \
 	  cmake $(CURDIR)/throw_interfaces -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
-	    -DPython3_EXECUTABLE=$(CURDIR)/$(BIN)/python -DBUILD_TESTING=OFF > cmake.log \
+	    -DPython3_EXECUTABLE=$(CURDIR)/$(BIN)/python -DBUILD_TESTING=OFF \
+	    -DTHROW_INTERFACES_PYTHON_ONLY=ON > cmake.log \
 	  && $(MAKE) --no-print-directory -j2 > build.log && $(MAKE) --no-print-directory install > install.log \
 	  || { tail -40 cmake.log build.log install.log 2>/dev/null; exit 1; }
 	touch $@

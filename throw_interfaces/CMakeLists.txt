@@ -10,6 +10,15 @@ find_package(rcl_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
 
+# rclpy needs the C type supports only. THROW_INTERFACES_PYTHON_ONLY (the venv's
+# `make setup`) skips the C++ generators, about 40% of the build's CPU time; a colcon
+# build leaves it off and generates every type support.
+option(THROW_INTERFACES_PYTHON_ONLY "generate only what rclpy uses (no C++ type supports)" OFF)
+if(THROW_INTERFACES_PYTHON_ONLY)
+  list(FILTER AMENT_EXTENSIONS_rosidl_generate_idl_interfaces EXCLUDE REGEX
+    "^rosidl_(generator_cpp|typesupport_cpp|typesupport_introspection_cpp|typesupport_fastrtps_cpp):")
+endif()
+
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Landing.msg"
   "msg/ModelPerturbation.msg"
