@@ -68,6 +68,8 @@ def test_release_state_equals_pinocchio_kinematics(robot):
     pinocchio.forwardKinematics(model, data, arm.joint_positions(theta[:, -1]))
     axes = [data.oMi[j].translation[[0, 2]] for j in (1, 2, 3)]
     np.testing.assert_allclose(arm.joint_points(theta[:, -1]).T, [*axes, position], atol=1e-12)
+    np.testing.assert_allclose(arm.joint_heights(theta[:, -1]),
+                               [axes[1][1], axes[2][1], position[1]], atol=1e-12)
 
 
 def test_a_start_pose_outside_the_limits_is_refused_as_such():

@@ -254,6 +254,14 @@ class ArmModel:
         return base + np.concatenate([np.zeros_like(steps[:, :1]),
                                       np.cumsum(steps, axis=1)], axis=1)
 
+    def joint_heights(self, theta: np.ndarray) -> np.ndarray:
+        """Joint 2's and 3's axes' and the tool point's heights, (3, *batch): joint_points'
+        y without its x, as the floor checks take them on every sample."""
+        heights = cumulative(theta)
+        np.sin(heights, out=heights)
+        heights *= self._column(self.lengths, theta)
+        return cumulative(heights) + self.base_position[1]
+
     def tip_jacobian(self, theta: np.ndarray) -> np.ndarray:
         """dF/dtheta, shape (2, 3, *batch)."""
         alpha = cumulative(theta)

@@ -61,7 +61,7 @@ def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: 
         above = np.full((3, *theta.shape[1:]), np.inf)
     else:
         # joint 2's and joint 3's axes and the tool frame
-        above = arm.joint_points(theta)[1, 1:] - (task.floor_height + task.floor_clearance)
+        above = arm.joint_heights(theta) - (task.floor_height + task.floor_clearance)
     margins = [_least(inside), _least(-speeds), _least(above)]
     position, velocity, floor = (m[0] for m in margins)
     velocity = 1.0 + velocity
