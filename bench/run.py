@@ -251,8 +251,8 @@ def real_arms(limited, config) -> None:
             peak = np.max(np.abs(plan.evaluation.motion.theta_dot[:, 0]), axis=1)
             print(f"    {robot:5} x_l = {target} m, y_l = {height} m: cold "
                   f"{cold[-1] * 1e3:6.0f} ms (ratio to the paper's arm "
-                  f"{cold[-1] / reference:4.1f}x), predicted std "
-                  f"{plan.second_order_landing_std * 1e3:.1f} mm, peak speed / limit "
+                  f"{cold[-1] / reference:4.1f}x), budget landing std "
+                  f"{plan.budget.landing_std * 1e3:.2f} mm, peak speed / limit "
                   f"{np.round(peak / np.array(arm.velocity_limits), 2).tolist()}")
         table_range = TableRange((0.5, 0.7), 0.1)
         started = time.perf_counter()
