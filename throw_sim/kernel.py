@@ -86,37 +86,36 @@ def acceleration(theta, omega, torque, feedback, coulomb, coupling, gravity_mome
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _rk4_step(theta, omega, h, tau0, tau_half, tau1, feedback, mu, coupling, gravity_moment,
-              viscous, gravity, scratch):
-    """One classical RK4 step of length h in place, every lane, the feedback (3, L) held;
-    scratch is (8, 3, L)."""
-    k1v, k2v, k3v, k4v = scratch[0], scratch[1], scratch[2], scratch[3]
-    k2x, k3x, k4x, stage_theta = scratch[4], scratch[5], scratch[6], scratch[7]
+def _rk4_step(theta, omega, h, taus, feedback, mu, coupling, gravity_moment, viscous, gravity,
+              scratch):
+    """One classical RK4 step of length h in place, every lane, under the torques taus
+    (3, 3) at the step's start, middle and end, the feedback (3, L) held; scratch is
+    (5, 3, L). The four stages are one loop: numba copies an inlined function's IR into
+    every call site, and one `acceleration` instead of four halves the kernel's compile."""
+    stage_theta, stage_omega, stage_acceleration = scratch[0], scratch[1], scratch[2]
+    omega_sum, acceleration_sum = scratch[3], scratch[4]
     lanes = theta.shape[1]
-    acceleration(theta, omega, tau0, feedback, mu, coupling, gravity_moment, viscous, gravity,
-                 k1v)
     for j in range(3):
         for k in range(lanes):
-            stage_theta[j, k] = theta[j, k] + 0.5 * h * omega[j, k]
-            k2x[j, k] = omega[j, k] + 0.5 * h * k1v[j, k]
-    acceleration(stage_theta, k2x, tau_half, feedback, mu, coupling, gravity_moment, viscous,
-                 gravity, k2v)
+            stage_theta[j, k], stage_omega[j, k] = theta[j, k], omega[j, k]
+            omega_sum[j, k], acceleration_sum[j, k] = 0.0, 0.0
+    for stage in range(4):
+        acceleration(stage_theta, stage_omega, taus[(stage + 1) // 2], feedback, mu, coupling,
+                     gravity_moment, viscous, gravity, stage_acceleration)
+        if stage == 3:
+            break
+        weight = 1.0 if stage == 0 else 2.0
+        step = h if stage == 2 else 0.5 * h
+        for j in range(3):  # the slopes' weighted sums, and the next stage's state
+            for k in range(lanes):
+                omega_sum[j, k] += weight * stage_omega[j, k]
+                acceleration_sum[j, k] += weight * stage_acceleration[j, k]
+                stage_theta[j, k] = theta[j, k] + step * stage_omega[j, k]
+                stage_omega[j, k] = omega[j, k] + step * stage_acceleration[j, k]
     for j in range(3):
         for k in range(lanes):
-            stage_theta[j, k] = theta[j, k] + 0.5 * h * k2x[j, k]
-            k3x[j, k] = omega[j, k] + 0.5 * h * k2v[j, k]
-    acceleration(stage_theta, k3x, tau_half, feedback, mu, coupling, gravity_moment, viscous,
-                 gravity, k3v)
-    for j in range(3):
-        for k in range(lanes):
-            stage_theta[j, k] = theta[j, k] + h * k3x[j, k]
-            k4x[j, k] = omega[j, k] + h * k3v[j, k]
-    acceleration(stage_theta, k4x, tau1, feedback, mu, coupling, gravity_moment, viscous,
-                 gravity, k4v)
-    for j in range(3):
-        for k in range(lanes):
-            theta[j, k] += h / 6.0 * (omega[j, k] + 2 * k2x[j, k] + 2 * k3x[j, k] + k4x[j, k])
-            omega[j, k] += h / 6.0 * (k1v[j, k] + 2 * k2v[j, k] + 2 * k3v[j, k] + k4v[j, k])
+            theta[j, k] += h / 6.0 * (omega_sum[j, k] + stage_omega[j, k])
+            omega[j, k] += h / 6.0 * (acceleration_sum[j, k] + stage_acceleration[j, k])
 
 
 _reference_state = njit(cache=True, inline="always", error_model="numpy")(reference_state)
@@ -163,8 +162,8 @@ def _integrate_span(theta, omega, torque, i, start, end, time_step, substeps, se
             tau_half[j] = 0.5 * (tau0[j] + tau1[j])
         if servo[3] > 0.0:
             _servo_update(theta, omega, servo, i, s_now, time_step)
-        _rk4_step(theta, omega, h, tau0, tau_half, tau1, servo[4], mu, coupling,
-                  gravity_moment, viscous, gravity, scratch)
+        _rk4_step(theta, omega, h, taus, servo[4], mu, coupling, gravity_moment, viscous,
+                  gravity, scratch)
 
 
 @njit(cache=True, error_model="numpy")
@@ -223,7 +222,7 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
                                                      samples)
         first_release, last_release = bases.min(), bases.max()
         last = samples - 1 if record else last_release
-        scratch, taus = np.empty((8, 3, lanes)), np.empty((3, 3))
+        scratch, taus = np.empty((5, 3, lanes)), np.empty((3, 3))
         # each track's servo: its held feedback (3, L) and the time of its last update
         # check (L,), before the first step a period before 0 (a tick at t = 0)
         servo = (reference, command, gains, period, np.zeros((3, lanes)),
@@ -232,7 +231,7 @@ def integrate(theta0, torque, time_step, substeps, coulomb, release_time, coupli
                       np.full(lanes, -period))
         # one lane's release within its interval, which the others do not share
         alone_theta, alone_omega = np.empty((3, 1)), np.empty((3, 1))
-        alone_mu, alone_scratch = np.empty((3, 1)), np.empty((8, 3, 1))
+        alone_mu, alone_scratch = np.empty((3, 1)), np.empty((5, 3, 1))
         alone = (reference, command, gains, period, np.empty((3, 1)), np.empty(1))
         pending = np.empty((3, 3, lanes))  # theta, theta_dot, feedback after the interval
         pending_clock = np.empty(lanes)
