@@ -221,17 +221,14 @@ def _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store
     bottom = gradient[3:].copy()  # d x_l / d theta_dot part
     total = np.zeros(first_pattern + pattern_count)
     last = slots - 1
-    linearization(theta[:, k, last], theta_dot[:, k, last], theta_ddot[:, k, last],
-                  coupling, gravity_moment, joint_gains, gravity, f1[last % 2], f2[last % 2],
-                  mass[last % 2])
-    for c in range(3):  # delta_i (eqs 51, 52, `coulomb_pattern`), kept like F1, F2
-        signs[last % 2, c] = _pattern_value(theta_dot[c, k], first, last, last)
-    for i in range(last - 1, first - 1, -1):
+    for i in range(last, first - 1, -1):  # one linearization call site: see _rk4_step
         now, following = i % 2, (i + 1) % 2
         linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
                       gravity_moment, joint_gains, gravity, f1[now], f2[now], mass[now])
-        for c in range(3):
+        for c in range(3):  # delta_i (eqs 51, 52, `coulomb_pattern`), kept like F1, F2
             signs[now, c] = _pattern_value(theta_dot[c, k], first, last, i)
+        if i == last:
+            continue
         _schur(h, f1[following], f2[following], schur)
         # lambda_{i+1} h [h s; s] (eqs 53, 54), then lambda_i = lambda_{i+1} A_i (eq. 26):
         # A_i = [[I + h^2 U, h (I + W)], [h U, W]]. With m = h top + bottom, every term
@@ -425,15 +422,13 @@ def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, couplin
     state = np.zeros((4, 6))
     for j in range(3):
         state[j, j] = 1.0
-    linearization(theta[:, first], theta_dot[:, first], theta_ddot[:, first], coupling,
-                  gravity_moment, joint_gains, gravity, f1[first % 2], f2[first % 2],
-                  mass[first % 2])
     for i in range(slots):
         now = i % 2
-        if i > first:
-            previous = (i - 1) % 2
+        if i >= first:  # one linearization call site (compile time)
             linearization(theta[:, i], theta_dot[:, i], theta_ddot[:, i], coupling,
                           gravity_moment, joint_gains, gravity, f1[now], f2[now], mass[now])
+        if i > first:
+            previous = (i - 1) % 2
             _step(h, f1[previous], f2[previous], f1[now], f2[now], schur, coupled, damped)
             _friction_response(schur, mass[previous], friction[:, i - 1], mass[now],
                                friction[:, i], mixed, response)
