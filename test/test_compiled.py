@@ -21,7 +21,7 @@ from throw_planner.model.compiled import (
 )
 from throw_planner.motion import kernel as motion_kernel
 from throw_planner.motion.ballistics import ThrowTask, free_release_state
-from throw_planner.motion.trajectory import release_motion, throw_motion
+from throw_planner.motion.trajectory import release_motion, start_joint_angles, throw_motion
 from throw_planner.sensitivity import kernel as sensitivity_kernel
 from throw_planner.sensitivity.coulomb_pattern import coulomb_pattern
 from throw_planner.sensitivity.linearization import (
@@ -99,6 +99,33 @@ def test_compiled_joint_motions_equal_numpy(case):
                                    getattr(reference, name)[:, feasible]) < 1e-10
     assert relative_difference(compiled.peak_torque[feasible],
                                np.max(np.abs(reference.torque[:, feasible]), axis=2).T) < 1e-10
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_the_compiled_limit_margins_equal_numpys(robot):
+    """A real arm under its velocity limits, tight position limits, above its floor: the least
+    margins the joint-motion kernel finds on the way equal `limits.least_margins` of the
+    numpy motions, and so do the reasons that name a violated one."""
+    config = described(robot)[0]
+    task = config.task.aimed_at(0.6)
+    start = config.arm.joint_positions(start_joint_angles(config.arm, task))
+    # position limits 1 rad either side of the start pose, so that motions leave them
+    arm = dataclasses.replace(config.arm, position_limits=tuple((q - 1.0, q + 1.0)
+                                                                for q in start.tolist()))
+    grid = np.stack(np.meshgrid(np.linspace(-0.2, 0.6, 7), np.linspace(0.1, 1.0, 6),
+                                [0.35, 0.5], [0.3, 0.7], indexing="ij"), -1).reshape(-1, 4)
+    release = free_release_state(task.landing_point, grid[:, :2].T, grid[:, 2], grid[:, 3],
+                                 arm.gravity)
+    reference = release_motion(arm, task, release, DT, compiled=False)
+    compiled = release_motion(arm, task, release, DT)
+    assert compiled.reason == reference.reason
+    assert 0 < reference.feasible.sum() < len(release.time)
+    assert any("limit" in why for why in reference.reason)
+    # out of reach, the kernel holds the whole motion at the start pose (numpy: each sample)
+    reached = np.array([why != "motion out of reach" for why in reference.reason])
+    assert (reference.limit_margins[reached] < 0).any(axis=0).all()  # each kind violated
+    np.testing.assert_allclose(compiled.limit_margins[reached],
+                               reference.limit_margins[reached], rtol=1e-10, atol=1e-12)
 
 
 def test_compiled_free_flight_motions_equal_numpy(arm, task):

@@ -86,12 +86,22 @@ def inverse_dynamics(arm: ArmModel, theta: np.ndarray, theta_dot: np.ndarray,
                                for v in (theta, theta_dot, theta_ddot)), *arm_arguments(arm))
 
 
+@njit(cache=True, inline="always")
+def _lower(value: float, least: float) -> bool:
+    """Whether value replaces least in a scan for the least, in np.argmin's order: the
+    first NaN, else the first of equal values."""
+    return least == least and not value >= least
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta,
-                   lengths, elbow_up, coupling, gravity_moment, viscous, gravity):
+                   lengths, elbow_up, coupling, gravity_moment, viscous, gravity,
+                   position_limits, usable_velocity, floor_level, base_height):
     """The sample times (K, slots), theta, theta_dot, theta_ddot, torque (3, K, slots),
-    the peak |torque| per joint (K, 3), the elbow clearance (K,) and whether the inverse
-    kinematics found every sample (K,).
+    the peak |torque| per joint (K, 3), the elbow clearance (K,), whether the inverse
+    kinematics found every sample (K,), and the least margins of `limits.least_margins`
+    to position_limits (3, 2), usable_velocity (3,) and floor_level above joint 1's axis
+    at base_height: their values (3, K), joints and samples (3, K) each.
 
     Candidate k's samples are right-aligned: slot i holds s = (i - slots + N_k) / (N_k - 1),
     clipped to [0, 1], with N_k = intervals[k] + 1. NaN angles (out of reach) are
@@ -106,6 +116,8 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
     peak = np.empty((count, 3))
     clearance = np.empty(count)
     reached = np.empty(count, dtype=np.bool_)
+    least = np.full((3, count), np.inf)  # position, -speed / limit, height above the floor
+    least_joint, least_sample = np.zeros((3, count), np.int64), np.zeros((3, count), np.int64)
     l1, l2, l3 = lengths[0], lengths[1], lengths[2]
     for iteration in prange(count):
         k = balanced(iteration, count)
@@ -200,34 +212,53 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             torque[0, k, i], torque[1, k, i], torque[2, k, i] = tau1, tau2, tau3
             peak1, peak2, peak3 = max(peak1, abs(tau1)), max(peak2, abs(tau2)), max(
                 peak3, abs(tau3))
+            height = base_height + l1 * s1 - floor_level  # joint 2's axis, 3's, the tool
+            heights = (height, height + l2 * s2, height + l2 * s2 + l3 * s3)
+            joint_rates = (v1, v2, v3)
+            for j in range(3):
+                angle = theta[j, k, i]
+                margins = (min(angle - position_limits[j, 0], position_limits[j, 1] - angle),
+                           -abs(joint_rates[j]) / usable_velocity[j], heights[j])
+                for m in range(3):
+                    if _lower(margins[m], least[m, k]):
+                        least[m, k], least_joint[m, k], least_sample[m, k] = margins[m], j, i
         peak[k, 0], peak[k, 1], peak[k, 2] = peak1, peak2, peak3
         for series in (theta, theta_dot, theta_ddot, torque):
             for j in range(3):
                 for i in range(first):
                     series[j, k, i] = series[j, k, first]
-    return time, theta, theta_dot, theta_ddot, torque, peak, clearance, reached
+    return (time, theta, theta_dot, theta_ddot, torque, peak, clearance, reached, least,
+            least_joint, least_sample)
 
 
 def joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,
                   end_velocity: np.ndarray, duration: np.ndarray, intervals: np.ndarray,
-                  slots: int, start_theta: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The joint motions of `release_motion` (see `_joint_motions`), compiled; the kernel
-    places joint 1's axis at the origin (the dynamics do not depend on where it is)."""
+                  slots: int, start_theta: np.ndarray,
+                  margins: tuple[np.ndarray, np.ndarray, float]) -> tuple[np.ndarray, ...]:
+    """The joint motions of `release_motion` and their least margins to `margins`
+    (`limits.margin_arguments`) as `limits.least_margins` gives them (see
+    `_joint_motions`), compiled; the kernel places joint 1's axis at the origin (the
+    dynamics do not depend on where it is)."""
     base = np.array([*arm.base_position, 0.0])
-    return run_kernel(
+    position_limits, usable_velocity, floor_level = margins
+    *motions, least, joint, sample = run_kernel(
         len(duration) * slots, _joint_motions,
         *(np.ascontiguousarray(v, dtype=float)
           for v in (start_pose - base, end_pose - base[:, None], end_velocity, duration)),
         np.ascontiguousarray(intervals, dtype=np.int64), int(slots),
         np.ascontiguousarray(start_theta, dtype=float), arm.lengths, bool(arm.elbow_up),
-        *arm_arguments(arm))
+        *arm_arguments(arm), np.ascontiguousarray(position_limits, dtype=float),
+        np.ascontiguousarray(usable_velocity, dtype=float), float(floor_level),
+        float(arm.base_position[1]))
+    return (*motions, [(least[m], joint[m], sample[m]) for m in range(3)])
 
 
 def compile_ahead() -> None:
     """Compile the motions for the planner's argument types, or load them from the cache."""
     arm = ArmModel()
     joint_motions(arm, np.array([0.0, 0.5, 0.0]), np.array([[0.3], [0.9], [0.2]]),
-                  np.ones((3, 1)), np.ones(1), np.full(1, 2), 3, np.zeros(3))
+                  np.ones((3, 1)), np.ones(1), np.full(1, 2), 3, np.zeros(3),
+                  (np.zeros((3, 2)), np.ones(3), 0.0))
     inverse_dynamics(arm, np.zeros((3, 1)), np.zeros((3, 1)), np.zeros((3, 1)))
 
 

@@ -48,21 +48,42 @@ def constrained(arm: ArmModel, task: ThrowTask) -> bool:
     return bool(active_limits(arm, task).any())
 
 
-def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: np.ndarray,
-                  time: np.ndarray, velocity_reserve: float = 0.0) -> LimitMargins:
-    """The margins of motions theta, theta_dot (3, K, N) sampled at time (K, N), with
-    velocity_reserve of each velocity limit kept free."""
-    count = theta.shape[1]
-    limits = arm.planar_position_limits  # (3, 2)
+def margin_arguments(arm: ArmModel, task: ThrowTask,
+                     velocity_reserve: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """What the margins are measured against: the planar position limits (3, 2), the
+    usable velocity limits (3,) (velocity_reserve of each kept free) and the lowest height
+    allowed, the floor plus its clearance (-inf without a floor)."""
+    usable = (1.0 - velocity_reserve) * np.asarray(arm.velocity_limits, dtype=float)
+    level = (-np.inf if task.floor_height is None
+             else float(task.floor_height + task.floor_clearance))
+    return arm.planar_position_limits, usable, level
+
+
+def least_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: np.ndarray,
+                  velocity_reserve: float = 0.0) -> list[tuple[np.ndarray, ...]]:
+    """Per motion of theta, theta_dot (3, K, N), the least position margin, the least
+    -|theta_dot| / usable limit and the least height above the floor plus clearance of
+    joint 2's and 3's axes and the tool frame: each (value, joint, sample), (K,) each,
+    the first sample and joint where two are equal (what `motion.kernel` computes)."""
+    limits, usable, level = margin_arguments(arm, task, velocity_reserve)
     inside = np.minimum(theta - limits[:, 0, None, None], limits[:, 1, None, None] - theta)
-    usable = (1.0 - velocity_reserve) * np.asarray(arm.velocity_limits)
     speeds = np.abs(theta_dot) / usable[:, None, None]
     if task.floor_height is None:
         above = np.full((3, *theta.shape[1:]), np.inf)
     else:
-        # joint 2's and joint 3's axes and the tool frame
-        above = arm.joint_heights(theta) - (task.floor_height + task.floor_clearance)
-    margins = [_least(inside), _least(-speeds), _least(above)]
+        above = arm.joint_heights(theta) - level
+    return [_least(inside), _least(-speeds), _least(above)]
+
+
+def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: np.ndarray,
+                  time: np.ndarray, velocity_reserve: float = 0.0,
+                  least: list[tuple[np.ndarray, ...]] | None = None) -> LimitMargins:
+    """The margins of motions theta, theta_dot (3, K, N) sampled at time (K, N), with
+    velocity_reserve of each velocity limit kept free; `least` (`least_margins`) if they
+    are computed already."""
+    count = theta.shape[1]
+    margins = (least if least is not None
+               else least_margins(arm, task, theta, theta_dot, velocity_reserve))
     position, velocity, floor = (m[0] for m in margins)
     velocity = 1.0 + velocity
     reasons = [""] * count

@@ -20,6 +20,7 @@ from throw_planner.motion.limits import (
     VELOCITY_RESERVE,
     constrained,
     limit_margins,
+    margin_arguments,
     start_pose_reason,
 )
 from throw_planner.motion.quintic import quintic_rest_to_state
@@ -150,11 +151,12 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     start_pose = np.array([*task.start_position, task.start_orientation])
     end_pose = np.concatenate([release.position, release.orientation[None]])
     end_velocity = np.concatenate([release.velocity, np.zeros((1, *release_x.shape))])
+    least = None  # the least limit margins, as the kernel finds them on the way
     if compiled:
-        time, theta, theta_dot, theta_ddot, torque, peak, clearance, reached = (
+        time, theta, theta_dot, theta_ddot, torque, peak, clearance, reached, least = (
             motion_kernel.joint_motions(
                 arm, start_pose, end_pose, end_velocity, duration, intervals, slots,
-                start_theta))
+                start_theta, margin_arguments(arm, task, VELOCITY_RESERVE)))
     else:
         step_index = np.arange(slots)[None, :] - (slots - sample_count)[:, None]
         s = np.clip(step_index / intervals[:, None], 0.0, 1.0)
@@ -181,7 +183,7 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
                     f"limit: {peak[k, j]:.4g} Nm")
     margins = np.full((len(release_x), 3), np.inf)
     if constrained(arm, task):
-        checked = limit_margins(arm, task, theta, theta_dot, time, VELOCITY_RESERVE)
+        checked = limit_margins(arm, task, theta, theta_dot, time, VELOCITY_RESERVE, least)
         margins = checked.as_constraints()
         for k in np.flatnonzero((reason == 0) & (margins < 0).any(axis=1)).tolist():
             reason[k], texts[k] = OVER_LIMIT, checked.reasons[k]
