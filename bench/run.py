@@ -174,7 +174,7 @@ def main() -> None:
               f"{' (refined)' if plan.search['table_refine'] else ''}")
 
 
-    real_arms(limited, config)
+    real_arms(config)
     identification(limited, config)
     predictions(limited, config)
 
@@ -228,32 +228,66 @@ def identification(limited, config) -> None:
           f"{np.max(result.nominal_residual_rms):.2g}")
 
 
-def real_arms(limited, config) -> None:
-    """(g) cold free-flight and table plans of the shipped real arms, against the paper
-    arm's cold free plan at 5 m (same objective, same run)."""
+def fixed_flight(arm, task, planner, plan, candidates: int):
+    """The fixed-flight task and planner of a free plan's parabola: `candidates` releases
+    within 5 cm of its own release x."""
+    release_x = float(plan.evaluation.motion.release.position[0, 0])
+    fixed_task = dataclasses.replace(task, landing_velocity=tuple(plan.flight.landing_velocity),
+                                     landing_time=plan.flight.landing_time)
+    fixed = dataclasses.replace(planner, flight="fixed", prediction=None,
+                                release_x_range=(release_x - 0.05, release_x + 0.05),
+                                sweep_step=0.1 / (candidates - 1))
+    return fixed_task, fixed
+
+
+def real_arms(config) -> None:
+    """(g) the shipped real arms' plans against the paper arm's in the same run: its
+    paper-mode sweep and fixed plan (`initial_angle`), and its free plans at 5 m under
+    [100, 100, 20] Nm with the real arms' objective (`combined`), cold and from a table."""
+    paper = dataclasses.replace(config.planner, flight="fixed", torque_limits=(0.0, 0.0, 0.0))
+    candidates = len(sweep_releases(config.arm, config.task, paper).motion.release_x)
+    reference = {
+        "sweep": best_of(10, lambda: sweep_releases(config.arm, config.task, paper)),
+        "fixed plan": best_of(5, lambda: plan_throw(config.arm, config.task, paper,
+                                                    config.uncertainty))}
+    free = dataclasses.replace(config.planner, flight="free", objective="combined",
+                               torque_limits=(100.0, 100.0, 20.0), prediction=None)
     started = time.perf_counter()
-    plan_throw(config.arm, config.task, dataclasses.replace(limited, prediction=None),
-               config.uncertainty, "combined")
-    reference = time.perf_counter() - started
-    print(f"\n(g) real arms from their URDF (config/ur5.yaml, panda.yaml), combined objective,"
-          f" the search without the prediction's refine; the paper's arm at 5 m: "
-          f"{reference * 1e3:.0f} ms cold")
+    plan_throw(config.arm, config.task, free, config.uncertainty)
+    reference["cold plan"] = time.perf_counter() - started
+    table = build_plan_table(config.arm, config.task, free, config.uncertainty,
+                             TableRange((4.5, 5.5), 0.25))
+    reference["table plan"] = best_of(5, lambda: plan_from_table(
+        table, config.arm, config.task.aimed_at(5.1), free, config.uncertainty))
+    print(f"\n(g) real arms from their URDF (config/ur5.yaml, panda.yaml) against the paper's "
+          f"arm: its sweep of {candidates} releases and fixed plan (initial_angle), its "
+          f"free plans at 5 m (combined, 100 Nm, the search without the prediction's "
+          f"refine), cold and from a table over 4.5-5.5 m")
+    print("    paper's arm  " + ", ".join(f"{name} {seconds * 1e3:.1f} ms"
+                                          for name, seconds in reference.items()))
     for robot in ("ur5", "panda"):
         arm_config = load_config(CONFIG / f"{robot}.yaml")
-        arm, planner, uncertainty = arm_config.arm, arm_config.planner, arm_config.uncertainty
-        cold = []
+        arm, uncertainty = arm_config.arm, arm_config.uncertainty
+        planner = dataclasses.replace(arm_config.planner, prediction=None)
+        cold = {}
         for target, height in ((0.5, 0.0), (0.7, 0.0), (0.6, 0.3)):
             task = arm_config.task.aimed_at(target, height)
             started = time.perf_counter()
-            plan = plan_throw(arm, task, dataclasses.replace(planner, prediction=None),
-                              uncertainty)
-            cold.append(time.perf_counter() - started)
+            plan = plan_throw(arm, task, planner, uncertainty)
+            cold[target, height] = time.perf_counter() - started
             peak = np.max(np.abs(plan.evaluation.motion.theta_dot[:, 0]), axis=1)
             print(f"    {robot:5} x_l = {target} m, y_l = {height} m: cold "
-                  f"{cold[-1] * 1e3:6.0f} ms (ratio to the paper's arm "
-                  f"{cold[-1] / reference:4.1f}x), budget landing std "
-                  f"{plan.budget.landing_std * 1e3:.2f} mm, peak speed / limit "
+                  f"{cold[target, height] * 1e3:6.0f} ms "
+                  f"({cold[target, height] / reference['cold plan']:4.1f}x), budget landing "
+                  f"std {plan.budget.landing_std * 1e3:.2f} mm, peak speed / limit "
                   f"{np.round(peak / np.array(arm.velocity_limits), 2).tolist()}")
+            if (target, height) == (0.5, 0.0):
+                swept = (arm, *fixed_flight(arm, task, planner, plan, candidates), uncertainty)
+        sweep = best_of(10, lambda swept=swept: sweep_releases(*swept[:3]))
+        fixed_plan = best_of(5, lambda swept=swept: plan_throw(*swept, "initial_angle"))
+        print(f"    {robot:5} on the 0.5 m plan's parabola, {candidates} releases: sweep "
+              f"{sweep * 1e3:.1f} ms ({sweep / reference['sweep']:.1f}x), fixed plan "
+              f"{fixed_plan * 1e3:.1f} ms ({fixed_plan / reference['fixed plan']:.1f}x)")
         table_range = TableRange((0.5, 0.7), 0.1)
         started = time.perf_counter()
         table = build_plan_table(arm, arm_config.task, planner, uncertainty, table_range)
@@ -262,7 +296,7 @@ def real_arms(limited, config) -> None:
         from_table = best_of(5, lambda planned=planned: plan_from_table(*planned))
         print(f"    {robot:5} plan table {table_range.landing_x_range} every "
               f"{table_range.step} m built in {built:.1f} s; x_l = 0.57 m from it "
-              f"{from_table * 1e3:.1f} ms")
+              f"{from_table * 1e3:.1f} ms ({from_table / reference['table plan']:.1f}x)")
 
 
 if __name__ == "__main__":
