@@ -221,7 +221,7 @@ def _adjoint_candidate(k, theta, theta_dot, theta_ddot, patterns, coulomb, store
     bottom = gradient[3:].copy()  # d x_l / d theta_dot part
     total = np.zeros(first_pattern + pattern_count)
     last = slots - 1
-    for i in range(last, first - 1, -1):  # one linearization call site: see _rk4_step
+    for i in range(last, first - 1, -1):  # one call site of the inlined linearization
         now, following = i % 2, (i + 1) % 2
         linearization(theta[:, k, i], theta_dot[:, k, i], theta_ddot[:, k, i], coupling,
                       gravity_moment, joint_gains, gravity, f1[now], f2[now], mass[now])
@@ -424,7 +424,7 @@ def _forward_candidate(theta, theta_dot, theta_ddot, friction, h, first, couplin
         state[j, j] = 1.0
     for i in range(slots):
         now = i % 2
-        if i >= first:  # one linearization call site (compile time)
+        if i >= first:  # one call site of the inlined linearization (compile time)
             linearization(theta[:, i], theta_dot[:, i], theta_ddot[:, i], coupling,
                           gravity_moment, joint_gains, gravity, f1[now], f2[now], mass[now])
         if i > first:
