@@ -467,53 +467,60 @@ def _second_order(theta, theta_dot, theta_ddot, time_step, first_slot, candidate
                   gravity):
     """The Hessian columns of `second_order.landing_expansions` (K, 4, 4), unsymmetrized,
     for the candidates listed (NaN for the others): per candidate, its first-order
-    responses (the forward sweep), the 8 motions moved by +-steps_j times the response to
-    p_j, and their d x_l / d (theta(0), mu_c) by the adjoint with the nominal delta_i;
+    responses (the forward sweep); then, per candidate and copy, the 8 motions moved by
+    +-steps_j times the response to p_j and their d x_l / d (theta(0), mu_c) by the adjoint
+    with the nominal delta_i, all copies at once (a single candidate's share the threads);
     row j is the central difference of the moved gradients along p_j, 0 where
     directions[j] is False (its two copies are not swept)."""
     count, slots = theta.shape[1], theta.shape[2]
-    hessians = np.full((count, 4, 4), np.nan)
-    last = slots - 1
-    for iteration in prange(len(candidates)):
-        k = candidates[balanced(iteration, len(candidates))]
-        h, first = 0.5 * time_step[k], first_slot[k]
-        pattern = np.empty((1, 3, 8, slots))  # the nominal delta_i for every copy (eqs 51-52)
-        for c in range(3):
+    listed, last = len(candidates), slots - 1
+    pattern = np.empty((listed, 1, 3, 1, slots))  # the nominal delta_i (eqs 51-52)
+    states, accelerations = np.zeros((listed, 4, 6, slots)), np.zeros((listed, 4, 3, slots))
+    for iteration in prange(listed):
+        c = balanced(iteration, listed)
+        k = candidates[c]
+        first = first_slot[k]
+        for joint in range(3):
             for i in range(slots):
-                value = _pattern_value(theta_dot[c, k], first, last, i)
-                for m in range(8):
-                    pattern[0, c, m, i] = value
-        states, accelerations = np.zeros((4, 6, slots)), np.zeros((4, 3, slots))
-        _forward_candidate(theta[:, k], theta_dot[:, k], theta_ddot[:, k], pattern[0, :, 0],
-                           h, first, coupling, gravity_moment, joint_gains, gravity, states,
-                           accelerations)
-        # copy m = 4 * sign + j: the motion moved by +steps_j (m < 4), then -steps_j
-        moved = (np.empty((3, 8, slots)), np.empty((3, 8, slots)), np.empty((3, 8, slots)))
-        for m in range(8):
-            j = m % 4
-            for c in range(3):
-                for i in range(slots):
-                    shift = (steps[j] * states[j, c, i], steps[j] * states[j, 3 + c, i],
-                             steps[j] * accelerations[j, c, i])
-                    if m >= 4:
-                        shift = (-shift[0], -shift[1], -shift[2])
-                    moved[0][c, m, i] = theta[c, k, i] + shift[0]
-                    moved[1][c, m, i] = theta_dot[c, k, i] + shift[1]
-                    moved[2][c, m, i] = theta_ddot[c, k, i] + shift[2]
-        gradients = np.empty((8, 6))
-        initial, coulomb = np.zeros((8, 3)), np.zeros((8, 1))
-        for m in range(8):
-            if not directions[m % 4]:
-                continue
-            _release_gradient(moved[0][:, m, last], moved[1][:, m, last], geometry, gravity,
-                              landing_height, gradients[m])
-            _adjoint_candidate(m, moved[0], moved[1], moved[2], pattern, False, False, h,
-                               first, gradients[m], coupling, gravity_moment, joint_gains,
-                               gravity, initial, coulomb, np.zeros((3, 0, 0)))
+                pattern[c, 0, joint, 0, i] = _pattern_value(theta_dot[joint, k], first, last, i)
+        _forward_candidate(theta[:, k], theta_dot[:, k], theta_ddot[:, k], pattern[c, 0, :, 0],
+                           0.5 * time_step[k], first, coupling, gravity_moment, joint_gains,
+                           gravity, states[c], accelerations[c])
+    # copy m = 4 * sign + j: the motion moved by +steps_j (m < 4), then -steps_j
+    moved_initial, moved_coulomb = np.zeros((listed, 8, 3)), np.zeros((listed, 8))
+    for iteration in prange(8 * listed):
+        c, m = divmod(balanced(iteration, 8 * listed), 8)
+        j = m % 4
+        if not directions[j]:
+            continue
+        k = candidates[c]
+        moved = (np.empty((3, 1, slots)), np.empty((3, 1, slots)), np.empty((3, 1, slots)))
+        for a in range(3):
+            for i in range(slots):
+                shift = (steps[j] * states[c, j, a, i], steps[j] * states[c, j, 3 + a, i],
+                         steps[j] * accelerations[c, j, a, i])
+                if m >= 4:
+                    shift = (-shift[0], -shift[1], -shift[2])
+                moved[0][a, 0, i] = theta[a, k, i] + shift[0]
+                moved[1][a, 0, i] = theta_dot[a, k, i] + shift[1]
+                moved[2][a, 0, i] = theta_ddot[a, k, i] + shift[2]
+        gradient = np.empty((1, 6))
+        _release_gradient(moved[0][:, 0, last], moved[1][:, 0, last], geometry, gravity,
+                          landing_height, gradient[0])
+        initial, coulomb = np.zeros((1, 3)), np.zeros((1, 1))
+        _adjoint_candidate(0, moved[0], moved[1], moved[2], pattern[c], False, False,
+                           0.5 * time_step[k], first_slot[k], gradient[0], coupling,
+                           gravity_moment, joint_gains, gravity, initial, coulomb,
+                           np.zeros((3, 0, 0)))
+        moved_initial[c, m], moved_coulomb[c, m] = initial[0], coulomb[0, 0]
+    hessians = np.full((count, 4, 4), np.nan)
+    for c in range(listed):
         for j in range(4):
             for a in range(3):
-                hessians[k, j, a] = (initial[j, a] - initial[4 + j, a]) / (2.0 * steps[j])
-            hessians[k, j, 3] = (coulomb[j, 0] - coulomb[4 + j, 0]) / (2.0 * steps[j])
+                hessians[candidates[c], j, a] = (moved_initial[c, j, a]
+                                                 - moved_initial[c, 4 + j, a]) / (2.0 * steps[j])
+            hessians[candidates[c], j, 3] = (moved_coulomb[c, j]
+                                             - moved_coulomb[c, 4 + j]) / (2.0 * steps[j])
     return hessians
 
 
