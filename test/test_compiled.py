@@ -93,12 +93,31 @@ def test_compiled_joint_motions_equal_numpy(case):
     assert compiled.reason == reference.reason
     assert set(reference.reason) > {""}  # feasible and infeasible candidates alike
     np.testing.assert_allclose(compiled.elbow_clearance, reference.elbow_clearance, rtol=1e-12)
-    feasible = reference.feasible
-    for name in ("theta", "theta_dot", "theta_ddot", "torque"):
-        assert relative_difference(getattr(compiled, name)[:, feasible],
-                                   getattr(reference, name)[:, feasible]) < 1e-10
-    assert relative_difference(compiled.peak_torque[feasible],
-                               np.max(np.abs(reference.torque[:, feasible]), axis=2).T) < 1e-10
+    for name in ("theta", "theta_dot", "theta_ddot", "torque"):  # held ones too
+        assert relative_difference(getattr(compiled, name), getattr(reference, name)) < 1e-10
+    assert relative_difference(compiled.peak_torque,
+                               np.max(np.abs(reference.torque), axis=2).T) < 1e-10
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_release_below_the_ground_or_out_of_reach_is_held_at_the_start_pose(compiled):
+    """Nothing is planned towards a release below the ground; a path out of reach is
+    given up: both motions hold the start angles at rest, with the static torques."""
+    arm, task = ArmModel(), ThrowTask()
+    positions = np.array([[0.3, 0.3, 5.0], [0.5, -0.2, 0.5]])  # reached, below, out of reach
+    release = free_release_state(task.landing_point, positions, np.full(3, 0.4),
+                                 np.full(3, 0.3), arm.gravity)
+    motion = release_motion(arm, task, release, DT, compiled=compiled)
+    assert motion.reason == ("", "release below the ground", "motion out of reach")
+    start = start_joint_angles(arm, task)
+    static = arm.inverse_dynamics(start[:, None], np.zeros((3, 1)), np.zeros((3, 1)))[:, 0]
+    for k in (1, 2):
+        np.testing.assert_allclose(motion.theta[:, k], start[:, None] + 0 * motion.time[k])
+        assert np.all(motion.theta_dot[:, k] == 0) and np.all(motion.theta_ddot[:, k] == 0)
+        np.testing.assert_allclose(motion.torque[:, k].T, np.tile(static, (motion.slot_count, 1)),
+                                   rtol=1e-12, atol=1e-12)
+    assert np.isnan(motion.elbow_clearance[1]) and motion.elbow_clearance[2] < 0
+    assert np.ptp(motion.theta[:, 0], axis=1).min() > 0.01  # the planned one moves
 
 
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
@@ -121,11 +140,10 @@ def test_the_compiled_limit_margins_equal_numpys(robot):
     assert compiled.reason == reference.reason
     assert 0 < reference.feasible.sum() < len(release.time)
     assert any("limit" in why for why in reference.reason)
-    # out of reach, the kernel holds the whole motion at the start pose (numpy: each sample)
-    reached = np.array([why != "motion out of reach" for why in reference.reason])
-    assert (reference.limit_margins[reached] < 0).any(axis=0).all()  # each kind violated
-    np.testing.assert_allclose(compiled.limit_margins[reached],
-                               reference.limit_margins[reached], rtol=1e-10, atol=1e-12)
+    assert "motion out of reach" in reference.reason  # held at the start pose in both
+    assert (reference.limit_margins < 0).any(axis=0).all()  # each kind violated
+    np.testing.assert_allclose(compiled.limit_margins, reference.limit_margins, rtol=1e-10,
+                               atol=1e-12)
 
 
 def test_compiled_free_flight_motions_equal_numpy(arm, task):
@@ -134,11 +152,9 @@ def test_compiled_free_flight_motions_equal_numpy(arm, task):
     reference = release_motion(arm, task, release, DT, compiled=False)
     compiled = release_motion(arm, task, release, DT)
     assert compiled.reason == reference.reason
-    feasible = reference.feasible
-    assert 20 < feasible.sum() < len(release.time)
+    assert 20 < reference.feasible.sum() < len(release.time)
     for name in ("theta", "theta_dot", "theta_ddot", "torque"):
-        assert relative_difference(getattr(compiled, name)[:, feasible],
-                                   getattr(reference, name)[:, feasible]) < 1e-10
+        assert relative_difference(getattr(compiled, name), getattr(reference, name)) < 1e-10
 
 
 def test_the_compiled_adjoint_sweep_equals_numpy(case):

@@ -94,8 +94,8 @@ def _lower(value: float, least: float) -> bool:
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slots, start_theta,
-                   lengths, elbow_up, coupling, gravity_moment, viscous, gravity,
+def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, planned, slots,
+                   start_theta, lengths, elbow_up, coupling, gravity_moment, viscous, gravity,
                    position_limits, usable_velocity, floor_level, base_height):
     """The sample times (K, slots), theta, theta_dot, theta_ddot, torque (3, K, slots),
     the peak |torque| per joint (K, 3), the elbow clearance (K,), whether the inverse
@@ -104,8 +104,10 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
     at base_height: their values (3, K), joints and samples (3, K) each.
 
     Candidate k's samples are right-aligned: slot i holds s = (i - slots + N_k) / (N_k - 1),
-    clipped to [0, 1], with N_k = intervals[k] + 1. NaN angles (out of reach) are
-    replaced by the start angles, like `release_motion` does.
+    clipped to [0, 1], with N_k = intervals[k] + 1. A candidate not `planned` (K,) and one
+    out of reach (a NaN angle) are held at the start angles, at rest, like
+    `release_motion` does: one sample's dynamics and margins, copied (clearance NaN and not
+    reached if not planned).
     """
     count = duration.shape[0]
     time = np.zeros((count, slots))  # 0 before a candidate's first sample
@@ -126,13 +128,14 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
         # cos, sin of the absolute link angles a_j from the inverse kinematics' geometry
         cosines, sines = np.empty((3, slots)), np.empty((3, slots))
         previous, correction = np.empty(3), np.zeros(3)
-        lowest = np.inf
-        finite = True
+        lowest = np.inf if planned[k] else np.nan
+        finite = planned[k]
         # Slots before the first sample repeat it (s clipped to 0): computed once, copied.
         first = max(slots - intervals[k] - 1, 0)
         time_step = duration[k] / intervals[k]
         for i in range(first, slots):
             time[k, i] = (i - first) * time_step
+        for i in range(first, slots if planned[k] else first):
             s = min(max((i - first) / intervals[k], 0.0), 1.0)
             for j in range(3):
                 poses[j, i], rates[j, i], accelerations[j, i] = _quintic(
@@ -181,20 +184,23 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             for i in range(first, slots):
                 theta[j, k, i] = theta[j, k, i] + turns if finite else start_theta[j]
         peak1, peak2, peak3 = 0.0, 0.0, 0.0
-        for i in range(first, slots):
+        for i in range(first, slots if finite else first + 1):  # held: one sample, copied
             if finite:  # a whole turn added by the unwrap changes neither
                 c1, c2, c3 = cosines[0, i], cosines[1, i], cosines[2, i]
                 s1, s2, s3 = sines[0, i], sines[1, i], sines[2, i]
-            else:  # the start pose
+                r1, r2, r3 = rates[0, i], rates[1, i], rates[2, i]  # the path's
+                p1, p2, p3 = accelerations[0, i], accelerations[1, i], accelerations[2, i]
+            else:  # the start pose, at rest
                 s1, c1 = sincos(theta[0, k, i])
                 s2, c2 = sincos(theta[0, k, i] + theta[1, k, i])
                 s3, c3 = sincos(theta[0, k, i] + theta[1, k, i] + theta[2, k, i])
+                r1, r2, r3, p1, p2, p3 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
             # pose Jacobian [dF/dtheta; 1 1 1] (tip_jacobian): suffix sums over the links
             x3, y3 = -l3 * s3, l3 * c3
             x2, y2 = x3 - l2 * s2, y3 + l2 * c2
             x1, y1 = x2 - l1 * s1, y2 + l1 * c1
             inverse = inverse9((x1, x2, x3, y1, y2, y3, 1.0, 1.0, 1.0))
-            v1, v2, v3 = _solve(inverse, rates[0, i], rates[1, i], rates[2, i])
+            v1, v2, v3 = _solve(inverse, r1, r2, r3)
             w1 = v1  # absolute rates a'_j
             w2 = w1 + v2
             w3 = w2 + v3
@@ -202,9 +208,8 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
             cx3, cy3 = -l3 * c3 * w3, -l3 * s3 * w3
             cx2, cy2 = cx3 - l2 * c2 * w2, cy3 - l2 * s2 * w2
             cx1, cy1 = cx2 - l1 * c1 * w1, cy2 - l1 * s1 * w1
-            u1, u2, u3 = _solve(inverse, accelerations[0, i] - (cx1 * v1 + cx2 * v2 + cx3 * v3),
-                                accelerations[1, i] - (cy1 * v1 + cy2 * v2 + cy3 * v3),
-                                accelerations[2, i])
+            u1, u2, u3 = _solve(inverse, p1 - (cx1 * v1 + cx2 * v2 + cx3 * v3),
+                                p2 - (cy1 * v1 + cy2 * v2 + cy3 * v3), p3)
             tau1, tau2, tau3 = _joint_torques(s1, c1, s2, c2, s3, c3, v1, v2, v3, u1, u2, u3,
                                               coupling, gravity_moment, viscous, gravity)
             theta_dot[0, k, i], theta_dot[1, k, i], theta_dot[2, k, i] = v1, v2, v3
@@ -223,9 +228,10 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
                     if _lower(margins[m], least[m, k]):
                         least[m, k], least_joint[m, k], least_sample[m, k] = margins[m], j, i
         peak[k, 0], peak[k, 1], peak[k, 2] = peak1, peak2, peak3
+        copied = first if finite else slots  # the padding, or a held candidate's every slot
         for series in (theta, theta_dot, theta_ddot, torque):
             for j in range(3):
-                for i in range(first):
+                for i in range(copied):
                     series[j, k, i] = series[j, k, first]
     return (time, theta, theta_dot, theta_ddot, torque, peak, clearance, reached, least,
             least_joint, least_sample)
@@ -233,7 +239,7 @@ def _joint_motions(start_pose, end_pose, end_velocity, duration, intervals, slot
 
 def joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,
                   end_velocity: np.ndarray, duration: np.ndarray, intervals: np.ndarray,
-                  slots: int, start_theta: np.ndarray,
+                  planned: np.ndarray, slots: int, start_theta: np.ndarray,
                   margins: tuple[np.ndarray, np.ndarray, float]) -> tuple[np.ndarray, ...]:
     """The joint motions of `release_motion` and their least margins to `margins`
     (`limits.margin_arguments`) as `limits.least_margins` gives them (see
@@ -245,7 +251,8 @@ def joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,
         len(duration) * slots, _joint_motions,
         *(np.ascontiguousarray(v, dtype=float)
           for v in (start_pose - base, end_pose - base[:, None], end_velocity, duration)),
-        np.ascontiguousarray(intervals, dtype=np.int64), int(slots),
+        np.ascontiguousarray(intervals, dtype=np.int64),
+        np.ascontiguousarray(planned, dtype=np.bool_), int(slots),
         np.ascontiguousarray(start_theta, dtype=float), arm.lengths, bool(arm.elbow_up),
         *arm_arguments(arm), np.ascontiguousarray(position_limits, dtype=float),
         np.ascontiguousarray(usable_velocity, dtype=float), float(floor_level),
@@ -257,7 +264,8 @@ def compile_ahead() -> None:
     """Compile the motions for the planner's argument types, or load them from the cache."""
     arm = ArmModel()
     joint_motions(arm, np.array([0.0, 0.5, 0.0]), np.array([[0.3], [0.9], [0.2]]),
-                  np.ones((3, 1)), np.ones(1), np.full(1, 2), 3, np.zeros(3),
+                  np.ones((3, 1)), np.ones(1), np.full(1, 2), np.ones(1, dtype=np.bool_), 3,
+                  np.zeros(3),
                   (np.zeros((3, 2)), np.ones(3), 0.0))
     inverse_dynamics(arm, np.zeros((3, 1)), np.zeros((3, 1)), np.zeros((3, 1)))
 

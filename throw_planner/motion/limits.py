@@ -77,17 +77,19 @@ def least_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: 
 
 def limit_margins(arm: ArmModel, task: ThrowTask, theta: np.ndarray, theta_dot: np.ndarray,
                   time: np.ndarray, velocity_reserve: float = 0.0,
-                  least: list[tuple[np.ndarray, ...]] | None = None) -> LimitMargins:
+                  least: list[tuple[np.ndarray, ...]] | None = None,
+                  named: np.ndarray | None = None) -> LimitMargins:
     """The margins of motions theta, theta_dot (3, K, N) sampled at time (K, N), with
     velocity_reserve of each velocity limit kept free; `least` (`least_margins`) if they
-    are computed already."""
+    are computed already; the reasons of the motions `named` (K,) only (default: all)."""
     count = theta.shape[1]
     margins = (least if least is not None
                else least_margins(arm, task, theta, theta_dot, velocity_reserve))
     position, velocity, floor = (m[0] for m in margins)
     velocity = 1.0 + velocity
     reasons = [""] * count
-    for k in np.flatnonzero((position < 0) | (velocity < 0) | (floor < 0)).tolist():
+    violated = (position < 0) | (velocity < 0) | (floor < 0)
+    for k in np.flatnonzero(violated if named is None else violated & named).tolist():
         reasons[k] = _reason(arm, task, k, theta, theta_dot, time, margins, velocity[k],
                              velocity_reserve)
     return LimitMargins(position, velocity, floor, tuple(reasons))

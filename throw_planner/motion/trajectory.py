@@ -152,16 +152,17 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
     end_pose = np.concatenate([release.position, release.orientation[None]])
     end_velocity = np.concatenate([release.velocity, np.zeros((1, *release_x.shape))])
     least = None  # the least limit margins, as the kernel finds them on the way
+    planned = reason == 0  # the others are held at the start pose, at rest
     if compiled:
         time, theta, theta_dot, theta_ddot, torque, peak, clearance, reached, least = (
             motion_kernel.joint_motions(
-                arm, start_pose, end_pose, end_velocity, duration, intervals, slots,
+                arm, start_pose, end_pose, end_velocity, duration, intervals, planned, slots,
                 start_theta, margin_arguments(arm, task, VELOCITY_RESERVE)))
     else:
         step_index = np.arange(slots)[None, :] - (slots - sample_count)[:, None]
         s = np.clip(step_index / intervals[:, None], 0.0, 1.0)
         theta, theta_dot, theta_ddot, torque, clearance, reached = _joint_motions(
-            arm, start_pose, end_pose, end_velocity, duration, s, start_theta)
+            arm, start_pose, end_pose, end_velocity, duration, s, start_theta, planned)
         peak = np.max(np.abs(torque), axis=2).T
         time = np.maximum(step_index, 0) * time_step[:, None]
     if arm.actuated:  # the commands that make the joints' torques (a plan's efforts)
@@ -183,7 +184,8 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
                     f"limit: {peak[k, j]:.4g} Nm")
     margins = np.full((len(release_x), 3), np.inf)
     if constrained(arm, task):
-        checked = limit_margins(arm, task, theta, theta_dot, time, VELOCITY_RESERVE, least)
+        checked = limit_margins(arm, task, theta, theta_dot, time, VELOCITY_RESERVE, least,
+                                named=reason == 0)
         margins = checked.as_constraints()
         for k in np.flatnonzero((reason == 0) & (margins < 0).any(axis=1)).tolist():
             reason[k], texts[k] = OVER_LIMIT, checked.reasons[k]
@@ -193,18 +195,22 @@ def release_motion(arm: ArmModel, task: ThrowTask, release: ReleaseState, sample
 
 def _joint_motions(arm: ArmModel, start_pose: np.ndarray, end_pose: np.ndarray,
                    end_velocity: np.ndarray, duration: np.ndarray, s: np.ndarray,
-                   start_theta: np.ndarray) -> tuple[np.ndarray, ...]:
+                   start_theta: np.ndarray, planned: np.ndarray) -> tuple[np.ndarray, ...]:
     """Joint motions along the quintic paths at normalized times s (K, Nmax), in numpy:
     theta, theta_dot, theta_ddot, torque (3, K, Nmax), the elbow clearance (K,) and
-    whether the inverse kinematics found every sample (K,) (eqs 11-17)."""
+    whether the inverse kinematics found every sample (K,) (eqs 11-17). A candidate not
+    `planned` (K,) or out of reach is held at the start angles, at rest (its clearance
+    NaN and not reached if not planned)."""
     pose, pose_dot, pose_ddot = quintic_rest_to_state(
         start_pose[:, None, None], end_pose[:, :, None], end_velocity[:, :, None],
         duration[None, :, None], s[None])
     theta = np.unwrap(arm.inverse_kinematics(pose), axis=-1)
     theta += np.rint((start_theta[:, None] - theta[:, :, 0]) / (2 * np.pi))[..., None] * 2 * np.pi
-    clearance = np.min(arm.elbow_clearance(pose), axis=-1)
-    reached = np.all(np.isfinite(theta), axis=(0, 2))
-    theta = np.where(np.isfinite(theta), theta, start_theta[:, None, None])
+    clearance = np.where(planned, np.min(arm.elbow_clearance(pose), axis=-1), np.nan)
+    reached = np.all(np.isfinite(theta), axis=(0, 2)) & planned
+    held = ~reached[None, :, None]
+    theta = np.where(held, start_theta[:, None, None], theta)
+    pose_dot, pose_ddot = (np.where(held, 0.0, rates) for rates in (pose_dot, pose_ddot))
     jacobian = arm.pose_jacobian(theta)
     theta_dot = solve3(jacobian, pose_dot)
     curvature = np.concatenate([matmul3(arm.tip_velocity_jacobian(theta, theta_dot), theta_dot),
