@@ -39,6 +39,7 @@
       payload_mass_std: 0.0                # [kg]: no payload, the ball is massless
     planner:
       flight: free
+      sample_time: 0.002                   # [s]: a point for each of the UR's 500 Hz commands
       objective: combined
       torque_limits: [0.0, 0.0, 0.0]       # 0 = the URDF's effort limits
       floor_clearance: 0.02
