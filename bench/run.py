@@ -245,16 +245,17 @@ def real_arms(config) -> None:
     paper-mode sweep and fixed plan (`initial_angle`), and its free plans at 5 m under
     [100, 100, 20] Nm with the real arms' objective (`combined`), cold and from a table."""
     paper = dataclasses.replace(config.planner, flight="fixed", torque_limits=(0.0, 0.0, 0.0))
-    candidates = len(sweep_releases(config.arm, config.task, paper).motion.release_x)
+    swept = sweep_releases(config.arm, config.task, paper).motion
+    candidates = len(swept.release_x)
     reference = {
         "sweep": best_of(10, lambda: sweep_releases(config.arm, config.task, paper)),
         "fixed plan": best_of(5, lambda: plan_throw(config.arm, config.task, paper,
                                                     config.uncertainty))}
     free = dataclasses.replace(config.planner, flight="free", objective="combined",
                                torque_limits=(100.0, 100.0, 20.0), prediction=None)
-    started = time.perf_counter()
-    plan_throw(config.arm, config.task, free, config.uncertainty)
-    reference["cold plan"] = time.perf_counter() - started
+    plan_throw(config.arm, config.task, free, config.uncertainty)  # the first call's loading
+    reference["cold plan"] = best_of(3, lambda: plan_throw(config.arm, config.task, free,
+                                                           config.uncertainty))
     table = build_plan_table(config.arm, config.task, free, config.uncertainty,
                              TableRange((4.5, 5.5), 0.25))
     reference["table plan"] = best_of(5, lambda: plan_from_table(
@@ -262,9 +263,10 @@ def real_arms(config) -> None:
     print(f"\n(g) real arms from their URDF (config/ur5.yaml, panda.yaml) against the paper's "
           f"arm: its sweep of {candidates} releases and fixed plan (initial_angle), its "
           f"free plans at 5 m (combined, 100 Nm, the search without the prediction's "
-          f"refine), cold and from a table over 4.5-5.5 m")
+          f"refine), cold (best of 3) and from a table over 4.5-5.5 m")
     print("    paper's arm  " + ", ".join(f"{name} {seconds * 1e3:.1f} ms"
-                                          for name, seconds in reference.items()))
+                                          for name, seconds in reference.items())
+          + f"; the sweep's motions have {int(swept.sample_count.sum())} samples in all")
     for robot in ("ur5", "panda"):
         arm_config = load_config(CONFIG / f"{robot}.yaml")
         arm, uncertainty = arm_config.arm, arm_config.uncertainty
@@ -272,9 +274,9 @@ def real_arms(config) -> None:
         cold = {}
         for target, height in ((0.5, 0.0), (0.7, 0.0), (0.6, 0.3)):
             task = arm_config.task.aimed_at(target, height)
-            started = time.perf_counter()
-            plan = plan_throw(arm, task, planner, uncertainty)
-            cold[target, height] = time.perf_counter() - started
+            planned = (arm, task, planner, uncertainty)
+            plan = plan_throw(*planned)
+            cold[target, height] = best_of(3, lambda planned=planned: plan_throw(*planned))
             peak = np.max(np.abs(plan.evaluation.motion.theta_dot[:, 0]), axis=1)
             print(f"    {robot:5} x_l = {target} m, y_l = {height} m: cold "
                   f"{cold[target, height] * 1e3:6.0f} ms "
@@ -285,9 +287,12 @@ def real_arms(config) -> None:
                 swept = (arm, *fixed_flight(arm, task, planner, plan, candidates), uncertainty)
         sweep = best_of(10, lambda swept=swept: sweep_releases(*swept[:3]))
         fixed_plan = best_of(5, lambda swept=swept: plan_throw(*swept, "initial_angle"))
+        motion = sweep_releases(*swept[:3]).motion
         print(f"    {robot:5} on the 0.5 m plan's parabola, {candidates} releases: sweep "
               f"{sweep * 1e3:.1f} ms ({sweep / reference['sweep']:.1f}x), fixed plan "
-              f"{fixed_plan * 1e3:.1f} ms ({fixed_plan / reference['fixed plan']:.1f}x)")
+              f"{fixed_plan * 1e3:.1f} ms ({fixed_plan / reference['fixed plan']:.1f}x); "
+              f"{int(motion.sample_count.sum())} samples at {planner.sample_time * 1e3:g} ms, "
+              f"{int(np.sum(~motion.feasible))} releases infeasible")
         table_range = TableRange((0.5, 0.7), 0.1)
         started = time.perf_counter()
         table = build_plan_table(arm, arm_config.task, planner, uncertainty, table_range)
