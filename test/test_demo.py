@@ -203,7 +203,10 @@ def test_real_arms_are_thrown_within_their_limits_and_name_their_reach(report):
                 continue
             assert "reason" not in p, p
             assert p["std_low"] <= p["simulated_std"] <= p["std_high"]
-            assert abs(p["landing_mean"] - p["landing_x"]) < 3 * p["simulated_std"]
+            # the servos leave a std below a micrometre, the size of the plant's own
+            # integration and of the plan's interpolated torques (docs/method.md, Known
+            # limits): a micrometre is the resolution
+            assert abs(p["landing_mean"] - p["landing_x"]) < max(3 * p["simulated_std"], 1e-6)
             assert max(p["speed_fraction"]) <= 1.0 and max(p["torque_fraction"]) <= 1.0
     assert [row["landing_x"] for row in summary["floor_cost"]] == [3.0, 5.0]
     report_text = (report / "report.md").read_text()
