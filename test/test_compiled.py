@@ -112,7 +112,8 @@ def test_a_release_below_the_ground_or_out_of_reach_is_held_at_the_start_pose(co
     start = start_joint_angles(arm, task)
     static = arm.inverse_dynamics(start[:, None], np.zeros((3, 1)), np.zeros((3, 1)))[:, 0]
     for k in (1, 2):
-        np.testing.assert_allclose(motion.theta[:, k], start[:, None] + 0 * motion.time[k])
+        np.testing.assert_allclose(motion.theta[:, k], np.repeat(start[:, None],
+                                                                 motion.slot_count, axis=1))
         assert np.all(motion.theta_dot[:, k] == 0) and np.all(motion.theta_ddot[:, k] == 0)
         np.testing.assert_allclose(motion.torque[:, k].T, np.tile(static, (motion.slot_count, 1)),
                                    rtol=1e-12, atol=1e-12)
