@@ -245,15 +245,15 @@ def real_arms(config) -> None:
     paper-mode sweep and fixed plan (`initial_angle`), and its free plans at 5 m under
     [100, 100, 20] Nm with the real arms' objective (`combined`), cold and from a table."""
     paper = dataclasses.replace(config.planner, flight="fixed", torque_limits=(0.0, 0.0, 0.0))
-    swept = sweep_releases(config.arm, config.task, paper).motion
-    candidates = len(swept.release_x)
+    paper_sweep = sweep_releases(config.arm, config.task, paper).motion
+    candidates = len(paper_sweep.release_x)
     reference = {
         "sweep": best_of(10, lambda: sweep_releases(config.arm, config.task, paper)),
         "fixed plan": best_of(5, lambda: plan_throw(config.arm, config.task, paper,
                                                     config.uncertainty))}
     free = dataclasses.replace(config.planner, flight="free", objective="combined",
                                torque_limits=(100.0, 100.0, 20.0), prediction=None)
-    plan_throw(config.arm, config.task, free, config.uncertainty)  # the first call's loading
+    plan_throw(config.arm, config.task, free, config.uncertainty)  # untimed, as the arms' first
     reference["cold plan"] = best_of(3, lambda: plan_throw(config.arm, config.task, free,
                                                            config.uncertainty))
     table = build_plan_table(config.arm, config.task, free, config.uncertainty,
@@ -266,7 +266,7 @@ def real_arms(config) -> None:
           f"refine), cold (best of 3) and from a table over 4.5-5.5 m")
     print("    paper's arm  " + ", ".join(f"{name} {seconds * 1e3:.1f} ms"
                                           for name, seconds in reference.items())
-          + f"; the sweep's motions have {int(swept.sample_count.sum())} samples in all")
+          + f"; the sweep's motions have {int(paper_sweep.sample_count.sum())} samples in all")
     for robot in ("ur5", "panda"):
         arm_config = load_config(CONFIG / f"{robot}.yaml")
         arm, uncertainty = arm_config.arm, arm_config.uncertainty
@@ -284,10 +284,10 @@ def real_arms(config) -> None:
                   f"std {plan.budget.landing_std * 1e3:.2f} mm, peak speed / limit "
                   f"{np.round(peak / np.array(arm.velocity_limits), 2).tolist()}")
             if (target, height) == (0.5, 0.0):
-                swept = (arm, *fixed_flight(arm, task, planner, plan, candidates), uncertainty)
-        sweep = best_of(10, lambda swept=swept: sweep_releases(*swept[:3]))
-        fixed_plan = best_of(5, lambda swept=swept: plan_throw(*swept, "initial_angle"))
-        motion = sweep_releases(*swept[:3]).motion
+                fixed = (arm, *fixed_flight(arm, task, planner, plan, candidates), uncertainty)
+        sweep = best_of(10, lambda fixed=fixed: sweep_releases(*fixed[:3]))
+        fixed_plan = best_of(5, lambda fixed=fixed: plan_throw(*fixed, "initial_angle"))
+        motion = sweep_releases(*fixed[:3]).motion
         print(f"    {robot:5} on the 0.5 m plan's parabola, {candidates} releases: sweep "
               f"{sweep * 1e3:.1f} ms ({sweep / reference['sweep']:.1f}x), fixed plan "
               f"{fixed_plan * 1e3:.1f} ms ({fixed_plan / reference['fixed plan']:.1f}x); "
