@@ -290,9 +290,10 @@ def real_arms(config) -> None:
         motion = sweep_releases(*fixed[:3]).motion
         print(f"    {robot:5} on the 0.5 m plan's parabola, {candidates} releases: sweep "
               f"{sweep * 1e3:.1f} ms ({sweep / reference['sweep']:.1f}x), fixed plan "
-              f"{fixed_plan * 1e3:.1f} ms ({fixed_plan / reference['fixed plan']:.1f}x); "
-              f"{int(motion.sample_count.sum())} samples at {planner.sample_time * 1e3:g} ms, "
-              f"{int(np.sum(~motion.feasible))} releases infeasible")
+              f"{fixed_plan * 1e3:.1f} ms ({fixed_plan / reference['fixed plan']:.1f}x); the "
+              f"sweep's {int(motion.sample_count.sum())} samples at "
+              f"{planner.sweep_step_time * 1e3:g} ms ({int(np.sum(~motion.feasible))} releases "
+              f"infeasible), the plan's step {planner.sample_time * 1e3:g} ms")
         table_range = TableRange((0.5, 0.7), 0.1)
         started = time.perf_counter()
         table = build_plan_table(arm, arm_config.task, planner, uncertainty, table_range)

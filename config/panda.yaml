@@ -39,6 +39,8 @@
       payload_mass_std: 0.0                # [kg]: no payload, the ball is massless
     planner:
       flight: free
+      sweep_sample_time: 0.008             # [s] of a fixed-flight sweep: ~125 samples on a
+                                           # 1 s motion, as the paper's arm's at 1 ms
       objective: combined
       torque_limits: [0.0, 0.0, 0.0]
       floor_clearance: 0.02

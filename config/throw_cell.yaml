@@ -38,6 +38,7 @@
       start_orientation: 0.0               # phi_e(0), from the vertical [rad]
     planner:
       sample_time: 0.001                   # Delta T [s]
+      sweep_sample_time: 0.0               # [s] of a fixed-flight sweep, 0 = sample_time
       release_x_range: [0.104, 0.47]       # [m]
       sweep_step: 0.002                    # [m]
       refine_tolerance: 1.0e-06            # [m]

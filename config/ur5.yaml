@@ -40,6 +40,8 @@
     planner:
       flight: free
       sample_time: 0.002                   # [s]: a point for each of the UR's 500 Hz commands
+      sweep_sample_time: 0.008             # [s] of a fixed-flight sweep: ~125 samples on a
+                                           # 1 s motion, as the paper's arm's at 1 ms
       objective: combined
       torque_limits: [0.0, 0.0, 0.0]       # 0 = the URDF's effort limits
       floor_clearance: 0.02

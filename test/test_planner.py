@@ -5,7 +5,9 @@ import re
 
 import numpy as np
 import pytest
+from described_arms import CONFIG, ROBOTS
 
+from throw_cell.params import load_config
 from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.search.planner import (
     PlannerConfig,
@@ -13,6 +15,7 @@ from throw_planner.search.planner import (
     Uncertainty,
     objective_value,
     plan_throw,
+    robust_objective,
 )
 from throw_planner.sensitivity.linearization import evaluate
 
@@ -112,7 +115,47 @@ def test_other_targets_are_planned(arm, planner_config, uncertainty):
     ({"release_x_range": (0.3,)}, r"must be \[min, max\]"),
     ({"objective": "fastest"}, "objective must be one of"),
     ({"torque_limits": (1.0, -1.0, 0.0)}, "planner.torque_limits"),
+    ({"sweep_sample_time": 5e-4}, "planner.sweep_sample_time must be 0"),
 ])
 def test_bad_planner_config_is_named(changes, message):
     with pytest.raises(ValueError, match=message):
         dataclasses.replace(PlannerConfig(), **changes)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_a_coarse_sweep_finds_the_plan_of_the_fine_one(robot):
+    """The shipped arms' sweep on planner.sweep_sample_time, refined again on the plan's
+    step: the fine sweep's plan, on a free throw's parabola where the UR5's best release
+    is bound by its elbow's velocity limit and the Panda's lies between limits."""
+    config = load_config(CONFIG / f"{robot}.yaml")
+    arm, uncertainty = config.arm, config.uncertainty
+    planner = dataclasses.replace(config.planner, prediction=None)
+    free = plan_throw(arm, config.task.aimed_at(0.5), planner, uncertainty)
+    task = dataclasses.replace(config.task.aimed_at(0.5),
+                               landing_velocity=tuple(free.flight.landing_velocity),
+                               landing_time=free.flight.landing_time)
+    release_x = free.release_x
+    fixed = dataclasses.replace(planner, flight="fixed", sweep_step=0.1 / 183,
+                                release_x_range=(release_x - 0.05, release_x + 0.05))
+    assert fixed.sweep_sample_time >= 4 * fixed.sample_time
+    coarse = plan_throw(arm, task, fixed, uncertainty, "initial_angle")
+    fine = plan_throw(arm, task, dataclasses.replace(fixed, sweep_sample_time=0.0),
+                      uncertainty, "initial_angle")
+    np.testing.assert_allclose(coarse.sweep.motion.time_step[coarse.sweep.feasible],
+                               fixed.sweep_sample_time, rtol=0.02)
+    motion = coarse.evaluation.motion
+    assert coarse.evaluation.feasible[0]
+    assert motion.time_step[0] == pytest.approx(fixed.sample_time, rel=0.01)
+    np.testing.assert_array_equal(motion.sample_count, fine.evaluation.motion.sample_count)
+
+    def value(plan):
+        return robust_objective(arm, plan.evaluation, "initial_angle", uncertainty,
+                                task.landing_height)[0]
+    assert value(fine) <= value(coarse) <= 1.005 * value(fine)
+    around = evaluate(arm, task, fine.release_x + np.array([-1e-5, 1e-5]), fixed.sample_time,
+                      fixed.torque_limits)
+    if robot == "ur5":  # at the velocity limit: the same release
+        assert not around.feasible[1] and "elbow_joint) velocity" in around.motion.reason[1]
+        assert coarse.release_x == pytest.approx(fine.release_x, abs=fixed.refine_tolerance)
+    else:
+        assert around.feasible.all()

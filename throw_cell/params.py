@@ -119,6 +119,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("planner.sample_time", 0.001,
                   "Delta T of the discretization [s]; adjusted so that t_r is a sample",
                   1e-5, 0.1),
+    ParameterSpec("planner.sweep_sample_time", 0.0,
+                  "Delta T of the fixed-flight sweep and its refine [s], whose best release "
+                  "is refined again on planner.sample_time; 0 = planner.sample_time",
+                  0.0, 0.1),
     ParameterSpec("planner.release_x_range", [0.104, 0.47],
                   "search range of the release x_r [m] (Sec. V-B)"),
     ParameterSpec("planner.sweep_step", 0.002, "candidate spacing of the sweep [m]", 1e-5, 1.0),
@@ -378,7 +382,7 @@ def build_config(values: Mapping[str, Any]) -> CellConfig:
                             v["planner.objective"], torque_limits,
                             v["planner.flight"], free, tuple(v["planner.braking_time_range"]),
                             PlantPrediction() if v["planner.free.prediction_evaluations"]
-                            else None)
+                            else None, v["planner.sweep_sample_time"])
     uncertainty = Uncertainty(
         v["uncertainty.initial_angle_std"], v["uncertainty.coulomb_friction"],
         *(tuple(v[f"uncertainty.{kind}_std"]) for kind in PER_JOINT_SOURCES),

@@ -75,11 +75,19 @@ class PlannerConfig:
     # the plant's landing prediction, which free flight's last refine minimizes for
     # free.prediction_evaluations predictions (`prediction_refine`); None: the expansion's
     prediction: LandingPredictor | None = None
+    # Delta T of the fixed-flight sweep and its refine, whose best release is refined
+    # again on sample_time; 0: sample_time throughout
+    sweep_sample_time: float = 0.0
 
     def __post_init__(self) -> None:
         check_flight(self.flight)
         if not np.isfinite(self.sample_time) or self.sample_time <= 0:
             raise ValueError(f"planner.sample_time must be positive, got {self.sample_time}")
+        if not np.isfinite(self.sweep_sample_time) or not (
+                self.sweep_sample_time == 0 or self.sweep_sample_time >= self.sample_time):
+            raise ValueError("planner.sweep_sample_time must be 0 (planner.sample_time) or "
+                             f"at least planner.sample_time ({self.sample_time} s), got "
+                             f"{self.sweep_sample_time}")
         check_release_range(self.release_x_range)
         if not np.isfinite(self.sweep_step) or self.sweep_step <= 0:
             raise ValueError(f"planner.sweep_step must be positive, got {self.sweep_step}")
@@ -97,6 +105,11 @@ class PlannerConfig:
                 not np.isfinite(v) or v < 0 for v in self.torque_limits):
             raise ValueError("planner.torque_limits must be 3 non-negative values (0: no limit), "
                              f"got {list(self.torque_limits)}")
+
+    @property
+    def sweep_step_time(self) -> float:
+        """Delta T of the fixed-flight sweep [s]."""
+        return self.sweep_sample_time or self.sample_time
 
 
 def check_objective(objective: str) -> str:
@@ -295,7 +308,7 @@ def sweep_releases(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
         raise ValueError(f"sweep step must be positive, got {step}")
     count = int(np.floor((high - low) / step + 1e-9)) + 1
     candidates = low + step * np.arange(count)
-    return evaluate(arm, planning_task(task, config), candidates, config.sample_time,
+    return evaluate(arm, planning_task(task, config), candidates, config.sweep_step_time,
                     config.torque_limits)
 
 
@@ -355,22 +368,49 @@ def plan_throw(arm: ArmModel, task: ThrowTask, config: PlannerConfig, uncertaint
     best = int(np.argmin(values))
     candidates = sweep.motion.release_x
     spacing = candidates[1] - candidates[0] if len(candidates) > 1 else config.sweep_step
-    chosen = sweep.take(best)
     center = float(candidates[best])
+    chosen, span = refine_release(arm, task, config, value_of, sweep.take(best), center,
+                                  spacing, (low, high), config.sweep_step_time)
+    if config.sweep_step_time > config.sample_time:  # the best again, on the plan's step
+        center = float(chosen.motion.release_x[0])
+        chosen = evaluate(arm, task, [center], config.sample_time, config.torque_limits)
+        if not chosen.feasible[0]:  # a limit met between the sweep's samples
+            chosen, _ = refine_release(arm, task, config, value_of, chosen, center, span,
+                                       (low, high), config.sample_time)
+        if not np.isfinite(value_of(chosen)[0]):
+            raise PlanningError(
+                f"the sweep's best release x = {center:.6f} on planner.sweep_sample_time "
+                f"({config.sweep_sample_time} s) and its neighbours within {span:.2g} m are "
+                f"infeasible on planner.sample_time ({config.sample_time} s): "
+                f"{chosen.motion.reason[0]}; lower planner.sweep_sample_time")
+    return finish_plan(arm, task, config, "fixed", objective, chosen, sweep, uncertainty,
+                       started)
+
+
+def refine_release(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
+                   value_of: Callable[[ReleaseEvaluation], np.ndarray],
+                   chosen: ReleaseEvaluation, center: float, spacing: float,
+                   release_x_range: tuple[float, float], sample_time: float
+                   ) -> tuple[ReleaseEvaluation, float]:
+    """Brackets of REFINE_POINTS releases about the best, each spanning its predecessor's
+    two neighbours of it, until they are refine_tolerance apart: the best evaluated throw
+    and the last bracket's half-width [m]."""
+    low, high = release_x_range
+    span = spacing
     while spacing > config.refine_tolerance:
         left, right = center - spacing, center + spacing
+        span = spacing
         bracket = np.linspace(max(low, left), min(high, right), REFINE_POINTS)
         spacing = bracket[1] - bracket[0]
-        # an end within the range is the last grid's neighbour of the center: evaluated,
-        # and no better than the chosen throw
+        # an end within the range is the last grid's neighbour of the center: evaluated
+        # (on the sweep's step, for the last bracket again), and no better than the chosen
         bracket = bracket[int(left >= low):REFINE_POINTS - int(right <= high)]
-        refined = evaluate(arm, task, bracket, config.sample_time, config.torque_limits)
+        refined = evaluate(arm, task, bracket, sample_time, config.torque_limits)
         refined_values = value_of(refined)
         index = int(np.argmin(refined_values))
         if refined_values[index] <= value_of(chosen)[0]:
             chosen, center = refined.take(index), float(bracket[index])
-    return finish_plan(arm, task, config, "fixed", objective, chosen, sweep, uncertainty,
-                       started)
+    return chosen, span
 
 
 def free_flight_objective(arm: ArmModel, task: ThrowTask, uncertainty: Uncertainty,
