@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from throw_planner.model.arm import ArmModel, inverse3, solve3
+from throw_planner.model.arm import ArmModel, effective_inertias, inverse3, solve3
 from throw_planner.sensitivity.model_sensitivity import torque_patterns
 from throw_sim.plant import TorqueProgram, simulate_throws
 
@@ -121,6 +121,9 @@ def test_mass_matrix_is_symmetric_positive_definite(arm):
     identity = np.einsum("ij...,jk...->ik...", mass, inverse3(mass))
     np.testing.assert_allclose(identity, np.broadcast_to(np.eye(3)[..., None], identity.shape),
                                atol=1e-12)
+    inverse = np.linalg.inv(np.moveaxis(mass, (0, 1), (-2, -1)))
+    np.testing.assert_allclose(effective_inertias(mass),
+                               1.0 / np.diagonal(inverse, axis1=1, axis2=2).T, rtol=1e-10)
 
 
 def test_solve3_matches_numpy():

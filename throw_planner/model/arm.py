@@ -61,6 +61,14 @@ def inverse3(matrix: np.ndarray) -> np.ndarray:
     return solve3(matrix, np.broadcast_to(eye, matrix.shape))
 
 
+def effective_inertias(mass: np.ndarray) -> np.ndarray:
+    """1 / (M^-1)_jj (3, *batch) of batched symmetric (3, 3, *batch) mass matrices: det M
+    over the cofactor of the diagonal element."""
+    (a, b, c), (_, e, f), (_, _, i) = mass
+    cofactors = np.array([e * i - f * f, a * i - c * c, a * e - b * b])
+    return (a * cofactors[0] - b * (b * i - f * c) + c * (b * f - e * c)) / cofactors
+
+
 def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Batched product of (3, 3, *batch) with (3, 3, *batch) or (3, *batch)."""
     if b.ndim == a.ndim - 1:

@@ -92,7 +92,7 @@ def follow_through(arm: ArmModel, motion: ThrowMotion, torque_limits=None,
     bound = np.where(limits > 0, limits, peak)  # without a limit: the throw's own peak
     step = float(motion.time_step[0])
     release = (motion.theta[:, 0, -1], motion.theta_dot[:, 0, -1], motion.theta_ddot[:, 0, -1])
-    unloaded = replace(arm, payload_mass=0.0)
+    unloaded = replace(arm, payload_mass=0.0) if arm.payload_mass else arm
     checked = task is not None and constrained(arm, task)
     gentlest, needed, violated = None, np.inf, ""
     for duration in braking_times(*time_range):

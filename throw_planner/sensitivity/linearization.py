@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from throw_planner.model.arm import ArmModel, inverse3, matmul3
+from throw_planner.model.arm import ArmModel, effective_inertias, inverse3, matmul3
 from throw_planner.model.servo import loop_gains
 from throw_planner.motion.ballistics import ThrowTask, landing_gradient, landing_x
 from throw_planner.motion.trajectory import ThrowMotion, throw_motion
@@ -97,8 +97,7 @@ def servo_hold_reason(arm: ArmModel, theta: np.ndarray) -> str:
     itself oscillates from D T = 2 I, and this keeps it at half of that."""
     if arm.servo.open_loop:
         return ""
-    mass_inverse = inverse3(arm.mass_matrix(np.asarray(theta, dtype=float)))
-    effective = 1.0 / np.stack([mass_inverse[j, j] for j in range(3)]).min(axis=1)
+    effective = effective_inertias(arm.mass_matrix(np.asarray(theta, dtype=float))).max(axis=1)
     held = 2.0 * loop_gains(arm.servo, arm.torque_gain)[2]  # D T
     for j in np.flatnonzero(held >= effective):
         gains = ", ".join(f"{v:g}" for v in arm.servo.kd)
