@@ -15,7 +15,11 @@ from throw_planner.motion.ballistics import ThrowTask
 from throw_planner.motion.quintic import quintic_rest_to_state
 from throw_planner.search.planner import PlannerConfig, PlanningError, plan_throw
 from throw_planner.sensitivity.coulomb_pattern import coulomb_pattern
-from throw_planner.sensitivity.linearization import evaluate_motion, pattern_sensitivities
+from throw_planner.sensitivity.linearization import (
+    evaluate_motion,
+    pattern_sensitivities,
+    servo_hold_reason,
+)
 from throw_planner.sensitivity.uncertainty import PAPER_SOURCES, Uncertainty
 from throw_sim.model_trials import plant_sensitivity
 from throw_sim.plant import TorqueProgram, commanded_torque, integrate_numpy, simulate_throws
@@ -183,6 +187,27 @@ def test_loop_gains_and_the_hold(paper_plan):
         plan_throw(too_damped, task, PlannerConfig(flight="free",
                                                    torque_limits=(90.0, 90.0, 18.0)),
                    Uncertainty(0.005, 1.0), "initial_angle")
+
+
+def test_the_hold_is_checked_where_the_inertia_is_least():
+    """A damping whose hold D T reaches joint 2's effective inertia on part of a UR5 throw
+    (between the least and the greatest 1 / (M^-1)_22 along it) is refused; just under the
+    least, it is not."""
+    config = load_config(CONFIG / "ur5.yaml")
+    arm = config.arm
+    plan = plan_throw(arm, config.task.aimed_at(0.5), replace(config.planner, prediction=None),
+                      config.uncertainty)
+    theta = plan.evaluation.motion.candidate(0)["theta"].T
+    inverse = np.linalg.inv(np.moveaxis(arm.mass_matrix(theta), (0, 1), (-2, -1)))
+    effective = 1.0 / inverse[:, 1, 1]
+    assert effective.max() > 2 * effective.min()
+
+    def held_at(hold: float) -> str:  # D T = hold on joint 2, the shipped gains elsewhere
+        kd = list(arm.servo.kd)
+        kd[1] = hold * arm.servo.rate / (1.0 + arm.torque_gain[1])
+        return servo_hold_reason(replace(arm, servo=replace(arm.servo, kd=tuple(kd))), theta)
+    assert "too high for joint 2" in held_at(0.5 * (effective.min() + effective.max()))
+    assert held_at(0.99 * effective.min()) == ""
 
 
 @pytest.mark.parametrize(("changes", "name"), [

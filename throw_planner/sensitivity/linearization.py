@@ -97,7 +97,7 @@ def servo_hold_reason(arm: ArmModel, theta: np.ndarray) -> str:
     itself oscillates from D T = 2 I, and this keeps it at half of that."""
     if arm.servo.open_loop:
         return ""
-    effective = effective_inertias(arm.mass_matrix(np.asarray(theta, dtype=float))).max(axis=1)
+    effective = effective_inertias(arm.mass_matrix(np.asarray(theta, dtype=float))).min(axis=1)
     held = 2.0 * loop_gains(arm.servo, arm.torque_gain)[2]  # D T
     for j in np.flatnonzero(held >= effective):
         gains = ", ".join(f"{v:g}" for v in arm.servo.kd)
