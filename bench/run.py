@@ -36,6 +36,7 @@ from throw_sim.plant_error import PlantError
 from throw_sim.prediction import landing_prediction
 
 CONFIG = default_params_file().parent
+COLD_RUNS = 5  # (g)'s cold plans: best of this many, against the host's drift
 
 
 def best_of(repeats: int, function) -> float:
@@ -240,70 +241,85 @@ def fixed_flight(arm, task, planner, plan, candidates: int):
     return fixed_task, fixed
 
 
+def interleaved_best(repeats: int, functions: dict) -> dict:
+    """The best time of each function over `repeats` rounds that call each once in turn:
+    ratios between them then see the same host (its speed drifts 20-30% in minutes)."""
+    times = {name: [] for name in functions}
+    for _ in range(repeats):
+        for name, function in functions.items():
+            times[name].append(best_of(1, function))
+    return {name: min(values) for name, values in times.items()}
+
+
 def real_arms(config) -> None:
-    """(g) the shipped real arms' plans against the paper arm's in the same run: its
-    paper-mode sweep and fixed plan (`initial_angle`), and its free plans at 5 m under
-    [100, 100, 20] Nm with the real arms' objective (`combined`), cold and from a table."""
+    """(g) the shipped real arms' plans against the paper arm's, each timed in turn with
+    the paper's: its paper-mode sweep and fixed plan (`initial_angle`), and its free plans
+    at 5 m under [100, 100, 20] Nm with the real arms' objective (`combined`), cold and
+    from a table."""
     paper = dataclasses.replace(config.planner, flight="fixed", torque_limits=(0.0, 0.0, 0.0))
     paper_sweep = sweep_releases(config.arm, config.task, paper).motion
     candidates = len(paper_sweep.release_x)
-    reference = {
-        "sweep": best_of(10, lambda: sweep_releases(config.arm, config.task, paper)),
-        "fixed plan": best_of(5, lambda: plan_throw(config.arm, config.task, paper,
-                                                    config.uncertainty))}
     free = dataclasses.replace(config.planner, flight="free", objective="combined",
                                torque_limits=(100.0, 100.0, 20.0), prediction=None)
-    plan_throw(config.arm, config.task, free, config.uncertainty)  # untimed, as the arms' first
-    reference["cold plan"] = best_of(3, lambda: plan_throw(config.arm, config.task, free,
-                                                           config.uncertainty))
     table = build_plan_table(config.arm, config.task, free, config.uncertainty,
                              TableRange((4.5, 5.5), 0.25))
-    reference["table plan"] = best_of(5, lambda: plan_from_table(
-        table, config.arm, config.task.aimed_at(5.1), free, config.uncertainty))
+    reference = {
+        "sweep": lambda: sweep_releases(config.arm, config.task, paper),
+        "fixed plan": lambda: plan_throw(config.arm, config.task, paper, config.uncertainty),
+        "cold plan": lambda: plan_throw(config.arm, config.task, free, config.uncertainty),
+        "table plan": lambda: plan_from_table(table, config.arm, config.task.aimed_at(5.1),
+                                              free, config.uncertainty)}
+    for function in reference.values():
+        function()  # untimed, as every arm's first
     print(f"\n(g) real arms from their URDF (config/ur5.yaml, panda.yaml) against the paper's "
-          f"arm: its sweep of {candidates} releases and fixed plan (initial_angle), its "
-          f"free plans at 5 m (combined, 100 Nm, the search without the prediction's "
-          f"refine), cold (best of 3) and from a table over 4.5-5.5 m")
-    print("    paper's arm  " + ", ".join(f"{name} {seconds * 1e3:.1f} ms"
-                                          for name, seconds in reference.items())
-          + f"; the sweep's motions have {int(paper_sweep.sample_count.sum())} samples in all")
+          f"arm, each timed in turn with it: its sweep of {candidates} releases and fixed plan "
+          f"(initial_angle), its free plans at 5 m (combined, 100 Nm, the search without the "
+          f"prediction's refine), cold (best of {COLD_RUNS}) and from a table over 4.5-5.5 m; "
+          f"its sweep's motions have {int(paper_sweep.sample_count.sum())} samples in all")
     for robot in ("ur5", "panda"):
         arm_config = load_config(CONFIG / f"{robot}.yaml")
         arm, uncertainty = arm_config.arm, arm_config.uncertainty
         planner = dataclasses.replace(arm_config.planner, prediction=None)
-        cold = {}
+        plans = {}
         for target, height in ((0.5, 0.0), (0.7, 0.0), (0.6, 0.3)):
-            task = arm_config.task.aimed_at(target, height)
-            planned = (arm, task, planner, uncertainty)
-            plan = plan_throw(*planned)
-            cold[target, height] = best_of(3, lambda planned=planned: plan_throw(*planned))
+            planned = (arm, arm_config.task.aimed_at(target, height), planner, uncertainty)
+            plans[target, height] = planned, plan_throw(*planned)
+        fixed = (arm, *fixed_flight(arm, plans[0.5, 0.0][0][1], planner,
+                                    plans[0.5, 0.0][1], candidates), uncertainty)
+        arm_table = build_plan_table(arm, arm_config.task, planner, uncertainty,
+                                     TableRange((0.5, 0.7), 0.1))
+        from_table = (arm_table, arm, arm_config.task.aimed_at(0.57), planner, uncertainty)
+        for (target, height), (planned, plan) in plans.items():
+            times = interleaved_best(COLD_RUNS, {"paper": reference["cold plan"],
+                                                 "arm": lambda planned=planned:
+                                                 plan_throw(*planned)})
             peak = np.max(np.abs(plan.evaluation.motion.theta_dot[:, 0]), axis=1)
             print(f"    {robot:5} x_l = {target} m, y_l = {height} m: cold "
-                  f"{cold[target, height] * 1e3:6.0f} ms "
-                  f"({cold[target, height] / reference['cold plan']:4.1f}x), budget landing "
-                  f"std {plan.budget.landing_std * 1e3:.2f} mm, peak speed / limit "
+                  f"{times['arm'] * 1e3:4.0f} ms ({times['arm'] / times['paper']:.1f}x the "
+                  f"paper's {times['paper'] * 1e3:.0f} ms), budget landing std "
+                  f"{plan.budget.landing_std * 1e3:.2f} mm, peak speed / limit "
                   f"{np.round(peak / np.array(arm.velocity_limits), 2).tolist()}")
-            if (target, height) == (0.5, 0.0):
-                fixed = (arm, *fixed_flight(arm, task, planner, plan, candidates), uncertainty)
-        sweep = best_of(10, lambda fixed=fixed: sweep_releases(*fixed[:3]))
-        fixed_plan = best_of(5, lambda fixed=fixed: plan_throw(*fixed, "initial_angle"))
+        sweep = interleaved_best(10, {"paper": reference["sweep"],
+                                      "arm": lambda fixed=fixed: sweep_releases(*fixed[:3])})
+        fixed_plan = interleaved_best(5, {"paper": reference["fixed plan"],
+                                          "arm": lambda fixed=fixed:
+                                          plan_throw(*fixed, "initial_angle")})
         motion = sweep_releases(*fixed[:3]).motion
         print(f"    {robot:5} on the 0.5 m plan's parabola, {candidates} releases: sweep "
-              f"{sweep * 1e3:.1f} ms ({sweep / reference['sweep']:.1f}x), fixed plan "
-              f"{fixed_plan * 1e3:.1f} ms ({fixed_plan / reference['fixed plan']:.1f}x); the "
-              f"sweep's {int(motion.sample_count.sum())} samples at "
-              f"{planner.sweep_step_time * 1e3:g} ms ({int(np.sum(~motion.feasible))} releases "
-              f"infeasible), the plan's step {planner.sample_time * 1e3:g} ms")
-        table_range = TableRange((0.5, 0.7), 0.1)
-        started = time.perf_counter()
-        table = build_plan_table(arm, arm_config.task, planner, uncertainty, table_range)
-        built = time.perf_counter() - started
-        planned = (table, arm, arm_config.task.aimed_at(0.57), planner, uncertainty)
-        from_table = best_of(5, lambda planned=planned: plan_from_table(*planned))
-        print(f"    {robot:5} plan table {table_range.landing_x_range} every "
-              f"{table_range.step} m built in {built:.1f} s; x_l = 0.57 m from it "
-              f"{from_table * 1e3:.1f} ms ({from_table / reference['table plan']:.1f}x)")
-
+              f"{sweep['arm'] * 1e3:.1f} ms ({sweep['arm'] / sweep['paper']:.1f}x the paper's "
+              f"{sweep['paper'] * 1e3:.1f} ms), fixed plan {fixed_plan['arm'] * 1e3:.1f} ms "
+              f"({fixed_plan['arm'] / fixed_plan['paper']:.1f}x its "
+              f"{fixed_plan['paper'] * 1e3:.1f} ms); the sweep's "
+              f"{int(motion.sample_count.sum())} samples at {planner.sweep_step_time * 1e3:g} "
+              f"ms ({int(np.sum(~motion.feasible))} releases infeasible), the plan's step "
+              f"{planner.sample_time * 1e3:g} ms")
+        table_plan = interleaved_best(5, {"paper": reference["table plan"],
+                                          "arm": lambda from_table=from_table:
+                                          plan_from_table(*from_table)})
+        print(f"    {robot:5} plan table {arm_table.landing_x[0]:g}-{arm_table.landing_x[-1]:g} "
+              f"m; x_l = 0.57 m from it {table_plan['arm'] * 1e3:.1f} ms "
+              f"({table_plan['arm'] / table_plan['paper']:.1f}x the paper's "
+              f"{table_plan['paper'] * 1e3:.1f} ms)")
 
 if __name__ == "__main__":
     main()
