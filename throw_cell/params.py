@@ -121,7 +121,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   1e-5, 0.1),
     ParameterSpec("planner.sweep_sample_time", 0.0,
                   "Delta T of the fixed-flight sweep and its refine [s], whose best release "
-                  "is refined again on planner.sample_time; 0 = planner.sample_time",
+                  "is then planned on planner.sample_time; 0 = planner.sample_time",
                   0.0, 0.1),
     ParameterSpec("planner.release_x_range", [0.104, 0.47],
                   "search range of the release x_r [m] (Sec. V-B)"),

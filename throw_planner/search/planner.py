@@ -75,8 +75,8 @@ class PlannerConfig:
     # the plant's landing prediction, which free flight's last refine minimizes for
     # free.prediction_evaluations predictions (`prediction_refine`); None: the expansion's
     prediction: LandingPredictor | None = None
-    # Delta T of the fixed-flight sweep and its refine, whose best release is refined
-    # again on sample_time; 0: sample_time throughout
+    # Delta T of the fixed-flight sweep and its refine, whose best release is then
+    # evaluated on sample_time (refined there if a limit makes it infeasible); 0: sample_time
     sweep_sample_time: float = 0.0
 
     def __post_init__(self) -> None:
@@ -398,8 +398,7 @@ def refine_release(arm: ArmModel, task: ThrowTask, config: PlannerConfig,
     low, high = release_x_range
     span = spacing
     while spacing > config.refine_tolerance:
-        left, right = center - spacing, center + spacing
-        span = spacing
+        span, left, right = spacing, center - spacing, center + spacing
         bracket = np.linspace(max(low, left), min(high, right), REFINE_POINTS)
         spacing = bracket[1] - bracket[0]
         # an end within the range is the last grid's neighbour of the center: evaluated
