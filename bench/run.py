@@ -286,8 +286,10 @@ def real_arms(config) -> None:
             plans[target, height] = planned, plan_throw(*planned)
         fixed = (arm, *fixed_flight(arm, plans[0.5, 0.0][0][1], planner,
                                     plans[0.5, 0.0][1], candidates), uncertainty)
+        started = time.perf_counter()
         arm_table = build_plan_table(arm, arm_config.task, planner, uncertainty,
                                      TableRange((0.5, 0.7), 0.1))
+        built = time.perf_counter() - started
         from_table = (arm_table, arm, arm_config.task.aimed_at(0.57), planner, uncertainty)
         for (target, height), (planned, plan) in plans.items():
             times = interleaved_best(COLD_RUNS, {"paper": reference["cold plan"],
@@ -317,9 +319,10 @@ def real_arms(config) -> None:
                                           "arm": lambda from_table=from_table:
                                           plan_from_table(*from_table)})
         print(f"    {robot:5} plan table {arm_table.landing_x[0]:g}-{arm_table.landing_x[-1]:g} "
-              f"m; x_l = 0.57 m from it {table_plan['arm'] * 1e3:.1f} ms "
+              f"m built in {built:.1f} s; x_l = 0.57 m from it {table_plan['arm'] * 1e3:.1f} ms "
               f"({table_plan['arm'] / table_plan['paper']:.1f}x the paper's "
               f"{table_plan['paper'] * 1e3:.1f} ms)")
+
 
 if __name__ == "__main__":
     main()

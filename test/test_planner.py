@@ -124,9 +124,9 @@ def test_bad_planner_config_is_named(changes, message):
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_a_coarse_sweep_finds_the_plan_of_the_fine_one(robot):
-    """The shipped arms' sweep on planner.sweep_sample_time, refined again on the plan's
-    step: the fine sweep's plan, on a free throw's parabola where the UR5's best release
-    is bound by its elbow's velocity limit and the Panda's lies between limits."""
+    """The shipped arms' sweep on planner.sweep_sample_time, its best release planned on
+    the plan's step: the fine sweep's plan, on a free throw's parabola where the UR5's best
+    release is bound by its elbow's velocity limit and the Panda's lies between limits."""
     config = load_config(CONFIG / f"{robot}.yaml")
     arm, uncertainty = config.arm, config.uncertainty
     planner = dataclasses.replace(config.planner, prediction=None)
