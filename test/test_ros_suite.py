@@ -905,7 +905,7 @@ def test_a_result_request_the_server_never_saw_is_sent_again(server):
 
 def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
     """LockedActionClient.listen(False) takes a client out of its node's wait set, and
-    cancels its timer: the status and feedback of another client's goals wait in its
+    destroys its timer: the status and feedback of another client's goals wait in its
     readers, untaken; back in it, it takes them, and its own goal runs as before, after
     which it is quiet."""
     from throw_cell.node_support import LockedActionServer
@@ -929,7 +929,7 @@ def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
         try:
             idle.listen(False)
             assert idle not in list(node.waitables) and idle.quiet()
-            assert idle._result_check.is_canceled()  # its timer wakes no one either
+            assert idle._result_check not in list(node.timers)  # its timer wakes no one
             assert idle.wait_for_server(DEADLINE)
             for k in range(3):  # the other client's goals, to their results
                 handle = future_result(client.send_goal_async(ExecuteThrow.Goal(trial_id=k)),
@@ -937,7 +937,7 @@ def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
                 future_result(handle.get_result_async(), spinner)
             assert takes == []
             idle.listen(True)
-            assert not idle._result_check.is_canceled()
+            assert idle._result_check in list(node.timers)
             wait_until(lambda: len(takes) > 0, what="the waiting status and feedback taken")
             handle = future_result(idle.send_goal_async(ExecuteThrow.Goal(trial_id=9)), spinner)
             response = future_result(handle.get_result_async(), spinner)
@@ -946,6 +946,39 @@ def test_a_client_that_does_not_listen_takes_nothing_until_it_listens_again():
         finally:
             idle.destroy()
     assert spinner.error is None
+
+
+def test_a_client_stops_and_starts_listening_under_a_spinning_executor(monkeypatch):
+    """listen(False) and listen(True) from another thread, thousands of times, while the
+    executor's threads wait on and take the client's result-check timer (fired every
+    millisecond here): the spin goes on and the client's goals run. rclpy 7.1.6 raises
+    "timer is canceled" when a timer it found ready is cancelled before it takes it
+    (ros2/rclpy#1485), and leaves the timer's callback group taken for good; a
+    Monte-Carlo node under the fuzzed campaigns stopped answering, then its spin ended."""
+    from throw_cell import node_support
+
+    monkeypatch.setattr(node_support, "RESULT_GRACE", 0.002)
+
+    def execute(goal_handle) -> ExecuteThrow.Result:
+        goal_handle.succeed()
+        return ExecuteThrow.Result()
+
+    with action_probe(node_support.LockedActionServer, execute) as (_, client, spinner):
+        toggled = client.__class__(client._node, ExecuteThrow, "/result_probe/execute_throw")
+        try:
+            deadline = time.monotonic() + 3.0
+            while time.monotonic() < deadline and spinner.error is None:
+                toggled.listen(False)
+                time.sleep(0.0002)
+                toggled.listen(True)
+                time.sleep(0.0002)
+            handle = future_result(toggled.send_goal_async(ExecuteThrow.Goal(trial_id=3)),
+                                   spinner)  # and the client and its callback group work on
+            assert future_result(handle.get_result_async(), spinner).status == (
+                GoalStatus.STATUS_SUCCEEDED)
+        finally:
+            toggled.destroy()
+        assert spinner.error is None and spinner.is_alive()
 
 
 def test_a_locked_action_server_formats_goal_ids_cheaply():

@@ -38,6 +38,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from rclpy.timer import Timer
 
 from throw_cell.params import (
     PARAMETERS,
@@ -145,8 +146,7 @@ class LockedActionClient(ActionClient):
         self._listening = True  # rclpy's ActionClient adds itself to its node's waitables
         self._request_lock = threading.RLock()
         self._results: dict[bytes, PendingResult] = {}  # by goal uuid
-        self._result_check = node.create_timer(RESULT_GRACE / 2, self._ask_again_for_results,
-                                               callback_group=self.callback_group)
+        self._result_check = self._new_result_check()
 
     def send_goal_async(self, *args, **kwargs):
         with self._request_lock:
@@ -196,16 +196,23 @@ class LockedActionClient(ActionClient):
     def listen(self, listening: bool) -> None:
         """Put the client in its node's wait set (True), where it takes what its server
         sends, or take it out (False). Its result-check timer (a wake-up four times a
-        second) runs only while it listens."""
+        second) exists only while it listens: destroyed, not cancelled, since rclpy 7.1.6
+        fails to take a timer cancelled after its wait found it ready ("timer is
+        canceled", ros2/rclpy#1485) and leaves its callback group taken for good; a
+        destroyed one it skips."""
         with self._request_lock:
             if listening != self._listening:
                 if listening:
                     self._node.add_waitable(self)
-                    self._result_check.reset()
+                    self._result_check = self._new_result_check()
                 else:
                     self._node.remove_waitable(self)
-                    self._result_check.cancel()
+                    self._node.destroy_timer(self._result_check)
                 self._listening = listening
+
+    def _new_result_check(self) -> Timer:
+        return self._node.create_timer(RESULT_GRACE / 2, self._ask_again_for_results,
+                                       callback_group=self.callback_group)
 
     def quiet(self) -> bool:
         """Whether no request of this client waits for an answer (goal, cancel, result)."""
