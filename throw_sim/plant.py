@@ -177,7 +177,7 @@ def simulate_throws(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
     final_theta, final_omega = run_kernel(  # one throw: on this thread, no wake-ups
         trials * len(program.torque), integrate, theta0, torque, program.time_step,
         substeps, np.ascontiguousarray(coulomb.T), np.clip(release_time, 0.0, program.end_time),
-        *arm_arguments(arm), *arm_arguments(replace(arm, payload_mass=0.0))[:2],
+        *arm_arguments(arm), *arm_arguments(arm.released)[:2],
         program.torque, reference, gains, period, history)
     theta, theta_dot = final_theta.T, final_omega.T
     with np.errstate(all="ignore"):
@@ -271,7 +271,7 @@ def integrate_numpy(arm: ArmModel, program: TorqueProgram, initial_offset: np.nd
         substeps = max(substeps, math.ceil(program.time_step / period - 1e-9))
     feedback, last_check = np.zeros_like(theta), -period
     h = program.time_step / substeps
-    released = replace(arm, payload_mass=0.0)
+    released = arm.released
     for i in range(len(program.torque) - 1):
         carrier = arm if i < program.release_index else released
         slope = (applied[i + 1] - applied[i]) / substeps

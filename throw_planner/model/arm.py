@@ -13,7 +13,7 @@ one implementation serves the planner and the simulator. Matrices are shaped
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -222,6 +222,11 @@ class ArmModel:
             object.__setattr__(self, name, value)
 
     # ------------------------------------------------------------ joint values
+    @property
+    def released(self) -> ArmModel:
+        """The arm after the release: the payload leaves with the ball (itself if none)."""
+        return replace(self, payload_mass=0.0) if self.payload_mass else self
+
     def joint_positions(self, theta: np.ndarray) -> np.ndarray:
         """The robot's joint values q of planar angles theta (3, *batch)."""
         return self._column(np.asarray(self.joint_signs), theta) * (

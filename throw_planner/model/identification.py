@@ -342,7 +342,7 @@ def _regression(arm: ArmModel, throw: RecordedThrow, min_speed: float,
     carrying = index + window <= release + 1e-9
     columns = np.zeros((JOINT_COUNT, len(index), len(PARAMETERS)))
     target = np.empty((JOINT_COUNT, len(index)))
-    for part, model in ((carrying, arm), (~carrying, replace(arm, payload_mass=0.0))):
+    for part, model in ((carrying, arm), (~carrying, arm.released)):
         if not np.any(part):
             continue
         args = (theta[:, part], theta_dot[:, part], theta_ddot[:, part], torque[:, part])

@@ -18,7 +18,7 @@ none does, the one that exceeds them least (a release with large joint accelerat
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -92,7 +92,7 @@ def follow_through(arm: ArmModel, motion: ThrowMotion, torque_limits=None,
     bound = np.where(limits > 0, limits, peak)  # without a limit: the throw's own peak
     step = float(motion.time_step[0])
     release = (motion.theta[:, 0, -1], motion.theta_dot[:, 0, -1], motion.theta_ddot[:, 0, -1])
-    unloaded = replace(arm, payload_mass=0.0) if arm.payload_mass else arm
+    unloaded = arm.released
     checked = task is not None and constrained(arm, task)
     gentlest, needed, violated = None, np.inf, ""
     for duration in braking_times(*time_range):
